@@ -1,0 +1,23 @@
+/* hash.h — content hashing with xxHash XXH3-128: for stamps (config sections, input artifacts,
+ * program versions). Hex form is 32 lowercase hex digits. */
+#ifndef E3G_HASH_H
+#define E3G_HASH_H
+
+#include "e3g.h"
+
+typedef struct { uint64_t hi, lo; } e3g_hash128;
+
+e3g_hash128 e3g_hash_bytes(const void *data, size_t n);
+int e3g_hash_file(const char *path, e3g_hash128 *out, e3g_err *err); /* streams the file */
+void e3g_hash_hex(e3g_hash128 h, char out[33]);
+int e3g_hash_from_hex(const char *hex, e3g_hash128 *out);
+int e3g_hash_eq(e3g_hash128 a, e3g_hash128 b);
+
+/* Streaming hasher. */
+typedef struct e3g_hasher e3g_hasher;
+e3g_hasher *e3g_hasher_new(void);
+void e3g_hasher_update(e3g_hasher *h, const void *data, size_t n);
+void e3g_hasher_update_str(e3g_hasher *h, const char *s); /* includes the terminating NUL */
+e3g_hash128 e3g_hasher_final(e3g_hasher *h); /* frees h */
+
+#endif

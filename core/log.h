@@ -1,0 +1,29 @@
+/* log.h — logging to stderr and a progress line. On a terminal the progress line redraws in place
+ * with rate and ETA; otherwise it prints a plain log line at most every few seconds (and at the
+ * end), so logs in CI and batch jobs stay readable. */
+#ifndef E3G_LOG_H
+#define E3G_LOG_H
+
+#include <stdint.h>
+
+typedef enum { E3G_LOG_DEBUG, E3G_LOG_INFO, E3G_LOG_WARN, E3G_LOG_ERROR } e3g_log_level;
+
+/* Program name shown in each line ("e3g-subdiv"); default "e3gen". */
+void e3g_log_set_program(const char *name);
+void e3g_log_set_level(e3g_log_level level);  /* also from env E3G_LOG=debug|info|warn|error */
+void e3g_log(e3g_log_level level, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+#define e3g_info(...) e3g_log(E3G_LOG_INFO, __VA_ARGS__)
+#define e3g_warn(...) e3g_log(E3G_LOG_WARN, __VA_ARGS__)
+#define e3g_error(...) e3g_log(E3G_LOG_ERROR, __VA_ARGS__)
+#define e3g_debug(...) e3g_log(E3G_LOG_DEBUG, __VA_ARGS__)
+
+/* Progress over `total` units of work named `what` ("texels", "steps"). Thread-safe update. */
+typedef struct e3g_progress e3g_progress;
+e3g_progress *e3g_progress_begin(const char *what, int64_t total);
+void e3g_progress_add(e3g_progress *p, int64_t done_delta);
+void e3g_progress_end(e3g_progress *p); /* prints the final line and frees */
+
+/* Monotonic seconds. */
+double e3g_now(void);
+
+#endif

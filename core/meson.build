@@ -1,0 +1,12 @@
+core_sources = files(
+  'e3g.c', 'fsutil.c', 'log.c', 'hash.c', 'threads.c',
+  'npy.c', 'config.c', 'config_schema.c',
+  'body.c', 'body_params.c',
+  'camera.c', 'meshrender.c',
+  'oiio_bridge.cpp',
+)
+core_deps = [m_dep, threads_dep, zlib_dep, inih_dep, jansson_dep, xxhash_dep, oiio_dep, embree_dep]
+e3g_core = static_library('e3g_core', core_sources,
+  include_directories : inc, dependencies : core_deps)
+core_dep = declare_dependency(link_with : e3g_core, include_directories : inc,
+  dependencies : core_deps)

@@ -1,0 +1,8 @@
+# Benchmarks: `./e3gen bench [NAME]` runs bench_NAME (all when no name). Each prints
+# `name: value unit` lines. Not part of the test suite.
+benchmarks = {
+  'subdiv' : ['bench_subdiv.c'],
+}
+foreach name, srcs : benchmarks
+  executable('bench_' + name, srcs, dependencies : subdiv_dep)
+endforeach

@@ -1,0 +1,31 @@
+test_env = environment()
+test_env.set('E3G_SOURCE_ROOT', meson.project_source_root())
+test_env.set('E3G_BUILD_ROOT', meson.project_build_root())
+test_env.set('E3G_PYTHON', '/usr/bin/python3')
+
+# Unit tests (cmocka), one executable per module; suite 'unit' also runs under -Dsanitize=true.
+unit_tests = {
+  'npy' : ['test_npy.c'],
+  'core' : ['test_core.c'],
+  'body' : ['test_body.c'],
+  'synth_body' : ['test_synth_body.c'],
+  'render' : ['test_render.c'],
+  'subdiv' : ['test_subdiv.c'],
+}
+if cmocka_dep.found()
+  foreach name, srcs : unit_tests
+    exe = executable('test_' + name, srcs, dependencies : [subdiv_dep, cmocka_dep])
+    test(name, exe, suite : 'unit', env : test_env, timeout : 300, is_parallel : false)
+  endforeach
+endif
+
+# Driver and stage tests: shell scripts that run the built programs.
+test('driver', find_program('test_driver.sh'), suite : 'stage', env : test_env, timeout : 600,
+     is_parallel : false,
+     depends : [e3gen_exe, e3g_body_exe, e3g_subdiv_exe])
+
+# libFuzzer target for the npy/npz reader, built with clang and run for a bounded number of runs.
+test('fuzz_npy', find_program('fuzz/run_fuzz.sh'), suite : 'fuzz', env : test_env, timeout : 300,
+     is_parallel : false)
+
+subdir('bench')

@@ -1,0 +1,2 @@
+/* placeholder: being written; skipped */
+int main(void) { return 77; }
