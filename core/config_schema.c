@@ -1,1 +1,40 @@
-/* placeholder: being written */
+/* config_schema.c — every section and key the config file may hold, with type, default, range
+ * and one line of help. This is a plain table on purpose: each later stage adds its own section
+ * here (grouped by section, in the order the README lists them), and nothing else needs to change.
+ * Defaults are written as they would appear in the file; config.c validates them like user input.
+ * min/max are the inclusive range for INT and FLOAT keys and are ignored for other types. */
+#include "config.h"
+
+#define INT_MAX31 2147483647.0 /* 2^31 - 1: seeds stay within a signed 32-bit int */
+
+const e3g_cfg_key e3g_config_schema[] = {
+    /* [pipeline] — the driver */
+    {"pipeline", "work_dir", E3G_CFG_STRING, "work", 0, 0, NULL,
+     "where artifacts go, relative to the current directory"},
+    {"pipeline", "seed", E3G_CFG_INT, "0", 0, INT_MAX31, NULL,
+     "seed of every random choice in the pipeline"},
+
+    /* [body] — e3g-body */
+    {"body", "model", E3G_CFG_STRING, "", 0, 0, NULL,
+     "empty = synthetic body; else path to the official SMPL-X .npz"},
+    {"body", "height", E3G_CFG_FLOAT, "1.70", 1.0, 2.5, NULL,
+     "stature of the synthetic body in metres"},
+    {"body", "preview", E3G_CFG_BOOL, "true", 0, 0, NULL,
+     "write preview PNGs to body/preview/"},
+    {"body", "preview_size", E3G_CFG_INT, "768", 64, 4096, NULL,
+     "side of the preview images in pixels"},
+
+    /* [subdiv] — e3g-subdiv */
+    {"subdiv", "level", E3G_CFG_INT, "1", 0, 4, NULL,
+     "uniform refinement levels (each splits every triangle into 4)"},
+    {"subdiv", "scheme", E3G_CFG_ENUM, "linear", 0, 0, "linear|loop",
+     "linear: exact midpoint split as the paper; loop: smooth Loop subdivision"},
+    {"subdiv", "num_betas", E3G_CFG_INT, "10", 0, 300, NULL,
+     "shape components kept in the dense template; clamped to what the model has"},
+    {"subdiv", "num_expression", E3G_CFG_INT, "10", 0, 100, NULL,
+     "expression components kept in the dense template; clamped to what the model has"},
+    {"subdiv", "posedirs", E3G_CFG_BOOL, "true", 0, 0, NULL,
+     "keep pose-corrective blendshapes in the dense template and anchors"},
+
+    {NULL, NULL, 0, NULL, 0, 0, NULL, NULL},
+};
