@@ -66,14 +66,21 @@ int e3g_out_commit(e3g_out *o, e3g_err *err)
 {
     if (!o->fp)
         return e3g_fail(err, "%s: not open", o->path);
-    int bad = ferror(o->fp);
-    if (fflush(o->fp) != 0)
+    /* saved: errno of the first call that failed, the reason worth reporting */
+    int bad = ferror(o->fp), saved = 0;
+    if (fflush(o->fp) != 0) {
         bad = 1;
-    if (!bad && fsync(fileno(o->fp)) != 0)
+        saved = errno;
+    }
+    if (!bad && fsync(fileno(o->fp)) != 0) {
         bad = 1;
-    int saved = errno;
-    if (fclose(o->fp) != 0)
+        saved = errno;
+    }
+    if (fclose(o->fp) != 0) {
+        if (!saved)
+            saved = errno;
         bad = 1;
+    }
     o->fp = NULL;
     if (bad) {
         remove(o->tmp);
@@ -124,11 +131,11 @@ int e3g_read_file(const char *path, char **data, size_t *n, e3g_err *err)
         cap *= 2;
         buf = e3g_realloc(buf, cap + 1);
     }
-    int bad = ferror(fp);
+    int bad = ferror(fp), saved = errno;
     fclose(fp);
     if (bad) {
         free(buf);
-        return e3g_fail(err, "%s: read failed", path);
+        return e3g_fail(err, "%s: read failed: %s", path, strerror(saved)); /* e.g. a directory */
     }
     buf[len] = '\0';
     *data = buf;

@@ -846,6 +846,8 @@ static void test_fsutil(void **state)
     assert_int_equal(e3g_mkdirs(path, &err), -1); /* a component is a file */
     assert_int_equal(e3g_read_file(path, &text, &n, &err), -1);
     assert_non_null(strstr(err.msg, path));
+    assert_int_equal(e3g_read_file(dir, &text, &n, &err), -1); /* a directory is not a file */
+    assert_non_null(strstr(err.msg, dir));
 }
 
 int main(void)
