@@ -1,0 +1,81 @@
+/* graph.h — the stage graph the driver knows: for every stage its program, config section,
+ * input artifacts (made by upstream stages or named by config keys), output artifacts, and how
+ * its command line is built. The table itself lives in graph.c; stages are listed in an order
+ * where every stage comes after the stages it reads from. */
+#ifndef E3G_PIPELINE_GRAPH_H
+#define E3G_PIPELINE_GRAPH_H
+
+#include "e3g.h"
+#include "config.h"
+
+#define E3G_STAGE_MAX_IO 8
+
+/* One artifact: a path relative to the work dir, a file or a directory of files. */
+typedef struct e3g_artifact {
+    const char *path;
+    int is_dir;
+    const char *flag;       /* command-line flag that hands the path to the program ("--out") */
+    const char *from;       /* inputs: the upstream stage that writes it */
+    const char *enabled_by; /* outputs: bool key of the stage's section switching it on, or NULL */
+} e3g_artifact;
+
+/* Everything a stage needs to know about this run. */
+typedef struct e3g_pipeline {
+    const e3g_config *cfg;
+    const char *config_path; /* handed to stage programs; NULL for status and clean */
+    const char *work_dir;
+    char exe_dir[4096];      /* directory of the e3gen executable */
+} e3g_pipeline;
+
+/* A growing NULL-terminated argument vector; strings owned by it. */
+typedef struct e3g_argv {
+    char **v;
+    int n, cap;
+} e3g_argv;
+
+void e3g_argv_add(e3g_argv *a, const char *s);
+void e3g_argv_free(e3g_argv *a);
+/* "a b 'c d'": for log lines. malloc'd. */
+char *e3g_argv_join(const e3g_argv *a);
+
+typedef struct e3g_stage e3g_stage;
+struct e3g_stage {
+    const char *name;
+    const char *program;    /* "e3g-body" */
+    const char *build_dir;  /* folder of the build tree holding the program ("subdiv") */
+    const char *section;    /* its config section */
+    const char *shared_keys[4];                 /* "section.key" of other sections it reads */
+    e3g_artifact inputs[E3G_STAGE_MAX_IO];      /* from upstream stages; path NULL ends */
+    const char *external[E3G_STAGE_MAX_IO];     /* string keys of `section` naming input files,
+                                                   used when non-empty; NULL ends */
+    e3g_artifact outputs[E3G_STAGE_MAX_IO];     /* path NULL ends */
+    /* Appends the program's arguments (after the program path) to av. */
+    int (*build_argv)(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e3g_err *err);
+};
+
+extern const e3g_stage e3g_stages[];
+extern const int e3g_num_stages;
+
+/* The argument builder most stages use: --config CFG, then `flag path` for every input and
+ * enabled output that has a flag, in table order. */
+int e3g_argv_standard(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e3g_err *err);
+
+/* Index of a stage by name, or -1 with a message suggesting the nearest name. */
+int e3g_stage_find(const char *name, e3g_err *err);
+/* Whether stage j is a direct upstream of stage i. */
+int e3g_stage_depends_on(int i, int j);
+/* Checks the table: unique names, upstreams known and listed earlier. */
+int e3g_graph_check(e3g_err *err);
+
+/* Whether an output is written under this config. */
+int e3g_output_enabled(const e3g_stage *s, const e3g_artifact *o, const e3g_config *cfg);
+
+/* "<work_dir>/<rel>", malloc'd. */
+char *e3g_work_path(const e3g_pipeline *p, const char *rel);
+
+/* Path of the stage's program: $E3G_BIN_DIR/prog, else <exe_dir>/prog, else
+ * <exe_dir>/../<build_dir>/prog (the build tree). Fails naming the places looked at. */
+int e3g_stage_program(const e3g_stage *s, const e3g_pipeline *p, char *out, size_t cap,
+                      e3g_err *err);
+
+#endif
