@@ -7,10 +7,18 @@
 
 #include "e3g.h"
 
+#ifdef __cplusplus
+extern "C" {
+#endif
+
 int e3g_image_write(const char *path, const float *pixels, int width, int height, int channels,
                     e3g_err *err);
 /* *pixels is malloc'd. */
 int e3g_image_read(const char *path, float **pixels, int *width, int *height, int *channels,
                    e3g_err *err);
+
+#ifdef __cplusplus
+}
+#endif
 
 #endif
