@@ -1,2 +1,184 @@
-/* placeholder: being written */
-int main(void) { return 1; }
+/* subdiv_main.c — the `e3g-subdiv` program (stage "subdiv"): reads body/model.npz, subdivides it
+ * with OpenSubdiv (linear midpoint split or Loop), refines every per-vertex quantity, computes one
+ * anchor per dense triangle, and writes subdiv/dense.npz atomically (layout in dense.h).
+ * Thin: arguments (command line over the [subdiv] section of --config) in, library calls, artifact
+ * out. Usage errors exit 2, runtime errors exit 1 with "e3g-subdiv: <message>". */
+#include "body.h"
+#include "config.h"
+#include "dense.h"
+#include "log.h"
+
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Bump the suffix whenever the output for the same inputs changes: the driver hashes this
+ * string into the stage stamp. */
+#define SUBDIV_VERSION "e3g-subdiv " E3G_VERSION " (subdiv-1)"
+
+#define EXIT_USAGE 2
+#define LEVEL_MAX 4 /* as the [subdiv] level key of the config schema */
+
+typedef struct subdiv_args {
+    const char *config, *model, *out;
+    const char *level, *scheme, *num_betas, *num_expression; /* as given; parsed later */
+    int posedirs;                                              /* -1: not given */
+} subdiv_args;
+
+static void usage(FILE *fp)
+{
+    fputs("usage: e3g-subdiv [--config CFG] --model MODEL.npz --out DENSE.npz [--level N]\n"
+          "                  [--scheme linear|loop] [--num-betas N] [--num-expression N]\n"
+          "                  [--posedirs | --no-posedirs]\n"
+          "       e3g-subdiv --version | --help\n"
+          "\n"
+          "Stage 'subdiv': subdivides the body model N times (0..4; each level splits every\n"
+          "triangle into 4) with OpenSubdiv, 'linear' (exact midpoints, the default) or 'loop'\n"
+          "(smooth); refines the template, the first num_betas shape and num_expression\n"
+          "expression blendshapes, posedirs, skinning weights, part labels and face-varying UVs\n"
+          "with the same stencils; and adds one anchor per dense triangle (centroid, UV centroid,\n"
+          "tangent frame, part, averaged weights and blendshapes). Command-line values override\n"
+          "the [subdiv] keys of CFG (level, scheme, num_betas, num_expression, posedirs).\n"
+          "Threads: E3G_THREADS (default: all CPUs); output is the same for any count.\n",
+          fp);
+}
+
+static int usage_error(const char *fmt, const char *what)
+{
+    fputs("e3g-subdiv: ", stderr);
+    fprintf(stderr, fmt, what);
+    fputs("\n", stderr);
+    usage(stderr);
+    return EXIT_USAGE;
+}
+
+static int runtime_error(const e3g_err *err)
+{
+    fprintf(stderr, "e3g-subdiv: %s\n", err->msg);
+    return 1;
+}
+
+static const char **option_slot(subdiv_args *a, const char *name)
+{
+    static const char *const names[] = {"--config", "--model", "--out", "--level", "--scheme",
+                                        "--num-betas", "--num-expression"};
+    const char **slots[] = {&a->config, &a->model, &a->out, &a->level, &a->scheme,
+                            &a->num_betas, &a->num_expression};
+    for (size_t i = 0; i < E3G_ARRAY_LEN(names); i++)
+        if (strcmp(name, names[i]) == 0) return slots[i];
+    return NULL;
+}
+
+/* Returns -1 to continue, else an exit code (0 for --help / --version). */
+static int parse_args(int argc, char **argv, subdiv_args *a)
+{
+    memset(a, 0, sizeof *a);
+    a->posedirs = -1;
+    for (int i = 1; i < argc; i++) {
+        const char *arg = argv[i];
+        if (strcmp(arg, "--help") == 0 || strcmp(arg, "-h") == 0) {
+            usage(stdout);
+            return 0;
+        }
+        if (strcmp(arg, "--version") == 0) {
+            puts(SUBDIV_VERSION);
+            return 0;
+        }
+        if (strcmp(arg, "--posedirs") == 0 || strcmp(arg, "--no-posedirs") == 0) {
+            a->posedirs = arg[2] != 'n';
+            continue;
+        }
+        char name[64];
+        const char *eq = strchr(arg, '=');
+        size_t n = eq ? (size_t)(eq - arg) : strlen(arg);
+        snprintf(name, sizeof name, "%.*s", (int)(n < sizeof name ? n : sizeof name - 1), arg);
+        const char **slot = option_slot(a, name);
+        if (!slot) return usage_error("unknown argument '%s'", arg);
+        if (eq)
+            *slot = eq + 1;
+        else if (i + 1 < argc)
+            *slot = argv[++i];
+        else
+            return usage_error("option '%s' needs a value", arg);
+    }
+    return -1;
+}
+
+/* A whole decimal integer in [lo, hi], or -1. */
+static int parse_int(const char *s, long lo, long hi, int *out)
+{
+    char *end = NULL;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (errno || end == s || *end || v < lo || v > hi) return -1;
+    *out = (int)v;
+    return 0;
+}
+
+/* Options from the config (or the defaults), then the command line over them. Returns -1 to go
+ * on, else an exit code. */
+static int resolve_options(const subdiv_args *a, e3g_dense_opts *o)
+{
+    e3g_dense_opts_default(o);
+    o->progress = 1;
+    if (a->config) {
+        e3g_err err = {{0}};
+        e3g_config *c = NULL;
+        if (e3g_config_load(a->config, &c, &err)) return runtime_error(&err);
+        o->level = (int)e3g_config_int(c, "subdiv", "level");
+        int bad = e3g_osd_scheme_parse(e3g_config_str(c, "subdiv", "scheme"), &o->scheme);
+        o->num_betas = (int)e3g_config_int(c, "subdiv", "num_betas");
+        o->num_expression = (int)e3g_config_int(c, "subdiv", "num_expression");
+        o->posedirs = e3g_config_bool(c, "subdiv", "posedirs");
+        e3g_config_free(c);
+        if (bad) {
+            e3g_fail(&err, "%s: [subdiv] scheme: expected linear or loop", a->config);
+            return runtime_error(&err);
+        }
+    }
+    if (a->level && parse_int(a->level, 0, LEVEL_MAX, &o->level))
+        return usage_error("--level '%s': expected an integer 0..4", a->level);
+    if (a->scheme && e3g_osd_scheme_parse(a->scheme, &o->scheme))
+        return usage_error("--scheme '%s': expected linear or loop", a->scheme);
+    if (a->num_betas && parse_int(a->num_betas, 0, 300, &o->num_betas))
+        return usage_error("--num-betas '%s': expected an integer 0..300", a->num_betas);
+    if (a->num_expression && parse_int(a->num_expression, 0, 100, &o->num_expression))
+        return usage_error("--num-expression '%s': expected an integer 0..100",
+                           a->num_expression);
+    if (a->posedirs >= 0) o->posedirs = a->posedirs;
+    return -1;
+}
+
+int main(int argc, char **argv)
+{
+    e3g_log_set_program("e3g-subdiv");
+    subdiv_args a;
+    int rc = parse_args(argc, argv, &a);
+    if (rc >= 0) return rc;
+    if (!a.model || !a.out) return usage_error("%s", "--model and --out are required");
+    e3g_dense_opts o;
+    rc = resolve_options(&a, &o);
+    if (rc >= 0) return rc;
+
+    e3g_err err = {{0}};
+    e3g_body *b = NULL;
+    e3g_dense *d = NULL;
+    double t0 = e3g_now();
+    if (e3g_body_load(a.model, &b, &err)) return runtime_error(&err);
+    e3g_info("%s: %d vertices, %d triangles; %s level %d, %d shape + %d expression components%s",
+             a.model, b->nv, b->nf, e3g_osd_scheme_name(o.scheme), o.level, o.num_betas,
+             o.num_expression, o.posedirs ? ", posedirs" : "");
+    if (e3g_dense_build(b, &o, &d, &err)) {
+        e3g_failwrap(&err, "%s", a.model);
+        e3g_body_free(b);
+        return runtime_error(&err);
+    }
+    e3g_body_free(b);
+    rc = e3g_dense_save(d, a.out, &err);
+    if (rc == 0)
+        e3g_info("wrote %s: %d vertices, %d anchors (%.2f s)", a.out, d->nv, d->nf,
+                 e3g_now() - t0);
+    e3g_dense_free(d);
+    return rc ? runtime_error(&err) : 0;
+}

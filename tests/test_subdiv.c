@@ -1,2 +1,890 @@
-/* placeholder: being written; skipped */
-int main(void) { return 77; }
+/* test_subdiv.c — the subdiv stage against independent expectations on small hand-built bodies
+ * (a cube-sphere with one UV chart per cube face, so every cube edge is a UV seam, and the same
+ * cube with one face removed, an open surface): exact midpoints for `linear`, blendshapes and
+ * rotations commuting with subdivision, affine weights, anchors inside their UV triangles with
+ * orthonormal right-handed frames, no hole faces, Loop smoother than linear, thread-count
+ * independence, dense.npz round trip, the `e3g-subdiv` program end to end, and the synthetic
+ * body. */
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <setjmp.h>
+#include <cmocka.h>
+
+#include "log.h"
+#include "subdiv/dense.h"
+#include "npy.h"
+#include "subdiv/osd_bridge.h"
+#include "subdiv/synth_body.h"
+#include "threads.h"
+
+#include <ftw.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#define NSD 20 /* shapedirs columns of the test body: 10 shape + 10 expression (v1.0 layout) */
+
+static char g_dir[64];
+
+/* ---- a deterministic generator ---- */
+
+static uint64_t g_rng = 88172645463325252ull;
+static double urand(void) /* [0, 1) */
+{
+    g_rng ^= g_rng << 13;
+    g_rng ^= g_rng >> 7;
+    g_rng ^= g_rng << 17;
+    return (double)(g_rng >> 11) / 9007199254740992.0;
+}
+
+/* ---- the test body: a cube with n x n cells per face, projected to the unit sphere ---- */
+
+/* Cube face c (0..5): axis c/2, sign +/-; (u, v) axes chosen so u x v is the outward normal. */
+static void face_axes(int c, int *axis, int *sign, int *ua, int *va)
+{
+    *axis = c / 2;
+    *sign = c % 2 ? -1 : 1;
+    *ua = (*axis + (*sign > 0 ? 1 : 2)) % 3;
+    *va = (*axis + (*sign > 0 ? 2 : 1)) % 3;
+}
+
+/* Builds the body; skip_face >= 0 leaves that cube face out (an open surface). Random shapedirs,
+ * posedirs, skinning weights (rows summing to 1), part labels and joint regressor. */
+static e3g_body *cube_body(int n, int skip_face, int sphere)
+{
+    int side = 2 * n + 1, nchart = skip_face >= 0 ? 5 : 6;
+    int *id = malloc(sizeof(int) * side * side * side);
+    for (int i = 0; i < side * side * side; i++) id[i] = -1;
+    int nf = nchart * 2 * n * n, nvt = nchart * (n + 1) * (n + 1);
+    double *pos = malloc(sizeof(double) * 3 * side * side * side);
+    int32_t *faces = malloc(sizeof(int32_t) * 3 * nf), *ft = malloc(sizeof(int32_t) * 3 * nf);
+    double *vt = malloc(sizeof(double) * 2 * nvt);
+    int nv = 0, f = 0, t0 = 0, chart = 0;
+    for (int c = 0; c < 6; c++) {
+        if (c == skip_face) continue;
+        int axis, sign, ua, va;
+        face_axes(c, &axis, &sign, &ua, &va);
+        int grid[64][64];
+        for (int i = 0; i <= n; i++)
+            for (int j = 0; j <= n; j++) {
+                int p[3];
+                p[axis] = sign * n;
+                p[ua] = 2 * i - n;
+                p[va] = 2 * j - n;
+                int key = ((p[0] + n) * side + (p[1] + n)) * side + (p[2] + n);
+                if (id[key] < 0) {
+                    id[key] = nv;
+                    for (int q = 0; q < 3; q++) pos[3 * nv + q] = p[q] / (double)n;
+                    nv++;
+                }
+                grid[i][j] = id[key];
+                int t = t0 + i * (n + 1) + j;
+                vt[2 * t] = ((chart % 3) + 0.05 + 0.9 * i / n) / 3.0;
+                vt[2 * t + 1] = ((chart / 3) + 0.05 + 0.9 * j / n) / 2.0;
+            }
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) {
+                int a[4][2] = {{i, j}, {i + 1, j}, {i + 1, j + 1}, {i, j + 1}};
+                int tri[2][3] = {{0, 1, 2}, {0, 2, 3}};
+                for (int h = 0; h < 2; h++, f++)
+                    for (int k = 0; k < 3; k++) {
+                        int *g = a[tri[h][k]];
+                        faces[3 * f + k] = grid[g[0]][g[1]];
+                        ft[3 * f + k] = t0 + g[0] * (n + 1) + g[1];
+                    }
+            }
+        t0 += (n + 1) * (n + 1);
+        chart++;
+    }
+    e3g_body *b = e3g_body_alloc(nv, nf, nvt, NSD, 10);
+    for (int v = 0; v < nv; v++) {
+        double r = sphere ? sqrt(pos[3 * v] * pos[3 * v] + pos[3 * v + 1] * pos[3 * v + 1] +
+                                 pos[3 * v + 2] * pos[3 * v + 2])
+                          : 1.0;
+        for (int q = 0; q < 3; q++) b->v_template[3 * v + q] = pos[3 * v + q] / r;
+    }
+    memcpy(b->faces, faces, sizeof(int32_t) * 3 * nf);
+    memcpy(b->ft, ft, sizeof(int32_t) * 3 * nf);
+    memcpy(b->vt, vt, sizeof(double) * 2 * nvt);
+    for (size_t i = 0; i < (size_t)nv * 3 * NSD; i++) b->shapedirs[i] = urand() - 0.5;
+    for (size_t i = 0; i < (size_t)nv * 3 * E3G_NPOSE_FEAT; i++)
+        b->posedirs[i] = 0.1 * (urand() - 0.5);
+    for (int v = 0; v < nv; v++) {
+        double s = 0;
+        for (int j = 0; j < 4; j++) { /* a few joints per vertex, like real skinning */
+            int jj = (int)(urand() * E3G_NJOINTS);
+            double w = urand() + 0.01;
+            b->weights[v * E3G_NJOINTS + jj] += w;
+            s += w;
+        }
+        for (int j = 0; j < E3G_NJOINTS; j++) b->weights[v * E3G_NJOINTS + j] /= s;
+        b->parts[v] = (int32_t)(urand() * 4);
+    }
+    for (int j = 0; j < E3G_NJOINTS; j++) b->J_regressor[j * nv + (j * 7) % nv] = 1.0;
+    free(id);
+    free(pos);
+    free(faces);
+    free(ft);
+    free(vt);
+    return b;
+}
+
+static e3g_dense *build(const e3g_body *b, e3g_osd_scheme s, int level, int posedirs)
+{
+    e3g_dense_opts o;
+    e3g_dense_opts_default(&o);
+    o.scheme = s;
+    o.level = level;
+    o.posedirs = posedirs;
+    e3g_err err = {{0}};
+    e3g_dense *d = NULL;
+    int rc = e3g_dense_build(b, &o, &d, &err);
+    if (rc) fprintf(stderr, "build: %s\n", err.msg);
+    assert_int_equal(rc, 0);
+    return d;
+}
+
+/* Unique undirected base edges (a < b), from the face list. */
+static int base_edges(const e3g_body *b, int32_t (*e)[2])
+{
+    int ne = 0;
+    for (int f = 0; f < b->nf; f++)
+        for (int k = 0; k < 3; k++) {
+            int32_t a = b->faces[3 * f + k], c = b->faces[3 * f + (k + 1) % 3];
+            int32_t lo = a < c ? a : c, hi = a < c ? c : a;
+            int dup = 0;
+            for (int i = 0; i < ne && !dup; i++) dup = e[i][0] == lo && e[i][1] == hi;
+            if (!dup) e[ne][0] = lo, e[ne][1] = hi, ne++;
+        }
+    return ne;
+}
+
+static int setup(void **state)
+{
+    (void)state;
+    snprintf(g_dir, sizeof g_dir, "/tmp/e3g_subdiv_XXXXXX");
+    return mkdtemp(g_dir) ? 0 : -1;
+}
+
+static int rm_entry(const char *p, const struct stat *sb, int flag, struct FTW *ftw)
+{
+    (void)sb, (void)flag, (void)ftw;
+    return remove(p);
+}
+
+static int teardown(void **state)
+{
+    (void)state;
+    return nftw(g_dir, rm_entry, 8, FTW_DEPTH | FTW_PHYS);
+}
+
+/* ---- linear: exact midpoints, seams stay seams ---- */
+
+static void test_linear_exact_midpoints(void **state)
+{
+    (void)state;
+    e3g_body *b = cube_body(2, -1, 1);
+    e3g_dense *d = build(b, E3G_OSD_LINEAR, 1, 0);
+    int32_t(*e)[2] = malloc(sizeof *e * 3 * b->nf);
+    int ne = base_edges(b, e);
+    assert_int_equal(d->nv, b->nv + ne);
+    assert_int_equal(d->nf, 4 * b->nf);
+    /* old vertices first, unchanged; every other vertex is exactly one edge's midpoint, and each
+     * edge gives exactly one */
+    for (int v = 0; v < b->nv; v++)
+        for (int q = 0; q < 3; q++) assert_true(d->vertices[3 * v + q] == b->v_template[3 * v + q]);
+    int *used = calloc((size_t)ne, sizeof(int));
+    for (int v = b->nv; v < d->nv; v++) {
+        int found = -1;
+        for (int i = 0; i < ne && found < 0; i++) {
+            const double *pa = b->v_template + 3 * e[i][0], *pb = b->v_template + 3 * e[i][1];
+            int eq = 1;
+            for (int q = 0; q < 3; q++) eq &= d->vertices[3 * v + q] == 0.5 * pa[q] + 0.5 * pb[q];
+            if (eq) found = i;
+        }
+        assert_true(found >= 0);
+        used[found]++;
+    }
+    for (int i = 0; i < ne; i++) assert_int_equal(used[i], 1);
+    /* UVs: each dense UV is a base UV or exactly the midpoint of a base UV edge */
+    for (int t = 0; t < d->nuv; t++) {
+        const double *u = d->uv + 2 * t;
+        int ok = 0;
+        for (int i = 0; i < b->nvt && !ok; i++)
+            ok = u[0] == b->vt[2 * i] && u[1] == b->vt[2 * i + 1];
+        for (int f = 0; f < b->nf && !ok; f++)
+            for (int k = 0; k < 3 && !ok; k++) {
+                const double *a = b->vt + 2 * b->ft[3 * f + k],
+                             *c = b->vt + 2 * b->ft[3 * f + (k + 1) % 3];
+                ok = u[0] == 0.5 * a[0] + 0.5 * c[0] && u[1] == 0.5 * a[1] + 0.5 * c[1];
+            }
+        assert_true(ok);
+    }
+    /* seams: the midpoint vertex of a cube edge (a UV seam) carries two different UVs, one per
+     * side, each the midpoint of that side's UV edge; an interior midpoint carries one */
+    int seams = 0;
+    for (int v = b->nv; v < d->nv; v++) {
+        double uvs[8][2];
+        int nu = 0;
+        for (int c = 0; c < 3 * d->nf; c++) {
+            if (d->faces[c] != v) continue;
+            const double *u = d->uv + 2 * d->uv_faces[c];
+            int dup = 0;
+            for (int i = 0; i < nu; i++) dup |= uvs[i][0] == u[0] && uvs[i][1] == u[1];
+            if (!dup) {
+                assert_true(nu < 8);
+                uvs[nu][0] = u[0], uvs[nu][1] = u[1], nu++;
+            }
+        }
+        seams += nu == 2;
+        assert_true(nu == 1 || nu == 2);
+    }
+    /* a 2x2 cube has 12 cube edges of 2 segments each: 24 seam segments */
+    assert_int_equal(seams, 24);
+    free(used);
+    free(e);
+    e3g_dense_free(d);
+    e3g_body_free(b);
+}
+
+/* Part labels of linear midpoints: the refined one-hot is 0.5/0.5, and the tie goes to the lower
+ * label; weights of midpoints are the mean of the two ends. */
+static void test_linear_parts_and_weights(void **state)
+{
+    (void)state;
+    e3g_body *b = cube_body(2, -1, 1);
+    e3g_dense *d = build(b, E3G_OSD_LINEAR, 1, 0);
+    int32_t(*e)[2] = malloc(sizeof *e * 3 * b->nf);
+    int ne = base_edges(b, e);
+    for (int v = 0; v < d->nv; v++) {
+        double s = 0;
+        for (int j = 0; j < E3G_NJOINTS; j++) {
+            assert_true(d->weights[v * E3G_NJOINTS + j] >= 0);
+            s += d->weights[v * E3G_NJOINTS + j];
+        }
+        assert_true(fabs(s - 1) < 1e-12);
+        if (v < b->nv) {
+            assert_int_equal(d->parts[v], b->parts[v]);
+            continue;
+        }
+        for (int i = 0; i < ne; i++) {
+            const double *pa = b->v_template + 3 * e[i][0], *pb = b->v_template + 3 * e[i][1];
+            if (d->vertices[3 * v] != 0.5 * pa[0] + 0.5 * pb[0] ||
+                d->vertices[3 * v + 1] != 0.5 * pa[1] + 0.5 * pb[1] ||
+                d->vertices[3 * v + 2] != 0.5 * pa[2] + 0.5 * pb[2])
+                continue;
+            int la = b->parts[e[i][0]], lb = b->parts[e[i][1]];
+            assert_int_equal(d->parts[v], la < lb ? la : lb);
+            for (int j = 0; j < E3G_NJOINTS; j++)
+                assert_true(fabs(d->weights[v * E3G_NJOINTS + j] -
+                                 0.5 * (b->weights[e[i][0] * E3G_NJOINTS + j] +
+                                        b->weights[e[i][1] * E3G_NJOINTS + j])) < 1e-15);
+        }
+    }
+    free(e);
+    e3g_dense_free(d);
+    e3g_body_free(b);
+}
+
+/* ---- commuting with subdivision ---- */
+
+/* Shaping the base then subdividing == subdividing then shaping with the refined shapedirs. */
+static void check_blendshapes(e3g_osd_scheme s, int level, int nb, int ne)
+{
+    e3g_body *b = cube_body(2, -1, 1);
+    e3g_dense_opts o;
+    e3g_dense_opts_default(&o);
+    o.scheme = s, o.level = level, o.posedirs = 0, o.num_betas = nb, o.num_expression = ne;
+    e3g_err err = {{0}};
+    e3g_dense *d = NULL;
+    assert_int_equal(e3g_dense_build(b, &o, &d, &err), 0);
+    int kb = nb < 10 ? nb : 10, ke = ne < 10 ? ne : 10, K = kb + ke;
+    assert_int_equal(d->num_betas, kb);
+    assert_int_equal(d->num_expression, ke);
+    e3g_pose_params p;
+    e3g_pose_params_zero(&p);
+    p.n_betas = kb, p.n_expression = ke;
+    for (int i = 0; i < kb; i++) p.betas[i] = 2 * urand() - 1;
+    for (int i = 0; i < ke; i++) p.expression[i] = 2 * urand() - 1;
+    double *shaped = malloc(sizeof(double) * 3 * b->nv);
+    e3g_body_shape(b, &p, shaped); /* the body module's own blendshape code */
+    e3g_body *bs = cube_body(2, -1, 1);
+    memcpy(bs->v_template, shaped, sizeof(double) * 3 * b->nv);
+    e3g_dense *ds = build(bs, s, level, 0);
+    double worst = 0;
+    for (int v = 0; v < d->nv; v++)
+        for (int q = 0; q < 3; q++) {
+            double x = d->vertices[3 * v + q];
+            const float *dir = d->shapedirs + ((size_t)v * 3 + q) * K;
+            for (int k = 0; k < kb; k++) x += dir[k] * p.betas[k];
+            for (int k = 0; k < ke; k++) x += dir[kb + k] * p.expression[k];
+            double diff = fabs(x - ds->vertices[3 * v + q]);
+            worst = diff > worst ? diff : worst;
+        }
+    assert_true(worst < 1e-5);
+    /* anchors too: the averaged blendshapes move anchors to the shaped centroids */
+    for (int m = 0; m < d->nf; m++)
+        for (int q = 0; q < 3; q++) {
+            double x = d->anchor_position[3 * m + q];
+            const float *dir = d->anchor_shapedirs + ((size_t)m * 3 + q) * K;
+            for (int k = 0; k < kb; k++) x += dir[k] * p.betas[k];
+            for (int k = 0; k < ke; k++) x += dir[kb + k] * p.expression[k];
+            assert_true(fabs(x - ds->anchor_position[3 * m + q]) < 1e-5);
+        }
+    free(shaped);
+    e3g_dense_free(d);
+    e3g_dense_free(ds);
+    e3g_body_free(b);
+    e3g_body_free(bs);
+}
+
+static void test_blendshapes_commute(void **state)
+{
+    (void)state;
+    check_blendshapes(E3G_OSD_LINEAR, 1, 10, 10);
+    check_blendshapes(E3G_OSD_LINEAR, 2, 10, 10);
+    check_blendshapes(E3G_OSD_LINEAR, 1, 3, 2);   /* a subset: the right columns are kept */
+    check_blendshapes(E3G_OSD_LINEAR, 1, 50, 40); /* clamped to the model's 10 + 10 */
+    check_blendshapes(E3G_OSD_LOOP, 2, 10, 10);   /* any linear scheme commutes */
+}
+
+static void rotation(double R[9])
+{
+    double ax[3] = {0.3, -0.5, 0.8}, l = sqrt(0.09 + 0.25 + 0.64), a = 0.7;
+    for (int i = 0; i < 3; i++) ax[i] /= l;
+    double c = cos(a), s = sin(a), C = 1 - c, x = ax[0], y = ax[1], z = ax[2];
+    double r[9] = {c + x * x * C,     x * y * C - z * s, x * z * C + y * s,
+                   y * x * C + z * s, c + y * y * C,     y * z * C - x * s,
+                   z * x * C - y * s, z * y * C + x * s, c + z * z * C};
+    memcpy(R, r, sizeof r);
+}
+
+static void rotate(const double R[9], const double *p, double *out)
+{
+    for (int i = 0; i < 3; i++)
+        out[i] = R[3 * i] * p[0] + R[3 * i + 1] * p[1] + R[3 * i + 2] * p[2];
+}
+
+static void test_rotation_commutes(void **state)
+{
+    (void)state;
+    double R[9];
+    rotation(R);
+    for (int s = 0; s < 2; s++)
+        for (int level = 1; level <= 2; level++) {
+            e3g_body *b = cube_body(2, -1, 1), *br = cube_body(2, -1, 1);
+            for (int v = 0; v < b->nv; v++)
+                rotate(R, b->v_template + 3 * v, br->v_template + 3 * v);
+            e3g_dense *d = build(b, (e3g_osd_scheme)s, level, 0);
+            e3g_dense *dr = build(br, (e3g_osd_scheme)s, level, 0);
+            for (int v = 0; v < d->nv; v++) {
+                double x[3];
+                rotate(R, d->vertices + 3 * v, x);
+                for (int q = 0; q < 3; q++)
+                    assert_true(fabs(x[q] - dr->vertices[3 * v + q]) < 1e-12);
+            }
+            /* frames rotate with the body: each row is a direction */
+            for (int m = 0; m < d->nf; m++)
+                for (int r = 0; r < 3; r++) {
+                    double x[3];
+                    rotate(R, d->anchor_frame + 9 * m + 3 * r, x);
+                    for (int q = 0; q < 3; q++)
+                        assert_true(fabs(x[q] - dr->anchor_frame[9 * m + 3 * r + q]) < 1e-9);
+                }
+            e3g_dense_free(d);
+            e3g_dense_free(dr);
+            e3g_body_free(b);
+            e3g_body_free(br);
+        }
+}
+
+/* ---- weights, anchors, holes ---- */
+
+static void test_weights_affine(void **state)
+{
+    (void)state;
+    e3g_body *b = cube_body(2, 0, 1);
+    for (int s = 0; s < 2; s++)
+        for (int level = 1; level <= 3; level += 2) {
+            e3g_dense *d = build(b, (e3g_osd_scheme)s, level, 0);
+            for (int v = 0; v < d->nv; v++) {
+                double sum = 0;
+                for (int j = 0; j < E3G_NJOINTS; j++) {
+                    /* Loop stencils are non-negative too: no clamping ever needed */
+                    assert_true(d->weights[v * E3G_NJOINTS + j] >= 0);
+                    sum += d->weights[v * E3G_NJOINTS + j];
+                }
+                assert_true(fabs(sum - 1) < 1e-12);
+                assert_true(d->parts[v] >= 0 && d->parts[v] < 4);
+            }
+            for (int m = 0; m < d->nf; m++) {
+                double sum = 0;
+                for (int j = 0; j < E3G_NJOINTS; j++) sum += d->anchor_weights[m * E3G_NJOINTS + j];
+                assert_true(fabs(sum - 1) < 1e-12);
+            }
+            e3g_dense_free(d);
+        }
+    e3g_body_free(b);
+}
+
+static void check_anchors(const e3g_dense *d)
+{
+    for (int m = 0; m < d->nf; m++) {
+        const int32_t *f = d->faces + 3 * m, *ft = d->uv_faces + 3 * m;
+        const double *p0 = d->vertices + 3 * f[0], *p1 = d->vertices + 3 * f[1],
+                     *p2 = d->vertices + 3 * f[2];
+        const double *t0 = d->uv + 2 * ft[0], *t1 = d->uv + 2 * ft[1], *t2 = d->uv + 2 * ft[2];
+        const double *a = d->anchor_uv + 2 * m, *fr = d->anchor_frame + 9 * m;
+        /* UV inside the UV triangle: barycentrics by Cramer's rule */
+        double x1 = t1[0] - t0[0], y1 = t1[1] - t0[1], x2 = t2[0] - t0[0], y2 = t2[1] - t0[1];
+        double px = a[0] - t0[0], py = a[1] - t0[1], det = x1 * y2 - x2 * y1;
+        double l1 = (px * y2 - x2 * py) / det, l2 = (x1 * py - px * y1) / det, l0 = 1 - l1 - l2;
+        assert_true(l0 >= -1e-9 && l1 >= -1e-9 && l2 >= -1e-9);
+        for (int q = 0; q < 3; q++)
+            assert_true(fabs(d->anchor_position[3 * m + q] - (p0[q] + p1[q] + p2[q]) / 3) < 1e-15);
+        /* orthonormal rows */
+        for (int r = 0; r < 3; r++)
+            for (int c = 0; c < 3; c++) {
+                double dot = 0;
+                for (int q = 0; q < 3; q++) dot += fr[3 * r + q] * fr[3 * c + q];
+                assert_true(fabs(dot - (r == c)) < 1e-12);
+            }
+        /* right-handed: tangent x bitangent = normal */
+        const double *T = fr, *B = fr + 3, *N = fr + 6;
+        double tb[3] = {T[1] * B[2] - T[2] * B[1], T[2] * B[0] - T[0] * B[2],
+                        T[0] * B[1] - T[1] * B[0]};
+        for (int q = 0; q < 3; q++) assert_true(fabs(tb[q] - N[q]) < 1e-12);
+        /* normal = the face normal; tangent along dP/du (the direction in which u grows) */
+        double e1[3], e2[3], n[3];
+        for (int q = 0; q < 3; q++) e1[q] = p1[q] - p0[q], e2[q] = p2[q] - p0[q];
+        n[0] = e1[1] * e2[2] - e1[2] * e2[1];
+        n[1] = e1[2] * e2[0] - e1[0] * e2[2];
+        n[2] = e1[0] * e2[1] - e1[1] * e2[0];
+        double nl = sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+        assert_true((n[0] * N[0] + n[1] * N[1] + n[2] * N[2]) / nl > 1 - 1e-12);
+        double dpdu[3];
+        for (int q = 0; q < 3; q++) dpdu[q] = (e1[q] * y2 - e2[q] * y1) / det;
+        assert_true(dpdu[0] * T[0] + dpdu[1] * T[1] + dpdu[2] * T[2] > 0);
+        /* part: majority of the three vertices (all different: lowest vertex index) */
+        int la = d->parts[f[0]], lb = d->parts[f[1]], lc = d->parts[f[2]];
+        int want = la == lb || la == lc ? la : lb == lc ? lb : -1;
+        if (want < 0) {
+            int lo = f[0] < f[1] ? (f[0] < f[2] ? 0 : 2) : (f[1] < f[2] ? 1 : 2);
+            want = d->parts[f[lo]];
+        }
+        assert_int_equal(d->anchor_part[m], want);
+        assert_int_equal(d->anchor_face[m], m);
+    }
+}
+
+static void test_anchors(void **state)
+{
+    (void)state;
+    e3g_body *b = cube_body(2, -1, 1);
+    for (int s = 0; s < 2; s++)
+        for (int level = 0; level <= 2; level++) {
+            e3g_dense *d = build(b, (e3g_osd_scheme)s, level, 1);
+            check_anchors(d);
+            /* triangle-averaged posedirs: the mean of the three (f4) vertex rows */
+            for (int m = 0; m < d->nf; m += 7)
+                for (int q = 0; q < 3 * E3G_NPOSE_FEAT; q += 13) {
+                    const int32_t *f = d->faces + 3 * m;
+                    double want = 0;
+                    for (int c = 0; c < 3; c++) want += d->posedirs[(size_t)f[c] * 1458 + q] / 3.0;
+                    assert_true(fabs(d->anchor_posedirs[(size_t)m * 1458 + q] - want) < 1e-7);
+                }
+            e3g_dense_free(d);
+        }
+    e3g_body_free(b);
+}
+
+static void test_frame_fallbacks(void **state)
+{
+    (void)state;
+    double p0[3] = {0, 0, 0}, p1[3] = {1, 0, 0}, p2[3] = {0, 1, 0}, fr[9];
+    double t0[2] = {0, 0}, t1[2] = {1, 0}, t2[2] = {0, 1}, tz[2] = {0.5, 0.5};
+    assert_int_equal(e3g_dense_triangle_frame(p0, p1, p2, t0, t1, t2, fr), 0);
+    double want[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    for (int i = 0; i < 9; i++) assert_true(fabs(fr[i] - want[i]) < 1e-15);
+    /* mirrored UVs: tangent follows u (now along -x), the frame stays right-handed */
+    double m1[2] = {-1, 0};
+    assert_int_equal(e3g_dense_triangle_frame(p0, p1, p2, t0, m1, t2, fr), 0);
+    assert_true(fabs(fr[0] + 1) < 1e-15 && fabs(fr[8] - 1) < 1e-15 && fabs(fr[4] + 1) < 1e-15);
+    /* all UVs equal: tangent along the first edge */
+    assert_int_equal(e3g_dense_triangle_frame(p0, p1, p2, tz, tz, tz, fr), 1);
+    for (int i = 0; i < 9; i++) assert_true(fabs(fr[i] - want[i]) < 1e-15);
+    /* zero-area triangle: identity */
+    assert_int_equal(e3g_dense_triangle_frame(p0, p1, p1, t0, t1, t2, fr), 2);
+}
+
+static void test_no_holes(void **state)
+{
+    (void)state;
+    e3g_body *open = cube_body(2, 3, 0), *closed = cube_body(1, -1, 0);
+    e3g_body *bodies[2] = {open, closed};
+    for (int i = 0; i < 2; i++)
+        for (int s = 0; s < 2; s++)
+            for (int level = 0; level <= 3; level++) {
+                e3g_body *b = bodies[i];
+                e3g_err err = {{0}};
+                e3g_osd *h = NULL;
+                assert_int_equal(e3g_osd_create(b->nv, b->nf, b->faces, b->nvt, b->ft,
+                                                (e3g_osd_scheme)s, level, &h, &err), 0);
+                int M = e3g_osd_num_faces(h), N = e3g_osd_num_vertices(h);
+                assert_int_equal(M, b->nf << (2 * level));
+                int32_t *f = malloc(sizeof(int32_t) * 3 * M), *ft = malloc(sizeof(int32_t) * 3 * M);
+                assert_int_equal(e3g_osd_faces(h, f, &err), 0);
+                assert_int_equal(e3g_osd_fvar_faces(h, ft, &err), 0);
+                for (int m = 0; m < M; m++) {
+                    for (int c = 0; c < 3; c++) {
+                        assert_true(f[3 * m + c] >= 0 && f[3 * m + c] < N);
+                        assert_true(ft[3 * m + c] >= 0 &&
+                                    ft[3 * m + c] < e3g_osd_num_fvar_values(h));
+                    }
+                    assert_true(f[3 * m] != f[3 * m + 1] && f[3 * m + 1] != f[3 * m + 2] &&
+                                f[3 * m] != f[3 * m + 2]);
+                }
+                free(f);
+                free(ft);
+                e3g_osd_free(h);
+            }
+    /* the open surface: the boundary ring (the 4 x 2 edges around the missing face) stays, and
+     * `loop` keeps boundary vertices on the boundary curve's plane (the missing face's plane) */
+    e3g_dense *d = build(open, E3G_OSD_LOOP, 2, 0);
+    assert_int_equal(d->nf, open->nf * 16);
+    int on_plane = 0;
+    for (int v = 0; v < d->nv; v++) on_plane += fabs(d->vertices[3 * v + 1] + 1) < 1e-12;
+    assert_int_equal(on_plane, 8 * 4); /* 8 base boundary edges, 4 segments each */
+    e3g_dense_free(d);
+    e3g_body_free(open);
+    e3g_body_free(closed);
+}
+
+/* Loop rounds a sphere-like mesh: the spread of radii (relative to their mean) is smaller than
+ * the linear split's, which keeps every original facet flat. */
+static double radius_spread(const e3g_dense *d)
+{
+    double mean = 0, var = 0;
+    for (int v = 0; v < d->nv; v++) {
+        const double *p = d->vertices + 3 * v;
+        mean += sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
+    }
+    mean /= d->nv;
+    for (int v = 0; v < d->nv; v++) {
+        const double *p = d->vertices + 3 * v;
+        double r = sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) / mean - 1;
+        var += r * r;
+    }
+    return sqrt(var / d->nv);
+}
+
+static void test_loop_smoother(void **state)
+{
+    (void)state;
+    e3g_body *b = cube_body(2, -1, 1);
+    for (int level = 1; level <= 2; level++) {
+        e3g_dense *dl = build(b, E3G_OSD_LINEAR, level, 0), *dp = build(b, E3G_OSD_LOOP, level, 0);
+        double sl = radius_spread(dl), sp = radius_spread(dp);
+        assert_true(sp < 0.5 * sl);
+        e3g_dense_free(dl);
+        e3g_dense_free(dp);
+    }
+    e3g_body_free(b);
+}
+
+/* ---- the bridge itself ---- */
+
+/* Stencils (used for all per-vertex data) agree with Far's level-by-level Interpolate, and the
+ * face-varying refinement of a per-vertex-continuous field agrees with the vertex refinement
+ * for `linear` (both linear). */
+static void test_stencils_match_interpolate(void **state)
+{
+    (void)state;
+    e3g_body *b = cube_body(2, 1, 1);
+    for (int s = 0; s < 2; s++) {
+        e3g_err err = {{0}};
+        e3g_osd *h = NULL;
+        assert_int_equal(e3g_osd_create(b->nv, b->nf, b->faces, b->nvt, b->ft, (e3g_osd_scheme)s,
+                                        3, &h, &err), 0);
+        int N = e3g_osd_num_vertices(h), k = 7;
+        double *src = malloc(sizeof(double) * b->nv * k), *a = malloc(sizeof(double) * N * k);
+        for (int i = 0; i < b->nv * k; i++) src[i] = urand();
+        assert_int_equal(e3g_osd_refine_vertex(h, src, k, a, &err), 0);
+        e3g_osd_stencils st;
+        assert_int_equal(e3g_osd_get_stencils(h, &st, &err), 0);
+        assert_int_equal(st.count, N);
+        for (int i = 0; i < N; i++) {
+            double wsum = 0;
+            for (int j = 0; j < st.size[i]; j++) wsum += st.weight[st.offset[i] + j];
+            assert_true(fabs(wsum - 1) < 1e-12);
+            for (int q = 0; q < k; q++) {
+                double x = 0;
+                for (int j = 0; j < st.size[i]; j++)
+                    x += st.weight[st.offset[i] + j] * src[st.index[st.offset[i] + j] * k + q];
+                assert_true(fabs(x - a[i * k + q]) < 1e-12);
+            }
+        }
+        assert_int_equal(e3g_osd_refine_vertex(h, src, 0, a, &err), E3G_OSD_EINVAL);
+        free(src);
+        free(a);
+        e3g_osd_free(h);
+    }
+    e3g_body_free(b);
+}
+
+static void test_bad_topology(void **state)
+{
+    (void)state;
+    int32_t f[6] = {0, 1, 2, 0, 2, 3}, ft[6] = {0, 1, 2, 0, 2, 3};
+    e3g_err err = {{0}};
+    e3g_osd *h = NULL;
+    assert_int_equal(e3g_osd_create(4, 2, f, 4, ft, E3G_OSD_LOOP, 1, &h, &err), 0);
+    assert_int_equal(e3g_osd_num_faces(h), 8);
+    e3g_osd_free(h);
+    int32_t bad[6] = {0, 1, 2, 0, 2, 2};
+    assert_int_equal(e3g_osd_create(4, 2, bad, 4, ft, E3G_OSD_LOOP, 1, &h, &err), E3G_OSD_EINVAL);
+    assert_null(h);
+    assert_non_null(strstr(err.msg, "face 1"));
+    int32_t range[6] = {0, 1, 2, 0, 2, 4};
+    assert_int_equal(e3g_osd_create(4, 2, range, 4, ft, E3G_OSD_LOOP, 1, &h, &err), E3G_OSD_EINVAL);
+    assert_non_null(strstr(err.msg, "vertex index 4"));
+    int32_t uvrange[6] = {0, 1, 2, 0, 2, -1};
+    assert_int_equal(e3g_osd_create(4, 2, f, 4, uvrange, E3G_OSD_LOOP, 1, &h, &err),
+                     E3G_OSD_EINVAL);
+    assert_non_null(strstr(err.msg, "UV index -1"));
+    assert_int_equal(e3g_osd_create(4, 2, f, 4, ft, E3G_OSD_LOOP, E3G_OSD_MAX_LEVEL + 1, &h, &err),
+                     E3G_OSD_EINVAL);
+    /* a UV index shared by two different vertices is split per vertex, not rejected */
+    int32_t shared[6] = {0, 1, 2, 0, 2, 1};
+    assert_int_equal(e3g_osd_create(4, 2, f, 3, shared, E3G_OSD_LINEAR, 1, &h, &err), 0);
+    assert_int_equal(e3g_osd_base_fvar_values(h), 3);
+    double uv[6] = {0, 0, 1, 0, 0, 1}, out[64];
+    assert_true(e3g_osd_num_fvar_values(h) <= 32);
+    assert_int_equal(e3g_osd_refine_fvar(h, uv, 2, out, &err), 0);
+    e3g_osd_free(h);
+    e3g_osd_scheme sc;
+    assert_int_equal(e3g_osd_scheme_parse("loop", &sc), 0);
+    assert_int_equal(sc, E3G_OSD_LOOP);
+    assert_int_equal(e3g_osd_scheme_parse("bilinear", &sc), -1);
+}
+
+/* ---- determinism, files, the program ---- */
+
+static void test_thread_count_independent(void **state)
+{
+    (void)state;
+    e3g_body *b = cube_body(3, -1, 1);
+    e3g_threads_set(1);
+    e3g_dense *d1 = build(b, E3G_OSD_LOOP, 2, 1);
+    e3g_threads_set(3);
+    e3g_dense *d3 = build(b, E3G_OSD_LOOP, 2, 1);
+    e3g_threads_set(0);
+    size_t N = (size_t)d1->nv, M = (size_t)d1->nf;
+    assert_memory_equal(d1->vertices, d3->vertices, N * 3 * sizeof(double));
+    assert_memory_equal(d1->posedirs, d3->posedirs, N * 1458 * sizeof(float));
+    assert_memory_equal(d1->anchor_posedirs, d3->anchor_posedirs, M * 1458 * sizeof(float));
+    assert_memory_equal(d1->anchor_frame, d3->anchor_frame, M * 9 * sizeof(double));
+    assert_memory_equal(d1->anchor_weights, d3->anchor_weights, M * 55 * sizeof(double));
+    e3g_dense_free(d1);
+    e3g_dense_free(d3);
+    e3g_body_free(b);
+}
+
+static void test_npz_roundtrip(void **state)
+{
+    (void)state;
+    e3g_body *b = cube_body(2, -1, 1);
+    e3g_dense *d = build(b, E3G_OSD_LOOP, 1, 1), *l = NULL;
+    char path[128];
+    snprintf(path, sizeof path, "%s/dense.npz", g_dir);
+    e3g_err err = {{0}};
+    assert_int_equal(e3g_dense_save(d, path, &err), 0);
+    assert_int_equal(e3g_dense_load(path, &l, &err), 0);
+    assert_int_equal(l->nv, d->nv);
+    assert_int_equal(l->nf, d->nf);
+    assert_int_equal(l->nuv, d->nuv);
+    assert_int_equal(l->level, 1);
+    assert_int_equal(l->scheme, E3G_OSD_LOOP);
+    assert_int_equal(l->num_betas + l->num_expression, 20);
+    size_t N = (size_t)d->nv, M = (size_t)d->nf;
+    assert_memory_equal(l->vertices, d->vertices, N * 3 * sizeof(double));
+    assert_memory_equal(l->uv_faces, d->uv_faces, M * 3 * sizeof(int32_t));
+    assert_memory_equal(l->shapedirs, d->shapedirs, N * 3 * 20 * sizeof(float));
+    assert_memory_equal(l->posedirs, d->posedirs, N * 1458 * sizeof(float));
+    assert_memory_equal(l->anchor_frame, d->anchor_frame, M * 9 * sizeof(double));
+    assert_memory_equal(l->anchor_posedirs, d->anchor_posedirs, M * 1458 * sizeof(float));
+    assert_memory_equal(l->joints_template, d->joints_template, sizeof d->joints_template);
+    /* joints_template = J_regressor . v_template (here one vertex per joint) */
+    for (int j = 0; j < E3G_NJOINTS; j++)
+        for (int q = 0; q < 3; q++)
+            assert_true(l->joints_template[3 * j + q] == b->v_template[3 * ((j * 7) % b->nv) + q]);
+    e3g_dense_free(l);
+    /* a broken file: faces pointing past the vertices */
+    e3g_npz *z = NULL;
+    assert_int_equal(e3g_dense_to_npz(d, &z, &err), 0);
+    int32_t *f = e3g_malloc(sizeof(int32_t) * 3 * M);
+    memcpy(f, d->faces, sizeof(int32_t) * 3 * M);
+    f[5] = d->nv;
+    e3g_npz_add_i32(z, "faces", f, 2, (int64_t[]){(int64_t)M, 3});
+    assert_int_equal(e3g_dense_from_npz(z, &l, &err), -1);
+    assert_non_null(strstr(err.msg, "'faces'"));
+    assert_null(l);
+    free(f);
+    e3g_npz_free(z);
+    e3g_dense_free(d);
+    e3g_body_free(b);
+}
+
+static int run_cmd(const char *args)
+{
+    char cmd[2048];
+    snprintf(cmd, sizeof cmd, "'%s/subdiv/e3g-subdiv' %s 2>'%s/stderr.txt' >/dev/null",
+             getenv("E3G_BUILD_ROOT"), args, g_dir);
+    int st = system(cmd);
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+static void test_program(void **state)
+{
+    (void)state;
+    assert_non_null(getenv("E3G_BUILD_ROOT"));
+    e3g_body *b = cube_body(2, -1, 1);
+    char model[128], out[128], args[1024], cfg[128];
+    snprintf(model, sizeof model, "%s/model.npz", g_dir);
+    snprintf(out, sizeof out, "%s/out/dense.npz", g_dir);
+    snprintf(cfg, sizeof cfg, "%s/c.ini", g_dir);
+    e3g_err err = {{0}};
+    assert_int_equal(e3g_body_save(b, model, 1, &err), 0);
+    FILE *fp = fopen(cfg, "w");
+    assert_non_null(fp);
+    fputs("[subdiv]\nlevel = 2\nscheme = loop\nnum_betas = 4\nposedirs = false\n", fp);
+    fclose(fp);
+    /* the config, with --level overriding its level */
+    snprintf(args, sizeof args, "--config '%s' --model '%s' --out '%s' --level 1", cfg, model, out);
+    assert_int_equal(run_cmd(args), 0);
+    e3g_npz *z = NULL;
+    assert_int_equal(e3g_npz_load(out, &z, &err), 0);
+    const e3g_array *v = e3g_npz_get(z, "vertices"), *f = e3g_npz_get(z, "faces");
+    assert_non_null(v);
+    assert_non_null(f);
+    assert_int_equal(f->shape[0], 4 * b->nf);
+    assert_int_equal(v->dtype, E3G_F8);
+    assert_int_equal(f->dtype, E3G_I4);
+    int64_t N = v->shape[0], M = f->shape[0];
+    struct { const char *name; int ndim; int64_t s0, s1, s2; } keys[] = {
+        {"uv", 2, -1, 2, 0}, {"uv_faces", 2, M, 3, 0}, {"weights", 2, N, 55, 0},
+        {"parts", 1, N, 0, 0}, {"shapedirs", 3, N, 3, 14}, {"anchor_position", 2, M, 3, 0},
+        {"anchor_uv", 2, M, 2, 0}, {"anchor_frame", 3, M, 3, 3}, {"anchor_part", 1, M, 0, 0},
+        {"anchor_face", 1, M, 0, 0}, {"anchor_weights", 2, M, 55, 0},
+        {"anchor_shapedirs", 3, M, 3, 14}, {"joints_template", 2, 55, 3, 0},
+        {"kintree_parents", 1, 55, 0, 0}, {"num_betas", 0, 0, 0, 0}};
+    for (size_t i = 0; i < sizeof keys / sizeof keys[0]; i++) {
+        const e3g_array *a = e3g_npz_get(z, keys[i].name);
+        assert_non_null(a);
+        assert_int_equal(a->ndim, keys[i].ndim);
+        int64_t s[3] = {keys[i].s0, keys[i].s1, keys[i].s2};
+        for (int q = 0; q < a->ndim; q++)
+            if (s[q] >= 0) assert_int_equal(a->shape[q], s[q]);
+    }
+    assert_null(e3g_npz_get(z, "posedirs")); /* posedirs = false in the config */
+    assert_int_equal(*(int32_t *)e3g_npz_get(z, "scheme")->data, 1);
+    assert_int_equal(*(int32_t *)e3g_npz_get(z, "num_betas")->data, 4);
+    e3g_npz_free(z);
+    remove(out);
+
+    /* errors: nothing written */
+    snprintf(args, sizeof args, "--model '%s/missing.npz' --out '%s'", g_dir, out);
+    assert_int_equal(run_cmd(args), 1);
+    assert_int_equal(access(out, F_OK), -1);
+    snprintf(args, sizeof args, "--model '%s' --out '%s' --level 9", model, out);
+    assert_int_equal(run_cmd(args), 2);
+    snprintf(args, sizeof args, "--model '%s' --out '%s' --level 1x", model, out);
+    assert_int_equal(run_cmd(args), 2);
+    snprintf(args, sizeof args, "--model '%s' --out '%s' --scheme cubic", model, out);
+    assert_int_equal(run_cmd(args), 2);
+    assert_int_equal(run_cmd("--bogus"), 2);
+    assert_int_equal(access(out, F_OK), -1);
+    b->faces[4] = b->faces[3]; /* face 1 now repeats a vertex */
+    assert_int_equal(e3g_body_save(b, model, 1, &err), 0);
+    snprintf(args, sizeof args, "--model '%s' --out '%s'", model, out);
+    assert_int_equal(run_cmd(args), 1);
+    assert_int_equal(access(out, F_OK), -1);
+    char msg[4096] = {0}, path[128];
+    snprintf(path, sizeof path, "%s/stderr.txt", g_dir);
+    fp = fopen(path, "r");
+    assert_non_null(fp);
+    size_t n = fread(msg, 1, sizeof msg - 1, fp);
+    msg[n] = 0;
+    fclose(fp);
+    assert_non_null(strstr(msg, "e3g-subdiv: "));
+    assert_non_null(strstr(msg, "face 1"));
+    e3g_body_free(b);
+}
+
+static void test_version(void **state)
+{
+    (void)state;
+    char cmd[1024], line[256] = {0};
+    snprintf(cmd, sizeof cmd, "'%s/subdiv/e3g-subdiv' --version", getenv("E3G_BUILD_ROOT"));
+    FILE *p = popen(cmd, "r");
+    assert_non_null(p);
+    assert_non_null(fgets(line, sizeof line, p));
+    assert_int_equal(pclose(p), 0);
+    assert_string_equal(line, "e3g-subdiv " E3G_VERSION " (subdiv-1)\n");
+}
+
+#if 1 /* TEMP until synth_body.c lands */
+static void test_synthetic_body(void **state) { (void)state; skip(); }
+#else
+/* The project's synthetic body: level 1 linear (no posedirs: they are zero and large). */
+static void test_synthetic_body(void **state)
+{
+    (void)state;
+    e3g_synth_opts so;
+    e3g_synth_opts_default(&so);
+    e3g_body *b = NULL;
+    e3g_err err = {{0}};
+    assert_int_equal(e3g_synth_body_build(&so, &b, &err), 0);
+    e3g_dense *d = build(b, E3G_OSD_LINEAR, 1, 0);
+    assert_int_equal(d->nf, 4 * b->nf);
+    for (int v = 0; v < b->nv; v++)
+        for (int q = 0; q < 3; q++) assert_true(d->vertices[3 * v + q] == b->v_template[3 * v + q]);
+    for (int m = 0; m < d->nf; m++) /* every new vertex is the midpoint of its face's corners' */
+        for (int c = 0; c < 3; c++) assert_true(d->faces[3 * m + c] < d->nv);
+    check_anchors(d);
+    int counts[4] = {0};
+    for (int m = 0; m < d->nf; m++) counts[d->anchor_part[m]]++;
+    for (int p = 0; p < 4; p++) assert_true(counts[p] > 0); /* body, face and both hands */
+    e3g_dense_free(d);
+    e3g_body_free(b);
+}
+
+#endif
+
+int main(void)
+{
+    e3g_log_set_level(E3G_LOG_WARN);
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_linear_exact_midpoints),
+        cmocka_unit_test(test_linear_parts_and_weights),
+        cmocka_unit_test(test_blendshapes_commute),
+        cmocka_unit_test(test_rotation_commutes),
+        cmocka_unit_test(test_weights_affine),
+        cmocka_unit_test(test_anchors),
+        cmocka_unit_test(test_frame_fallbacks),
+        cmocka_unit_test(test_no_holes),
+        cmocka_unit_test(test_loop_smoother),
+        cmocka_unit_test(test_stencils_match_interpolate),
+        cmocka_unit_test(test_bad_topology),
+        cmocka_unit_test(test_thread_count_independent),
+        cmocka_unit_test(test_npz_roundtrip),
+        cmocka_unit_test(test_program),
+        cmocka_unit_test(test_version),
+        cmocka_unit_test(test_synthetic_body),
+    };
+    return cmocka_run_group_tests(tests, setup, teardown);
+}
