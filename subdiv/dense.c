@@ -102,9 +102,10 @@ void e3g_dense_apply_stencils(const e3g_osd_stencils *st, const double *src, int
 
 static int check_inputs(const e3g_body *b, const e3g_dense_opts *o, e3g_err *err)
 {
-    if (!b || !b->v_template || !b->faces || !b->vt || !b->ft || !b->weights || !b->shapedirs)
-        return e3g_fail(err, "dense: body model: missing template, faces, UVs, weights or "
-                             "shapedirs");
+    if (!b || !b->v_template || !b->faces || !b->vt || !b->ft || !b->weights || !b->shapedirs ||
+        !b->J_regressor)
+        return e3g_fail(err, "dense: body model: missing template, faces, UVs, weights, "
+                             "shapedirs or joint regressor");
     if (o->level < 0 || o->level > E3G_OSD_MAX_LEVEL)
         return e3g_fail(err, "dense: level %d: expected 0..%d", o->level, E3G_OSD_MAX_LEVEL);
     if (o->scheme != E3G_OSD_LINEAR && o->scheme != E3G_OSD_LOOP)

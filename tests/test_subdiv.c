@@ -251,6 +251,51 @@ static void test_linear_exact_midpoints(void **state)
     e3g_body_free(b);
 }
 
+static int has_uv(const e3g_dense *d, double u, double v)
+{
+    for (int t = 0; t < d->nuv; t++)
+        if (d->uv[2 * t] == u && d->uv[2 * t + 1] == v) return 1;
+    return 0;
+}
+
+/* `loop` smooths UVs inside charts but keeps chart boundaries (seams) piecewise linear on the
+ * original UV edges (FVAR_LINEAR_BOUNDARIES): every boundary UV value survives and every
+ * boundary UV edge gets its exact midpoint; the chart-interior value moves. */
+static void test_loop_uv_boundaries(void **state)
+{
+    (void)state;
+    e3g_body *b = cube_body(2, -1, 1);
+    e3g_dense *d = build(b, E3G_OSD_LOOP, 1, 0);
+    int boundary_edges = 0;
+    for (int f = 0; f < b->nf; f++)
+        for (int k = 0; k < 3; k++) {
+            int32_t ta = b->ft[3 * f + k], tb = b->ft[3 * f + (k + 1) % 3];
+            int shared = 0; /* the same UV edge, reversed, in another face: not a boundary */
+            for (int g = 0; g < b->nf && !shared; g++)
+                for (int c = 0; c < 3; c++)
+                    shared |= b->ft[3 * g + c] == tb && b->ft[3 * g + (c + 1) % 3] == ta;
+            if (shared) continue;
+            boundary_edges++;
+            const double *a = b->vt + 2 * ta, *c = b->vt + 2 * tb;
+            assert_true(has_uv(d, a[0], a[1]));
+            assert_true(has_uv(d, 0.5 * a[0] + 0.5 * c[0], 0.5 * a[1] + 0.5 * c[1]));
+        }
+    assert_int_equal(boundary_edges, 6 * 8); /* 6 charts of 2 x 2 cells: 8 border edges each */
+    e3g_dense_free(d);
+    /* inside a chart Loop's vertex rule applies: move chart 0's centre value (valence 6) by
+     * delta; Loop's beta for valence 6 is 1/16, so it lands at centre + (1 - 6/16) delta */
+    double c0 = b->vt[2 * 4], delta = 0.01;
+    b->vt[2 * 4] += delta;
+    d = build(b, E3G_OSD_LOOP, 1, 0);
+    int found = 0;
+    for (int t = 0; t < d->nuv; t++)
+        found += fabs(d->uv[2 * t] - (c0 + 0.625 * delta)) < 1e-12 &&
+                 d->uv[2 * t + 1] == b->vt[2 * 4 + 1];
+    assert_int_equal(found, 1);
+    e3g_dense_free(d);
+    e3g_body_free(b);
+}
+
 /* Part labels of linear midpoints: the refined one-hot is 0.5/0.5, and the tie goes to the lower
  * label; weights of midpoints are the mean of the two ends. */
 static void test_linear_parts_and_weights(void **state)
@@ -870,6 +915,7 @@ int main(void)
     e3g_log_set_level(E3G_LOG_WARN);
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_linear_exact_midpoints),
+        cmocka_unit_test(test_loop_uv_boundaries),
         cmocka_unit_test(test_linear_parts_and_weights),
         cmocka_unit_test(test_blendshapes_commute),
         cmocka_unit_test(test_rotation_commutes),
