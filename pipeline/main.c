@@ -328,7 +328,40 @@ typedef struct scheduler {
     const e3g_pipeline *p;
     job jobs[MAX_STAGES];
     int running, max_jobs, failed;
+    int interrupted; /* the signal that stopped the run, or 0 */
 } scheduler;
+
+/* SIGINT, SIGTERM, SIGHUP: stop starting stages, pass the signal on to the running ones (which
+ * may not share our process group), wait for them, and leave their stamps absent. */
+static volatile sig_atomic_t got_signal;
+
+static void on_signal(int sig)
+{
+    got_signal = sig;
+}
+
+static void catch_signals(void)
+{
+    struct sigaction sa = {0};
+    sa.sa_handler = on_signal; /* no SA_RESTART: waitpid returns EINTR */
+    sigemptyset(&sa.sa_mask);
+    int sigs[] = {SIGINT, SIGTERM, SIGHUP};
+    for (int k = 0; k < 3; k++)
+        sigaction(sigs[k], &sa, NULL);
+}
+
+static void forward_signal(scheduler *sc)
+{
+    if (!got_signal || sc->interrupted)
+        return;
+    sc->interrupted = got_signal;
+    sc->failed = 1;
+    fprintf(stderr, "e3gen: interrupted (signal %d), stopping the running stages\n",
+            (int)got_signal);
+    for (int i = 0; i < e3g_num_stages; i++)
+        if (sc->jobs[i].state == JOB_RUNNING)
+            kill(sc->jobs[i].pid, got_signal);
+}
 
 /* Which stages this run considers: all, or the --only ones. Unselected upstreams of a selected
  * stage (transitively) must already be fresh; they count as done. */
@@ -520,7 +553,9 @@ static void free_jobs(scheduler *sc)
 /* Starts what is ready while slots are free; waits for a child when nothing more can start. */
 static int schedule(scheduler *sc)
 {
+    catch_signals();
     for (;;) {
+        forward_signal(sc);
         int started = 0;
         for (int i = 0; i < e3g_num_stages && !sc->failed && sc->running < sc->max_jobs; i++) {
             if (!is_ready(sc, i))
@@ -540,6 +575,8 @@ static int schedule(scheduler *sc)
             break;
         reap(sc);
     }
+    if (sc->interrupted)
+        return 128 + sc->interrupted;
     int blocked = 0;
     for (int i = 0; i < e3g_num_stages; i++)
         blocked |= sc->jobs[i].state == JOB_WAIT;

@@ -591,9 +591,10 @@ static void diff_hashed(const item_list *old, const item_list *now, int external
     for (int i = 0; i < now->n; i++) {
         const stamp_item *it = &now->v[i], *o = items_find(old, it->name);
         const char *what = external ? it->text : it->name;
-        if (external && o && strcmp(o->text, it->text) != 0)
-            continue; /* another file: the config diff says so */
-        if (!o && !external) /* a newly named external file shows in the config diff */
+        /* A newly named or another external file: the config diff says so. */
+        if (external && (!o || strcmp(o->text, it->text) != 0))
+            continue;
+        if (!o)
             e3g_why_add(why, "input %s is new", what);
         else if (strcmp(o->hash, it->hash) != 0)
             e3g_why_add(why, "input %s changed", what);
