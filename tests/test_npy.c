@@ -944,6 +944,15 @@ static void test_corrupt_npz(void **state)
         b[cd + 27] = 0x7f; /* uncompressed size: impossible ratio, or stored sizes differ */
         assert_int_equal(parse_npz_bytes(b, n, &err), -1);
         assert_contains(err.msg, "bad.npz: entry 'alpha.npy'");
+        if (!deflate) { /* sizes within the file, but not from this entry's offset */
+            memcpy(b, orig, n);
+            uint32_t big = (uint32_t)(n - 10);
+            for (int i = 0; i < 4; i++)
+                b[cd + 20 + i] = b[cd + 24 + i] = (uint8_t)(big >> (8 * i));
+            assert_int_equal(parse_npz_bytes(b, n, &err), -1);
+            assert_contains(err.msg, "bad.npz: entry 'alpha.npy'");
+            assert_contains(err.msg, "run past the end of the file");
+        }
         memcpy(b, orig, n);
         size_t eocd = find_bytes(b, n, "PK\x05\x06", 4, 0);
         b[eocd + 10] = 200; /* entry count */
