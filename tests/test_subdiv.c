@@ -882,9 +882,6 @@ static void test_version(void **state)
     assert_string_equal(line, "e3g-subdiv " E3G_VERSION " (subdiv-1)\n");
 }
 
-#if 1 /* TEMP until synth_body.c lands */
-static void test_synthetic_body(void **state) { (void)state; skip(); }
-#else
 /* The project's synthetic body: level 1 linear (no posedirs: they are zero and large). */
 static void test_synthetic_body(void **state)
 {
@@ -898,8 +895,33 @@ static void test_synthetic_body(void **state)
     assert_int_equal(d->nf, 4 * b->nf);
     for (int v = 0; v < b->nv; v++)
         for (int q = 0; q < 3; q++) assert_true(d->vertices[3 * v + q] == b->v_template[3 * v + q]);
-    for (int m = 0; m < d->nf; m++) /* every new vertex is the midpoint of its face's corners' */
-        for (int c = 0; c < 3; c++) assert_true(d->faces[3 * m + c] < d->nv);
+    /* Far orders child faces by parent: base face f splits into dense faces 4f..4f+3, whose
+     * three new vertices are exactly the midpoints of f's three edges */
+    for (int f = 0; f < b->nf; f++) {
+        int mids[3], nm = 0;
+        for (int c = 0; c < 12; c++) {
+            int v = d->faces[12 * f + c], dup = 0;
+            if (v < b->nv) continue;
+            for (int i = 0; i < nm; i++) dup |= mids[i] == v;
+            if (!dup) {
+                assert_true(nm < 3);
+                mids[nm++] = v;
+            }
+        }
+        assert_int_equal(nm, 3);
+        int covered = 0;
+        for (int k = 0; k < 3; k++) {
+            const double *pa = b->v_template + 3 * b->faces[3 * f + k],
+                         *pb = b->v_template + 3 * b->faces[3 * f + (k + 1) % 3];
+            for (int i = 0; i < 3; i++) {
+                const double *p = d->vertices + 3 * mids[i];
+                covered += p[0] == 0.5 * pa[0] + 0.5 * pb[0] && p[1] == 0.5 * pa[1] + 0.5 * pb[1] &&
+                           p[2] == 0.5 * pa[2] + 0.5 * pb[2];
+            }
+        }
+        assert_int_equal(covered, 3);
+    }
+    for (int t = 0; t < 2 * d->nuv; t++) assert_true(d->uv[t] >= 0 && d->uv[t] <= 1);
     check_anchors(d);
     int counts[4] = {0};
     for (int m = 0; m < d->nf; m++) counts[d->anchor_part[m]]++;
@@ -907,8 +929,6 @@ static void test_synthetic_body(void **state)
     e3g_dense_free(d);
     e3g_body_free(b);
 }
-
-#endif
 
 int main(void)
 {
