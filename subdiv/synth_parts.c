@@ -48,8 +48,8 @@ static const e3g_tube_key k_torso[] = {
     {0.374, 0.092, 0.100, 0.145, 0.145, 0, 0, 2.4},
     {0.442, 0.098, 0.104, 0.152, 0.152, 0, 0, 2.5},
     {0.510, 0.100, 0.100, 0.156, 0.156, 0, 0, 2.6},
-    {0.561, 0.094, 0.090, 0.148, 0.148, 0, 0, 2.6},
-    {0.595, 0.085, 0.072, 0.125, 0.125, 0, 0, 2.4},
+    {0.561, 0.094, 0.090, 0.155, 0.155, 0, 0, 2.6},
+    {0.595, 0.085, 0.072, 0.145, 0.145, 0, 0, 2.5},
 };
 
 /* Shoulder slope: the top cap is low at the front (the sternal notch), higher and nearly
@@ -62,8 +62,8 @@ static void torso_cap(const e3g_tube *t, int end, double theta, double *len, dou
         return;
     }
     double back = 0.5 * (1.0 + cos(theta)), side = sin(theta) * sin(theta);
-    *len = (0.022 + 0.016 * back + 0.030 * side) * S;
-    *q = 1.9 - 0.7 * side;
+    *len = (0.022 + 0.016 * back + 0.040 * side) * S;
+    *q = 1.9 - 0.55 * side;
 }
 
 static double torso_bump(const e3g_tube *t, double s, const double p[3], const double d[3])
@@ -106,11 +106,11 @@ static void add_torso(e3g_smesh *m, const e3g_synth_skel *sk)
 /* ---- neck: from inside the torso up into the head, leaning slightly forward. ---- */
 
 static const e3g_tube_key k_neck[] = {
-    {0.000, 0.062, 0.060, 0.070, 0.070, 0, 0, 2.2},
-    {0.040, 0.056, 0.052, 0.058, 0.058, 0, 0, 2.1},
-    {0.080, 0.054, 0.050, 0.053, 0.053, 0, 0, 2.0},
-    {0.130, 0.052, 0.048, 0.052, 0.052, 0, 0, 2.0},
-    {0.180, 0.052, 0.048, 0.052, 0.052, 0, 0, 2.0},
+    {0.000, 0.066, 0.064, 0.074, 0.074, 0, 0, 2.2},
+    {0.040, 0.060, 0.056, 0.062, 0.062, 0, 0, 2.1},
+    {0.080, 0.058, 0.054, 0.058, 0.058, 0, 0, 2.0},
+    {0.130, 0.056, 0.052, 0.056, 0.056, 0, 0, 2.0},
+    {0.180, 0.056, 0.052, 0.056, 0.056, 0, 0, 2.0},
 };
 
 static void add_neck(e3g_smesh *m, const e3g_synth_skel *sk)

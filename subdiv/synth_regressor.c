@@ -1,6 +1,7 @@
 /* synth_regressor.c — joint regressor of the synthetic body. Each joint's row averages a set of
- * vertices around it — the ring of its limb's tube crossing the joint, or for joints inside the
- * head and chest the vertices within a ball or a cylinder — with the uniform average corrected
+ * vertices around it — the ring of its limb's tube crossing the joint; for the collars the
+ * chest within a ball; for the jaw and the eyes the head surface within a cylinder through the
+ * joint (left-right for the jaw, front-back for the eyes) — with the uniform average corrected
  * by the least change that makes it exactly the joint (a small non-negative least-norm problem
  * solved by an active set). Rows are non-negative and sum to 1, so joints follow the surface. */
 #include "synth_rig.h"
@@ -91,13 +92,14 @@ static void rule_for(const e3g_synth_skel *sk, int j, sel_rule *r)
         r->kind = E3G_SHELL_NECK;
         unit_dir(sk->J[E3G_J_NECK], sk->J[E3G_J_HEAD], r->axis);
         break;
-    case E3G_J_HEAD:
-        r->kind = E3G_SHELL_HEAD;
+    case E3G_J_HEAD: /* the neck's top, inside the head: untouched by expressions */
+        r->kind = E3G_SHELL_NECK;
         break;
-    case E3G_J_JAW:
+    case E3G_J_JAW: /* both sides of the face in front of the ears, where the jaw hinges */
         r->kind = E3G_SHELL_HEAD;
-        r->mode = SEL_BALL;
-        r->size = 0.075 * sk->s;
+        r->mode = SEL_CYL;
+        set_axis(r, 1, 0, 0);
+        r->size = 0.012 * sk->s;
         break;
     case E3G_J_LEYE: case E3G_J_REYE:
         r->kind = E3G_SHELL_HEAD;

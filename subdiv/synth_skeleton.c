@@ -62,7 +62,7 @@ static void lay_hand_left(e3g_synth_skel *sk)
 static void lay_body(e3g_synth_skel *sk)
 {
     double H = sk->H, s = sk->s;
-    double sx = 0.115 * H;      /* shoulder joint: skin breadth 0.259 H minus the deltoid */
+    double sx = 0.100 * H;      /* shoulder joint: inside the 0.259 H skin breadth (deltoid) */
     double sy = 0.818 * H, sz = -0.008 * s;
     set3(sk->J[E3G_J_PELVIS], 0.0, 0.582 * H, 0.0);
     set3(sk->J[E3G_J_LHIP], 0.048 * H, 0.530 * H, 0.0);

@@ -139,13 +139,30 @@ static void head_row(const e3g_smesh *m, int v, const e3g_synth_skel *sk, double
     w[E3G_J_HEAD] = 1.0 - neck;
 }
 
+/* Wider blends where a joint swings far (the shoulder lowers the arm 70 degrees from the
+ * T-pose): the bend then spreads over the deltoid instead of folding at one ring. */
+static double blend_scale(int j)
+{
+    switch (j) {
+    case E3G_J_LSHOULDER: case E3G_J_RSHOULDER:
+        return 2.0;
+    case E3G_J_LCOLLAR: case E3G_J_RCOLLAR:
+        return 1.5;
+    case E3G_J_LHIP: case E3G_J_RHIP:
+        return 1.4;
+    default:
+        return 1.0;
+    }
+}
+
 static void falloff_row(const e3g_smesh *m, int v, const skin_rule *r, const seg *segs, int nseg,
                         double S, double *w)
 {
     const double *p = r->use_axis ? &m->axis[3 * v] : &m->v[3 * v];
-    double eps = r->eps * S, sum = 0.0;
+    double sum = 0.0;
     for (int a = 0; a < r->n; a++) {
         int j = r->joints[a];
+        double eps = r->eps * S * blend_scale(j);
         double d = INFINITY;
         for (int s = 0; s < nseg; s++)
             if (segs[s].joint == j)
