@@ -43,7 +43,8 @@ static int synergies(const e3g_synth_skel *sk, double syn[][45])
         for (int k = 0; k < 3; k++) {
             double a[3];
             flex_axis(sk, f, k, a);
-            int thumb = f == E3G_FINGER_THUMB, little = f == E3G_FINGER_PINKY || f == E3G_FINGER_RING;
+            int thumb = f == E3G_FINGER_THUMB;
+            int little = f == E3G_FINGER_PINKY || f == E3G_FINGER_RING;
             put(syn[0], f, k, a, thumb ? 0.5 : 1.0);                  /* curl */
             if (!thumb && k == 0)
                 put(syn[1], f, k, up, spread[f]);                      /* spread */

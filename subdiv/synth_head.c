@@ -33,7 +33,8 @@ static double ellipsoid(const double q[3], double cx, double cy, double cz, doub
 /* Capsule whose radius goes linearly from ra (at a) to rb (at b). */
 static double tapered(const double q[3], const double a[3], const double b[3], double ra, double rb)
 {
-    double ba[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]}, pa[3] = {q[0] - a[0], q[1] - a[1], q[2] - a[2]};
+    double ba[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
+    double pa[3] = {q[0] - a[0], q[1] - a[1], q[2] - a[2]};
     double h = (pa[0] * ba[0] + pa[1] * ba[1] + pa[2] * ba[2]) /
                (ba[0] * ba[0] + ba[1] * ba[1] + ba[2] * ba[2]);
     h = h < 0 ? 0 : h > 1 ? 1 : h;
@@ -102,6 +103,9 @@ static void direction(double phi, double alpha, double d[3])
     d[1] = sin(phi);
     d[2] = cos(phi) * cos(alpha);
 }
+
+/* Texture density of the head chart relative to the body's: faces deserve detail. */
+#define FACE_UV_SCALE 1.9
 
 #define MOUTH_Y -0.0595   /* mouth line height, between the lips */
 #define MOUTH_HALFW 0.025 /* half width of the mouth */
@@ -226,7 +230,8 @@ void e3g_synth_add_head(e3g_smesh *m, const e3g_synth_skel *sk, e3g_synth_face *
     h.alpha = e3g_malloc((size_t)h.nu * sizeof(double));
     for (int i = 0; i < h.nu; i++)
         h.alpha[i] = column_alpha(i, h.nu);
-    face->shell = e3g_smesh_add_shell(m, E3G_SHELL_HEAD, 0, -1, h.nr, h.nu, 1.6, head_eval, &h);
+    face->shell = e3g_smesh_add_shell(m, E3G_SHELL_HEAD, 0, -1, h.nr, h.nu, FACE_UV_SCALE,
+                                      head_eval, &h);
     face->ring_mouth = h.ring_mouth;
     landmarks(sk, &h, face);
     free(h.alpha);

@@ -9,6 +9,9 @@
 #include <math.h>
 #include <string.h>
 
+/* Texture density of the hand charts relative to the body's (hands are small but seen). */
+#define HAND_UV_SCALE 1.3
+
 static void set3(double *d, const double *a, double dx, double dy, double dz)
 {
     d[0] = a[0] + dx;
@@ -282,7 +285,7 @@ static void add_palm(e3g_smesh *m, const e3g_synth_skel *sk, int side)
     t.cap1 = 0.013 * sk->s;
     t.nc0 = 2, t.nc1 = 3, t.nb = 8, t.nu = 20;
     t.mirror = side;
-    add(m, E3G_SHELL_PALM, side, -1, 1.0, &t);
+    add(m, E3G_SHELL_PALM, side, -1, HAND_UV_SCALE, &t);
 }
 
 /* ---- fingers: three phalanges from inside the palm to a rounded tip; N = palm side. ---- */
@@ -340,7 +343,7 @@ static void add_finger(e3g_smesh *m, const e3g_synth_skel *sk, int side, int f)
     t.cap1 = 0.8 * rtip;
     t.nc0 = 1, t.nc1 = 3, t.nb = 10, t.nu = 10;
     t.mirror = side;
-    add(m, E3G_SHELL_FINGER, side, f, 1.0, &t);
+    add(m, E3G_SHELL_FINGER, side, f, HAND_UV_SCALE, &t);
 }
 
 void e3g_synth_add_limbs(e3g_smesh *m, const e3g_synth_skel *sk)

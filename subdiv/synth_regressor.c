@@ -24,7 +24,8 @@ static int find_shell(const e3g_smesh *m, e3g_shell_kind kind, int side, int fin
 {
     for (int s = 0; s < m->nshells; s++) {
         const e3g_shell *sh = &m->shells[s];
-        if (sh->kind == kind && sh->side == side && (kind != E3G_SHELL_FINGER || sh->finger == finger))
+        if (sh->kind == kind && sh->side == side &&
+            (kind != E3G_SHELL_FINGER || sh->finger == finger))
             return s;
     }
     return -1;

@@ -45,12 +45,14 @@ static void lay_hand_left(e3g_synth_skel *sk)
     }
     /* Thumb: carpometacarpal joint near the wrist, pointing forward and out, slightly down,
      * turning toward the fingers' direction at each joint. */
-    static const double dirs[3][3] = {{0.70, -0.30, 0.65}, {0.80, -0.20, 0.56}, {0.85, -0.12, 0.50}};
+    static const double dirs[3][3] = {
+        {0.70, -0.30, 0.65}, {0.80, -0.20, 0.56}, {0.85, -0.12, 0.50}};
     static const double lens[3] = {0.20, 0.16, 0.145};
     double p[3] = {w[0] + 0.10 * L, w[1] - 0.05 * L, w[2] + 0.10 * L};
     for (int k = 0; k < 3; k++) {
         int j = e3g_synth_finger_joint(0, E3G_FINGER_THUMB, k);
-        double n = sqrt(dirs[k][0] * dirs[k][0] + dirs[k][1] * dirs[k][1] + dirs[k][2] * dirs[k][2]);
+        const double *d = dirs[k];
+        double n = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
         memcpy(sk->J[j], p, sizeof p);
         for (int c = 0; c < 3; c++)
             p[c] += dirs[k][c] / n * lens[k] * L;

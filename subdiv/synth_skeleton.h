@@ -1,4 +1,4 @@
-/* synth_skeleton.h — the synthetic body's skeleton: the 55 SMPL-X joints laid out in a T-pose from
+/* synth_skeleton.h — the synthetic body's skeleton: the 55 SMPL-X joints in a T-pose from
  * Drillis & Contini's segment fractions of stature, plus the landmarks (bone ends, head centre,
  * floor) that the geometry, the skinning and the shape components are built around.
  * Axes as SMPL-X: metres, y up, +z forward, the body's left is +x; the pelvis joint is at the

@@ -1,8 +1,8 @@
 /* synth_skin.c — skinning weights of the synthetic body: per shell, a smooth inverse falloff of
  * the distance to the bones of the joints that may move it (a tube's vertices measure from their
- * ring centre, so a limb bends evenly around its joints), normalised, smoothed over the mesh a few
- * times; the head is split between neck (low at the back), head and jaw (along the mouth line). The eye joints
- * get no weight; weights below 1e-3 are dropped so each vertex has a few influences. */
+ * ring centre, so a limb bends evenly around its joints), normalised and smoothed over the mesh a
+ * few times; the head is split between neck (low at the back), head and jaw (along the mouth
+ * line). The eye joints get no weight; weights below 1e-3 are dropped. */
 #include "synth_rig.h"
 
 #include "synth_tube.h"

@@ -155,22 +155,39 @@ static void test_orientation_outward(void **state)
     for (int t = 0; t < nf; t++)
         for (int k = 1; k < 3; k++)
             p[find(p, g_b->faces[3 * t])] = find(p, g_b->faces[3 * t + k]);
-    double *vol = calloc((size_t)nv, sizeof(double));
-    int ncomp = 0;
+    double *vol = calloc((size_t)nv, sizeof(double)), *cen = calloc((size_t)nv * 4, sizeof(double));
+    int *out = calloc((size_t)nv * 2, sizeof(int)), ncomp = 0;
+    for (int v = 0; v < nv; v++) {
+        double *c = &cen[4 * find(p, v)];
+        c[0] += V(v)[0], c[1] += V(v)[1], c[2] += V(v)[2], c[3] += 1.0;
+    }
     for (int t = 0; t < nf; t++) {
         const double *a = V(g_b->faces[3 * t]), *b = V(g_b->faces[3 * t + 1]);
         const double *c = V(g_b->faces[3 * t + 2]);
-        vol[find(p, g_b->faces[3 * t])] += (a[0] * (b[1] * c[2] - b[2] * c[1]) -
-                                            a[1] * (b[0] * c[2] - b[2] * c[0]) +
-                                            a[2] * (b[0] * c[1] - b[1] * c[0])) / 6.0;
+        int r = find(p, g_b->faces[3 * t]);
+        vol[r] += (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) +
+                   a[2] * (b[0] * c[1] - b[1] * c[0])) / 6.0;
+        double e1[3], e2[3], n[3], d = 0.0;
+        sub3(b, a, e1);
+        sub3(c, a, e2);
+        n[0] = e1[1] * e2[2] - e1[2] * e2[1];
+        n[1] = e1[2] * e2[0] - e1[0] * e2[2];
+        n[2] = e1[0] * e2[1] - e1[1] * e2[0];
+        for (int k = 0; k < 3; k++)
+            d += n[k] * ((a[k] + b[k] + c[k]) / 3.0 - cen[4 * r + k] / cen[4 * r + 3]);
+        out[2 * r] += d > 0.0;
+        out[2 * r + 1]++;
     }
     for (int v = 0; v < nv; v++)
         if (find(p, v) == v) {
             ncomp++;
             assert_true(vol[v] > 1e-7);
+            assert_true(out[2 * v] > 0.9 * out[2 * v + 1]);
         }
     assert_in_range(ncomp, 15, 40); /* torso, neck, head, arms, legs, feet, palms, fingers */
     free(vol);
+    free(cen);
+    free(out);
     free(p);
 }
 
@@ -325,8 +342,6 @@ static void test_weights(void **state)
         }
     }
     assert_true(chin >= 0);
-    fprintf(stderr, "chin %d at %.4f %.4f %.4f (c %.4f %.4f) w: jaw %.3f head %.3f neck %.3f\n", chin, V(chin)[0], V(chin)[1], V(chin)[2], g_sk.head_c[1], g_sk.head_c[2],
-      g_b->weights[(size_t)chin * E3G_NJOINTS + 22], g_b->weights[(size_t)chin * E3G_NJOINTS + 15], g_b->weights[(size_t)chin * E3G_NJOINTS + 12]);
     assert_true(g_b->weights[(size_t)chin * E3G_NJOINTS + 22] > 0.5);
     /* Fingertips follow the last finger joint. */
     for (int side = 0; side < 2; side++)
@@ -620,7 +635,8 @@ static void test_deterministic(void **state)
     assert_memory_equal(b->weights, g_b->weights, nv * 55 * sizeof(double));
     assert_memory_equal(b->J_regressor, g_b->J_regressor, nv * 55 * sizeof(double));
     assert_memory_equal(b->parts, g_b->parts, nv * sizeof(int32_t));
-    assert_memory_equal(b->hands_components_l, g_b->hands_components_l, sizeof b->hands_components_l);
+    assert_memory_equal(b->hands_components_l, g_b->hands_components_l,
+                        sizeof b->hands_components_l);
     assert_memory_equal(b->hands_mean_r, g_b->hands_mean_r, sizeof b->hands_mean_r);
     for (size_t i = 0; i < nv * 3 * E3G_NPOSE_FEAT; i++)
         assert_true(b->posedirs[i] == 0.0);
