@@ -677,9 +677,6 @@ static void test_image_errors(void **state)
     remove_tree(dir);
 }
 
-/* Until subdiv/synth_body.c lands the preview test cannot link. */
-#define PREVIEW_TEST 0
-#if PREVIEW_TEST
 /* ---- body preview ------------------------------------------------------------------------- */
 
 typedef struct silhouette {
@@ -811,8 +808,6 @@ static void test_body_preview(void **state)
     e3g_body_free(b);
 }
 
-#endif
-
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -826,9 +821,7 @@ int main(void)
         cmocka_unit_test(test_meshrender_errors),
         cmocka_unit_test(test_image_roundtrip),
         cmocka_unit_test(test_image_errors),
-#if PREVIEW_TEST
         cmocka_unit_test(test_body_preview),
-#endif
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
