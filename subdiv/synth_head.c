@@ -64,7 +64,8 @@ static double head_field(const double q[3])
     d = smin(d, ellipsoid(m, 0.040, -0.010, 0.056, 0.028, 0.020, 0.030), 0.020);    /* cheekbone */
     d = smin(d, ellipsoid(m, 0.030, 0.029, 0.079, 0.026, 0.011, 0.013), 0.020);     /* brow */
     d = smax(d, -ellipsoid(m, 0.032, 0.011, 0.102, 0.019, 0.015, 0.018), 0.012);    /* socket */
-    d = smin(d, len3(m[0] - 0.032, m[1] - 0.011, m[2] - 0.074) - 0.0125, 0.004);    /* eyeball */
+    double eye = len3(m[0] - E3G_SYNTH_EYE_X, m[1] - E3G_SYNTH_EYE_Y, m[2] - E3G_SYNTH_EYE_Z);
+    d = smin(d, eye - 0.0125, 0.004);                                                /* eyeball */
     static const double na[3] = {0, 0.004, 0.089}, nb[3] = {0, -0.035, 0.111};
     d = smin(d, tapered(q, na, nb, 0.0075, 0.0125), 0.010);                          /* nose */
     d = smin(d, len3(m[0] - 0.013, m[1] + 0.040, m[2] - 0.098) - 0.0085, 0.006);    /* nostril */
@@ -200,24 +201,13 @@ static void to_body(const e3g_synth_skel *sk, double x, double y, double z, doub
     out[2] = sk->head_c[2] + sk->s * z;
 }
 
-static void hit_body(const e3g_synth_skel *sk, double phi, double alpha, double out[3])
-{
-    double d[3];
-    direction(phi, alpha, d);
-    double r = raycast(d);
-    to_body(sk, r * d[0], r * d[1], r * d[2], out);
-}
-
 static void landmarks(const e3g_synth_skel *sk, const head_ctx *h, e3g_synth_face *face)
 {
-    hit_body(sk, h->phi_mouth, 0.0, face->mouth);
+    double d[3];
+    direction(h->phi_mouth, 0.0, d);
+    double r = raycast(d);
+    to_body(sk, r * d[0], r * d[1], r * d[2], face->mouth);
     face->mouth_halfw = MOUTH_HALFW * sk->s;
-    hit_body(sk, atan2(-0.092, 0.070 + 0.019), 0.0, face->chin);
-    hit_body(sk, atan2(-0.036, 0.122), 0.0, face->nose_tip);
-    to_body(sk, 0.030, 0.031, 0.094, face->brow);
-    to_body(sk, 0.032, 0.011, 0.074, face->eye);
-    to_body(sk, 0.045, -0.025, 0.070, face->cheek);
-    to_body(sk, 0.082, -0.006, -0.004, face->ear);
 }
 
 void e3g_synth_add_head(e3g_smesh *m, const e3g_synth_skel *sk, e3g_synth_face *face)

@@ -10,19 +10,13 @@
 /* Adds every shell except the head. */
 void e3g_synth_add_limbs(e3g_smesh *m, const e3g_synth_skel *sk);
 
-/* The head shell, seamed along the back. Also reports the face landmarks the rig and the
- * expressions need (all in body coordinates). */
+/* The head shell, seamed along the back. Also reports where the mouth is, which the jaw's
+ * skinning and the expressions are built around (body coordinates). */
 typedef struct e3g_synth_face {
     int shell;            /* shell id of the head */
     int ring_mouth;       /* ring of the mouth line (bottom of the lip crease) */
     double mouth[3];      /* centre of the mouth line */
     double mouth_halfw;   /* half width of the mouth */
-    double chin[3];       /* front of the chin */
-    double nose_tip[3];
-    double brow[3];       /* left brow centre (mirror x for the right) */
-    double eye[3];        /* left eyeball centre */
-    double cheek[3];      /* left cheek centre */
-    double ear[3];        /* left ear centre */
 } e3g_synth_face;
 
 void e3g_synth_add_head(e3g_smesh *m, const e3g_synth_skel *sk, e3g_synth_face *face);

@@ -84,7 +84,8 @@ static void lay_body(e3g_synth_skel *sk)
     const double *c = sk->head_c;
     set3(sk->J[E3G_J_HEAD], 0.0, c[1] - 0.058 * s, c[2] - 0.012 * s);
     set3(sk->J[E3G_J_JAW], 0.0, c[1] - 0.046 * s, c[2] + 0.020 * s);
-    set3(sk->J[E3G_J_LEYE], 0.032 * s, c[1] + 0.012 * s, c[2] + 0.074 * s);
+    set3(sk->J[E3G_J_LEYE], E3G_SYNTH_EYE_X * s, c[1] + E3G_SYNTH_EYE_Y * s,
+         c[2] + E3G_SYNTH_EYE_Z * s);
     sk->hand_len = 0.108 * H;
     lay_hand_left(sk);
 }

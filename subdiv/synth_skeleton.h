@@ -19,6 +19,12 @@ typedef struct e3g_synth_skel {
     double hand_len;            /* wrist to middle finger tip */
 } e3g_synth_skel;
 
+/* Left eyeball centre relative to head_c, metres for a 1.70 m body (the head shell sets its
+ * eyeballs here, the skeleton its eye joints). */
+#define E3G_SYNTH_EYE_X 0.032
+#define E3G_SYNTH_EYE_Y 0.011
+#define E3G_SYNTH_EYE_Z 0.077
+
 /* Fills the skeleton for stature H (metres, > 0). */
 void e3g_synth_skeleton(double H, e3g_synth_skel *sk);
 
