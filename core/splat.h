@@ -1,0 +1,69 @@
+/* splat.h — the project's 3D Gaussian splat rasterizer (DESIGN.md §4): tile-based forward and
+ * backward passes with the semantics and constants of the graphdeco-inria reference rasterizer
+ * (constants in splat_config.h), on the CPU, multithreaded across tiles and deterministic for any
+ * thread count. Images are row-major H x W, rgb interleaved (H x W x 3), float32.
+ *
+ * Pixel convention (core/camera.h): a camera point projects to u = fx x/z + cx, v = fy y/z + cy;
+ * pixel (i, j) covers [i, i+1) x [j, j+1) and is evaluated at its centre (i + 0.5, j + 0.5).
+ * With cx = W/2, cy = H/2 this is exactly what the reference computes.
+ *
+ * Usage:
+ *   e3g_splat_ws *ws = e3g_splat_ws_new();
+ *   e3g_splat_forward(ws, &cam, g, bg, rgb, alpha, NULL, &err);          // render
+ *   e3g_splat_backward(ws, &cam, g, bg, dL_drgb, dL_dalpha, &grads, &err); // gradients
+ *   e3g_splat_ws_free(ws);
+ * A workspace is not thread-safe (one call at a time); its buffers grow on demand and are reused,
+ * so repeated calls at the same or a smaller size allocate nothing. */
+#ifndef E3G_SPLAT_H
+#define E3G_SPLAT_H
+
+#include "camera.h"
+#include "e3g.h"
+#include "gaussians.h"
+
+typedef struct e3g_splat_ws e3g_splat_ws;
+
+e3g_splat_ws *e3g_splat_ws_new(void);
+void e3g_splat_ws_free(e3g_splat_ws *ws);
+
+/* Renders g seen by cam over the background colour bg (rgb, 3 floats).
+ *   rgb   : H x W x 3, out = sum_k c_k a_k T_k + T_final bg            (required)
+ *   alpha : H x W, 1 - T_final                                          (or NULL)
+ *   depth : H x W, sum_k a_k T_k z_k: the expected camera depth of the blended splats, NOT
+ *           normalised by alpha (divide by alpha for the mean depth of covered pixels) (or NULL)
+ * Gaussians with camera z <= 0.2, a singular 2D covariance or a zero radius are skipped.
+ * Fails (nothing written to the outputs) on a bad camera (see e3g_camera_validate), a NULL
+ * required pointer, or a non-finite position / scale / rotation / opacity / colour, or a zero
+ * quaternion, naming the Gaussian index and field. Keeps in ws what e3g_splat_backward needs. */
+int e3g_splat_forward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussians *g,
+                      const float bg[3], float *rgb, float *alpha, float *depth, e3g_err *err);
+
+/* Gradients of a loss L, given dL/d(rgb) (H x W x 3, required) and dL/d(alpha) (H x W, or NULL
+ * for zero), with respect to the Gaussian parameters, caller-allocated, overwritten (not added):
+ *   pos n x 3, scale n x 3 (linear scale), rot n x 4 (w x y z; the derivative of the rendering,
+ *   which normalises the quaternion, so it is orthogonal to q), opacity n, rgb n x 3;
+ *   mean2d n x 2 (optional, may be NULL): dL/d(u, v) of the projected centre in pixels.
+ * The five parameter arrays are required.
+ * Must follow e3g_splat_forward on the same ws with the same cam, g (unchanged) and bg; fails
+ * otherwise (checked by size, count and camera). Gaussians the forward skipped get zeros. */
+typedef struct e3g_splat_grads {
+    float *pos, *scale, *rot, *opacity, *rgb;
+    float *mean2d;
+} e3g_splat_grads;
+
+int e3g_splat_backward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussians *g,
+                       const float bg[3], const float *dL_drgb, const float *dL_dalpha,
+                       e3g_splat_grads *out, e3g_err *err);
+
+/* Where the last calls spent their time (seconds) and how much work they did: for benchmarks and
+ * progress logs. Filled by every forward / backward call on ws. */
+typedef struct e3g_splat_stats {
+    double t_preprocess, t_keys, t_sort, t_ranges, t_raster;  /* forward stages */
+    double t_bwd_raster, t_bwd_reduce, t_bwd_preprocess;     /* backward stages */
+    int64_t n_visible;     /* Gaussians that survived culling */
+    int64_t n_keys;        /* (tile, Gaussian) pairs */
+} e3g_splat_stats;
+
+void e3g_splat_get_stats(const e3g_splat_ws *ws, e3g_splat_stats *st);
+
+#endif
