@@ -1304,13 +1304,15 @@ static int write_stored(zwriter *w, const uint8_t *hdr, size_t hlen, const void 
     return 0;
 }
 
-/* Raw deflate, level 6, streamed through a fixed buffer: same input, same bytes. */
+/* Raw deflate, level 1, streamed through a fixed buffer: same input, same bytes. Level 1 because
+ * artifacts are intermediate and large (posedirs): it is 2-3x faster than level 6 on them and the
+ * files come out at most ~10% larger. */
 static int write_deflated(zwriter *w, const uint8_t *hdr, size_t hlen, const void *data,
                           uint64_t dbytes, zrec *r)
 {
     z_stream zs;
     memset(&zs, 0, sizeof zs);
-    if (deflateInit2(&zs, 6, Z_DEFLATED, -15, 8, Z_DEFAULT_STRATEGY) != Z_OK)
+    if (deflateInit2(&zs, 1, Z_DEFLATED, -15, 8, Z_DEFAULT_STRATEGY) != Z_OK)
         return e3g_fail(w->err, "%s: cannot start zlib deflate", w->path);
     uint8_t *obuf = e3g_malloc(OBUF);
     const uint8_t *piece[2] = {hdr, data};
