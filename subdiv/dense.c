@@ -25,6 +25,8 @@ void e3g_dense_opts_default(e3g_dense_opts *o)
     o->progress = 0;
 }
 
+static void free_anchors(e3g_dense *d);
+
 void e3g_dense_free(e3g_dense *d)
 {
     if (!d) return;
@@ -36,14 +38,7 @@ void e3g_dense_free(e3g_dense *d)
     free(d->parts);
     free(d->shapedirs);
     free(d->posedirs);
-    free(d->anchor_position);
-    free(d->anchor_uv);
-    free(d->anchor_frame);
-    free(d->anchor_part);
-    free(d->anchor_face);
-    free(d->anchor_weights);
-    free(d->anchor_shapedirs);
-    free(d->anchor_posedirs);
+    free_anchors(d);
     free(d);
 }
 
