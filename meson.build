@@ -36,5 +36,6 @@ embed = executable('e3g-embed', 'tools/embed.c', native : true)
 
 subdir('core')
 subdir('subdiv')
+subdir('bake')
 subdir('pipeline')
 subdir('tests')

@@ -5,6 +5,7 @@ core_sources = files(
   'camera.c', 'meshrender.c',
   'oiio_bridge.cpp',
   'mesh.c', 'openmesh_bridge.cpp',
+  'embree_device.c', 'knn.c', 'skinning.c', 'scales.c',
 )
 core_deps = [m_dep, threads_dep, zlib_dep, inih_dep, jansson_dep, xxhash_dep, oiio_dep, embree_dep]
 # OpenMesh (core/openmesh_bridge.cpp): Debian's openmesh.pc has a wrong libdir; find the library.

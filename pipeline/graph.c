@@ -34,6 +34,19 @@ const e3g_stage e3g_stages[] = {
         },
         .build_argv = e3g_argv_standard,
     },
+    {
+        .name = "bake", .program = "e3g-bake", .build_dir = "bake", .section = "bake",
+        .shared_keys = {"pipeline.seed"},
+        .inputs = {
+            {.path = "subdiv/dense.npz", .flag = "--dense", .from = "subdiv"},
+        },
+        .outputs = {
+            {.path = "bake/anchors.npz", .flag = "--anchors"},
+            {.path = "bake/skin_volume.npz", .flag = "--volume-out"},
+            {.path = "bake/uvmap.npz", .flag = "--uvmap"},
+        },
+        .build_argv = e3g_argv_standard,
+    },
 };
 const int e3g_num_stages = (int)E3G_ARRAY_LEN(e3g_stages);
 

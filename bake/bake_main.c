@@ -1,0 +1,307 @@
+/* bake_main.c — the `e3g-bake` program (stage "bake"): reads subdiv/dense.npz and writes
+ * bake/anchors.npz (per Gaussian: position, uv, frame, part, face, skinning weights, initial
+ * scale), bake/skin_volume.npz (core/skinning.h) and bake/uvmap.npz (uvmap.h). Thin: options
+ * (command line over the [bake] section of --config), library calls, artifacts out. The three
+ * files are all written under temporary names first and renamed into place only when all
+ * succeeded. Usage errors exit 2, runtime errors exit 1 with "e3g-bake: <message>". */
+#include "config.h"
+#include "embree_device.h"
+#include "fsutil.h"
+#include "log.h"
+#include "scales.h"
+#include "skinning.h"
+#include "subdiv/dense.h"
+#include "uvmap.h"
+#include "volume.h"
+
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+/* Bump the suffix whenever the output for the same inputs changes: the driver hashes this
+ * string into the stage stamp. */
+#define BAKE_VERSION "e3g-bake " E3G_VERSION " (bake-1)"
+
+#define EXIT_USAGE 2
+#define NOUT 3
+
+typedef struct bake_args {
+    const char *config, *dense, *out_dir;
+    const char *out[NOUT];                   /* anchors, volume, uvmap: explicit paths */
+    const char *uv_size, *volume, *knn;      /* as given; parsed later */
+} bake_args;
+
+static const char *const out_names[NOUT] = {"anchors.npz", "skin_volume.npz", "uvmap.npz"};
+
+typedef struct bake_opts {
+    int uv_size;
+    e3g_volume_opts vol;
+} bake_opts;
+
+static void usage(FILE *fp)
+{
+    fputs("usage: e3g-bake [--config CFG] --dense DENSE.npz (--out-dir DIR | --anchors A.npz\n"
+          "                --volume-out V.npz --uvmap U.npz) [--uv-size N] [--volume D,H,W]\n"
+          "                [--knn K]\n"
+          "       e3g-bake --version | --help\n"
+          "\n"
+          "Stage 'bake': from the dense template writes\n"
+          "  anchors.npz      per Gaussian (= dense triangle): position, uv, frame, part, face,\n"
+          "                   weights (skinning: volume for body, triangle for face/hands), scale\n"
+          "                   (RMS distance to the 3 nearest other anchors)\n"
+          "  skin_volume.npz  weights (D,H,W,55) over the canonical box, bbox_min, bbox_max\n"
+          "  uvmap.npz        face, bary, position, covered for each texel of an N x N UV map\n"
+          "--out-dir DIR names all three inside DIR; per-file options override it. Command-line\n"
+          "values override the [bake] keys of CFG (uv_size, volume_d/h/w, knn, dist_min,\n"
+          "dist_max, bbox_scale). Threads: E3G_THREADS; output is the same for any count.\n",
+          fp);
+}
+
+static int usage_error(const char *fmt, const char *what)
+{
+    fputs("e3g-bake: ", stderr);
+    fprintf(stderr, fmt, what);
+    fputs("\n", stderr);
+    usage(stderr);
+    return EXIT_USAGE;
+}
+
+static int runtime_error(const e3g_err *err)
+{
+    fprintf(stderr, "e3g-bake: %s\n", err->msg);
+    return 1;
+}
+
+static const char **option_slot(bake_args *a, const char *name)
+{
+    static const char *const names[] = {"--config", "--dense", "--out-dir", "--anchors",
+                                        "--volume-out", "--uvmap", "--uv-size", "--volume",
+                                        "--knn"};
+    const char **slots[] = {&a->config, &a->dense, &a->out_dir, &a->out[0], &a->out[1],
+                            &a->out[2], &a->uv_size, &a->volume, &a->knn};
+    for (size_t i = 0; i < E3G_ARRAY_LEN(names); i++)
+        if (strcmp(name, names[i]) == 0) return slots[i];
+    return NULL;
+}
+
+/* Returns -1 to continue, else an exit code (0 for --help / --version). */
+static int parse_args(int argc, char **argv, bake_args *a)
+{
+    memset(a, 0, sizeof *a);
+    for (int i = 1; i < argc; i++) {
+        const char *arg = argv[i];
+        if (strcmp(arg, "--help") == 0 || strcmp(arg, "-h") == 0) {
+            usage(stdout);
+            return 0;
+        }
+        if (strcmp(arg, "--version") == 0) {
+            puts(BAKE_VERSION);
+            return 0;
+        }
+        char name[64];
+        const char *eq = strchr(arg, '=');
+        size_t n = eq ? (size_t)(eq - arg) : strlen(arg);
+        snprintf(name, sizeof name, "%.*s", (int)(n < sizeof name ? n : sizeof name - 1), arg);
+        const char **slot = option_slot(a, name);
+        if (!slot) return usage_error("unknown argument '%s'", arg);
+        if (eq)
+            *slot = eq + 1;
+        else if (i + 1 < argc)
+            *slot = argv[++i];
+        else
+            return usage_error("option '%s' needs a value", arg);
+    }
+    return -1;
+}
+
+static int parse_int(const char *s, long lo, long hi, int *out)
+{
+    char *end = NULL;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (errno || end == s || *end || v < lo || v > hi) return -1;
+    *out = (int)v;
+    return 0;
+}
+
+/* "D,H,W", each 2..1024. */
+static int parse_grid(const char *s, e3g_volume_opts *o)
+{
+    int v[3];
+    char buf[64];
+    snprintf(buf, sizeof buf, "%s", s);
+    char *save = NULL, *tok = strtok_r(buf, ",", &save);
+    for (int i = 0; i < 3; i++, tok = strtok_r(NULL, ",", &save))
+        if (!tok || parse_int(tok, 2, 1024, &v[i])) return -1;
+    if (tok) return -1;
+    o->d = v[0];
+    o->h = v[1];
+    o->w = v[2];
+    return 0;
+}
+
+static void opts_from_config(const e3g_config *c, bake_opts *o)
+{
+    o->uv_size = (int)e3g_config_int(c, "bake", "uv_size");
+    o->vol.d = (int)e3g_config_int(c, "bake", "volume_d");
+    o->vol.h = (int)e3g_config_int(c, "bake", "volume_h");
+    o->vol.w = (int)e3g_config_int(c, "bake", "volume_w");
+    o->vol.k = (int)e3g_config_int(c, "bake", "knn");
+    o->vol.dist_min = e3g_config_float(c, "bake", "dist_min");
+    o->vol.dist_max = e3g_config_float(c, "bake", "dist_max");
+    o->vol.bbox_scale = e3g_config_float(c, "bake", "bbox_scale");
+}
+
+/* Options from the config (or the schema's defaults, which the volume defaults mirror), then the
+ * command line over them. Returns -1 to go on, else an exit code. */
+static int resolve_options(const bake_args *a, bake_opts *o)
+{
+    e3g_volume_opts_default(&o->vol);
+    o->vol.progress = 1;
+    o->uv_size = 128;
+    if (a->config) {
+        e3g_err err = {{0}};
+        e3g_config *c = NULL;
+        if (e3g_config_load(a->config, &c, &err)) return runtime_error(&err);
+        opts_from_config(c, o);
+        e3g_config_free(c);
+    }
+    if (a->uv_size && parse_int(a->uv_size, 1, 8192, &o->uv_size))
+        return usage_error("--uv-size '%s': expected an integer 1..8192", a->uv_size);
+    if (a->volume && parse_grid(a->volume, &o->vol))
+        return usage_error("--volume '%s': expected D,H,W with each 2..1024", a->volume);
+    if (a->knn && parse_int(a->knn, 1, 63, &o->vol.k))
+        return usage_error("--knn '%s': expected an integer 1..63", a->knn);
+    return -1;
+}
+
+/* anchors.npz: the anchors of d with their skinning weights and initial scales. */
+static int anchors_npz(const e3g_dense *d, const e3g_skin_volume *vol, e3g_embree *dev,
+                       e3g_npz **out, e3g_err *err)
+{
+    int64_t m = d->nf;
+    double *w = e3g_malloc((size_t)m * 55 * sizeof *w), *scale = e3g_malloc((size_t)m * 8);
+    if (e3g_skin_weights(vol, d->anchor_position, d->anchor_part, d->anchor_weights, m, w, err) ||
+        e3g_initial_scales(dev, d->anchor_position, m, scale, err)) {
+        free(w);
+        free(scale);
+        return -1;
+    }
+    e3g_npz *z = e3g_npz_new();
+    int64_t s3[2] = {m, 3}, s2[2] = {m, 2}, s9[3] = {m, 3, 3}, s55[2] = {m, 55};
+    e3g_npz_add_f64(z, "position", E3G_F8, d->anchor_position, 2, s3);
+    e3g_npz_add_f64(z, "uv", E3G_F8, d->anchor_uv, 2, s2);
+    e3g_npz_add_f64(z, "frame", E3G_F8, d->anchor_frame, 3, s9);
+    e3g_npz_add_i32(z, "part", d->anchor_part, 1, &m);
+    e3g_npz_add_i32(z, "face", d->anchor_face, 1, &m);
+    e3g_npz_add_f64(z, "weights", E3G_F8, w, 2, s55);
+    e3g_npz_add_f64(z, "scale", E3G_F8, scale, 1, &m);
+    free(w);
+    free(scale);
+    *out = z;
+    return 0;
+}
+
+/* The three artifacts, in memory. */
+static int bake_all(const e3g_dense *d, const bake_opts *o, e3g_npz *z[NOUT], e3g_err *err)
+{
+    e3g_embree *dev = e3g_embree_new(err);
+    if (!dev) return -1;
+    e3g_skin_volume *vol = NULL;
+    e3g_uvmap *uv = NULL;
+    double t = e3g_now();
+    int rc = e3g_volume_bake(dev, d->vertices, d->weights, d->nv, &o->vol, &vol, err);
+    if (rc == 0) {
+        e3g_info("skinning volume %dx%dx%d, K = %d: %.2f s", o->vol.d, o->vol.h, o->vol.w,
+                 o->vol.k, e3g_now() - t);
+        t = e3g_now();
+        rc = anchors_npz(d, vol, dev, &z[0], err);
+    }
+    if (rc == 0) {
+        e3g_info("anchors: %d skinning weights and initial scales: %.2f s", d->nf,
+                 e3g_now() - t);
+        t = e3g_now();
+        rc = e3g_skin_volume_to_npz(vol, &z[1], err);
+    }
+    if (rc == 0)
+        rc = e3g_uvmap_bake(dev, d, o->uv_size, o->uv_size, 1, &uv, err);
+    if (rc == 0) {
+        e3g_info("uv map %dx%d: %.2f s", o->uv_size, o->uv_size, e3g_now() - t);
+        rc = e3g_uvmap_to_npz(uv, &z[2], err);
+    }
+    e3g_uvmap_free(uv);
+    e3g_skin_volume_free(vol);
+    e3g_embree_free(dev);
+    return rc;
+}
+
+/* Saves every file under "<path>.new.<pid>" (each atomically), then renames all into place; on
+ * any failure removes what it wrote, so no partial set is left. */
+static int save_all(e3g_npz *z[NOUT], char path[NOUT][4096], e3g_err *err)
+{
+    char tmp[NOUT][4200];
+    int done = 0, rc = 0;
+    for (; done < NOUT; done++) {
+        snprintf(tmp[done], sizeof tmp[done], "%s.new.%ld", path[done], (long)getpid());
+        if (e3g_npz_save(z[done], tmp[done], 1, err)) {
+            rc = -1;
+            break;
+        }
+    }
+    for (int i = 0; rc == 0 && i < NOUT; i++)
+        if (rename(tmp[i], path[i]) != 0)
+            rc = e3g_fail(err, "%s: cannot rename into place: %s", path[i], strerror(errno));
+    if (rc)
+        for (int i = 0; i < done; i++)
+            unlink(tmp[i]);
+    return rc;
+}
+
+static int output_paths(const bake_args *a, char path[NOUT][4096])
+{
+    for (int i = 0; i < NOUT; i++) {
+        if (a->out[i])
+            snprintf(path[i], 4096, "%s", a->out[i]);
+        else if (a->out_dir)
+            snprintf(path[i], 4096, "%s/%s", a->out_dir, out_names[i]);
+        else
+            return -1;
+    }
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    e3g_log_set_program("e3g-bake");
+    bake_args a;
+    int rc = parse_args(argc, argv, &a);
+    if (rc >= 0) return rc;
+    char path[NOUT][4096];
+    if (!a.dense) return usage_error("%s", "--dense is required");
+    if (output_paths(&a, path))
+        return usage_error("%s", "--out-dir, or all of --anchors, --volume-out and --uvmap, "
+                           "are required");
+    bake_opts o;
+    rc = resolve_options(&a, &o);
+    if (rc >= 0) return rc;
+
+    e3g_err err = {{0}};
+    e3g_dense *d = NULL;
+    double t0 = e3g_now();
+    if (e3g_dense_load(a.dense, &d, &err)) return runtime_error(&err);
+    e3g_info("%s: %d vertices, %d anchors", a.dense, d->nv, d->nf);
+    e3g_npz *z[NOUT] = {NULL, NULL, NULL};
+    rc = bake_all(d, &o, z, &err);
+    for (int i = 0; rc == 0 && i < NOUT; i++)
+        rc = e3g_mkdirs_for(path[i], &err);
+    if (rc == 0)
+        rc = save_all(z, path, &err);
+    if (rc == 0)
+        e3g_info("wrote %s, %s, %s (%.2f s)", path[0], path[1], path[2], e3g_now() - t0);
+    for (int i = 0; i < NOUT; i++)
+        e3g_npz_free(z[i]);
+    e3g_dense_free(d);
+    return rc ? runtime_error(&err) : 0;
+}
