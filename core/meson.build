@@ -4,6 +4,7 @@ core_sources = files(
   'body.c', 'body_params.c',
   'camera.c', 'meshrender.c',
   'oiio_bridge.cpp',
+  'gaussians.c', 'gaussians_ply.c', 'camera_json.c',
   'mesh.c', 'openmesh_bridge.cpp',
   'embree_device.c', 'knn.c', 'skinning.c', 'scales.c',
 )

@@ -11,6 +11,7 @@ unit_tests = {
   'synth_body' : ['test_synth_body.c'],
   'render' : ['test_render.c'],
   'subdiv' : ['test_subdiv.c'],
+  'gaussians' : ['test_gaussians.c'],
 }
 if cmocka_dep.found()
   foreach name, srcs : unit_tests
