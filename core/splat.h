@@ -59,7 +59,8 @@ int e3g_splat_backward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussi
  * progress logs. Filled by every forward / backward call on ws. */
 typedef struct e3g_splat_stats {
     double t_preprocess, t_keys, t_sort, t_ranges, t_raster;  /* forward stages */
-    double t_bwd_raster, t_bwd_reduce, t_bwd_preprocess;     /* backward stages */
+    double t_bwd_raster;   /* backward: per-tile replay into per-(tile, Gaussian) slots */
+    double t_bwd_chain;    /* backward: per-Gaussian slot sums and chain rule to parameters */
     int64_t n_visible;     /* Gaussians that survived culling */
     int64_t n_keys;        /* (tile, Gaussian) pairs */
 } e3g_splat_stats;

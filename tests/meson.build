@@ -12,6 +12,7 @@ unit_tests = {
   'render' : ['test_render.c'],
   'subdiv' : ['test_subdiv.c'],
   'gaussians' : ['test_gaussians.c'],
+  'splat' : ['test_splat.c'],
 }
 if cmocka_dep.found()
   foreach name, srcs : unit_tests

@@ -1,0 +1,301 @@
+/* splat_backward.c — the backward pass of the splat rasterizer, mirroring the reference's
+ * backward.cu: each tile replays its pixels back to front from their last contributor and writes
+ * the gradient of every (tile, Gaussian) pair into that pair's own slot; then each Gaussian sums
+ * its slots in key order (no float atomics: the same bits for any thread count) and chains them
+ * through the 2D conic, the EWA projection and the 3D covariance to position, scale, rotation.
+ * It needs the workspace of the forward pass just run; it renders nothing. */
+#include "splat_common.h"
+
+#include "log.h"
+#include "threads.h"
+
+#include <math.h>
+#include <stdlib.h>
+
+#define TS E3G_SPLAT_TILE
+#define NGRP (TS / 4)
+
+/* ---- per-tile replay (reference renderCUDA backward) ------------------------------------- */
+
+typedef struct bwd_ctx {
+    e3g_splat_ws *ws;
+    const float *bg, *dL_drgb, *dL_dalpha;
+} bwd_ctx;
+
+typedef struct bwd_state {
+    v4f T[TS][NGRP], acc[3][TS][NGRP], last_a[TS][NGRP], last_c[3][TS][NGRP];
+    v4f dp[3][TS][NGRP]; /* dL/d(pixel rgb) */
+    v4f tfx[TS][NGRP];   /* T_final (dL/dalpha - bg . dL/drgb): the background and alpha terms */
+    v4i last[TS][NGRP];
+} bwd_state;
+
+/* Loads the pixel gradients and forward results of one tile; returns the largest contributor
+ * count, where the replay starts. */
+static int bwd_init(const bwd_ctx *c, bwd_state *s, int x0, int y0)
+{
+    const e3g_splat_ws *ws = c->ws;
+    int W = ws->cam.width, H = ws->cam.height, jmax = 0;
+    memset(s, 0, sizeof *s);
+    for (int y = 0; y < TS && y0 + y < H; y++)
+        for (int x = 0; x < TS && x0 + x < W; x++) {
+            int q = x / 4, l = x % 4;
+            int64_t pix = (int64_t)(y0 + y) * W + x0 + x;
+            float tf = ws->t_final[pix], bgdot = 0;
+            s->T[y][q][l] = tf;
+            for (int ch = 0; ch < 3; ch++) {
+                float d = c->dL_drgb[3 * pix + ch];
+                s->dp[ch][y][q][l] = d;
+                bgdot += c->bg[ch] * d;
+            }
+            float da = c->dL_dalpha ? c->dL_dalpha[pix] : 0.0f;
+            s->tfx[y][q][l] = tf * (da - bgdot);
+            s->last[y][q][l] = ws->n_contrib[pix];
+            jmax = ws->n_contrib[pix] > jmax ? ws->n_contrib[pix] : jmax;
+        }
+    return jmax;
+}
+
+static float hsum(v4f a) { return (a[0] + a[1]) + (a[2] + a[3]); }
+
+/* Replays Gaussian record rec at tile list index jj over the tile; writes its slot. */
+static void replay_one(bwd_state *s, const float *rec, int jj, int x0, int y0, float *slot)
+{
+    float u = rec[SPLAT_U], v = rec[SPLAT_V], ex = rec[SPLAT_EXTX], ey = rec[SPLAT_EXTY];
+    const v4f A = v4f_set1(rec[SPLAT_CA]), B = v4f_set1(rec[SPLAT_CB]), Cc = v4f_set1(rec[SPLAT_CC]);
+    const v4f op = v4f_set1(rec[SPLAT_OP]);
+    const v4f col[3] = {v4f_set1(rec[SPLAT_R]), v4f_set1(rec[SPLAT_G]), v4f_set1(rec[SPLAT_B])};
+    const v4f zero = v4f_set1(0.0f), one = v4f_set1(1.0f), half = v4f_set1(0.5f);
+    const v4i idx = v4i_set1(jj);
+    const v4f lane = {0.5f, 1.5f, 2.5f, 3.5f};
+    v4f g[SG_COUNT];
+    for (int k = 0; k < SG_COUNT; k++)
+        g[k] = zero;
+    for (int y = 0; y < TS; y++) {
+        float dys = v - ((float)(y0 + y) + 0.5f);
+        if (fabsf(dys) > ey)
+            continue;
+        const v4f dy = v4f_set1(dys);
+        for (int q = 0; q < NGRP; q++) {
+            float gx = (float)(x0 + 4 * q);
+            if (u + ex < gx + 0.5f || u - ex > gx + 3.5f)
+                continue;
+            v4f dx = v4f_set1(u) - (v4f_set1(gx) + lane);
+            v4f power = -half * (A * dx * dx + Cc * dy * dy) - B * dx * dy;
+            v4f G = splat_exp4(power);
+            v4f a = v4f_min(v4f_set1(E3G_SPLAT_ALPHA_MAX), op * G);
+            v4i ok = (idx < s->last[y][q]) & (power <= zero) &
+                     (a >= v4f_set1(E3G_SPLAT_ALPHA_MIN));
+            if (!v4i_any(ok))
+                continue;
+            v4f T = s->T[y][q] / (one - a); /* transmittance in front of this splat */
+            v4f wgt = a * T, la = s->last_a[y][q], dLda = zero;
+            for (int ch = 0; ch < 3; ch++) {
+                v4f acc = la * s->last_c[ch][y][q] + (one - la) * s->acc[ch][y][q];
+                dLda = dLda + (col[ch] - acc) * s->dp[ch][y][q];
+                s->acc[ch][y][q] = v4f_sel(ok, acc, s->acc[ch][y][q]);
+                s->last_c[ch][y][q] = v4f_sel(ok, col[ch], s->last_c[ch][y][q]);
+                g[SG_R + ch] += v4f_sel(ok, wgt * s->dp[ch][y][q], zero);
+            }
+            dLda = dLda * T + s->tfx[y][q] / (one - a);
+            s->last_a[y][q] = v4f_sel(ok, a, la);
+            s->T[y][q] = v4f_sel(ok, T, s->T[y][q]);
+            v4f dLdG = op * dLda, gdx = G * dx, gdy = G * dy;
+            g[SG_U] += v4f_sel(ok, dLdG * (-gdx * A - gdy * B), zero);
+            g[SG_V] += v4f_sel(ok, dLdG * (-gdy * Cc - gdx * B), zero);
+            g[SG_A] += v4f_sel(ok, -half * gdx * dx * dLdG, zero);
+            g[SG_B] += v4f_sel(ok, -gdx * dy * dLdG, zero);
+            g[SG_C] += v4f_sel(ok, -half * gdy * dy * dLdG, zero);
+            g[SG_OP] += v4f_sel(ok, G * dLda, zero);
+        }
+    }
+    for (int k = 0; k < SG_COUNT; k++)
+        slot[k] = hsum(g[k]);
+}
+
+static void replay_range(void *vctx, int64_t b, int64_t e, int64_t ci)
+{
+    (void)ci;
+    const bwd_ctx *c = vctx;
+    e3g_splat_ws *ws = c->ws;
+    bwd_state *s = e3g_malloc(sizeof *s); /* ~20 KB: off the worker's stack */
+    for (int64_t t = b; t < e; t++) {
+        int x0 = (int)(t % ws->tiles_x) * TS, y0 = (int)(t / ws->tiles_x) * TS;
+        uint32_t start = ws->tile_start[t], end = ws->tile_start[t + 1];
+        int jmax = bwd_init(c, s, x0, y0);
+        for (uint32_t j = start + (uint32_t)jmax; j < end; j++) /* never reached: zero */
+            memset(ws->slots + (size_t)SG_COUNT * j, 0, sizeof(float) * SG_COUNT);
+        for (int jj = jmax - 1; jj >= 0; jj--) {
+            uint32_t j = start + (uint32_t)jj;
+            replay_one(s, ws->rec + (size_t)SPLAT_REC * ws->list[j], jj, x0, y0,
+                       ws->slots + (size_t)SG_COUNT * j);
+        }
+    }
+    free(s);
+}
+
+/* ---- per-Gaussian chain rule (reference computeCov2DCUDA, computeCov3D, preprocessCUDA) -- */
+
+typedef struct chain_ctx {
+    const e3g_splat_ws *ws;
+    const e3g_gaussians *g;
+    splat_cam sc;
+    e3g_splat_grads *out;
+} chain_ctx;
+
+/* dL/d(cov2D a, b, c) from dL/d(conic A, B, C), conic = inverse: A = c/det, B = -b/det, C = a/det. */
+static void conic_to_cov2d(const splat_proj *p, const float *s, float d[3])
+{
+    float a = p->a, b = p->b, c = p->c, det = a * c - b * b;
+    float i2 = 1.0f / (det * det);
+    d[0] = i2 * (-c * c * s[SG_A] + b * c * s[SG_B] - b * b * s[SG_C]);
+    d[1] = i2 * (2.f * b * c * s[SG_A] - (det + 2.f * b * b) * s[SG_B] + 2.f * a * b * s[SG_C]);
+    d[2] = i2 * (-b * b * s[SG_A] + a * b * s[SG_B] - a * a * s[SG_C]);
+}
+
+/* From dL/d(a, b, c): dL/dSigma3 (symmetric, full 3x3) and dL/dt through the Jacobian (the
+ * reference's terms, zeroed in x / y where the 1.3 tan(fov) clamp was active). */
+static void cov2d_back(const chain_ctx *c, const splat_proj *p, const float d[3],
+                       float dS[9], float dt[3])
+{
+    const float *M = p->M, *m0 = M, *m1 = M + 3, *W = c->sc.R;
+    float G[2][2] = {{d[0], 0.5f * d[1]}, {0.5f * d[1], d[2]}};
+    for (int r = 0; r < 3; r++)
+        for (int k = 0; k < 3; k++)
+            dS[3 * r + k] = M[r] * (G[0][0] * M[k] + G[0][1] * M[3 + k]) +
+                            M[3 + r] * (G[1][0] * M[k] + G[1][1] * M[3 + k]);
+    const float *cv = p->cov3;
+    float S[9] = {cv[0], cv[1], cv[2], cv[1], cv[3], cv[4], cv[2], cv[4], cv[5]};
+    float dm0[3], dm1[3];
+    for (int r = 0; r < 3; r++) {
+        float s0 = S[3 * r] * m0[0] + S[3 * r + 1] * m0[1] + S[3 * r + 2] * m0[2];
+        float s1 = S[3 * r] * m1[0] + S[3 * r + 1] * m1[1] + S[3 * r + 2] * m1[2];
+        dm0[r] = 2.f * d[0] * s0 + d[1] * s1;
+        dm1[r] = 2.f * d[2] * s1 + d[1] * s0;
+    }
+    float dJ00 = dm0[0] * W[0] + dm0[1] * W[1] + dm0[2] * W[2];
+    float dJ02 = dm0[0] * W[6] + dm0[1] * W[7] + dm0[2] * W[8];
+    float dJ11 = dm1[0] * W[3] + dm1[1] * W[4] + dm1[2] * W[5];
+    float dJ12 = dm1[0] * W[6] + dm1[1] * W[7] + dm1[2] * W[8];
+    float fx = c->sc.fx, fy = c->sc.fy, iz = 1.0f / p->t[2], iz2 = iz * iz, iz3 = iz2 * iz;
+    dt[0] = p->clamp_x ? 0.0f : -fx * iz2 * dJ02;
+    dt[1] = p->clamp_y ? 0.0f : -fy * iz2 * dJ12;
+    dt[2] = -fx * iz2 * dJ00 - fy * iz2 * dJ11 + 2.f * fx * p->tc[0] * iz3 * dJ02 +
+            2.f * fy * p->tc[1] * iz3 * dJ12;
+}
+
+/* From dL/dSigma3: dL/dscale and dL/dq through Sigma = Rq S^2 Rq^T and q -> q/|q|. */
+static void cov3d_back(const float dS[9], const splat_proj *p, const float s[3], const float *q,
+                       float ds[3], float dq[4])
+{
+    const float *R = p->Rq;
+    float GR[9]; /* dL/dRq = 2 dS Rq S^2 */
+    for (int r = 0; r < 3; r++)
+        for (int k = 0; k < 3; k++) {
+            float dr = dS[3 * r] * R[k] + dS[3 * r + 1] * R[3 + k] + dS[3 * r + 2] * R[6 + k];
+            GR[3 * r + k] = 2.f * dr * s[k] * s[k];
+        }
+    for (int k = 0; k < 3; k++) { /* column k of Rq: r_k; dL/ds_k = 2 s_k r_k^T dS r_k */
+        float acc = 0;
+        for (int r = 0; r < 3; r++)
+            acc += R[3 * r + k] *
+                   (dS[3 * r] * R[k] + dS[3 * r + 1] * R[3 + k] + dS[3 * r + 2] * R[6 + k]);
+        ds[k] = 2.f * s[k] * acc;
+    }
+    float w = p->qn[0], x = p->qn[1], y = p->qn[2], z = p->qn[3];
+    const float *G = GR;
+    float dn[4];
+    dn[0] = 2.f * (-z * G[1] + y * G[2] + z * G[3] - x * G[5] - y * G[6] + x * G[7]);
+    dn[1] = 2.f * (y * G[1] + z * G[2] + y * G[3] - 2.f * x * G[4] - w * G[5] + z * G[6] +
+                   w * G[7] - 2.f * x * G[8]);
+    dn[2] = 2.f * (-2.f * y * G[0] + x * G[1] + w * G[2] + x * G[3] + z * G[5] - w * G[6] +
+                   z * G[7] - 2.f * y * G[8]);
+    dn[3] = 2.f * (-2.f * z * G[0] - w * G[1] + x * G[2] + w * G[3] - 2.f * z * G[4] +
+                   y * G[5] + x * G[6] + y * G[7]);
+    float norm = sqrtf(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    float dot = dn[0] * p->qn[0] + dn[1] * p->qn[1] + dn[2] * p->qn[2] + dn[3] * p->qn[3];
+    for (int k = 0; k < 4; k++)
+        dq[k] = (dn[k] - p->qn[k] * dot) / norm;
+}
+
+static void chain_one(const chain_ctx *c, int64_t i)
+{
+    const e3g_splat_ws *ws = c->ws;
+    e3g_splat_grads *o = c->out;
+    float s[SG_COUNT] = {0};
+    for (int64_t k = ws->offset[i]; k < ws->offset[i + 1]; k++) /* key order: deterministic */
+        for (int e = 0; e < SG_COUNT; e++)
+            s[e] += ws->slots[(size_t)SG_COUNT * ws->gkey[k] + e];
+    memset(o->pos + 3 * i, 0, 3 * sizeof(float));
+    memset(o->scale + 3 * i, 0, 3 * sizeof(float));
+    memset(o->rot + 4 * i, 0, 4 * sizeof(float));
+    o->opacity[i] = s[SG_OP];
+    for (int k = 0; k < 3; k++)
+        o->rgb[3 * i + k] = s[SG_R + k];
+    if (o->mean2d)
+        o->mean2d[2 * i] = s[SG_U], o->mean2d[2 * i + 1] = s[SG_V];
+    splat_proj p;
+    if (ws->offset[i + 1] == ws->offset[i] || !splat_project(&c->sc, c->g, i, &p))
+        return;
+    float d2[3], dS[9], dt[3];
+    conic_to_cov2d(&p, s, d2);
+    cov2d_back(c, &p, d2, dS, dt);
+    /* the projected centre u = fx x/z + cx, v = fy y/z + cy */
+    float iz = 1.0f / p.t[2], fx = c->sc.fx, fy = c->sc.fy;
+    dt[0] += s[SG_U] * fx * iz;
+    dt[1] += s[SG_V] * fy * iz;
+    dt[2] -= (s[SG_U] * fx * p.t[0] + s[SG_V] * fy * p.t[1]) * iz * iz;
+    const float *R = c->sc.R;
+    for (int k = 0; k < 3; k++)
+        o->pos[3 * i + k] = R[k] * dt[0] + R[3 + k] * dt[1] + R[6 + k] * dt[2];
+    cov3d_back(dS, &p, c->g->scale + 3 * i, c->g->rot + 4 * i, o->scale + 3 * i, o->rot + 4 * i);
+}
+
+static void chain_range(void *vctx, int64_t b, int64_t e, int64_t ci)
+{
+    (void)ci;
+    for (int64_t i = b; i < e; i++)
+        chain_one(vctx, i);
+}
+
+/* ---- the pass ---------------------------------------------------------------------------- */
+
+static int same_camera(const e3g_camera *a, const e3g_camera *b)
+{
+    if (a->width != b->width || a->height != b->height || a->fx != b->fx || a->fy != b->fy ||
+        a->cx != b->cx || a->cy != b->cy)
+        return 0;
+    for (int k = 0; k < 9; k++)
+        if (a->R[k] != b->R[k])
+            return 0;
+    return a->t[0] == b->t[0] && a->t[1] == b->t[1] && a->t[2] == b->t[2];
+}
+
+int e3g_splat_backward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussians *g,
+                       const float bg[3], const float *dL_drgb, const float *dL_dalpha,
+                       e3g_splat_grads *out, e3g_err *err)
+{
+    if (!ws || !cam || !g || !bg || !dL_drgb || !out)
+        return e3g_fail(err, "splat backward: workspace, camera, Gaussians, background, dL/drgb "
+                        "and the gradient record are required");
+    if (g->n > 0 && (!out->pos || !out->scale || !out->rot || !out->opacity || !out->rgb))
+        return e3g_fail(err, "splat backward: gradient arrays pos, scale, rot, opacity and rgb "
+                        "are required");
+    if (!ws->valid || ws->n != g->n || !same_camera(&ws->cam, cam) ||
+        memcmp(ws->bg, bg, sizeof ws->bg) != 0)
+        return e3g_fail(err, "splat backward: expected the workspace of a forward pass with the "
+                        "same camera, Gaussians (%lld) and background", (long long)g->n);
+    if (!ws->slots && ws->cap_k > 0)
+        ws->slots = e3g_malloc(sizeof(float) * SG_COUNT * (size_t)ws->cap_k);
+
+    double t0 = e3g_now();
+    bwd_ctx bc = {.ws = ws, .bg = bg, .dL_drgb = dL_drgb, .dL_dalpha = dL_dalpha};
+    e3g_parallel_for((int64_t)ws->tiles_x * ws->tiles_y, 4, replay_range, &bc);
+    double t1 = e3g_now();
+    chain_ctx cc = {.ws = ws, .g = g, .out = out};
+    splat_cam_init(cam, &cc.sc);
+    e3g_parallel_for(g->n, 2048, chain_range, &cc);
+    double t2 = e3g_now();
+    ws->stats.t_bwd_raster = t1 - t0;
+    ws->stats.t_bwd_chain = t2 - t1;
+    return 0;
+}

@@ -1,0 +1,167 @@
+/* splat_common.c — the parts of the splat rasterizer both passes share: the workspace
+ * (create, free, grow-on-demand buffers), input validation with messages naming the Gaussian and
+ * field, and the projection of one Gaussian (3D covariance, EWA Jacobian with the 1.3 tan(fov)
+ * clamp, 2D covariance). It does not rasterise; see splat_forward.c and splat_backward.c. */
+#include "splat_common.h"
+
+#include <math.h>
+#include <stdlib.h>
+
+e3g_splat_ws *e3g_splat_ws_new(void) { return e3g_calloc(1, sizeof(e3g_splat_ws)); }
+
+void e3g_splat_ws_free(e3g_splat_ws *ws)
+{
+    if (!ws)
+        return;
+    free(ws->rec);
+    free(ws->rect);
+    free(ws->offset);
+    free(ws->depth_key);
+    free(ws->depth_tmp);
+    free(ws->order);
+    free(ws->order_tmp);
+    free(ws->list);
+    free(ws->gkey);
+    free(ws->slots);
+    free(ws->tile_start);
+    free(ws->tile_fill);
+    free(ws->t_final);
+    free(ws->n_contrib);
+    free(ws);
+}
+
+void e3g_splat_get_stats(const e3g_splat_ws *ws, e3g_splat_stats *st) { *st = ws->stats; }
+
+/* Several arrays share one capacity counter, so callers pass a copy of the counter per array
+ * and store the new capacity once (see ensure_* in splat_forward.c). */
+void e3g_splat_grow(void **p, int64_t *cap, int64_t need, size_t size)
+{
+    if (need <= *cap && *p)
+        return;
+    int64_t c = need + need / 4 + 16;
+    free(*p);
+    *p = e3g_malloc((size_t)c * size);
+    *cap = c;
+}
+
+static int check_finite(const float *a, int64_t n, int stride, const char *field,
+                        const char *const *comp, e3g_err *err)
+{
+    for (int64_t i = 0; i < n; i++)
+        for (int k = 0; k < stride; k++)
+            if (!isfinite(a[i * stride + k]))
+                return e3g_fail(err, "gaussians: %s of Gaussian %lld (%s): expected a finite "
+                                "number, got %g", field, (long long)i, comp[k],
+                                (double)a[i * stride + k]);
+    return 0;
+}
+
+int e3g_splat_validate(const e3g_camera *cam, const e3g_gaussians *g, const float bg[3],
+                       e3g_err *err)
+{
+    static const char *const xyz[] = {"x", "y", "z"}, *const wxyz[] = {"w", "x", "y", "z"},
+                             *const rgb[] = {"r", "g", "b"}, *const one[] = {"value"};
+    if (!cam || !g || !bg)
+        return e3g_fail(err, "splat: camera, Gaussians and background are required");
+    if (e3g_camera_validate(cam, "splat camera", err))
+        return -1;
+    if (g->n < 0 || g->n >= (int64_t)UINT32_MAX)
+        return e3g_fail(err, "gaussians: count %lld: expected 0 .. 2^32-2", (long long)g->n);
+    if (g->n > 0 && (!g->pos || !g->scale || !g->rot || !g->opacity || !g->rgb))
+        return e3g_fail(err, "gaussians: pos, scale, rot, opacity and rgb arrays are required");
+    for (int k = 0; k < 3; k++)
+        if (!isfinite(bg[k]))
+            return e3g_fail(err, "splat: background %s: expected a finite number", rgb[k]);
+    if (check_finite(g->pos, g->n, 3, "position", xyz, err) ||
+        check_finite(g->scale, g->n, 3, "scale", xyz, err) ||
+        check_finite(g->rot, g->n, 4, "rotation", wxyz, err) ||
+        check_finite(g->opacity, g->n, 1, "opacity", one, err) ||
+        check_finite(g->rgb, g->n, 3, "colour", rgb, err))
+        return -1;
+    for (int64_t i = 0; i < g->n; i++) {
+        const float *s = g->scale + 3 * i, *q = g->rot + 4 * i;
+        if (s[0] < 0 || s[1] < 0 || s[2] < 0)
+            return e3g_fail(err, "gaussians: scale of Gaussian %lld is (%g, %g, %g): expected "
+                            "linear standard deviations >= 0", (long long)i, (double)s[0],
+                            (double)s[1], (double)s[2]);
+        if (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] < 1e-20f)
+            return e3g_fail(err, "gaussians: rotation of Gaussian %lld is a zero quaternion: "
+                            "expected a unit quaternion (w, x, y, z)", (long long)i);
+        if (!(g->opacity[i] >= 0 && g->opacity[i] <= 1))
+            return e3g_fail(err, "gaussians: opacity of Gaussian %lld is %g: expected 0 .. 1 "
+                            "(linear, not logit)", (long long)i, (double)g->opacity[i]);
+    }
+    return 0;
+}
+
+void splat_cam_init(const e3g_camera *cam, splat_cam *sc)
+{
+    for (int k = 0; k < 9; k++)
+        sc->R[k] = (float)cam->R[k];
+    for (int k = 0; k < 3; k++)
+        sc->t[k] = (float)cam->t[k];
+    sc->fx = (float)cam->fx, sc->fy = (float)cam->fy;
+    sc->cx = (float)cam->cx, sc->cy = (float)cam->cy;
+    sc->lim_x = E3G_SPLAT_FOV_CLAMP * ((float)cam->width / (2.0f * sc->fx));
+    sc->lim_y = E3G_SPLAT_FOV_CLAMP * ((float)cam->height / (2.0f * sc->fy));
+}
+
+void splat_quat_matrix(const float q[4], float qn[4], float R[9])
+{
+    float inv = 1.0f / sqrtf(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    float w = q[0] * inv, x = q[1] * inv, y = q[2] * inv, z = q[3] * inv;
+    qn[0] = w, qn[1] = x, qn[2] = y, qn[3] = z;
+    R[0] = 1.f - 2.f * (y * y + z * z), R[1] = 2.f * (x * y - w * z), R[2] = 2.f * (x * z + w * y);
+    R[3] = 2.f * (x * y + w * z), R[4] = 1.f - 2.f * (x * x + z * z), R[5] = 2.f * (y * z - w * x);
+    R[6] = 2.f * (x * z - w * y), R[7] = 2.f * (y * z + w * x), R[8] = 1.f - 2.f * (x * x + y * y);
+}
+
+/* Sigma = Rq S^2 Rq^T, upper triangle xx xy xz yy yz zz. */
+static void cov3d(const float Rq[9], const float s[3], float c[6])
+{
+    float s2[3] = {s[0] * s[0], s[1] * s[1], s[2] * s[2]};
+    int idx[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
+    for (int e = 0; e < 6; e++) {
+        const float *ri = Rq + 3 * idx[e][0], *rj = Rq + 3 * idx[e][1];
+        c[e] = ri[0] * rj[0] * s2[0] + ri[1] * rj[1] * s2[1] + ri[2] * rj[2] * s2[2];
+    }
+}
+
+static float clampf(float x, float lo, float hi) { return x < lo ? lo : x > hi ? hi : x; }
+
+int splat_project(const splat_cam *sc, const e3g_gaussians *g, int64_t i, splat_proj *p)
+{
+    const float *m = g->pos + 3 * i;
+    for (int r = 0; r < 3; r++)
+        p->t[r] = sc->R[3 * r] * m[0] + sc->R[3 * r + 1] * m[1] + sc->R[3 * r + 2] * m[2] +
+                  sc->t[r];
+    float tz = p->t[2];
+    if (!(tz > E3G_SPLAT_NEAR))
+        return 0;
+    float txtz = p->t[0] / tz, tytz = p->t[1] / tz;
+    p->clamp_x = txtz < -sc->lim_x || txtz > sc->lim_x;
+    p->clamp_y = tytz < -sc->lim_y || tytz > sc->lim_y;
+    p->tc[0] = clampf(txtz, -sc->lim_x, sc->lim_x) * tz;
+    p->tc[1] = clampf(tytz, -sc->lim_y, sc->lim_y) * tz;
+    p->J[0] = sc->fx / tz;
+    p->J[1] = -(sc->fx * p->tc[0]) / (tz * tz);
+    p->J[2] = sc->fy / tz;
+    p->J[3] = -(sc->fy * p->tc[1]) / (tz * tz);
+    for (int k = 0; k < 3; k++) {
+        p->M[k] = p->J[0] * sc->R[k] + p->J[1] * sc->R[6 + k];
+        p->M[3 + k] = p->J[2] * sc->R[3 + k] + p->J[3] * sc->R[6 + k];
+    }
+    splat_quat_matrix(g->rot + 4 * i, p->qn, p->Rq);
+    cov3d(p->Rq, g->scale + 3 * i, p->cov3);
+    const float *c = p->cov3;
+    float S[9] = {c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5]};
+    float SM0[3], SM1[3]; /* Sigma m0, Sigma m1 */
+    for (int r = 0; r < 3; r++) {
+        SM0[r] = S[3 * r] * p->M[0] + S[3 * r + 1] * p->M[1] + S[3 * r + 2] * p->M[2];
+        SM1[r] = S[3 * r] * p->M[3] + S[3 * r + 1] * p->M[4] + S[3 * r + 2] * p->M[5];
+    }
+    p->a = p->M[0] * SM0[0] + p->M[1] * SM0[1] + p->M[2] * SM0[2] + E3G_SPLAT_LOWPASS;
+    p->b = p->M[0] * SM1[0] + p->M[1] * SM1[1] + p->M[2] * SM1[2];
+    p->c = p->M[3] * SM1[0] + p->M[4] * SM1[1] + p->M[5] * SM1[2] + E3G_SPLAT_LOWPASS;
+    return 1;
+}

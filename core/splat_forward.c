@@ -1,0 +1,374 @@
+/* splat_forward.c — the forward pass of the splat rasterizer, step for step as the reference's
+ * forward.cu + rasterizer_impl.cu: project every Gaussian (parallel, static chunks), order the
+ * (tile, Gaussian) pairs by (tile, depth, index), and blend each 16x16 tile front to back on its
+ * own (tiles in parallel, 4 pixels per vector op). It keeps in the workspace what
+ * splat_backward.c replays; it computes no gradients. */
+#include "splat_common.h"
+
+#include "log.h"
+#include "threads.h"
+
+#include <math.h>
+#include <stdlib.h>
+
+#define TS E3G_SPLAT_TILE
+#define NGRP (TS / 4) /* 4-lane groups per tile row */
+
+/* ---- workspace sizing ------------------------------------------------------------------- */
+
+static void ensure_gaussians(e3g_splat_ws *ws, int64_t n)
+{
+    if (n <= ws->cap_g && ws->rec)
+        return;
+    int64_t c;
+    c = 0, e3g_splat_grow((void **)&ws->rec, &c, n, sizeof(float) * SPLAT_REC);
+    c = 0, e3g_splat_grow((void **)&ws->rect, &c, n, sizeof(int32_t) * 4);
+    c = 0, e3g_splat_grow((void **)&ws->offset, &c, n + 1, sizeof(int64_t));
+    c = 0, e3g_splat_grow((void **)&ws->depth_key, &c, n, sizeof(uint32_t));
+    c = 0, e3g_splat_grow((void **)&ws->depth_tmp, &c, n, sizeof(uint32_t));
+    c = 0, e3g_splat_grow((void **)&ws->order, &c, n, sizeof(uint32_t));
+    c = 0, e3g_splat_grow((void **)&ws->order_tmp, &c, n, sizeof(uint32_t));
+    ws->cap_g = n;
+}
+
+static void ensure_keys(e3g_splat_ws *ws, int64_t nk)
+{
+    if (nk <= ws->cap_k && ws->list)
+        return;
+    int64_t c;
+    c = 0, e3g_splat_grow((void **)&ws->list, &c, nk, sizeof(uint32_t));
+    c = 0, e3g_splat_grow((void **)&ws->gkey, &c, nk, sizeof(uint32_t));
+    free(ws->slots); /* backward allocates it on first use */
+    ws->slots = NULL;
+    ws->cap_k = nk;
+}
+
+static void ensure_image(e3g_splat_ws *ws, int64_t tiles, int64_t pixels)
+{
+    int64_t c;
+    if (tiles + 1 > ws->cap_t || !ws->tile_start) {
+        c = 0, e3g_splat_grow((void **)&ws->tile_start, &c, tiles + 1, sizeof(uint32_t));
+        c = 0, e3g_splat_grow((void **)&ws->tile_fill, &c, tiles + 1, sizeof(uint32_t));
+        ws->cap_t = tiles + 1;
+    }
+    if (pixels > ws->cap_p || !ws->t_final) {
+        c = 0, e3g_splat_grow((void **)&ws->t_final, &c, pixels, sizeof(float));
+        c = 0, e3g_splat_grow((void **)&ws->n_contrib, &c, pixels, sizeof(int32_t));
+        ws->cap_p = pixels;
+    }
+}
+
+/* ---- preprocessing: one Gaussian at a time (reference preprocessCUDA) -------------------- */
+
+typedef struct pre_ctx {
+    e3g_splat_ws *ws;
+    const e3g_gaussians *g;
+    splat_cam sc;
+} pre_ctx;
+
+static int clampi(int x, int lo, int hi) { return x < lo ? lo : x > hi ? hi : x; }
+
+/* The reference's getRect, in its pixel coordinates (pixel i sampled at i, i.e. ours - 0.5). */
+static void tile_rect(float pu, float pv, int radius, int tx, int ty, int32_t r[4])
+{
+    float rr = (float)radius;
+    r[0] = clampi((int)((pu - rr) / TS), 0, tx);
+    r[1] = clampi((int)((pv - rr) / TS), 0, ty);
+    r[2] = clampi((int)((pu + rr + TS - 1) / TS), 0, tx);
+    r[3] = clampi((int)((pv + rr + TS - 1) / TS), 0, ty);
+}
+
+/* Projects Gaussian i into its record; returns the number of tiles it touches (0: culled). */
+static int64_t preprocess_one(const pre_ctx *c, int64_t i)
+{
+    e3g_splat_ws *ws = c->ws;
+    int32_t *rect = ws->rect + 4 * i;
+    rect[0] = rect[1] = rect[2] = rect[3] = 0;
+    splat_proj p;
+    if (!splat_project(&c->sc, c->g, i, &p))
+        return 0;
+    float det = p.a * p.c - p.b * p.b;
+    if (det == 0.0f)
+        return 0;
+    float det_inv = 1.0f / det;
+    float mid = 0.5f * (p.a + p.c);
+    float disc = sqrtf(fmaxf(E3G_SPLAT_LAMBDA_FLOOR, mid * mid - det));
+    float lmax = fmaxf(mid + disc, mid - disc);
+    int radius = (int)ceilf(E3G_SPLAT_RADIUS_SIGMAS * sqrtf(lmax));
+    float tz = p.t[2];
+    float u = c->sc.fx * p.t[0] / tz + c->sc.cx, v = c->sc.fy * p.t[1] / tz + c->sc.cy;
+    tile_rect(u - 0.5f, v - 0.5f, radius, ws->tiles_x, ws->tiles_y, rect);
+    int64_t nt = (int64_t)(rect[2] - rect[0]) * (rect[3] - rect[1]);
+    if (radius <= 0 || nt == 0)
+        return 0;
+    float o = c->g->opacity[i];
+    float *rec = ws->rec + SPLAT_REC * i;
+    rec[SPLAT_U] = u, rec[SPLAT_V] = v;
+    rec[SPLAT_CA] = p.c * det_inv, rec[SPLAT_CB] = -p.b * det_inv, rec[SPLAT_CC] = p.a * det_inv;
+    rec[SPLAT_OP] = o;
+    for (int k = 0; k < 3; k++)
+        rec[SPLAT_R + k] = c->g->rgb[3 * i + k];
+    rec[SPLAT_Z] = tz;
+    /* alpha >= 1/255 needs d^T cov^-1 d <= 2 ln(255 o): an ellipse with half-widths
+     * sqrt(k cov_xx), sqrt(k cov_yy); the margin covers float rounding of the tests. */
+    if (o * 255.0f > 1.0f) {
+        float k = 2.0f * logf(o * 255.0f);
+        rec[SPLAT_EXTX] = sqrtf(k * p.a) * 1.001f + 0.01f;
+        rec[SPLAT_EXTY] = sqrtf(k * p.c) * 1.001f + 0.01f;
+    } else {
+        rec[SPLAT_EXTX] = rec[SPLAT_EXTY] = -1.0f; /* can never reach 1/255 */
+    }
+    memcpy(&ws->depth_key[i], &tz, sizeof tz); /* positive floats order like their bits */
+    return nt;
+}
+
+static void preprocess_range(void *vctx, int64_t b, int64_t e, int64_t ci)
+{
+    (void)ci;
+    const pre_ctx *c = vctx;
+    for (int64_t i = b; i < e; i++)
+        c->ws->offset[i + 1] = preprocess_one(c, i);
+}
+
+/* ---- ordering: depth sort of the visible Gaussians, then a stable bucket pass by tile ------ */
+
+/* Stable LSD radix sort of ws->order[0..m) by ws->depth_key[order[k]], 11-bit digits. */
+static void sort_by_depth(e3g_splat_ws *ws, int64_t m)
+{
+    uint32_t *key = ws->depth_tmp, *val = ws->order, *key2 = ws->depth_key, *val2 = ws->order_tmp;
+    /* gather keys in visible order into depth_tmp; depth_key is free afterwards as scratch */
+    for (int64_t k = 0; k < m; k++)
+        key[k] = ws->depth_key[val[k]];
+    for (int shift = 0; shift < 32; shift += 11) {
+        int64_t hist[2048] = {0};
+        for (int64_t k = 0; k < m; k++)
+            hist[(key[k] >> shift) & 2047]++;
+        int64_t maxb = 0;
+        for (int d = 0; d < 2048; d++)
+            maxb = hist[d] > maxb ? hist[d] : maxb;
+        if (maxb == m)
+            continue; /* every key has this digit: the pass would not move anything */
+        int64_t sum = 0;
+        for (int d = 0; d < 2048; d++) {
+            int64_t h = hist[d];
+            hist[d] = sum;
+            sum += h;
+        }
+        for (int64_t k = 0; k < m; k++) {
+            int64_t pos = hist[(key[k] >> shift) & 2047]++;
+            key2[pos] = key[k];
+            val2[pos] = val[k];
+        }
+        uint32_t *t = key; key = key2; key2 = t;
+        t = val; val = val2; val2 = t;
+    }
+    if (val != ws->order)
+        memcpy(ws->order, val, sizeof(uint32_t) * (size_t)m);
+}
+
+/* Fills tile_start and list: for each tile, its Gaussians in depth order (ties by index, since
+ * the depth sort is stable over index order); gkey records where each key of a Gaussian went. */
+static void bin_tiles(e3g_splat_ws *ws, int64_t m)
+{
+    int64_t ntiles = (int64_t)ws->tiles_x * ws->tiles_y;
+    uint32_t *cnt = ws->tile_fill;
+    memset(cnt, 0, sizeof(uint32_t) * (size_t)(ntiles + 1));
+    for (int64_t k = 0; k < m; k++) {
+        const int32_t *r = ws->rect + 4 * ws->order[k];
+        for (int y = r[1]; y < r[3]; y++)
+            for (int x = r[0]; x < r[2]; x++)
+                cnt[(int64_t)y * ws->tiles_x + x]++;
+    }
+    uint32_t sum = 0;
+    for (int64_t t = 0; t < ntiles; t++) {
+        ws->tile_start[t] = sum;
+        sum += cnt[t];
+        cnt[t] = ws->tile_start[t];
+    }
+    ws->tile_start[ntiles] = sum;
+    for (int64_t k = 0; k < m; k++) {
+        uint32_t gi = ws->order[k];
+        const int32_t *r = ws->rect + 4 * gi;
+        int64_t slot = ws->offset[gi];
+        for (int y = r[1]; y < r[3]; y++)
+            for (int x = r[0]; x < r[2]; x++) {
+                uint32_t pos = cnt[(int64_t)y * ws->tiles_x + x]++;
+                ws->list[pos] = gi;
+                ws->gkey[slot++] = pos;
+            }
+    }
+}
+
+/* ---- blending: one tile, front to back (reference renderCUDA) ---------------------------- */
+
+typedef struct fwd_ctx {
+    e3g_splat_ws *ws;
+    const float *bg;
+    float *rgb, *alpha, *depth;
+} fwd_ctx;
+
+typedef struct tile_state {
+    v4f T[TS][NGRP], C[3][TS][NGRP], D[TS][NGRP];
+    v4i last[TS][NGRP], done[TS][NGRP];
+} tile_state;
+
+static int tile_all_done(const tile_state *s)
+{
+    v4i live = v4i_set1(0);
+    for (int y = 0; y < TS; y++)
+        for (int q = 0; q < NGRP; q++)
+            live |= ~s->done[y][q];
+    return !v4i_any(live);
+}
+
+/* Blends one Gaussian (record rec, list index jj within the tile) into the tile state. */
+static void blend_one(tile_state *s, const float *rec, int jj, int x0, int y0)
+{
+    float u = rec[SPLAT_U], v = rec[SPLAT_V], ex = rec[SPLAT_EXTX], ey = rec[SPLAT_EXTY];
+    const v4f A = v4f_set1(rec[SPLAT_CA]), B = v4f_set1(rec[SPLAT_CB]), Cc = v4f_set1(rec[SPLAT_CC]);
+    const v4f op = v4f_set1(rec[SPLAT_OP]), z = v4f_set1(rec[SPLAT_Z]);
+    const v4f col[3] = {v4f_set1(rec[SPLAT_R]), v4f_set1(rec[SPLAT_G]), v4f_set1(rec[SPLAT_B])};
+    const v4f zero = v4f_set1(0.0f), one = v4f_set1(1.0f), half = v4f_set1(0.5f);
+    const v4i idx = v4i_set1(jj + 1);
+    const v4f lane = {0.5f, 1.5f, 2.5f, 3.5f};
+    for (int y = 0; y < TS; y++) {
+        float dys = v - ((float)(y0 + y) + 0.5f);
+        if (fabsf(dys) > ey)
+            continue;
+        const v4f dy = v4f_set1(dys);
+        for (int q = 0; q < NGRP; q++) {
+            float gx = (float)(x0 + 4 * q);
+            if (u + ex < gx + 0.5f || u - ex > gx + 3.5f)
+                continue;
+            v4f dx = v4f_set1(u) - (v4f_set1(gx) + lane);
+            v4f power = -half * (A * dx * dx + Cc * dy * dy) - B * dx * dy;
+            v4f a = v4f_min(v4f_set1(E3G_SPLAT_ALPHA_MAX), op * splat_exp4(power));
+            v4i ok = ~s->done[y][q] & (power <= zero) & (a >= v4f_set1(E3G_SPLAT_ALPHA_MIN));
+            if (!v4i_any(ok))
+                continue;
+            v4f T = s->T[y][q];
+            v4f tT = T * (one - a);
+            v4i stop = ok & (tT < v4f_set1(E3G_SPLAT_T_MIN));
+            v4i take = ok & ~stop;
+            v4f w = a * T;
+            for (int ch = 0; ch < 3; ch++)
+                s->C[ch][y][q] = v4f_sel(take, s->C[ch][y][q] + col[ch] * w, s->C[ch][y][q]);
+            s->D[y][q] = v4f_sel(take, s->D[y][q] + z * w, s->D[y][q]);
+            s->T[y][q] = v4f_sel(take, tT, T);
+            s->last[y][q] = v4i_sel(take, idx, s->last[y][q]);
+            s->done[y][q] |= stop;
+        }
+    }
+}
+
+static void tile_init(tile_state *s, int x0, int y0, int W, int H)
+{
+    for (int y = 0; y < TS; y++)
+        for (int q = 0; q < NGRP; q++) {
+            s->T[y][q] = v4f_set1(1.0f);
+            s->D[y][q] = s->C[0][y][q] = s->C[1][y][q] = s->C[2][y][q] = v4f_set1(0.0f);
+            s->last[y][q] = v4i_set1(0);
+            for (int l = 0; l < 4; l++) /* pixels outside the image start done */
+                s->done[y][q][l] = (x0 + 4 * q + l >= W || y0 + y >= H) ? -1 : 0;
+        }
+}
+
+static void tile_store(const fwd_ctx *c, const tile_state *s, int x0, int y0)
+{
+    e3g_splat_ws *ws = c->ws;
+    int W = ws->cam.width, H = ws->cam.height;
+    for (int y = 0; y < TS && y0 + y < H; y++)
+        for (int x = 0; x < TS && x0 + x < W; x++) {
+            int q = x / 4, l = x % 4;
+            int64_t pix = (int64_t)(y0 + y) * W + x0 + x;
+            float T = s->T[y][q][l];
+            for (int ch = 0; ch < 3; ch++)
+                c->rgb[3 * pix + ch] = s->C[ch][y][q][l] + T * c->bg[ch];
+            if (c->alpha)
+                c->alpha[pix] = 1.0f - T;
+            if (c->depth)
+                c->depth[pix] = s->D[y][q][l];
+            ws->t_final[pix] = T;
+            ws->n_contrib[pix] = s->last[y][q][l];
+        }
+}
+
+static void raster_range(void *vctx, int64_t b, int64_t e, int64_t ci)
+{
+    (void)ci;
+    const fwd_ctx *c = vctx;
+    e3g_splat_ws *ws = c->ws;
+    tile_state s;
+    for (int64_t t = b; t < e; t++) {
+        int x0 = (int)(t % ws->tiles_x) * TS, y0 = (int)(t / ws->tiles_x) * TS;
+        tile_init(&s, x0, y0, ws->cam.width, ws->cam.height);
+        uint32_t start = ws->tile_start[t], end = ws->tile_start[t + 1];
+        for (uint32_t j = start; j < end; j++) {
+            if (((j - start) & 15) == 0 && tile_all_done(&s))
+                break;
+            blend_one(&s, ws->rec + (size_t)SPLAT_REC * ws->list[j], (int)(j - start), x0, y0);
+        }
+        tile_store(c, &s, x0, y0);
+    }
+}
+
+/* ---- the pass ---------------------------------------------------------------------------- */
+
+int e3g_splat_forward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussians *g,
+                      const float bg[3], float *rgb, float *alpha, float *depth, e3g_err *err)
+{
+    if (!ws || !rgb)
+        return e3g_fail(err, "splat forward: workspace and rgb output are required");
+    ws->valid = 0; /* a failed call leaves nothing for backward to use */
+    if (e3g_splat_validate(cam, g, bg, err))
+        return -1;
+    int64_t n = g->n;
+    ws->n = n;
+    ws->cam = *cam;
+    memcpy(ws->bg, bg, sizeof ws->bg);
+    ws->tiles_x = (cam->width + TS - 1) / TS;
+    ws->tiles_y = (cam->height + TS - 1) / TS;
+    int64_t ntiles = (int64_t)ws->tiles_x * ws->tiles_y;
+    ensure_gaussians(ws, n);
+    ensure_image(ws, ntiles, (int64_t)cam->width * cam->height);
+
+    double t0 = e3g_now();
+    pre_ctx pc = {.ws = ws, .g = g};
+    splat_cam_init(cam, &pc.sc);
+    e3g_parallel_for(n, 2048, preprocess_range, &pc);
+    double t1 = e3g_now();
+
+    ws->offset[0] = 0;
+    int64_t m = 0;
+    for (int64_t i = 0; i < n; i++) {
+        if (ws->offset[i + 1] > 0)
+            ws->order[m++] = (uint32_t)i;
+        ws->offset[i + 1] += ws->offset[i];
+    }
+    int64_t nk = ws->offset[n];
+    if (nk >= (int64_t)UINT32_MAX)
+        return e3g_fail(err, "splat forward: %lld (tile, Gaussian) pairs: expected fewer than "
+                        "2^32 (splats too large for this image?)", (long long)nk);
+    ensure_keys(ws, nk);
+    double t2 = e3g_now();
+    sort_by_depth(ws, m);
+    double t3 = e3g_now();
+    bin_tiles(ws, m);
+    double t4 = e3g_now();
+
+    fwd_ctx fc = {.ws = ws, .bg = bg, .rgb = rgb, .alpha = alpha, .depth = depth};
+    e3g_parallel_for(ntiles, 4, raster_range, &fc);
+    double t5 = e3g_now();
+
+    ws->n_keys = nk;
+    ws->n_visible = m;
+    ws->stats.t_preprocess = t1 - t0;
+    ws->stats.t_keys = t2 - t1;
+    ws->stats.t_sort = t3 - t2;
+    ws->stats.t_ranges = t4 - t3;
+    ws->stats.t_raster = t5 - t4;
+    ws->stats.n_visible = m;
+    ws->stats.n_keys = nk;
+    ws->valid = 1;
+    return 0;
+}

@@ -1,0 +1,800 @@
+/* test_splat.c — unit tests for the splat rasterizer (core/splat.h) against an independent
+ * brute-force double-precision renderer written here (per pixel, every Gaussian, the reference's
+ * projection, tile rectangles and thresholds): one Gaussian against the closed-form 2D Gaussian,
+ * tile-margin cut-off, two-splat compositing, the T early stop and the 1/255 skip, depth, 1 vs 2
+ * threads bit-identical, gradients against central finite differences, and input errors. */
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <setjmp.h>
+#include <cmocka.h>
+
+#include "splat.h"
+#include "splat_common.h"
+#include "threads.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* ---- helpers ------------------------------------------------------------------------------ */
+
+static uint64_t rng_state = 0x2545F4914F6CDD1Dull;
+
+static double urand(void) /* splitmix64 -> [0, 1) */
+{
+    uint64_t z = (rng_state += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    z ^= z >> 31;
+    return (double)(z >> 11) / 9007199254740992.0;
+}
+
+static double urange(double a, double b) { return a + (b - a) * urand(); }
+
+/* Camera at the origin looking down +z, 60 degree vertical field of view. */
+static void front_camera(e3g_camera *cam, int w, int h)
+{
+    memset(cam, 0, sizeof *cam);
+    e3g_camera_intrinsics_fov(cam, w, h, M_PI / 3);
+    cam->R[0] = cam->R[4] = cam->R[8] = 1;
+}
+
+/* Parameters in double, 14 per Gaussian: pos 3, scale 3, rot 4 (w x y z), opacity, rgb 3. */
+enum { P_POS = 0, P_SCALE = 3, P_ROT = 6, P_OP = 10, P_RGB = 11, P_N = 14 };
+
+typedef struct scene {
+    int n;
+    double *p;
+    e3g_gaussians g; /* float copy, arrays owned here */
+} scene;
+
+static void scene_alloc(scene *s, int n)
+{
+    s->n = n;
+    s->p = calloc((size_t)n * P_N, sizeof(double));
+    s->g.n = n;
+    s->g.pos = calloc((size_t)n * 3, sizeof(float));
+    s->g.scale = calloc((size_t)n * 3, sizeof(float));
+    s->g.rot = calloc((size_t)n * 4, sizeof(float));
+    s->g.opacity = calloc((size_t)n, sizeof(float));
+    s->g.rgb = calloc((size_t)n * 3, sizeof(float));
+    s->g.sh_rest_count = 0;
+    s->g.sh_rest = NULL;
+}
+
+static void scene_free(scene *s)
+{
+    free(s->p);
+    free(s->g.pos), free(s->g.scale), free(s->g.rot), free(s->g.opacity), free(s->g.rgb);
+}
+
+/* Rounds the double parameters to float and copies them into g (so both renderers see the same
+ * numbers). */
+static void scene_sync(scene *s)
+{
+    for (int i = 0; i < s->n; i++) {
+        double *p = s->p + P_N * i;
+        for (int k = 0; k < 14; k++)
+            p[k] = (double)(float)p[k];
+        for (int k = 0; k < 3; k++) {
+            s->g.pos[3 * i + k] = (float)p[P_POS + k];
+            s->g.scale[3 * i + k] = (float)p[P_SCALE + k];
+            s->g.rgb[3 * i + k] = (float)p[P_RGB + k];
+        }
+        for (int k = 0; k < 4; k++)
+            s->g.rot[4 * i + k] = (float)p[P_ROT + k];
+        s->g.opacity[i] = (float)p[P_OP];
+    }
+}
+
+static void set_gaussian(scene *s, int i, double x, double y, double z, double sx, double sy,
+                         double sz, const double q[4], double o, double r, double g, double b)
+{
+    double *p = s->p + P_N * i;
+    double v[14] = {x, y, z, sx, sy, sz, q[0], q[1], q[2], q[3], o, r, g, b};
+    memcpy(p, v, sizeof v);
+}
+
+/* ---- the brute-force reference in double --------------------------------------------------- */
+
+typedef struct rsplat {
+    double u, v, A, B, C, o, z, rgb[3];
+    int rect[4], idx;
+} rsplat;
+
+/* Projection exactly as the reference: returns 0 if culled. Also gives the 2D covariance. */
+static int ref_project(const e3g_camera *cam, const double *p, int idx, rsplat *s, double cov[3])
+{
+    const double *R = cam->R;
+    double t[3];
+    for (int r = 0; r < 3; r++)
+        t[r] = R[3 * r] * p[0] + R[3 * r + 1] * p[1] + R[3 * r + 2] * p[2] + cam->t[r];
+    if (t[2] <= 0.2)
+        return 0;
+    const double *q = p + P_ROT;
+    double qn = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    double w = q[0] / qn, x = q[1] / qn, y = q[2] / qn, z = q[3] / qn;
+    double Rq[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)},
+                       {2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)},
+                       {2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)}};
+    double S3[3][3];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            S3[i][j] = 0;
+            for (int k = 0; k < 3; k++)
+                S3[i][j] += Rq[i][k] * Rq[j][k] * p[P_SCALE + k] * p[P_SCALE + k];
+        }
+    double limx = 1.3 * cam->width / (2 * cam->fx), limy = 1.3 * cam->height / (2 * cam->fy);
+    double tx = fmin(limx, fmax(-limx, t[0] / t[2])) * t[2];
+    double ty = fmin(limy, fmax(-limy, t[1] / t[2])) * t[2];
+    double J[2][3] = {{cam->fx / t[2], 0, -cam->fx * tx / (t[2] * t[2])},
+                      {0, cam->fy / t[2], -cam->fy * ty / (t[2] * t[2])}};
+    double M[2][3];
+    for (int i = 0; i < 2; i++)
+        for (int j = 0; j < 3; j++)
+            M[i][j] = J[i][0] * R[j] + J[i][1] * R[3 + j] + J[i][2] * R[6 + j];
+    double C2[2][2];
+    for (int i = 0; i < 2; i++)
+        for (int j = 0; j < 2; j++) {
+            C2[i][j] = 0;
+            for (int k = 0; k < 3; k++)
+                for (int l = 0; l < 3; l++)
+                    C2[i][j] += M[i][k] * S3[k][l] * M[j][l];
+        }
+    double a = C2[0][0] + 0.3, b = C2[0][1], c = C2[1][1] + 0.3, det = a * c - b * b;
+    if (det == 0)
+        return 0;
+    cov[0] = a, cov[1] = b, cov[2] = c;
+    double mid = 0.5 * (a + c), l1 = mid + sqrt(fmax(0.1, mid * mid - det));
+    int r = (int)ceil(3 * sqrt(l1));
+    s->u = cam->fx * t[0] / t[2] + cam->cx;
+    s->v = cam->fy * t[1] / t[2] + cam->cy;
+    int tx_n = (cam->width + 15) / 16, ty_n = (cam->height + 15) / 16;
+    double pu = s->u - 0.5, pv = s->v - 0.5; /* the reference samples pixel i at i */
+    int x0 = (int)((pu - r) / 16), y0 = (int)((pv - r) / 16);
+    int x1 = (int)((pu + r + 15) / 16), y1 = (int)((pv + r + 15) / 16);
+    s->rect[0] = x0 < 0 ? 0 : x0 > tx_n ? tx_n : x0;
+    s->rect[1] = y0 < 0 ? 0 : y0 > ty_n ? ty_n : y0;
+    s->rect[2] = x1 < 0 ? 0 : x1 > tx_n ? tx_n : x1;
+    s->rect[3] = y1 < 0 ? 0 : y1 > ty_n ? ty_n : y1;
+    if ((s->rect[2] - s->rect[0]) * (s->rect[3] - s->rect[1]) == 0)
+        return 0;
+    s->A = c / det, s->B = -b / det, s->C = a / det;
+    s->o = p[P_OP], s->z = t[2], s->idx = idx;
+    for (int k = 0; k < 3; k++)
+        s->rgb[k] = p[P_RGB + k];
+    return 1;
+}
+
+static int cmp_rsplat(const void *a, const void *b)
+{
+    const rsplat *x = a, *y = b;
+    if (x->z != y->z)
+        return x->z < y->z ? -1 : 1;
+    return x->idx - y->idx;
+}
+
+/* Renders the double parameters; returns a hash of every threshold decision, so finite
+ * differences can tell when a step crossed one. rgb / alpha / depth may be NULL. */
+static uint64_t ref_render(const e3g_camera *cam, int n, const double *params, const double bg[3],
+                           double *rgb, double *alpha, double *depth)
+{
+    rsplat *sp = malloc(sizeof(rsplat) * (size_t)(n > 0 ? n : 1));
+    int m = 0;
+    double cov[3];
+    uint64_t h = 1469598103934665603ull;
+    for (int i = 0; i < n; i++)
+        if (ref_project(cam, params + P_N * i, i, &sp[m], cov))
+            m++;
+        else
+            h = h * 1099511628211ull + 7;
+    qsort(sp, (size_t)m, sizeof *sp, cmp_rsplat);
+    for (int j = 0; j < cam->height; j++)
+        for (int i = 0; i < cam->width; i++) {
+            double T = 1, C[3] = {0, 0, 0}, D = 0;
+            for (int k = 0; k < m; k++) {
+                const rsplat *s = &sp[k];
+                int code = 0;
+                if (i / 16 >= s->rect[0] && i / 16 < s->rect[2] && j / 16 >= s->rect[1] &&
+                    j / 16 < s->rect[3]) {
+                    double dx = s->u - (i + 0.5), dy = s->v - (j + 0.5);
+                    double power = -0.5 * (s->A * dx * dx + s->C * dy * dy) - s->B * dx * dy;
+                    double a = fmin(0.99, s->o * exp(power));
+                    code = power > 0 ? 1 : a < 1.0 / 255 ? 2 : 3;
+                    if (code == 3) {
+                        double tT = T * (1 - a);
+                        if (tT < 0.0001) {
+                            h = h * 1099511628211ull + 4;
+                            break;
+                        }
+                        for (int ch = 0; ch < 3; ch++)
+                            C[ch] += s->rgb[ch] * a * T;
+                        D += s->z * a * T;
+                        T = tT;
+                    }
+                }
+                h = h * 1099511628211ull + (uint64_t)code;
+            }
+            size_t pix = (size_t)j * cam->width + i;
+            for (int ch = 0; ch < 3 && rgb; ch++)
+                rgb[3 * pix + ch] = C[ch] + T * bg[ch];
+            if (alpha)
+                alpha[pix] = 1 - T;
+            if (depth)
+                depth[pix] = D;
+        }
+    free(sp);
+    return h;
+}
+
+typedef struct render_out {
+    float *rgb, *alpha, *depth;
+} render_out;
+
+static void render(e3g_splat_ws *ws, const e3g_camera *cam, const scene *s, const float bg[3],
+                   render_out *o)
+{
+    size_t np = (size_t)cam->width * cam->height;
+    o->rgb = calloc(np * 3, sizeof(float));
+    o->alpha = calloc(np, sizeof(float));
+    o->depth = calloc(np, sizeof(float));
+    e3g_err err;
+    int rc = e3g_splat_forward(ws, cam, &s->g, bg, o->rgb, o->alpha, o->depth, &err);
+    if (rc)
+        fprintf(stderr, "%s\n", err.msg);
+    assert_int_equal(rc, 0);
+}
+
+static void render_free(render_out *o) { free(o->rgb), free(o->alpha), free(o->depth); }
+
+static const double q_id[4] = {1, 0, 0, 0};
+
+/* ---- tests -------------------------------------------------------------------------------- */
+
+static void test_exp(void **state)
+{
+    (void)state;
+    double worst = 0;
+    for (int k = 0; k <= 200000; k++) {
+        float x = (float)(-87.0 * k / 200000.0);
+        double e = exp((double)x), got = splat_exp(x);
+        worst = fmax(worst, fabs(got - e) / e);
+    }
+    printf("splat_exp: worst relative error %.3g on [-87, 0]\n", worst);
+    assert_true(worst < 1e-6);
+    assert_true(splat_exp(0.0f) == 1.0f);
+}
+
+/* One anisotropic, rotated Gaussian against the closed-form 2D Gaussian on every pixel. */
+static void test_single_closed_form(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 61, 47);
+    cam.cx = 29.3, cam.cy = 24.1; /* off-centre principal point */
+    scene s;
+    scene_alloc(&s, 1);
+    double q[4] = {0.9, 0.2, -0.3, 0.25};
+    set_gaussian(&s, 0, 0.1, -0.05, 2.5, 0.12, 0.05, 0.08, q, 0.8, 0.9, 0.4, 0.1);
+    scene_sync(&s);
+    float bg[3] = {0.2f, 0.3f, 0.7f};
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    render_out o;
+    render(ws, &cam, &s, bg, &o);
+    rsplat rs;
+    double cov[3];
+    assert_true(ref_project(&cam, s.p, 0, &rs, cov));
+    double det = cov[0] * cov[2] - cov[1] * cov[1], worst = 0;
+    int covered = 0;
+    for (int j = 0; j < cam.height; j++)
+        for (int i = 0; i < cam.width; i++) {
+            double dx = i + 0.5 - rs.u, dy = j + 0.5 - rs.v;
+            double md = (cov[2] * dx * dx - 2 * cov[1] * dx * dy + cov[0] * dy * dy) / det;
+            double a = 0.8 * exp(-0.5 * md);
+            int in = i / 16 >= rs.rect[0] && i / 16 < rs.rect[2] && j / 16 >= rs.rect[1] &&
+                     j / 16 < rs.rect[3];
+            if (a < 1.0 / 255 || !in)
+                a = 0;
+            covered += a > 0;
+            size_t pix = (size_t)j * cam.width + i;
+            worst = fmax(worst, fabs(o.alpha[pix] - a));
+            for (int ch = 0; ch < 3; ch++) {
+                double want = s.p[P_RGB + ch] * a + (1 - a) * bg[ch];
+                worst = fmax(worst, fabs(o.rgb[3 * pix + ch] - want));
+            }
+            if (a > 0)
+                worst = fmax(worst, fabs(o.depth[pix] - a * 2.5) / 2.5);
+        }
+    printf("single Gaussian: %d pixels covered, worst error %.3g\n", covered, worst);
+    assert_true(covered > 30);
+    assert_true(worst < 2e-6);
+    render_free(&o);
+    scene_free(&s);
+    e3g_splat_ws_free(ws);
+}
+
+/* A splat whose 3-sigma tile rectangle stops at a tile edge while its tail is still visible:
+ * the pixels beyond are exactly background, as in the reference. */
+static void test_tile_margin(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 160, 64);
+    scene s;
+    scene_alloc(&s, 1);
+    /* isotropic sigma_px = 20 (plus low-pass): lambda = 400.3, radius = ceil(3 sqrt(lambda)) = 61;
+     * put u - 0.5 - 61 just past 16, so tile 0 is outside the rect while pixel 15 is 62.2 px
+     * from the centre, where alpha = 0.9 exp(-62.2^2 / (2 * 400.3)) = 0.007 > 1/255. */
+    double z = 3.0, sig = 20.0 * z / cam.fx, u = 16.0 + 61.0 + 0.5 + 0.2;
+    double x = (u - cam.cx) * z / cam.fx;
+    set_gaussian(&s, 0, x, 0, z, sig, sig, sig, q_id, 0.9, 1, 1, 1);
+    scene_sync(&s);
+    float bg[3] = {0, 0, 0};
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    render_out o;
+    render(ws, &cam, &s, bg, &o);
+    rsplat rs;
+    double cov[3];
+    assert_true(ref_project(&cam, s.p, 0, &rs, cov));
+    assert_int_equal(rs.rect[0], 1); /* the rect starts at tile 1 */
+    int row = (int)cam.cy;
+    double dx = 15.5 - rs.u, dy = row + 0.5 - rs.v;
+    double tail = 0.9 * exp(-0.5 * (rs.A * dx * dx + rs.C * dy * dy + 2 * rs.B * dx * dy));
+    printf("tile margin: closed-form alpha at pixel 15 = %.4f (> 1/255), rendered %.4f\n", tail,
+           (double)o.alpha[row * cam.width + 15]);
+    assert_true(tail > 1.0 / 255);
+    for (int j = 0; j < cam.height; j++)
+        for (int i = 0; i < 16; i++)
+            assert_true(o.alpha[j * cam.width + i] == 0.0f &&
+                        o.rgb[3 * (j * cam.width + i)] == 0.0f);
+    assert_true(o.alpha[row * cam.width + 16] > 1.0f / 255);
+    render_free(&o);
+    scene_free(&s);
+    e3g_splat_ws_free(ws);
+}
+
+/* Splats centred on one pixel centre (d = 0 there, so alpha = opacity exactly). */
+static void stack_scene(scene *s, int n, const double *op, const double *z, int w, int h,
+                        const e3g_camera *cam)
+{
+    scene_alloc(s, n);
+    double pu = w / 2 + 0.5, pv = h / 2 + 0.5;
+    for (int i = 0; i < n; i++) {
+        double x = (pu - cam->cx) * z[i] / cam->fx, y = (pv - cam->cy) * z[i] / cam->fy;
+        double sg = 0.02 * z[i];
+        set_gaussian(s, i, x, y, z[i], sg, sg, sg, q_id, op[i], i == 0, i == 1, i >= 2);
+    }
+    scene_sync(s);
+    /* move exactly onto the pixel centre in float: the render must see d = 0 */
+}
+
+static void test_two_splats(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 32, 32);
+    double op[2] = {0.6, 0.7}, z[2] = {2.0, 3.0}, bgd[3] = {0.1, 0.2, 0.3};
+    float bg[3] = {0.1f, 0.2f, 0.3f};
+    scene s;
+    stack_scene(&s, 2, op, z, 32, 32, &cam);
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    render_out o;
+    render(ws, &cam, &s, bg, &o);
+    size_t pix = 16 * 32 + 16;
+    double a1 = s.p[P_OP], a2 = s.p[P_N + P_OP];
+    double want[3] = {a1 + (1 - a1) * (1 - a2) * bgd[0], a2 * (1 - a1) + (1 - a1) * (1 - a2) * bgd[1],
+                      (1 - a1) * (1 - a2) * bgd[2]};
+    for (int ch = 0; ch < 3; ch++)
+        assert_true(fabs(o.rgb[3 * pix + ch] - want[ch]) < 2e-6);
+    assert_true(fabs(o.alpha[pix] - (1 - (1 - a1) * (1 - a2))) < 2e-6);
+    assert_true(fabs(o.depth[pix] - (a1 * 2.0 + (1 - a1) * a2 * 3.0)) < 1e-5);
+    /* the order is by depth, not by index: swap them and nothing changes */
+    scene t;
+    double op2[2] = {0.7, 0.6}, z2[2] = {3.0, 2.0};
+    stack_scene(&t, 2, op2, z2, 32, 32, &cam);
+    for (int k = 0; k < 3; k++) { /* colours follow the swap */
+        t.g.rgb[k] = s.g.rgb[3 + k];
+        t.g.rgb[3 + k] = s.g.rgb[k];
+    }
+    render_out o2;
+    render(ws, &cam, &t, bg, &o2);
+    assert_memory_equal(o.rgb, o2.rgb, sizeof(float) * 32 * 32 * 3);
+    render_free(&o), render_free(&o2);
+    scene_free(&s), scene_free(&t);
+    e3g_splat_ws_free(ws);
+}
+
+/* Transmittance stop: 0.98, 0.98 leave T = 4e-4; a third 0.98 would take it below 1e-4, so it
+ * and everything behind are not blended. Opacity below 1/255 is skipped. */
+static void test_early_stop_and_skip(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 32, 32);
+    double op[4] = {0.98, 0.98, 0.98, 0.5}, z[4] = {2.0, 2.5, 3.0, 3.5};
+    float bg[3] = {0.5f, 0.5f, 0.5f};
+    scene s;
+    stack_scene(&s, 4, op, z, 32, 32, &cam);
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    render_out o;
+    render(ws, &cam, &s, bg, &o);
+    size_t pix = 16 * 32 + 16;
+    double a = s.p[P_OP], T = (1 - a) * (1 - a);
+    double want[3] = {a + T * 0.5, a * (1 - a) + T * 0.5, T * 0.5};
+    for (int ch = 0; ch < 3; ch++)
+        assert_true(fabs(o.rgb[3 * pix + ch] - want[ch]) < 1e-6);
+    assert_true(fabs(o.alpha[pix] - (1 - T)) < 1e-6);
+    render_free(&o);
+    scene_free(&s);
+
+    double op2[2] = {0.0035, 0.0045}, z2[2] = {2.0, 2.0};
+    stack_scene(&s, 1, op2, z2, 32, 32, &cam); /* o < 1/255: invisible */
+    render(ws, &cam, &s, bg, &o);
+    for (int k = 0; k < 32 * 32; k++)
+        assert_true(o.alpha[k] == 0.0f && o.rgb[3 * k] == 0.5f);
+    render_free(&o);
+    scene_free(&s);
+    stack_scene(&s, 1, op2 + 1, z2, 32, 32, &cam); /* o > 1/255: visible at the centre */
+    render(ws, &cam, &s, bg, &o);
+    assert_true(fabs(o.alpha[pix] - s.p[P_OP]) < 1e-7);
+    render_free(&o);
+    scene_free(&s);
+    e3g_splat_ws_free(ws);
+}
+
+static void random_scene(scene *s, int n, double xy, double z0, double z1, double s0, double s1,
+                         double o0, double o1)
+{
+    scene_alloc(s, n);
+    for (int i = 0; i < n; i++) {
+        double q[4] = {urange(-1, 1), urange(-1, 1), urange(-1, 1), urange(-1, 1)};
+        double z = urange(z0, z1);
+        set_gaussian(s, i, urange(-xy, xy) * z, urange(-xy, xy) * z, z, urange(s0, s1),
+                     urange(s0, s1), urange(s0, s1), q, urange(o0, o1), urand(), urand(), urand());
+    }
+    scene_sync(s);
+}
+
+/* A random scene against the brute-force double renderer, pixel for pixel. */
+static void test_against_bruteforce(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 83, 70);
+    double eye[3] = {0.4, -0.3, -0.5}, target[3] = {0, 0, 2.5}, up[3] = {0.1, -1, 0};
+    e3g_err err;
+    assert_int_equal(e3g_camera_look_at(&cam, eye, target, up, &err), 0);
+    scene s;
+    random_scene(&s, 200, 0.6, 2, 4, 0.01, 0.12, 0.05, 0.95);
+    float bg[3] = {0.3f, 0.6f, 0.9f};
+    double bgd[3] = {0.3f, 0.6f, 0.9f};
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    render_out o;
+    render(ws, &cam, &s, bg, &o);
+    size_t np = (size_t)cam.width * cam.height;
+    double *rgb = malloc(sizeof(double) * np * 3), *al = malloc(sizeof(double) * np);
+    ref_render(&cam, s.n, s.p, bgd, rgb, al, NULL);
+    double worst = 0;
+    int bad = 0;
+    for (size_t k = 0; k < np; k++) {
+        double e = fabs(o.alpha[k] - al[k]);
+        for (int ch = 0; ch < 3; ch++)
+            e = fmax(e, fabs(o.rgb[3 * k + ch] - rgb[3 * k + ch]));
+        worst = fmax(worst, e);
+        bad += e > 1e-4; /* a float/double disagreement at a 1/255 or T threshold */
+    }
+    printf("brute force: %zu pixels, worst %.3g, %d beyond 1e-4\n", np, worst, bad);
+    assert_true(bad <= 3);
+    free(rgb), free(al);
+    render_free(&o);
+    scene_free(&s);
+    e3g_splat_ws_free(ws);
+}
+
+typedef struct grads {
+    float *pos, *scale, *rot, *op, *rgb, *m2d;
+} grads;
+
+static void grads_alloc(grads *g, int n)
+{
+    g->pos = calloc((size_t)n * 3, sizeof(float));
+    g->scale = calloc((size_t)n * 3, sizeof(float));
+    g->rot = calloc((size_t)n * 4, sizeof(float));
+    g->op = calloc((size_t)n, sizeof(float));
+    g->rgb = calloc((size_t)n * 3, sizeof(float));
+    g->m2d = calloc((size_t)n * 2, sizeof(float));
+}
+
+static void grads_free(grads *g)
+{
+    free(g->pos), free(g->scale), free(g->rot), free(g->op), free(g->rgb), free(g->m2d);
+}
+
+static void backward(e3g_splat_ws *ws, const e3g_camera *cam, const scene *s, const float bg[3],
+                     const float *wr, const float *wa, grads *g)
+{
+    e3g_splat_grads out = {g->pos, g->scale, g->rot, g->op, g->rgb, g->m2d};
+    e3g_err err;
+    int rc = e3g_splat_backward(ws, cam, &s->g, bg, wr, wa, &out, &err);
+    if (rc)
+        fprintf(stderr, "%s\n", err.msg);
+    assert_int_equal(rc, 0);
+}
+
+/* 1 and 2 threads: the same bits, forward and backward. */
+static void test_threads(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 150, 99);
+    scene s;
+    random_scene(&s, 3000, 0.6, 2, 4, 0.005, 0.05, 0.05, 0.95);
+    float bg[3] = {1, 1, 1};
+    size_t np = (size_t)cam.width * cam.height;
+    float *wr = malloc(sizeof(float) * np * 3), *wa = malloc(sizeof(float) * np);
+    for (size_t k = 0; k < np * 3; k++)
+        wr[k] = (float)urange(-1, 1);
+    for (size_t k = 0; k < np; k++)
+        wa[k] = (float)urange(-1, 1);
+    render_out o[2];
+    grads g[2];
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    for (int t = 0; t < 2; t++) {
+        e3g_threads_set(t + 1);
+        render(ws, &cam, &s, bg, &o[t]);
+        grads_alloc(&g[t], s.n);
+        backward(ws, &cam, &s, bg, wr, wa, &g[t]);
+    }
+    e3g_threads_set(0);
+    assert_memory_equal(o[0].rgb, o[1].rgb, np * 3 * sizeof(float));
+    assert_memory_equal(o[0].alpha, o[1].alpha, np * sizeof(float));
+    assert_memory_equal(o[0].depth, o[1].depth, np * sizeof(float));
+    assert_memory_equal(g[0].pos, g[1].pos, (size_t)s.n * 3 * sizeof(float));
+    assert_memory_equal(g[0].scale, g[1].scale, (size_t)s.n * 3 * sizeof(float));
+    assert_memory_equal(g[0].rot, g[1].rot, (size_t)s.n * 4 * sizeof(float));
+    assert_memory_equal(g[0].op, g[1].op, (size_t)s.n * sizeof(float));
+    assert_memory_equal(g[0].rgb, g[1].rgb, (size_t)s.n * 3 * sizeof(float));
+    e3g_splat_stats st;
+    e3g_splat_get_stats(ws, &st);
+    printf("threads: %lld visible, %lld keys; 1 and 2 threads identical\n",
+           (long long)st.n_visible, (long long)st.n_keys);
+    for (int t = 0; t < 2; t++)
+        render_free(&o[t]), grads_free(&g[t]);
+    free(wr), free(wa);
+    scene_free(&s);
+    e3g_splat_ws_free(ws);
+}
+
+/* Loss = sum w . rgb + sum w' . alpha on the double renderer. */
+static double ref_loss(const e3g_camera *cam, const scene *s, const double *p, const double bg[3],
+                       const float *wr, const float *wa, uint64_t *hash)
+{
+    size_t np = (size_t)cam->width * cam->height;
+    double *rgb = malloc(sizeof(double) * np * 3), *al = malloc(sizeof(double) * np);
+    *hash = ref_render(cam, s->n, p, bg, rgb, al, NULL);
+    double L = 0;
+    for (size_t k = 0; k < np; k++) {
+        L += wa[k] * al[k];
+        for (int ch = 0; ch < 3; ch++)
+            L += wr[3 * k + ch] * rgb[3 * k + ch];
+    }
+    free(rgb), free(al);
+    return L;
+}
+
+/* Gradients of every parameter against central differences of the double renderer. Scenes keep
+ * opacity <= 0.7 (no 0.99 clamp), centres well inside the view (no frustum clamp) and few
+ * overlaps (no T stop); a difference step that crosses a 1/255 or tile decision (seen by the
+ * decision hash) is dropped, and at most a few may be. */
+static void test_gradients(void **state)
+{
+    (void)state;
+    static const char *const names[5] = {"pos", "scale", "rot", "opacity", "rgb"};
+    static const int first[5] = {P_POS, P_SCALE, P_ROT, P_OP, P_RGB}, count[5] = {3, 3, 4, 1, 3};
+    double num[5] = {0}, den[5] = {0};
+    int dropped = 0, total = 0;
+    for (int sc = 0; sc < 3; sc++) {
+        e3g_camera cam;
+        front_camera(&cam, 32, 32);
+        if (sc == 2) {
+            double eye[3] = {0.2, 0.1, -0.3}, target[3] = {0, 0, 2.5}, up[3] = {0.2, -1, 0};
+            e3g_err err;
+            assert_int_equal(e3g_camera_look_at(&cam, eye, target, up, &err), 0);
+        }
+        scene s;
+        random_scene(&s, 8 + 6 * sc, 0.3, 2, 3, 0.04, 0.15, 0.2, 0.7);
+        float bg[3] = {(float)urand(), (float)urand(), (float)urand()};
+        double bgd[3] = {bg[0], bg[1], bg[2]};
+        size_t np = 32 * 32;
+        float *wr = malloc(sizeof(float) * np * 3), *wa = malloc(sizeof(float) * np);
+        for (size_t k = 0; k < np * 3; k++)
+            wr[k] = (float)urange(-1, 1);
+        for (size_t k = 0; k < np; k++)
+            wa[k] = (float)urange(-1, 1);
+        e3g_splat_ws *ws = e3g_splat_ws_new();
+        render_out o;
+        render(ws, &cam, &s, bg, &o);
+        grads g;
+        grads_alloc(&g, s.n);
+        backward(ws, &cam, &s, bg, wr, wa, &g);
+        const float *an[5] = {g.pos, g.scale, g.rot, g.op, g.rgb};
+        double *p = malloc(sizeof(double) * (size_t)s.n * P_N);
+        for (int i = 0; i < s.n; i++)
+            for (int t = 0; t < 5; t++)
+                for (int k = 0; k < count[t]; k++) {
+                    memcpy(p, s.p, sizeof(double) * (size_t)s.n * P_N);
+                    double h = 1e-6, *x = p + P_N * i + first[t] + k, x0 = *x;
+                    uint64_t h1, h2, h0;
+                    *x = x0 + h;
+                    double Lp = ref_loss(&cam, &s, p, bgd, wr, wa, &h1);
+                    *x = x0 - h;
+                    double Lm = ref_loss(&cam, &s, p, bgd, wr, wa, &h2);
+                    *x = x0;
+                    ref_loss(&cam, &s, p, bgd, wr, wa, &h0);
+                    total++;
+                    if (h1 != h0 || h2 != h0) {
+                        dropped++;
+                        continue;
+                    }
+                    double fd = (Lp - Lm) / (2 * h), a = an[t][count[t] * i + k];
+                    num[t] += (a - fd) * (a - fd);
+                    den[t] += fd * fd;
+                }
+        free(p);
+        grads_free(&g);
+        render_free(&o);
+        free(wr), free(wa);
+        scene_free(&s);
+        e3g_splat_ws_free(ws);
+    }
+    printf("gradients: %d finite differences, %d dropped (crossed a threshold)\n", total,
+           dropped);
+    for (int t = 0; t < 5; t++) {
+        double rel = sqrt(num[t] / den[t]);
+        printf("  %-8s relative error %.3g (|fd| %.3g)\n", names[t], rel, sqrt(den[t]));
+        assert_true(den[t] > 0);
+        assert_true(rel < 1e-2);
+    }
+    assert_true(dropped <= total / 20);
+}
+
+/* The mean2d output is dL/d(u, v): check it against moving the Gaussian in camera x, y. */
+static void test_mean2d(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 32, 32);
+    float bg[3] = {0, 0, 0};
+    size_t np = 32 * 32;
+    float *wr = malloc(sizeof(float) * np * 3);
+    for (size_t k = 0; k < np * 3; k++)
+        wr[k] = (float)urange(-1, 1);
+    /* an isotropic Gaussian near the optical axis: its covariance hardly depends on x (through
+     * J02 = -fx x / z^2 only), so dL/dx = dL/du fx / z to within a few per cent */
+    scene t;
+    scene_alloc(&t, 1);
+    set_gaussian(&t, 0, 0.01, 0.0, 2.0, 0.1, 0.1, 0.1, q_id, 0.5, 1, 0.5, 0.2);
+    scene_sync(&t);
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    render_out o;
+    render(ws, &cam, &t, bg, &o);
+    grads g;
+    grads_alloc(&g, 1);
+    backward(ws, &cam, &t, bg, wr, NULL, &g);
+    double ratio = g.pos[0] / (g.m2d[0] * cam.fx / 2.0);
+    printf("mean2d: dL/dx / (dL/du fx/z) = %.4f\n", ratio);
+    assert_true(g.m2d[0] != 0 && fabs(ratio - 1) < 0.05);
+    grads_free(&g);
+    render_free(&o);
+    free(wr);
+    scene_free(&t);
+    e3g_splat_ws_free(ws);
+}
+
+static void expect_error(const e3g_camera *cam, const scene *s, const char *needle)
+{
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    float rgb[32 * 32 * 3], bg[3] = {0, 0, 0};
+    e3g_err err = {{0}};
+    assert_int_equal(e3g_splat_forward(ws, cam, &s->g, bg, rgb, NULL, NULL, &err), -1);
+    if (!strstr(err.msg, needle))
+        fprintf(stderr, "message '%s' lacks '%s'\n", err.msg, needle);
+    assert_non_null(strstr(err.msg, needle));
+    e3g_splat_ws_free(ws);
+}
+
+static void test_errors(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 32, 32);
+    scene s;
+    random_scene(&s, 5, 0.3, 2, 3, 0.05, 0.1, 0.2, 0.6);
+    s.g.pos[3 * 2 + 1] = NAN;
+    expect_error(&cam, &s, "position of Gaussian 2 (y)");
+    s.g.pos[3 * 2 + 1] = 0;
+    s.g.scale[3] = -1;
+    expect_error(&cam, &s, "scale of Gaussian 1");
+    s.g.scale[3] = INFINITY;
+    expect_error(&cam, &s, "scale of Gaussian 1 (x)");
+    s.g.scale[3] = 0.1f;
+    memset(s.g.rot + 4 * 3, 0, 4 * sizeof(float));
+    expect_error(&cam, &s, "zero quaternion");
+    s.g.rot[4 * 3] = 1;
+    s.g.opacity[4] = 1.5f;
+    expect_error(&cam, &s, "opacity of Gaussian 4");
+    s.g.opacity[4] = 0.5f;
+    e3g_camera bad = cam;
+    bad.fx = 0;
+    expect_error(&bad, &s, "splat camera");
+    /* backward without its forward, or after another camera */
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    grads g;
+    grads_alloc(&g, s.n);
+    e3g_splat_grads out = {g.pos, g.scale, g.rot, g.op, g.rgb, NULL};
+    float d[32 * 32 * 3] = {0}, rgb[32 * 32 * 3], bg[3] = {0, 0, 0};
+    e3g_err err = {{0}};
+    assert_int_equal(e3g_splat_backward(ws, &cam, &s.g, bg, d, NULL, &out, &err), -1);
+    assert_non_null(strstr(err.msg, "forward"));
+    assert_int_equal(e3g_splat_forward(ws, &cam, &s.g, bg, rgb, NULL, NULL, &err), 0);
+    e3g_camera other = cam;
+    other.t[0] = 0.1;
+    assert_int_equal(e3g_splat_backward(ws, &other, &s.g, bg, d, NULL, &out, &err), -1);
+    assert_int_equal(e3g_splat_backward(ws, &cam, &s.g, bg, d, NULL, &out, &err), 0);
+    /* a failed forward leaves the workspace unusable for backward */
+    s.g.opacity[0] = NAN;
+    assert_int_equal(e3g_splat_forward(ws, &cam, &s.g, bg, rgb, NULL, NULL, &err), -1);
+    s.g.opacity[0] = 0.5f;
+    assert_int_equal(e3g_splat_backward(ws, &cam, &s.g, bg, d, NULL, &out, &err), -1);
+    grads_free(&g);
+    e3g_splat_ws_free(ws);
+    scene_free(&s);
+}
+
+/* Reusing a workspace across sizes gives what a fresh one gives; empty scenes are background. */
+static void test_reuse(void **state)
+{
+    (void)state;
+    e3g_camera big, small;
+    front_camera(&big, 100, 80);
+    front_camera(&small, 40, 30);
+    scene s;
+    random_scene(&s, 500, 0.6, 2, 4, 0.01, 0.08, 0.1, 0.9);
+    float bg[3] = {0.25f, 0.5f, 0.75f};
+    e3g_splat_ws *ws = e3g_splat_ws_new(), *fresh = e3g_splat_ws_new();
+    render_out a, b, c;
+    render(ws, &big, &s, bg, &a);
+    render(ws, &small, &s, bg, &b);
+    render(fresh, &small, &s, bg, &c);
+    assert_memory_equal(b.rgb, c.rgb, 40 * 30 * 3 * sizeof(float));
+    render_free(&a), render_free(&b), render_free(&c);
+    scene_free(&s);
+    scene_alloc(&s, 0);
+    render(ws, &small, &s, bg, &a);
+    for (int k = 0; k < 40 * 30; k++)
+        assert_true(a.rgb[3 * k + 2] == 0.75f && a.alpha[k] == 0.0f);
+    render_free(&a);
+    scene_free(&s);
+    e3g_splat_ws_free(ws);
+    e3g_splat_ws_free(fresh);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_exp),
+        cmocka_unit_test(test_single_closed_form),
+        cmocka_unit_test(test_tile_margin),
+        cmocka_unit_test(test_two_splats),
+        cmocka_unit_test(test_early_stop_and_skip),
+        cmocka_unit_test(test_against_bruteforce),
+        cmocka_unit_test(test_threads),
+        cmocka_unit_test(test_gradients),
+        cmocka_unit_test(test_mean2d),
+        cmocka_unit_test(test_errors),
+        cmocka_unit_test(test_reuse),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
