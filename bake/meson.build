@@ -6,3 +6,10 @@ bake_dep = declare_dependency(link_with : bake_lib, include_directories : includ
   dependencies : subdiv_dep)
 
 e3g_bake_exe = executable('e3g-bake', 'bake_main.c', dependencies : bake_dep)
+
+# views (e3g-views): multi-view renders of the scans, identity shards, contact sheet.
+views_lib = static_library('e3g_views', files('views.c', 'views_shard.c', 'contact_sheet.c'),
+  include_directories : inc, dependencies : core_dep)
+views_dep = declare_dependency(link_with : views_lib, include_directories : include_directories('.'),
+  dependencies : core_dep)
+e3g_views_exe = executable('e3g-views', 'views_main.c', dependencies : views_dep)

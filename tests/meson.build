@@ -20,6 +20,11 @@ if cmocka_dep.found()
     test(name, exe, suite : 'unit', env : test_env, timeout : 300, is_parallel : false)
   endforeach
 endif
+# views: links the views library of bake/.
+if cmocka_dep.found()
+  test('views', executable('test_views', 'test_views.c', dependencies : [views_dep, cmocka_dep]),
+       suite : 'unit', env : test_env, timeout : 300, is_parallel : false)
+endif
 
 # Driver and stage tests: shell scripts that run the built programs.
 test('driver', find_program('test_driver.sh'), suite : 'stage', env : test_env, timeout : 600,

@@ -1,0 +1,306 @@
+/* views_main.c — the `e3g-views` program (stage "views"): renders every identity of a scans
+ * folder (or this process's shard of them) from the fixed camera rig into views/<id>/, then the
+ * contact sheet when it handled the whole batch. A bad scan is reported by name and skipped; the
+ * run then exits 1 listing the failures. Thin: arguments over the [views] config section in,
+ * library calls (views.h, contact_sheet.h), artifacts out. Usage errors exit 2. */
+#include "config.h"
+#include "contact_sheet.h"
+#include "fsutil.h"
+#include "log.h"
+#include "views.h"
+
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Bump the suffix whenever the output for the same inputs changes: the driver hashes this
+ * string into the stage stamp. */
+#define VIEWS_VERSION "e3g-views " E3G_VERSION " (views-1)"
+#define EXIT_USAGE 2
+
+typedef struct views_args {
+    const char *config, *scans, *out, *ids, *shard;
+    const char *azimuths, *elevations, *resolution, *shading; /* as given; parsed later */
+    int antialias;   /* -1: not given */
+    int sheet_only;
+} views_args;
+
+static void usage(FILE *fp)
+{
+    fputs("usage: e3g-views [--config CFG] --scans DIR --out DIR [--ids A,B,...] [--shard K/N]\n"
+          "                 [--azimuths N] [--elevations N] [--resolution N]\n"
+          "                 [--shading unlit|lambert] [--antialias | --no-antialias]\n"
+          "       e3g-views [--config CFG] --out DIR --contact-sheet-only\n"
+          "       e3g-views --version | --help\n"
+          "\n"
+          "Stage 'views': renders each identity DIR/<id>/{mesh.obj, its texture, smplx.json} by\n"
+          "Embree ray casting from azimuths x elevations cameras (distance 10, looking at the\n"
+          "origin, focal 5000 px at 1024^2 scaled with the resolution) into\n"
+          "OUT/<id>/<aa>_<e>.png (RGBA over white) and OUT/<id>/cameras.json, and\n"
+          "OUT/contact_sheet.png when it rendered the whole batch. Command-line values override\n"
+          "the [views] keys of CFG.\n"
+          "Shards: --shard K/N renders the identities i (sorted by name) with i mod N = K; without\n"
+          "it the shard comes from OMPI_COMM_WORLD_RANK/SIZE, PMI_RANK/SIZE or\n"
+          "SLURM_ARRAY_TASK_ID/COUNT, so `mpirun -n 8 e3g-views ...` splits the batch. A sharded\n"
+          "run makes no contact sheet: run --contact-sheet-only once all shards are done.\n"
+          "A scan that fails is reported by name and skipped; the exit status is then 1.\n"
+          "Threads: E3G_THREADS (default: all CPUs); output is the same for any count.\n",
+          fp);
+}
+
+static int usage_error(const char *fmt, const char *what)
+{
+    fputs("e3g-views: ", stderr);
+    fprintf(stderr, fmt, what);
+    fputs("\n", stderr);
+    usage(stderr);
+    return EXIT_USAGE;
+}
+
+static const char **option_slot(views_args *a, const char *name)
+{
+    static const char *const names[] = {"--config", "--scans", "--out", "--ids", "--shard",
+                                        "--azimuths", "--elevations", "--resolution",
+                                        "--shading"};
+    const char **slots[] = {&a->config, &a->scans, &a->out, &a->ids, &a->shard, &a->azimuths,
+                            &a->elevations, &a->resolution, &a->shading};
+    for (size_t i = 0; i < E3G_ARRAY_LEN(names); i++)
+        if (strcmp(name, names[i]) == 0)
+            return slots[i];
+    return NULL;
+}
+
+/* Returns -1 to continue, else an exit code (0 for --help / --version). */
+static int parse_args(int argc, char **argv, views_args *a)
+{
+    memset(a, 0, sizeof *a);
+    a->antialias = -1;
+    for (int i = 1; i < argc; i++) {
+        const char *arg = argv[i];
+        if (strcmp(arg, "--help") == 0 || strcmp(arg, "-h") == 0) {
+            usage(stdout);
+            return 0;
+        }
+        if (strcmp(arg, "--version") == 0) {
+            puts(VIEWS_VERSION);
+            return 0;
+        }
+        if (strcmp(arg, "--antialias") == 0 || strcmp(arg, "--no-antialias") == 0) {
+            a->antialias = arg[2] != 'n';
+            continue;
+        }
+        if (strcmp(arg, "--contact-sheet-only") == 0) {
+            a->sheet_only = 1;
+            continue;
+        }
+        char name[64];
+        const char *eq = strchr(arg, '=');
+        size_t n = eq ? (size_t)(eq - arg) : strlen(arg);
+        snprintf(name, sizeof name, "%.*s", (int)(n < sizeof name ? n : sizeof name - 1), arg);
+        const char **slot = option_slot(a, name);
+        if (!slot)
+            return usage_error("unknown argument '%s'", arg);
+        if (eq)
+            *slot = eq + 1;
+        else if (i + 1 < argc)
+            *slot = argv[++i];
+        else
+            return usage_error("option '%s' needs a value", arg);
+    }
+    if (!a->out)
+        return usage_error("%s", "--out DIR is required");
+    if (!a->scans && !a->sheet_only)
+        return usage_error("%s", "--scans DIR is required");
+    return -1;
+}
+
+static int parse_int(const char *s, long lo, long hi, int *out)
+{
+    char *end = NULL;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (errno || end == s || *end || v < lo || v > hi)
+        return -1;
+    *out = (int)v;
+    return 0;
+}
+
+/* Options from the config (or the schema defaults), then the command line over them, plus the
+ * contact sheet's. Returns -1 to go on, else an exit code. */
+static int resolve_opts(const views_args *a, e3g_views_opts *o, e3g_sheet_opts *so)
+{
+    e3g_config *cfg = NULL;
+    e3g_err err;
+    int rc = a->config ? e3g_config_load(a->config, &cfg, &err)
+                       : e3g_config_parse("", "(defaults)", &cfg, &err);
+    if (rc != 0) {
+        fprintf(stderr, "e3g-views: %s\n", err.msg);
+        return 1;
+    }
+    e3g_views_opts_from_config(cfg, o);
+    e3g_sheet_opts_default(so);
+    so->max_identities = (int)e3g_config_int(cfg, "views", "sheet_identities");
+    so->columns = (int)e3g_config_int(cfg, "views", "sheet_views");
+    e3g_config_free(cfg);
+    if (a->azimuths && parse_int(a->azimuths, 1, E3G_VIEWS_MAX_AZIMUTHS, &o->azimuths))
+        return usage_error("--azimuths: expected 1..99, got '%s'", a->azimuths);
+    if (a->elevations && parse_int(a->elevations, 1, E3G_VIEWS_MAX_ELEVATIONS, &o->elevations))
+        return usage_error("--elevations: expected 1..9, got '%s'", a->elevations);
+    if (a->resolution && parse_int(a->resolution, 16, 4096, &o->resolution))
+        return usage_error("--resolution: expected 16..4096, got '%s'", a->resolution);
+    if (a->shading) {
+        if (strcmp(a->shading, "unlit") && strcmp(a->shading, "lambert"))
+            return usage_error("--shading: expected unlit or lambert, got '%s'", a->shading);
+        o->shading = a->shading[0] == 'l' ? E3G_VIEWS_LAMBERT : E3G_VIEWS_UNLIT;
+    }
+    if (a->antialias >= 0)
+        o->antialias = a->antialias;
+    return -1;
+}
+
+/* --ids "a,b,c" into a list (empty names rejected). */
+static int split_ids(const char *s, char ***ids, int *n)
+{
+    int cnt = 1;
+    for (const char *p = s; *p; p++)
+        cnt += *p == ',';
+    char **v = e3g_calloc((size_t)cnt, sizeof *v);
+    const char *p = s;
+    for (int i = 0; i < cnt; i++) {
+        size_t len = strcspn(p, ",");
+        if (len == 0 || memchr(p, '/', len)) {
+            e3g_views_free_ids(v, i);
+            return -1;
+        }
+        v[i] = e3g_malloc(len + 1);
+        memcpy(v[i], p, len);
+        v[i][len] = '\0';
+        p += len + 1;
+    }
+    *ids = v;
+    *n = cnt;
+    return 0;
+}
+
+/* This process's shard: --shard, else the launcher's environment, else 0/1. */
+static int pick_shard(const views_args *a, int *k, int *n)
+{
+    e3g_err err;
+    *k = 0;
+    *n = 1;
+    if (a->shard) {
+        if (e3g_views_shard_parse(a->shard, k, n, &err) != 0)
+            return usage_error("%s", err.msg);
+        return -1;
+    }
+    const char *src = NULL;
+    int rc = e3g_views_shard_from_env(k, n, &src, &err);
+    if (rc < 0) {
+        fprintf(stderr, "e3g-views: %s\n", err.msg);
+        return 1;
+    }
+    if (rc > 0)
+        e3g_info("shard %d/%d from %s", *k, *n, src);
+    return -1;
+}
+
+static int make_sheet(const char *out, const e3g_views_opts *o, const e3g_sheet_opts *so)
+{
+    if (so->max_identities == 0)
+        return 0;
+    char **ids = NULL;
+    int n = 0;
+    e3g_err err;
+    char path[4200];
+    snprintf(path, sizeof path, "%s/contact_sheet.png", out);
+    int rc = e3g_views_list_ids(out, &ids, &n, &err);
+    if (rc == 0 && n == 0) {
+        e3g_info("no rendered identities in %s: no contact sheet", out);
+    } else if (rc == 0) {
+        rc = e3g_contact_sheet(out, ids, n, o, so, path, &err);
+        if (rc == 0)
+            e3g_info("wrote %s", path);
+    }
+    if (rc != 0)
+        fprintf(stderr, "e3g-views: %s\n", err.msg);
+    e3g_views_free_ids(ids, n);
+    return rc == 0 ? 0 : 1;
+}
+
+/* Renders this shard's identities; failures are collected, not fatal. Returns the exit code. */
+static int render_batch(const views_args *a, const e3g_views_opts *o, char **ids, int n, int k,
+                        int nshards)
+{
+    e3g_err err;
+    if (e3g_mkdirs(a->out, &err) != 0) {
+        fprintf(stderr, "e3g-views: %s\n", err.msg);
+        return 1;
+    }
+    e3g_views_renderer *r = e3g_views_renderer_new(&err);
+    if (!r) {
+        fprintf(stderr, "e3g-views: %s\n", err.msg);
+        return 1;
+    }
+    int mine = 0, failed = 0;
+    for (int i = 0; i < n; i++)
+        mine += e3g_views_shard_owns(i, k, nshards);
+    e3g_info("%d identities of %d (shard %d/%d), %d views each at %d px", mine, n, k, nshards,
+             o->azimuths * o->elevations, o->resolution);
+    char failures[1024] = "";
+    e3g_progress *pg = e3g_progress_begin("identities", mine);
+    for (int i = 0; i < n; i++) {
+        if (!e3g_views_shard_owns(i, k, nshards))
+            continue;
+        char dir[4200];
+        snprintf(dir, sizeof dir, "%s/%s", a->scans, ids[i]);
+        if (e3g_views_identity(r, dir, ids[i], a->out, o, NULL, &err) != 0) {
+            e3g_error("%s (skipped)", err.msg);
+            size_t len = strlen(failures);
+            snprintf(failures + len, sizeof failures - len, "%s%s", failed ? ", " : "", ids[i]);
+            failed++;
+        }
+        e3g_progress_add(pg, 1);
+    }
+    e3g_progress_end(pg);
+    e3g_views_renderer_free(r);
+    if (failed) {
+        fprintf(stderr, "e3g-views: %d of %d identities failed: %s\n", failed, mine, failures);
+        return 1;
+    }
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    e3g_log_set_program("e3g-views");
+    views_args a;
+    int rc = parse_args(argc, argv, &a);
+    if (rc >= 0)
+        return rc;
+    e3g_views_opts o;
+    e3g_sheet_opts so;
+    if ((rc = resolve_opts(&a, &o, &so)) >= 0)
+        return rc;
+    if (a.sheet_only)
+        return make_sheet(a.out, &o, &so);
+    int k, nshards;
+    if ((rc = pick_shard(&a, &k, &nshards)) >= 0)
+        return rc;
+    char **ids = NULL;
+    int n = 0;
+    e3g_err err;
+    if (a.ids) {
+        if (split_ids(a.ids, &ids, &n) != 0)
+            return usage_error("--ids: expected comma-separated folder names, got '%s'", a.ids);
+    } else if (e3g_views_list_ids(a.scans, &ids, &n, &err) != 0) {
+        fprintf(stderr, "e3g-views: %s\n", err.msg);
+        return 1;
+    }
+    rc = render_batch(&a, &o, ids, n, k, nshards);
+    e3g_views_free_ids(ids, n);
+    /* The sheet needs every identity: only a run that had them all makes it. */
+    if (rc == 0 && nshards == 1 && !a.ids)
+        rc = make_sheet(a.out, &o, &so);
+    return rc;
+}
