@@ -70,23 +70,5 @@ const e3g_cfg_key e3g_config_schema[] = {
     {"views", "sheet_views", E3G_CFG_INT, "6", 1, 99, NULL,
      "columns of the contact sheet: azimuths of the middle ring, evenly spaced"},
 
-    /* [bake] — e3g-bake */
-    {"bake", "uv_size", E3G_CFG_INT, "128", 8, 4096, NULL,
-     "side of the UV map (texel -> surface point); the paper's features plane is 256"},
-    {"bake", "volume_d", E3G_CFG_INT, "16", 2, 1024, NULL,
-     "skinning volume extent along z (depth), as the paper's 16x64x64"},
-    {"bake", "volume_h", E3G_CFG_INT, "64", 2, 1024, NULL,
-     "skinning volume extent along y (height)"},
-    {"bake", "volume_w", E3G_CFG_INT, "64", 2, 1024, NULL,
-     "skinning volume extent along x (width)"},
-    {"bake", "knn", E3G_CFG_INT, "10", 1, 63, NULL,
-     "nearest dense vertices averaged per voxel (inverse-distance weights 1/d)"},
-    {"bake", "dist_min", E3G_CFG_FLOAT, "3e-5", 1e-12, 1.0, NULL,
-     "lower clamp of the voxel-vertex distance in the IDW weights (metres)"},
-    {"bake", "dist_max", E3G_CFG_FLOAT, "0.1", 1e-9, 100.0, NULL,
-     "upper clamp of the voxel-vertex distance in the IDW weights (metres)"},
-    {"bake", "bbox_scale", E3G_CFG_FLOAT, "1.2", 1.0, 4.0, NULL,
-     "skinning volume box: centred on the dense vertices' box, half-extent times this"},
-
     {NULL, NULL, 0, NULL, 0, 0, NULL, NULL},
 };
