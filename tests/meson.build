@@ -11,6 +11,7 @@ unit_tests = {
   'synth_body' : ['test_synth_body.c'],
   'render' : ['test_render.c'],
   'subdiv' : ['test_subdiv.c'],
+  'bake' : ['test_bake.c', '../bake/uvmap.c', '../bake/volume.c'],
   'gaussians' : ['test_gaussians.c'],
   'splat' : ['test_splat.c'],
 }
@@ -30,6 +31,9 @@ endif
 test('driver', find_program('test_driver.sh'), suite : 'stage', env : test_env, timeout : 600,
      is_parallel : false,
      depends : [e3gen_exe, e3g_body_exe, e3g_subdiv_exe])
+test('bake_stage', find_program('test_bake_stage.sh'), suite : 'stage', env : test_env,
+     timeout : 300, is_parallel : false,
+     depends : [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe])
 
 # libFuzzer target for the npy/npz reader, built with clang and run for a bounded number of runs.
 test('fuzz_npy', find_program('fuzz/run_fuzz.sh'), suite : 'fuzz', env : test_env, timeout : 300,
