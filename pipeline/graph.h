@@ -51,7 +51,17 @@ struct e3g_stage {
     e3g_artifact outputs[E3G_STAGE_MAX_IO];     /* path NULL ends */
     /* Appends the program's arguments (after the program path) to av. */
     int (*build_argv)(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e3g_err *err);
+    /* Per-item stages (views: one job per identity), or NULL. With free job slots the driver
+     * starts K copies of the program at once (K = the free slots of -j, at most
+     * E3G_STAGE_MAX_SHARDS), the k-th with `shard_flag k/K` appended; K = 1 runs it plainly.
+     * When all copies succeeded and K > 1, it runs the program once more with final_flag
+     * appended (when non-NULL), to combine the shards' outputs. The program's outputs must not
+     * depend on K; one stamp covers the whole stage. */
+    const char *shard_flag;
+    const char *final_flag;
 };
+
+#define E3G_STAGE_MAX_SHARDS 64
 
 extern const e3g_stage e3g_stages[];
 extern const int e3g_num_stages;

@@ -1,7 +1,8 @@
 /* main.c — e3gen, the pipeline driver: reads one config file (or the embedded default), and
  * runs the stage graph of graph.c make-style: a stage runs only when its stamp (stamp.c) says
- * something it depends on changed, independent stages run in parallel up to -j N. Also `status`
- * (fresh or stale and why, per stage) and `clean` (removes only what e3gen made). */
+ * something it depends on changed, independent stages run in parallel up to -j N, and a per-item
+ * stage (views) runs as up to N shards of its program. Also `status` (fresh or stale and why,
+ * per stage) and `clean` (removes only what e3gen made). */
 #include "config.h"
 #include "fsutil.h"
 #include "graph.h"
@@ -35,7 +36,8 @@ static const char usage_text[] =
     "  run [CONFIG]      run every stage whose inputs, settings or program changed\n"
     "      --only STAGE  run just STAGE (repeatable); its upstream stages must be fresh\n"
     "      --force STAGE rerun STAGE even if it is fresh (repeatable)\n"
-    "      -j N          run up to N independent jobs at once (default 1)\n"
+    "      -j N          run up to N jobs at once: independent stages, or shards of a\n"
+    "                    per-item stage such as views (default 1)\n"
     "  status [CONFIG]   per stage: fresh, or stale and why\n"
     "  clean [CONFIG]    remove the artifacts and stamps e3gen wrote in the work dir\n"
     "\n"
@@ -316,10 +318,15 @@ static int cmd_status(const e3g_pipeline *p)
 
 enum { JOB_OFF, JOB_WAIT, JOB_RUNNING, JOB_DONE, JOB_FAILED };
 
+/* A stage's job: one process, or the shards of a per-item stage and then its final step. */
 typedef struct job {
     int state;
     int forced;
-    pid_t pid;
+    pid_t pids[E3G_STAGE_MAX_SHARDS]; /* running processes; 0 in finished slots */
+    int nproc;   /* how many of pids still run */
+    int nshards; /* processes started in phase 0 */
+    int phase;   /* 0: the program (or its shards); 1: the final step of a sharded stage */
+    int bad;     /* a process of this job failed: it fails once the rest have exited */
     double t0;
     e3g_stamp *now, *old; /* the stamp it will get, the one it had (early cutoff) */
 } job;
@@ -359,8 +366,9 @@ static void forward_signal(scheduler *sc)
     fprintf(stderr, "e3gen: interrupted (signal %d), stopping the running stages\n",
             (int)got_signal);
     for (int i = 0; i < e3g_num_stages; i++)
-        if (sc->jobs[i].state == JOB_RUNNING)
-            kill(sc->jobs[i].pid, got_signal);
+        for (int k = 0; sc->jobs[i].state == JOB_RUNNING && k < sc->jobs[i].nshards; k++)
+            if (sc->jobs[i].pids[k] > 0)
+                kill(sc->jobs[i].pids[k], got_signal);
 }
 
 /* Which stages this run considers: all, or the --only ones. Unselected upstreams of a selected
@@ -417,6 +425,71 @@ static int prepare_outputs(const e3g_stage *s, const e3g_pipeline *p, e3g_err *e
     return 0;
 }
 
+/* Starts one process of stage i: its arguments, plus `flag value` when flag is non-NULL. */
+static int spawn_one(scheduler *sc, int i, const char *prog, const char *flag, const char *value,
+                     e3g_err *err)
+{
+    const e3g_stage *s = &e3g_stages[i];
+    job *jb = &sc->jobs[i];
+    e3g_argv av = {0};
+    e3g_argv_add(&av, prog);
+    if (s->build_argv(s, sc->p, &av, err) != 0) {
+        e3g_argv_free(&av);
+        return -1;
+    }
+    if (flag)
+        e3g_argv_add(&av, flag);
+    if (flag && value)
+        e3g_argv_add(&av, value);
+    free(av.v[0]);
+    av.v[0] = e3g_strdup(s->program); /* log the name, run the path */
+    char *line = e3g_argv_join(&av);
+    fprintf(stderr, "e3gen: %s: running %s\n", s->name, line);
+    free(line);
+    fflush(NULL);
+    pid_t pid;
+    int rc = posix_spawn(&pid, prog, NULL, NULL, av.v, environ);
+    e3g_argv_free(&av);
+    if (rc != 0)
+        return e3g_fail(err, "stage %s: cannot start %s: %s", s->name, prog, strerror(rc));
+    jb->pids[jb->nshards++] = pid;
+    jb->nproc++;
+    sc->running++;
+    return 0;
+}
+
+/* Phase 0: the program, or K shards of a per-item stage (K = the free job slots); phase 1: the
+ * final step of a sharded stage. A spawn failing after others started marks the job bad: it
+ * fails when those have exited. */
+static int spawn_phase(scheduler *sc, int i, int phase, e3g_err *err)
+{
+    const e3g_stage *s = &e3g_stages[i];
+    job *jb = &sc->jobs[i];
+    char prog[4096];
+    if (e3g_stage_program(s, sc->p, prog, sizeof prog, err) != 0)
+        return -1;
+    jb->phase = phase;
+    jb->nshards = jb->nproc = 0;
+    memset(jb->pids, 0, sizeof jb->pids);
+    if (phase == 1)
+        return spawn_one(sc, i, prog, s->final_flag, NULL, err);
+    int free_slots = sc->max_jobs - sc->running;
+    int k_max = !s->shard_flag || free_slots < 1 ? 1
+                : free_slots > E3G_STAGE_MAX_SHARDS ? E3G_STAGE_MAX_SHARDS : free_slots;
+    for (int k = 0; k < k_max; k++) {
+        char value[32];
+        snprintf(value, sizeof value, "%d/%d", k, k_max);
+        if (spawn_one(sc, i, prog, k_max > 1 ? s->shard_flag : NULL, value, err) == 0)
+            continue;
+        if (k == 0)
+            return -1;
+        fprintf(stderr, "e3gen: %s\n", err->msg);
+        jb->bad = 1;
+        break;
+    }
+    return 0;
+}
+
 static int start_stage(scheduler *sc, int i, e3g_err *err)
 {
     const e3g_stage *s = &e3g_stages[i];
@@ -433,25 +506,11 @@ static int start_stage(scheduler *sc, int i, e3g_err *err)
                         strerror(errno));
     if (prepare_outputs(s, sc->p, err) != 0)
         return -1;
-    e3g_argv av = {0};
-    e3g_argv_add(&av, prog);
-    if (s->build_argv(s, sc->p, &av, err) != 0) {
-        e3g_argv_free(&av);
+    jb->bad = 0;
+    if (spawn_phase(sc, i, 0, err) != 0)
         return -1;
-    }
-    free(av.v[0]);
-    av.v[0] = e3g_strdup(s->program); /* log the name, run the path */
-    char *line = e3g_argv_join(&av);
-    fprintf(stderr, "e3gen: %s: running %s\n", s->name, line);
-    free(line);
-    fflush(NULL);
-    int rc = posix_spawn(&jb->pid, prog, NULL, NULL, av.v, environ);
-    e3g_argv_free(&av);
-    if (rc != 0)
-        return e3g_fail(err, "stage %s: cannot start %s: %s", s->name, prog, strerror(rc));
     jb->t0 = e3g_now();
     jb->state = JOB_RUNNING;
-    sc->running++;
     return 0;
 }
 
@@ -488,11 +547,15 @@ static int is_ready(const scheduler *sc, int i)
     return 1;
 }
 
-static int find_job(const scheduler *sc, pid_t pid)
+/* The job a child belongs to, and its slot in the job's pids. */
+static int find_job(const scheduler *sc, pid_t pid, int *slot)
 {
     for (int i = 0; i < e3g_num_stages; i++)
-        if (sc->jobs[i].state == JOB_RUNNING && sc->jobs[i].pid == pid)
-            return i;
+        for (int k = 0; sc->jobs[i].state == JOB_RUNNING && k < sc->jobs[i].nshards; k++)
+            if (sc->jobs[i].pids[k] == pid) {
+                *slot = k;
+                return i;
+            }
     return -1;
 }
 
@@ -514,32 +577,70 @@ static int finish_stage(scheduler *sc, int i, e3g_err *err)
     return 0;
 }
 
-static void reap(scheduler *sc)
+/* "" for a plain stage, " (shard 1/4)" or " (final step)" for the processes of a sharded one. */
+static void proc_label(const job *jb, int slot, char *buf, size_t cap)
 {
-    int status;
-    pid_t pid = waitpid(-1, &status, 0);
-    if (pid < 0)
-        return; /* EINTR: look again */
-    int i = find_job(sc, pid);
-    if (i < 0)
-        return;
+    if (jb->phase == 1)
+        snprintf(buf, cap, " (final step)");
+    else if (jb->nshards > 1)
+        snprintf(buf, cap, " (shard %d/%d)", slot, jb->nshards);
+    else
+        buf[0] = '\0';
+}
+
+static void report_exit(const e3g_stage *s, const char *label, int status)
+{
+    if (WIFEXITED(status))
+        fprintf(stderr, "e3gen: stage %s failed%s (exit %d)\n", s->name, label,
+                WEXITSTATUS(status));
+    else
+        fprintf(stderr, "e3gen: stage %s failed%s (killed by signal %d)\n", s->name, label,
+                WTERMSIG(status));
+}
+
+/* The job's last process has exited: the final step of a sharded stage, or the stamp. */
+static void job_settled(scheduler *sc, int i)
+{
+    const e3g_stage *s = &e3g_stages[i];
     job *jb = &sc->jobs[i];
-    sc->running--;
     e3g_err err;
-    if (WIFEXITED(status) && WEXITSTATUS(status) == 0 && finish_stage(sc, i, &err) == 0) {
+    if (!jb->bad && jb->phase == 0 && jb->nshards > 1 && s->final_flag && !sc->interrupted) {
+        if (spawn_phase(sc, i, 1, &err) == 0)
+            return;
+        fprintf(stderr, "e3gen: %s\n", err.msg);
+        jb->bad = 1;
+    }
+    if (!jb->bad && finish_stage(sc, i, &err) == 0) {
         jb->state = JOB_DONE;
         return;
     }
+    if (!jb->bad)
+        fprintf(stderr, "e3gen: stage %s failed: %s\n", s->name, err.msg);
     jb->state = JOB_FAILED;
     sc->failed = 1;
-    if (WIFEXITED(status) && WEXITSTATUS(status) == 0)
-        fprintf(stderr, "e3gen: stage %s failed: %s\n", e3g_stages[i].name, err.msg);
-    else if (WIFEXITED(status))
-        fprintf(stderr, "e3gen: stage %s failed (exit %d)\n", e3g_stages[i].name,
-                WEXITSTATUS(status));
-    else
-        fprintf(stderr, "e3gen: stage %s failed (killed by signal %d)\n", e3g_stages[i].name,
-                WTERMSIG(status));
+}
+
+static void reap(scheduler *sc)
+{
+    int status, slot = 0;
+    pid_t pid = waitpid(-1, &status, 0);
+    if (pid < 0)
+        return; /* EINTR: look again */
+    int i = find_job(sc, pid, &slot);
+    if (i < 0)
+        return;
+    job *jb = &sc->jobs[i];
+    jb->pids[slot] = 0;
+    jb->nproc--;
+    sc->running--;
+    if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+        char label[64];
+        proc_label(jb, slot, label, sizeof label);
+        report_exit(&e3g_stages[i], label, status);
+        jb->bad = 1;
+    }
+    if (jb->nproc == 0)
+        job_settled(sc, i);
 }
 
 static void free_jobs(scheduler *sc)
