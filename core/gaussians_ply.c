@@ -492,10 +492,14 @@ static int convert_row(const char *path, int64_t i, const double *v, int nrest, 
                        e3g_err *err)
 {
     char nb[32];
-    for (int s = 0; s < S_NEEDED + nrest; s++)
+    for (int s = 0; s < S_NEEDED + nrest; s++) {
         if (!isfinite(v[s]))
             return e3g_fail(err, "%s: vertex %lld property '%s' is %s (expected a finite number)",
                             path, (long long)i, slot_name(s, nb), isnan(v[s]) ? "NaN" : "Inf");
+        if (fabs(v[s]) > FLT_MAX) /* a double property or ASCII text beyond float */
+            return e3g_fail(err, "%s: vertex %lld property '%s' = %g is out of the float range",
+                            path, (long long)i, slot_name(s, nb), v[s]);
+    }
     for (int k = 0; k < 3; k++) {
         g->pos[3 * i + k] = (float)v[S_X + k];
         g->rgb[3 * i + k] = e3g_sh0_to_rgb((float)v[S_DC + k]);

@@ -34,6 +34,8 @@ test('driver', find_program('test_driver.sh'), suite : 'stage', env : test_env, 
 test('bake_stage', find_program('test_bake_stage.sh'), suite : 'stage', env : test_env,
      timeout : 300, is_parallel : false,
      depends : [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe])
+test('render_cli', find_program('test_render_cli.sh'), suite : 'stage', env : test_env,
+     timeout : 300, is_parallel : false, depends : [e3g_render_exe])
 
 # libFuzzer target for the npy/npz reader, built with clang and run for a bounded number of runs.
 test('fuzz_npy', find_program('fuzz/run_fuzz.sh'), suite : 'fuzz', env : test_env, timeout : 300,

@@ -622,8 +622,64 @@ static void test_ply_ascii_rejected(void **state)
     expect_reject((unsigned char *)buf, strlen(buf), "count mismatch", "more values");
     snprintf(buf, sizeof buf, "%s%s0 0 0 0 0 0 0 0 0 nan 0 0 0 1 0 0 0\n", h, row);
     expect_reject((unsigned char *)buf, strlen(buf), "vertex 1 property 'opacity' is NaN", NULL);
+    snprintf(buf, sizeof buf, "%s%s0 0 0 0 0 0 0 0 0 0 0 0 0 1 0 1e39 0\n", h, row);
+    expect_reject((unsigned char *)buf, strlen(buf), "vertex 1 property 'rot_2'", "float range");
     snprintf(buf, sizeof buf, "%s%s0 0 0 0 0 0 zero 0 0 0 0 0 0 1 0 0 0\n", h, row);
     expect_reject((unsigned char *)buf, strlen(buf), "not a number", "'f_dc_0'");
+}
+
+/* Random byte flips, insertions of header-ish text and truncations of valid files: the parser
+ * must either load or fail with a message naming the file, never read out of bounds (the suite
+ * also runs under ASan) or leak. */
+static void test_ply_mutations(void **state)
+{
+    (void)state;
+    char args[512];
+    snprintf(args, sizeof args, "'%s' --n 6 --rest 3 --ascii --extras --faces --seed 9",
+             tmp("mut_a.ply"));
+    gen_ply(args);
+    snprintf(args, sizeof args, "'%s' --n 6 --rest 3 --extras --faces --shuffle --seed 9",
+             tmp("mut_b.ply"));
+    gen_ply(args);
+    const char *files[] = {tmp("mut_a.ply"), tmp("mut_b.ply")};
+    int loaded = 0, failed = 0;
+    for (int f = 0; f < 2; f++) {
+        char *orig;
+        size_t n;
+        e3g_err err;
+        assert_int_equal(e3g_read_file(files[f], &orig, &n, &err), 0);
+        unsigned char *buf = e3g_malloc(n + 64);
+        for (int it = 0; it < 1500; it++) {
+            memcpy(buf, orig, n);
+            size_t len = n;
+            int edits = 1 + (int)(urand() * 3);
+            for (int e = 0; e < edits; e++) {
+                size_t at = (size_t)(urand() * (double)len);
+                double kind = urand();
+                if (kind < 0.6)
+                    buf[at] = (unsigned char)(urand() * 256);
+                else if (kind < 0.8)
+                    buf[at] = "0123456789 \n-."[(int)(urand() * 14)];
+                else
+                    len = at;
+            }
+            /* Exactly len bytes, so reading past them is an ASan error. */
+            unsigned char *exact = e3g_malloc(len + 1);
+            memcpy(exact, buf, len);
+            e3g_gaussians *g;
+            if (e3g_gaussians_parse_ply(exact, len, "mut.ply", &g, &err) == 0) {
+                loaded++;
+                e3g_gaussians_free(g);
+            } else {
+                failed++;
+                assert_non_null(strstr(err.msg, "mut.ply"));
+            }
+            free(exact);
+        }
+        free(buf);
+        free(orig);
+    }
+    assert_true(failed > 1000 && loaded > 10); /* both outcomes exercised */
 }
 
 /* ---- camera JSON -------------------------------------------------------------------------- */
@@ -773,6 +829,7 @@ int main(void)
         cmocka_unit_test(test_ply_numpy_ascii),
         cmocka_unit_test(test_ply_rejected),
         cmocka_unit_test(test_ply_ascii_rejected),
+        cmocka_unit_test(test_ply_mutations),
         cmocka_unit_test(test_camera_json_forms),
         cmocka_unit_test(test_camera_json_rejected),
     };
