@@ -27,6 +27,12 @@ if cmocka_dep.found()
        suite : 'unit', env : test_env, timeout : 300, is_parallel : false)
 endif
 
+# nn: links the neural-network library of train/nn.
+if cmocka_dep.found()
+  test('nn', executable('test_nn', 'test_nn.c', dependencies : [nn_dep, cmocka_dep]),
+       suite : 'unit', env : test_env, timeout : 300, is_parallel : false)
+endif
+
 # Driver and stage tests: shell scripts that run the built programs.
 test('driver', find_program('test_driver.sh'), suite : 'stage', env : test_env, timeout : 600,
      is_parallel : false,

@@ -1,0 +1,2 @@
+# train/: the training stage and the libraries it stands on.
+subdir('nn')

@@ -1,0 +1,63 @@
+/* nn_impl.h — what the op files share and users never see: the tape node, the graph struct, and
+ * small helpers (recording a node, allocating a gradient, failing a step). Not installed. */
+#ifndef E3G_NN_IMPL_H
+#define E3G_NN_IMPL_H
+
+#include "nn.h"
+#include "threads.h"
+
+typedef struct nn_node nn_node;
+typedef void (*nn_backward_fn)(e3g_nn_graph *g, nn_node *nd);
+
+/* One recorded op: its backward reads the inputs, the output (with out->g filled) and what the
+ * forward saved, and accumulates into the inputs' gradients. */
+struct nn_node {
+    nn_backward_fn backward;
+    e3g_nn_tensor *in[3];
+    e3g_nn_tensor *out;
+    float *saved[3];
+    int i[6];
+    float f[4];
+    const void *ptr;
+};
+
+typedef struct nn_block {
+    char *mem;
+    size_t cap, used;
+} nn_block;
+
+struct e3g_nn_graph {
+    nn_block main;           /* the planned arena */
+    nn_block *extra;         /* overflow blocks of a step that did not fit */
+    int nextra, capextra;
+    size_t used, peak;       /* bytes handed out this step / most ever in one step */
+    int grew;
+    nn_node *nodes;
+    int nnodes, capnodes;
+    int record;
+    char err[1024];
+};
+
+/* Records the first error of the step; returns NULL so ops can `return nn_fail(...)`. */
+e3g_nn_tensor *nn_fail(e3g_nn_graph *g, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+/* Aligned, zeroed arena memory. */
+void *nn_alloc(e3g_nn_graph *g, size_t bytes);
+/* An output tensor whose needs_grad is the OR of the inputs'. */
+e3g_nn_tensor *nn_out(e3g_nn_graph *g, int n, int c, int h, int w, e3g_nn_tensor *a,
+                      e3g_nn_tensor *b, e3g_nn_tensor *c2);
+/* Appends a node if the graph records and out needs a gradient; NULL otherwise. */
+nn_node *nn_record(e3g_nn_graph *g, nn_backward_fn bw, e3g_nn_tensor *out, e3g_nn_tensor *a,
+                   e3g_nn_tensor *b, e3g_nn_tensor *c);
+/* t->g, allocated zeroed on first use; NULL if t does not need a gradient. */
+float *nn_grad(e3g_nn_graph *g, e3g_nn_tensor *t);
+int nn_same_shape(const e3g_nn_tensor *a, const e3g_nn_tensor *b);
+
+/* Per-thread scratch that persists between calls (grown on first use, so a repeated step
+ * allocates nothing): slot 0..3, at least `floats` floats, contents undefined. For work inside a
+ * parallel chunk, where an arena buffer per chunk would cost chunks x size. */
+float *nn_workspace(int slot, size_t floats);
+
+/* Fixed chunk for elementwise loops: boundaries depend on the size only. */
+#define NN_ELEM_CHUNK 16384
+
+#endif

@@ -1,0 +1,52 @@
+/* nn_optim.h — Adam with per-group learning rates, linear warm-up and step decay; an exponential
+ * moving average of parameters; checkpoints of parameters, buffers, optimiser state and EMA as one
+ * npz a user can open with numpy (keys: the parameter names, "adam.m.<name>", "adam.v.<name>",
+ * "adam.step", "ema.<name>"). Shapes are stored with trailing unit axes dropped: a conv weight is
+ * (Cout, Cin, k, k), a linear weight (Out, In), a bias (C,). */
+#ifndef E3G_NN_OPTIM_H
+#define E3G_NN_OPTIM_H
+
+#include "nn.h"
+
+typedef struct e3g_nn_adam_config {
+    float lr[8];          /* base learning rate of each parameter group */
+    float beta1, beta2, eps;
+    int warmup;           /* steps of linear warm-up: step s uses lr (s+1)/warmup (0: none) */
+    int decay_every;      /* lr *= decay_gamma every decay_every steps (0: never) */
+    float decay_gamma;
+} e3g_nn_adam_config;
+
+/* beta1 0.9, beta2 0.999, eps 1e-8, lr 1e-3 for every group, no warm-up, no decay. */
+void e3g_nn_adam_config_default(e3g_nn_adam_config *c);
+
+typedef struct e3g_nn_adam e3g_nn_adam;
+
+/* Optimises the parameters (not buffers) of P; P must outlive it. Parameters added to P later
+ * are picked up at the next step. */
+e3g_nn_adam *e3g_nn_adam_create(e3g_nn_params *P, const e3g_nn_adam_config *c);
+void e3g_nn_adam_free(e3g_nn_adam *o);
+/* One Adam update (PyTorch's formulation, bias-corrected) from the current gradients. */
+void e3g_nn_adam_step(e3g_nn_adam *o);
+/* The learning rate the next step uses for a group, and the number of steps taken. */
+float e3g_nn_adam_lr(const e3g_nn_adam *o, int group);
+int64_t e3g_nn_adam_steps(const e3g_nn_adam *o);
+
+typedef struct e3g_nn_ema e3g_nn_ema;
+
+/* Shadow copies of the parameters whose group bit is set in group_mask (e.g. 1 << UNET_GROUP). */
+e3g_nn_ema *e3g_nn_ema_create(e3g_nn_params *P, unsigned group_mask, float decay);
+void e3g_nn_ema_free(e3g_nn_ema *e);
+/* shadow = decay * shadow + (1 - decay) * param. */
+void e3g_nn_ema_update(e3g_nn_ema *e);
+/* Exchanges the shadow and live values (call again to swap back): to evaluate the EMA model. */
+void e3g_nn_ema_swap(e3g_nn_ema *e);
+
+/* Writes atomically. adam and ema may be NULL. */
+int e3g_nn_checkpoint_save(const char *path, const e3g_nn_params *P, const e3g_nn_adam *adam,
+                           const e3g_nn_ema *ema, e3g_err *err);
+/* Loads into existing parameters (every one of P must be present with its shape); adam and ema
+ * (when non-NULL) need their keys too. Nothing is changed when any check fails. */
+int e3g_nn_checkpoint_load(const char *path, e3g_nn_params *P, e3g_nn_adam *adam,
+                           e3g_nn_ema *ema, e3g_err *err);
+
+#endif

@@ -1,0 +1,260 @@
+/* ops_norm.c — GroupNorm and BatchNorm (training with batch statistics and running-stat
+ * updates, eval with running statistics), forward and backward. Statistics are summed in double
+ * within one chunk per group or channel, so they do not depend on the thread count. */
+#include "nn_impl.h"
+
+#include <math.h>
+
+/* ------------------------------------------------------------------ GroupNorm */
+
+typedef struct {
+    e3g_nn_tensor *x, *gm, *bt, *y;
+    int groups, cpg;
+    int64_t hw;
+    float eps;
+    float *mean, *rstd;   /* N * groups */
+} gn_ctx;
+
+static void gn_fwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    gn_ctx *c = vc;
+    int64_t m = c->cpg * c->hw;
+    for (int64_t i = i0; i < i1; i++) {
+        const float *x = c->x->v + i * m;
+        float *y = c->y->v + i * m;
+        double s = 0.0, s2 = 0.0;
+        for (int64_t j = 0; j < m; j++)
+            s += x[j];
+        double mu = s / (double)m;
+        for (int64_t j = 0; j < m; j++)
+            s2 += (x[j] - mu) * (x[j] - mu);
+        float rs = (float)(1.0 / sqrt(s2 / (double)m + c->eps));
+        c->mean[i] = (float)mu, c->rstd[i] = rs;
+        int cbase = (int)(i % c->groups) * c->cpg;
+        for (int k = 0; k < c->cpg; k++) {
+            float ga = c->gm ? c->gm->v[cbase + k] : 1.0f, be = c->bt ? c->bt->v[cbase + k] : 0.0f;
+            float a = rs * ga, b = be - (float)mu * a;
+            const float *xr = x + k * c->hw;
+            float *yr = y + k * c->hw;
+            for (int64_t j = 0; j < c->hw; j++)
+                yr[j] = xr[j] * a + b;
+        }
+    }
+}
+
+static void gn_bwd_dx(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    gn_ctx *c = vc;
+    int64_t m = c->cpg * c->hw;
+    for (int64_t i = i0; i < i1; i++) {
+        const float *x = c->x->v + i * m, *dy = c->y->g + i * m;
+        float *dx = c->x->g + i * m;
+        float mu = c->mean[i], rs = c->rstd[i];
+        int cbase = (int)(i % c->groups) * c->cpg;
+        double sd = 0.0, sdx = 0.0;   /* sums of dxhat and dxhat * xhat */
+        for (int k = 0; k < c->cpg; k++) {
+            float ga = c->gm ? c->gm->v[cbase + k] : 1.0f;
+            for (int64_t j = k * c->hw; j < (k + 1) * c->hw; j++) {
+                double d = dy[j] * ga;
+                sd += d;
+                sdx += d * (x[j] - mu) * rs;
+            }
+        }
+        float a = (float)(sd / m), b = (float)(sdx / m);
+        for (int k = 0; k < c->cpg; k++) {
+            float ga = c->gm ? c->gm->v[cbase + k] : 1.0f;
+            for (int64_t j = k * c->hw; j < (k + 1) * c->hw; j++) {
+                float xh = (x[j] - mu) * rs;
+                dx[j] += rs * (dy[j] * ga - a - xh * b);
+            }
+        }
+    }
+}
+
+static void gn_bwd_affine(void *vc, int64_t c0, int64_t c1, int64_t ci)
+{
+    (void)ci;
+    gn_ctx *c = vc;
+    int C = c->x->c;
+    for (int64_t ch = c0; ch < c1; ch++) {
+        double sg = 0.0, sb = 0.0;
+        for (int n = 0; n < c->x->n; n++) {
+            int64_t gi = (int64_t)n * c->groups + ch / c->cpg;
+            const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
+            const float *dy = c->y->g + ((int64_t)n * C + ch) * c->hw;
+            for (int64_t j = 0; j < c->hw; j++) {
+                sg += (double)dy[j] * (x[j] - c->mean[gi]) * c->rstd[gi];
+                sb += dy[j];
+            }
+        }
+        if (c->gm && c->gm->g)
+            c->gm->g[ch] += (float)sg;
+        if (c->bt && c->bt->g)
+            c->bt->g[ch] += (float)sb;
+    }
+}
+
+static void gn_backward(e3g_nn_graph *g, nn_node *nd)
+{
+    gn_ctx *c = (gn_ctx *)nd->ptr;
+    if (nn_grad(g, c->x))
+        e3g_parallel_for((int64_t)c->x->n * c->groups, 1, gn_bwd_dx, c);
+    int wg = c->gm && nn_grad(g, c->gm);
+    int wb = c->bt && nn_grad(g, c->bt);
+    if (wg || wb)
+        e3g_parallel_for(c->x->c, 1, gn_bwd_affine, c);
+}
+
+e3g_nn_tensor *e3g_nn_group_norm(e3g_nn_graph *g, e3g_nn_tensor *x, int groups,
+                                 e3g_nn_tensor *gamma, e3g_nn_tensor *beta, float eps)
+{
+    if (!x)
+        return nn_fail(g, "nn group_norm: missing input");
+    if (groups < 1 || x->c % groups)
+        return nn_fail(g, "nn group_norm: %d channels in %d groups: expected a divisor", x->c,
+                       groups);
+    if ((gamma && e3g_nn_numel(gamma) != x->c) || (beta && e3g_nn_numel(beta) != x->c))
+        return nn_fail(g, "nn group_norm: gamma/beta: expected %d values", x->c);
+    gn_ctx *c = nn_alloc(g, sizeof *c);
+    *c = (gn_ctx){.x = x, .gm = gamma, .bt = beta, .groups = groups, .cpg = x->c / groups,
+                  .hw = (int64_t)x->h * x->w, .eps = eps};
+    c->y = nn_out(g, x->n, x->c, x->h, x->w, x, gamma, beta);
+    if (!c->y)
+        return NULL;
+    c->mean = e3g_nn_scratch(g, (int64_t)x->n * groups);
+    c->rstd = e3g_nn_scratch(g, (int64_t)x->n * groups);
+    e3g_parallel_for((int64_t)x->n * groups, 1, gn_fwd, c);
+    nn_node *nd = nn_record(g, gn_backward, c->y, x, gamma, beta);
+    if (nd)
+        nd->ptr = c;
+    return c->y;
+}
+
+/* ------------------------------------------------------------------ BatchNorm */
+
+typedef struct {
+    e3g_nn_tensor *x, *gm, *bt, *rm, *rv, *y;
+    int training, update;
+    float momentum, eps;
+    int64_t hw;
+    float *mean, *rstd;   /* per channel: the statistics used */
+} bn_ctx;
+
+static void bn_fwd(void *vc, int64_t c0, int64_t c1, int64_t ci)
+{
+    (void)ci;
+    bn_ctx *c = vc;
+    int C = c->x->c, N = c->x->n;
+    double cnt = (double)N * c->hw;
+    for (int64_t ch = c0; ch < c1; ch++) {
+        double mu, var;
+        if (c->training) {
+            double s = 0.0, s2 = 0.0;
+            for (int n = 0; n < N; n++) {
+                const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
+                for (int64_t j = 0; j < c->hw; j++)
+                    s += x[j];
+            }
+            mu = s / cnt;
+            for (int n = 0; n < N; n++) {
+                const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
+                for (int64_t j = 0; j < c->hw; j++)
+                    s2 += (x[j] - mu) * (x[j] - mu);
+            }
+            var = s2 / cnt;
+            if (c->update) {
+                float m = c->momentum;
+                double unb = cnt > 1 ? s2 / (cnt - 1) : var;
+                c->rm->v[ch] = (1 - m) * c->rm->v[ch] + m * (float)mu;
+                c->rv->v[ch] = (1 - m) * c->rv->v[ch] + m * (float)unb;
+            }
+        } else {
+            mu = c->rm->v[ch], var = c->rv->v[ch];
+        }
+        float rs = (float)(1.0 / sqrt(var + c->eps));
+        c->mean[ch] = (float)mu, c->rstd[ch] = rs;
+        float ga = c->gm ? c->gm->v[ch] : 1.0f, be = c->bt ? c->bt->v[ch] : 0.0f;
+        float a = rs * ga, b = be - (float)mu * a;
+        for (int n = 0; n < N; n++) {
+            const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
+            float *y = c->y->v + ((int64_t)n * C + ch) * c->hw;
+            for (int64_t j = 0; j < c->hw; j++)
+                y[j] = x[j] * a + b;
+        }
+    }
+}
+
+static void bn_bwd(void *vc, int64_t c0, int64_t c1, int64_t ci)
+{
+    (void)ci;
+    bn_ctx *c = vc;
+    int C = c->x->c, N = c->x->n;
+    double cnt = (double)N * c->hw;
+    for (int64_t ch = c0; ch < c1; ch++) {
+        float mu = c->mean[ch], rs = c->rstd[ch], ga = c->gm ? c->gm->v[ch] : 1.0f;
+        double sb = 0.0, sg = 0.0;   /* sum dy, sum dy * xhat */
+        for (int n = 0; n < N; n++) {
+            const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
+            const float *dy = c->y->g + ((int64_t)n * C + ch) * c->hw;
+            for (int64_t j = 0; j < c->hw; j++) {
+                sb += dy[j];
+                sg += (double)dy[j] * (x[j] - mu) * rs;
+            }
+        }
+        if (c->gm && c->gm->g)
+            c->gm->g[ch] += (float)sg;
+        if (c->bt && c->bt->g)
+            c->bt->g[ch] += (float)sb;
+        if (!c->x->g)
+            continue;
+        /* Training: the statistics depend on x too; eval: a fixed affine map. */
+        float a = c->training ? (float)(sb * ga / cnt) : 0.0f;
+        float b = c->training ? (float)(sg * ga / cnt) : 0.0f;
+        for (int n = 0; n < N; n++) {
+            const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
+            const float *dy = c->y->g + ((int64_t)n * C + ch) * c->hw;
+            float *dx = c->x->g + ((int64_t)n * C + ch) * c->hw;
+            for (int64_t j = 0; j < c->hw; j++)
+                dx[j] += rs * (dy[j] * ga - a - (x[j] - mu) * rs * b);
+        }
+    }
+}
+
+static void bn_backward(e3g_nn_graph *g, nn_node *nd)
+{
+    bn_ctx *c = (bn_ctx *)nd->ptr;
+    nn_grad(g, c->x);
+    if (c->gm)
+        nn_grad(g, c->gm);
+    if (c->bt)
+        nn_grad(g, c->bt);
+    e3g_parallel_for(c->x->c, 1, bn_bwd, c);
+}
+
+e3g_nn_tensor *e3g_nn_batch_norm(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tensor *gamma,
+                                 e3g_nn_tensor *beta, e3g_nn_tensor *running_mean,
+                                 e3g_nn_tensor *running_var, int training, float momentum,
+                                 float eps)
+{
+    if (!x || !running_mean || !running_var)
+        return nn_fail(g, "nn batch_norm: missing input or running statistics");
+    if (e3g_nn_numel(running_mean) != x->c || e3g_nn_numel(running_var) != x->c ||
+        (gamma && e3g_nn_numel(gamma) != x->c) || (beta && e3g_nn_numel(beta) != x->c))
+        return nn_fail(g, "nn batch_norm: statistics/gamma/beta: expected %d values", x->c);
+    bn_ctx *c = nn_alloc(g, sizeof *c);
+    *c = (bn_ctx){.x = x, .gm = gamma, .bt = beta, .rm = running_mean, .rv = running_var,
+                  .training = training, .update = training && g->record, .momentum = momentum,
+                  .eps = eps, .hw = (int64_t)x->h * x->w};
+    c->y = nn_out(g, x->n, x->c, x->h, x->w, x, gamma, beta);
+    if (!c->y)
+        return NULL;
+    c->mean = e3g_nn_scratch(g, x->c);
+    c->rstd = e3g_nn_scratch(g, x->c);
+    e3g_parallel_for(x->c, 1, bn_fwd, c);
+    nn_node *nd = nn_record(g, bn_backward, c->y, x, gamma, beta);
+    if (nd)
+        nd->ptr = c;
+    return c->y;
+}
