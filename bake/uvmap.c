@@ -136,7 +136,7 @@ typedef struct uv_job {
     e3g_progress *prog;
 } uv_job;
 
-static void texel(const uv_job *J, int j, int i)
+static void texel(const uv_job *J, int32_t *prev_pad, int j, int i)
 {
     const e3g_dense *d = J->d;
     e3g_uvmap *m = J->m;
@@ -150,7 +150,7 @@ static void texel(const uv_job *J, int j, int i)
     } else {
         e3g_closest_hit h;
         double q[3] = {uv[0], uv[1], 0.0};
-        e3g_closest_query(J->flat, q, &h);
+        e3g_closest_query_near(J->flat, prev_pad, q, &h);
         t = h.face;
         memcpy(b, h.bary, 3 * sizeof *b);
     }
@@ -166,9 +166,10 @@ static void rows_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
 {
     (void)chunk;
     uv_job *J = ctx;
+    int32_t prev_pad = -1; /* neighbouring padded texels have nearby nearest triangles */
     for (int64_t j = begin; j < end; j++)
         for (int i = 0; i < J->m->w; i++)
-            texel(J, (int)j, i);
+            texel(J, &prev_pad, (int)j, i);
     if (J->prog)
         e3g_progress_add(J->prog, (end - begin) * J->m->w);
 }

@@ -63,7 +63,7 @@ typedef struct bake_job {
 } bake_job;
 
 /* One voxel: the IDW average in double, in neighbour order, then rounded to float. */
-static void bake_voxel(const bake_job *J, int64_t lin)
+static void bake_voxel(const bake_job *J, e3g_knn_cursor *cur, int64_t lin)
 {
     const e3g_volume_opts *o = J->o;
     int k = (int)(lin % o->w), j = (int)(lin / o->w % o->h), i = (int)(lin / o->w / o->h);
@@ -71,7 +71,7 @@ static void bake_voxel(const bake_job *J, int64_t lin)
     e3g_skin_volume_voxel(J->v, i, j, k, p);
     int32_t idx[E3G_KNN_MAX_K];
     double d2[E3G_KNN_MAX_K];
-    int got = e3g_knn_query(J->knn, p, o->k, idx, d2);
+    int got = e3g_knn_query_from(J->knn, cur, p, o->k, idx, d2);
     for (int n = 0; n < got; n++) {
         double d = sqrt(d2[n]);
         d = d < o->dist_min ? o->dist_min : d > o->dist_max ? o->dist_max : d;
@@ -90,8 +90,9 @@ static void bake_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
 {
     (void)chunk;
     bake_job *J = ctx;
+    e3g_knn_cursor cur = {0, {0}}; /* consecutive voxels are neighbours */
     for (int64_t lin = begin; lin < end; lin++)
-        bake_voxel(J, lin);
+        bake_voxel(J, &cur, lin);
     if (J->prog)
         e3g_progress_add(J->prog, end - begin);
 }

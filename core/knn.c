@@ -53,7 +53,7 @@ static RTCScene user_scene(e3g_embree *dev, int64_t nprim, RTCBoundsFunction bou
     rtcCommitGeometry(g);
     rtcAttachGeometryByID(scene, g, 0);
     rtcReleaseGeometry(g);
-    rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_HIGH);
+    rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_LOW);
     rtcCommitScene(scene);
     if (e3g_embree_check(dev, "building the point-query BVH", err)) {
         rtcReleaseScene(scene);
@@ -106,25 +106,26 @@ static int before(double da, int32_t ia, double db, int32_t ib)
     return da < db || (da == db && ia < ib);
 }
 
+static int in_heap(const knn_state *s, int32_t i)
+{
+    for (int j = 0; j < s->count; j++)
+        if (s->idx[j] == i) return 1;
+    return 0;
+}
+
+static int heap_insert(knn_state *s, int32_t i, double d2);
+static double point_d2(const e3g_knn *t, int32_t i, const double q[3]);
+
 static bool point_query_cb(struct RTCPointQueryFunctionArguments *args)
 {
     knn_state *s = args->userPtr;
     int32_t i = (int32_t)args->primID;
-    const double *p = s->t->p + 3 * (int64_t)i, *q = s->q;
-    double dx = p[0] - q[0], dy = p[1] - q[1], dz = p[2] - q[2];
-    double d2 = dx * dx + dy * dy + dz * dz;
+    double d2 = point_d2(s->t, i, s->q);
     if (s->count == s->k && !before(d2, i, s->d2[s->k - 1], s->idx[s->k - 1]))
         return false;
-    int j = s->count < s->k ? s->count++ : s->k - 1;
-    for (; j > 0 && before(d2, i, s->d2[j - 1], s->idx[j - 1]); j--) {
-        s->d2[j] = s->d2[j - 1];
-        s->idx[j] = s->idx[j - 1];
-    }
-    s->d2[j] = d2;
-    s->idx[j] = i;
-    if (s->count < s->k)
+    if (in_heap(s, i) || !heap_insert(s, i, d2) || s->count < s->k)
         return false;
-    args->query->radius = prune_radius(s->d2[s->k - 1], q);
+    args->query->radius = prune_radius(s->d2[s->k - 1], s->q);
     return true;
 }
 
@@ -167,19 +168,52 @@ int64_t e3g_knn_count(const e3g_knn *t)
     return t->n;
 }
 
-int e3g_knn_query(const e3g_knn *t, const double q[3], int k, int32_t *idx, double *d2)
+/* Puts point i (not yet in the heap) at its place; returns 0 if it does not make the k best. */
+static int heap_insert(knn_state *s, int32_t i, double d2)
+{
+    if (s->count == s->k && !before(d2, i, s->d2[s->k - 1], s->idx[s->k - 1]))
+        return 0;
+    int j = s->count < s->k ? s->count++ : s->k - 1;
+    for (; j > 0 && before(d2, i, s->d2[j - 1], s->idx[j - 1]); j--) {
+        s->d2[j] = s->d2[j - 1];
+        s->idx[j] = s->idx[j - 1];
+    }
+    s->d2[j] = d2;
+    s->idx[j] = i;
+    return 1;
+}
+
+static double point_d2(const e3g_knn *t, int32_t i, const double q[3])
+{
+    const double *p = t->p + 3 * (int64_t)i;
+    double dx = p[0] - q[0], dy = p[1] - q[1], dz = p[2] - q[2];
+    return dx * dx + dy * dy + dz * dz;
+}
+
+/* Seeding: the previous query's k points, measured from q, fill the heap before traversal, so
+ * the search starts with a radius near the answer's instead of infinity. The answer is still the
+ * exact one: the traversal sees every point inside that radius, and the callback skips points
+ * already in the heap. */
+int e3g_knn_query_from(const e3g_knn *t, e3g_knn_cursor *cur, const double q[3], int k,
+                       int32_t *idx, double *d2)
 {
     knn_state s;
     s.t = t;
     s.q = q;
     s.k = k < 1 ? 1 : k > E3G_KNN_MAX_K ? E3G_KNN_MAX_K : k;
     s.count = 0;
+    float r = INFINITY;
+    if (cur && cur->n == s.k) {
+        for (int j = 0; j < s.k; j++)
+            heap_insert(&s, cur->idx[j], point_d2(t, cur->idx[j], q));
+        r = prune_radius(s.d2[s.k - 1], q);
+    }
     struct RTCPointQuery pq;
     pq.x = (float)q[0];
     pq.y = (float)q[1];
     pq.z = (float)q[2];
     pq.time = 0.0f;
-    pq.radius = INFINITY;
+    pq.radius = r;
     struct RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(t->scene, &pq, &ctx, point_query_cb, &s);
@@ -187,7 +221,16 @@ int e3g_knn_query(const e3g_knn *t, const double q[3], int k, int32_t *idx, doub
         idx[j] = s.idx[j];
         if (d2) d2[j] = s.d2[j];
     }
+    if (cur) {
+        cur->n = s.count;
+        memcpy(cur->idx, s.idx, (size_t)s.count * sizeof *cur->idx);
+    }
     return s.count;
+}
+
+int e3g_knn_query(const e3g_knn *t, const double q[3], int k, int32_t *idx, double *d2)
+{
+    return e3g_knn_query_from(t, NULL, q, k, idx, d2);
 }
 
 typedef struct many_job {
@@ -200,11 +243,12 @@ typedef struct many_job {
 
 /* Query k + 1 and drop i itself; if i is not among them (more than k + 1 copies of the point at
  * lower indices), the first k are the answer already. */
-static int query_self(const e3g_knn *t, int64_t i, int k, int32_t *idx, double *d2)
+static int query_self(const e3g_knn *t, e3g_knn_cursor *cur, int64_t i, int k, int32_t *idx,
+                      double *d2)
 {
     int32_t ti[E3G_KNN_MAX_K + 1];
     double td[E3G_KNN_MAX_K + 1];
-    int got = e3g_knn_query(t, t->p + 3 * i, k + 1, ti, td), w = 0;
+    int got = e3g_knn_query_from(t, cur, t->p + 3 * i, k + 1, ti, td), w = 0;
     for (int j = 0; j < got && w < k; j++) {
         if (ti[j] == (int32_t)i) continue;
         idx[w] = ti[j];
@@ -218,11 +262,12 @@ static void many_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
 {
     (void)chunk;
     many_job *J = ctx;
+    e3g_knn_cursor cur = {0, {0}}; /* consecutive queries are usually close */
     for (int64_t i = begin; i < end; i++) {
         int32_t *ri = J->idx + i * J->k;
         double *rd = J->d2 ? J->d2 + i * J->k : NULL;
-        int got = J->q ? e3g_knn_query(J->t, J->q + 3 * i, J->k, ri, rd)
-                       : query_self(J->t, i, J->k, ri, rd);
+        int got = J->q ? e3g_knn_query_from(J->t, &cur, J->q + 3 * i, J->k, ri, rd)
+                       : query_self(J->t, &cur, i, J->k, ri, rd);
         for (int j = got; j < J->k; j++) {
             ri[j] = -1;
             if (rd) rd[j] = INFINITY;
@@ -452,21 +497,44 @@ void e3g_closest_free(e3g_closest *c)
     free(c);
 }
 
-void e3g_closest_query(const e3g_closest *c, const double p[3], e3g_closest_hit *hit)
+/* seed >= 0: that triangle's distance gives the starting radius (exactness as for the KNN
+ * seeding: the traversal sees it again and everything nearer). */
+static void closest_from(const e3g_closest *c, int32_t seed, const double p[3],
+                         e3g_closest_hit *hit)
 {
     memset(hit, 0, sizeof *hit);
     hit->face = -1;
     hit->d2 = INFINITY;
+    float r = INFINITY;
+    if (seed >= 0 && seed < c->nf) {
+        const int32_t *f = c->f + 3 * (int64_t)seed;
+        hit->face = seed;
+        hit->d2 = e3g_closest_on_triangle(p, c->v + 3 * f[0], c->v + 3 * f[1], c->v + 3 * f[2],
+                                          hit->point, hit->bary);
+        r = prune_radius(hit->d2, p);
+    }
     closest_state s = {c, p, hit};
     struct RTCPointQuery pq;
     pq.x = (float)p[0];
     pq.y = (float)p[1];
     pq.z = (float)p[2];
     pq.time = 0.0f;
-    pq.radius = INFINITY;
+    pq.radius = r;
     struct RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(c->scene, &pq, &ctx, tri_query_cb, &s);
+}
+
+void e3g_closest_query(const e3g_closest *c, const double p[3], e3g_closest_hit *hit)
+{
+    closest_from(c, -1, p, hit);
+}
+
+void e3g_closest_query_near(const e3g_closest *c, int32_t *prev_face, const double p[3],
+                            e3g_closest_hit *hit)
+{
+    closest_from(c, *prev_face, p, hit);
+    *prev_face = hit->face;
 }
 
 typedef struct closest_job {
@@ -479,8 +547,9 @@ static void closest_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
 {
     (void)chunk;
     closest_job *J = ctx;
+    int32_t prev = -1; /* consecutive queries are usually close */
     for (int64_t i = begin; i < end; i++)
-        e3g_closest_query(J->c, J->p + 3 * i, &J->hits[i]);
+        e3g_closest_query_near(J->c, &prev, J->p + 3 * i, &J->hits[i]);
 }
 
 void e3g_closest_query_many(const e3g_closest *c, const double *p, int64_t np,

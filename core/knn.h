@@ -30,6 +30,16 @@ int64_t e3g_knn_count(const e3g_knn *t);
  * squared distances d2[0..] (d2 may be NULL). Returns how many were written. 1 <= k <= MAX_K. */
 int e3g_knn_query(const e3g_knn *t, const double q[3], int k, int32_t *idx, double *d2);
 
+/* The same answer, found faster when q is near the cursor's previous query: the cursor (zeroed
+ * before first use, one per thread) keeps the last answer, whose points seed the search. The
+ * result never depends on the cursor. */
+typedef struct e3g_knn_cursor {
+    int n;
+    int32_t idx[E3G_KNN_MAX_K];
+} e3g_knn_cursor;
+int e3g_knn_query_from(const e3g_knn *t, e3g_knn_cursor *cur, const double q[3], int k,
+                       int32_t *idx, double *d2);
+
 /* e3g_knn_query for nq points (nq x 3), in parallel (e3g_parallel_for): row i of idx / d2
  * (nq x k) holds query i's answer; when n < k the tail of a row is idx -1, d2 INFINITY.
  * Returns 0, or -1 for a bad k. */
@@ -59,6 +69,10 @@ void e3g_closest_free(e3g_closest *c);
 
 /* The closest point of the mesh to p; among triangles at equal distance the lowest index. */
 void e3g_closest_query(const e3g_closest *c, const double p[3], e3g_closest_hit *hit);
+/* The same answer, found faster when p is near the previous query: *prev_face (-1 at first)
+ * is the previous answer's triangle, whose distance starts the search; updated to this one. */
+void e3g_closest_query_near(const e3g_closest *c, int32_t *prev_face, const double p[3],
+                            e3g_closest_hit *hit);
 /* For np points (np x 3), in parallel. */
 void e3g_closest_query_many(const e3g_closest *c, const double *p, int64_t np,
                             e3g_closest_hit *hits);

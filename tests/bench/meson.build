@@ -2,6 +2,7 @@
 # `name: value unit` lines. Not part of the test suite.
 benchmarks = {
   'subdiv' : ['bench_subdiv.c'],
+  'bake' : ['bench_bake.c', '../../bake/uvmap.c', '../../bake/volume.c'],
   'views' : ['bench_views.c', '../../bake/views.c', '../../bake/views_shard.c'],
 }
 foreach name, srcs : benchmarks
