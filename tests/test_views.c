@@ -12,8 +12,11 @@
 #include "bake/contact_sheet.h"
 #include "bake/views.h"
 #include "camera.h"
+#include "camera_json.h"
+#include "gaussians.h"
 #include "image.h"
 #include "mesh.h"
+#include "splat.h"
 #include "threads.h"
 
 #include <ftw.h>
@@ -251,6 +254,39 @@ static void test_quad_lambert_antialias(void **state)
 
 /* ---- a marker point projects where the render shows it ------------------------------------ */
 
+/* Alpha-weighted centroid of one isotropic Gaussian (sigma 1 cm, opaque) at P. */
+static void splat_centroid(const e3g_camera *cam, const double P[3], double *cx, double *cy)
+{
+    e3g_gaussians *g = e3g_gaussians_alloc(1);
+    for (int k = 0; k < 3; k++) {
+        g->pos[k] = (float)P[k];
+        g->scale[k] = 0.01f;
+        g->rgb[k] = 0.5f;
+    }
+    g->opacity[0] = 0.99f;
+    int w = cam->width, h = cam->height;
+    float *rgb = malloc(sizeof(float) * w * h * 3), *alpha = malloc(sizeof(float) * w * h);
+    const float bg[3] = {1, 1, 1};
+    e3g_err err;
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    assert_int_equal(e3g_splat_forward(ws, cam, g, bg, rgb, alpha, NULL, &err), 0);
+    double sx = 0, sy = 0, sw = 0;
+    for (int j = 0; j < h; j++)
+        for (int i = 0; i < w; i++) {
+            double a = alpha[j * w + i];
+            sx += a * (i + 0.5);
+            sy += a * (j + 0.5);
+            sw += a;
+        }
+    assert_true(sw > 1);
+    *cx = sx / sw;
+    *cy = sy / sw;
+    e3g_splat_ws_free(ws);
+    free(rgb);
+    free(alpha);
+    e3g_gaussians_free(g);
+}
+
 static void test_marker_projection(void **state)
 {
     (void)state;
@@ -321,6 +357,13 @@ static void test_marker_projection(void **state)
         if (!(fabs(sx / sw - u) < 0.3 && fabs(sy / sw - v) < 0.3))
             fail_msg("view %d_%d: coverage centroid (%.3f, %.3f), projection (%.3f, %.3f)", a, e,
                      sx / sw, sy / sw, u, v);
+        /* The same point as one small round Gaussian through the splat rasterizer (what
+         * e3g-render and training use): its alpha centroid is the same projection. */
+        double gx, gy;
+        splat_centroid(&cam, P, &gx, &gy);
+        if (!(fabs(gx - u) < 0.02 && fabs(gy - v) < 0.02))
+            fail_msg("view %d_%d: splat centroid (%.3f, %.3f), projection (%.3f, %.3f)", a, e,
+                     gx, gy, u, v);
         free(rgba);
         e3g_views_renderer_free(r);
         e3g_mesh_free(m);
@@ -454,6 +497,15 @@ static void test_identity_cameras_json(void **state)
         assert_true(fabs(c[2] - 10 * sin(polar) * cos(az)) < 1e-9);
         assert_true(e3g_camera_project(&cam, origin, &u, &vv, &z));
         assert_true(fabs(u - 16) < 1e-9 && fabs(vv - 16) < 1e-9 && fabs(z - 10) < 1e-9);
+        /* The camera JSON reader of e3g-render reads each view object as the same camera. */
+        e3g_camera back, rig;
+        assert_int_equal(e3g_camera_from_json(v, "cameras.json view", 1, &back, &err), 0);
+        assert_int_equal(e3g_views_camera(&o, a, e, &rig, &err), 0);
+        for (int q = 0; q < 9; q++)
+            assert_true(fabs(back.R[q] - rig.R[q]) < 1e-12);
+        for (int q = 0; q < 3; q++)
+            assert_true(fabs(back.t[q] - rig.t[q]) < 1e-9);
+        assert_true(back.fx == rig.fx && back.cx == rig.cx && back.width == rig.width);
     }
     json_t *p = json_object_get(json_object_get(root, "smplx"), "params_123");
     assert_int_equal(json_array_size(p), 123);
