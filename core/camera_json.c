@@ -255,6 +255,45 @@ int e3g_camera_load_json(const char *path, e3g_camera *cam, e3g_err *err)
     return rc;
 }
 
+/* The entry of `list` named by index or "file" name; NULL if none. */
+static const json_t *find_view(const json_t *list, const char *view)
+{
+    char *end;
+    long k = strtol(view, &end, 10);
+    if (end != view && !*end)
+        return k >= 0 && (size_t)k < json_array_size(list) ? json_array_get(list, (size_t)k)
+                                                           : NULL;
+    for (size_t i = 0; i < json_array_size(list); i++) {
+        const json_t *f = json_object_get(json_array_get(list, i), "file");
+        if (json_is_string(f) && strcmp(json_string_value(f), view) == 0)
+            return json_array_get(list, i);
+    }
+    return NULL;
+}
+
+int e3g_camera_load_json_view(const char *path, const char *view, e3g_camera *cam, e3g_err *err)
+{
+    json_error_t je;
+    json_t *root = json_load_file(path, JSON_REJECT_DUPLICATES, &je);
+    if (!root)
+        return e3g_fail(err, "%s:%d: invalid JSON: %s", path, je.line, je.text);
+    const json_t *list = json_is_array(root) ? root : json_object_get(root, "views");
+    int rc;
+    if (!json_is_array(list)) {
+        rc = e3g_fail(err, "%s: expected a JSON array of cameras or an object with a 'views' "
+                           "array", path);
+    } else {
+        const json_t *v = find_view(list, view);
+        char what[4200];
+        snprintf(what, sizeof what, "%s: view '%s'", path, view);
+        rc = v ? e3g_camera_from_json(v, what, 1, cam, err)
+               : e3g_fail(err, "%s: no view '%s' (expected an index 0..%zu or a 'file' name)",
+                          path, view, json_array_size(list) ? json_array_size(list) - 1 : 0);
+    }
+    json_decref(root);
+    return rc;
+}
+
 int e3g_camera_save_json(const char *path, const e3g_camera *cam, e3g_camera_form form,
                          e3g_err *err)
 {

@@ -26,6 +26,10 @@ json_t *e3g_camera_to_json(const e3g_camera *cam, e3g_camera_form form);
 
 /* A file holding one such object; unknown keys are errors. */
 int e3g_camera_load_json(const char *path, e3g_camera *cam, e3g_err *err);
+/* One camera of a file of several views: the views stage's cameras.json ({"views": [{..., "file":
+ * "00_1.png", ...}, ...]}) or a bare JSON array of camera objects. `view` picks the entry by its
+ * index ("3") or by its "file" name ("00_1.png"); keys other than the camera's are ignored. */
+int e3g_camera_load_json_view(const char *path, const char *view, e3g_camera *cam, e3g_err *err);
 /* Writes atomically, keys in the order above, numbers with 17 significant digits (exact round
  * trip), two-space indentation: the same camera gives byte-identical files. */
 int e3g_camera_save_json(const char *path, const e3g_camera *cam, e3g_camera_form form,

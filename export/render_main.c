@@ -26,13 +26,13 @@
 typedef enum { OUT_PNG, OUT_EXR, OUT_NPZ } out_kind;
 
 typedef struct render_args {
-    const char *gaussians, *camera, *out, *background, *threads;
+    const char *gaussians, *camera, *out, *background, *threads, *view;
 } render_args;
 
 static void usage(FILE *fp)
 {
     fputs("usage: e3g-render --gaussians G.ply --camera C.json --out OUT\n"
-          "                  [--background R,G,B] [--threads N]\n"
+          "                  [--view K|NAME] [--background R,G,B] [--threads N]\n"
           "       e3g-render --version | --help\n"
           "\n"
           "Renders the 3D Gaussians of G.ply (Inria 3DGS layout: x y z f_dc_0..2 [f_rest_*]\n"
@@ -46,6 +46,9 @@ static void usage(FILE *fp)
           "  OUT.npz  rgb (H,W,3) and alpha (H,W), float32: rgb is the image over the background\n"
           "           (black, i.e. premultiplied colour, without --background)\n"
           "Options:\n"
+          "  --view K|NAME       C.json holds several views (the views stage's cameras.json,\n"
+          "                      {\"views\": [...]}, or a JSON array of cameras): render entry K\n"
+          "                      (0-based) or the one whose \"file\" is NAME (e.g. 00_1.png)\n"
           "  --background R,G,B  composite over this colour (three numbers >= 0, usually 0..1)\n"
           "                      and write an opaque image\n"
           "  --threads N         worker threads (default: E3G_THREADS, else every CPU); the\n"
@@ -74,8 +77,9 @@ static int runtime_error(const e3g_err *err)
 static const char **option_slot(render_args *a, const char *name)
 {
     static const char *const names[] = {"--gaussians", "--camera", "--out", "--background",
-                                        "--threads"};
-    const char **slots[] = {&a->gaussians, &a->camera, &a->out, &a->background, &a->threads};
+                                        "--threads", "--view"};
+    const char **slots[] = {&a->gaussians, &a->camera, &a->out, &a->background, &a->threads,
+                            &a->view};
     for (size_t i = 0; i < E3G_ARRAY_LEN(names); i++)
         if (strcmp(name, names[i]) == 0)
             return slots[i];
@@ -223,7 +227,8 @@ static int write_output(const char *path, out_kind kind, const float *rgb, const
 /* Loads both inputs; on failure frees what it took. */
 static int load_inputs(const render_args *a, e3g_gaussians **g, e3g_camera *cam, e3g_err *err)
 {
-    if (e3g_camera_load_json(a->camera, cam, err) != 0)
+    if ((a->view ? e3g_camera_load_json_view(a->camera, a->view, cam, err)
+                 : e3g_camera_load_json(a->camera, cam, err)) != 0)
         return -1;
     if ((int64_t)cam->width * cam->height > MAX_PIXELS)
         return e3g_fail(err, "%s: image %dx%d has more than %lld pixels", a->camera, cam->width,

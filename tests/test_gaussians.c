@@ -815,6 +815,47 @@ static void test_camera_json_rejected(void **state)
     assert_msg(&err, "nope.json", NULL);
 }
 
+/* A file of several views in the views stage's layout (extra keys per entry), picked by index
+ * and by file name; a bare array works too. */
+static void test_camera_json_views(void **state)
+{
+    (void)state;
+    e3g_camera cams[3], got;
+    e3g_err err;
+    json_t *root = json_object(), *list = json_array();
+    for (int k = 0; k < 3; k++) {
+        look_at_camera(&cams[k]);
+        cams[k].fx += k; /* tell them apart */
+        json_t *v = e3g_camera_to_json(&cams[k], E3G_CAMERA_C2W);
+        char name[16];
+        snprintf(name, sizeof name, "%02d_1.png", k);
+        json_object_set_new(v, "file", json_string(name));
+        json_object_set_new(v, "azimuth", json_real(0.3 * k));
+        json_array_append_new(list, v);
+    }
+    json_object_set_new(root, "identity", json_string("0001"));
+    json_object_set_new(root, "views", list);
+    assert_int_equal(json_dump_file(root, tmp("views.json"), JSON_REAL_PRECISION(17)), 0);
+    assert_int_equal(json_dump_file(list, tmp("list.json"), JSON_REAL_PRECISION(17)), 0);
+    json_decref(root);
+    assert_int_equal(e3g_camera_load_json_view(tmp("views.json"), "2", &got, &err), 0);
+    assert_true(got.fx == cams[2].fx && fabs(got.t[1] - cams[2].t[1]) < 1e-14);
+    assert_int_equal(e3g_camera_load_json_view(tmp("views.json"), "01_1.png", &got, &err), 0);
+    assert_true(got.fx == cams[1].fx);
+    assert_int_equal(e3g_camera_load_json_view(tmp("list.json"), "0", &got, &err), 0);
+    assert_true(got.fx == cams[0].fx);
+    assert_int_equal(e3g_camera_load_json_view(tmp("views.json"), "3", &got, &err), -1);
+    assert_msg(&err, "views.json: no view '3'", "0..2");
+    assert_int_equal(e3g_camera_load_json_view(tmp("views.json"), "05_1.png", &got, &err), -1);
+    assert_msg(&err, "views.json", "no view '05_1.png'");
+    /* A single-camera file is not a views file, and a views file is not one camera. */
+    write_text(tmp("one.json"), "{" INTR EYE "}");
+    assert_int_equal(e3g_camera_load_json_view(tmp("one.json"), "0", &got, &err), -1);
+    assert_msg(&err, "one.json", "'views' array");
+    assert_int_equal(e3g_camera_load_json(tmp("views.json"), &got, &err), -1);
+    assert_msg(&err, "views.json", "unknown key");
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -832,6 +873,7 @@ int main(void)
         cmocka_unit_test(test_ply_mutations),
         cmocka_unit_test(test_camera_json_forms),
         cmocka_unit_test(test_camera_json_rejected),
+        cmocka_unit_test(test_camera_json_views),
     };
     return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }

@@ -145,7 +145,25 @@ check "400 Gaussians: identical npz for 1 and 2 threads" cmp -s t1.npz t2.npz
 check "400 Gaussians: the image is not empty" "$PY" -c "
 import numpy as np; a = np.load('t1.npz')['alpha']; assert 0.05 < a.mean() < 1, a.mean()"
 
-# 6. Bad inputs: exit status, message naming the file and problem, nothing written.
+# 6. A view picked from a views-stage cameras.json (extra keys, camera_to_world) renders the
+# same image as the single-camera file.
+cat >views.json <<'EOF'
+{"identity": "0001", "views": [
+ {"file": "00_1.png", "azimuth": 0.0, "width": 64, "height": 48, "fx": 30, "fy": 30, "cx": 32,
+  "cy": 24, "camera_to_world": [1, 0, 0, 0,  0, 1, 0, 0,  0, 0, 1, 0,  0, 0, 0, 1]},
+ {"file": "01_1.png", "azimuth": 0.3, "width": 64, "height": 48, "fx": 60, "fy": 60, "cx": 32,
+  "cy": 24, "camera_to_world": [1, 0, 0, 0,  0, 1, 0, 0,  0, 0, 1, 0,  0, 0, 0, 1]}]}
+EOF
+"$RENDER" --gaussians one.ply --camera cam.json --out ref.npz --threads 1 >/dev/null 2>err.log
+"$RENDER" --gaussians one.ply --camera views.json --view 01_1.png --out v1.npz --threads 1 \
+    >/dev/null 2>>err.log
+"$RENDER" --gaussians one.ply --camera views.json --view 0 --out v0.npz --threads 1 \
+    >/dev/null 2>>err.log
+check "--view NAME from a cameras.json gives the same image as the same camera alone" \
+    cmp -s ref.npz v1.npz
+check "--view 0 picks the other camera" sh -c '! cmp -s ref.npz v0.npz'
+
+# 7. Bad inputs: exit status, message naming the file and problem, nothing written.
 # expect_error NAME STATUS PATTERN OUT ARGS...: runs e3g-render, wants STATUS, PATTERN in stderr,
 # and no OUT (nor temporary file) afterwards.
 expect_error() {
@@ -172,6 +190,8 @@ expect_error "NaN in the PLY: exit 1, names file and vertex" 1 "nan.ply: vertex 
     e5.exr --gaussians nan.ply --camera cam.json
 head -c 200 one.ply >trunc.ply
 expect_error "truncated PLY header: exit 1" 1 "trunc.ply" e6.png --gaussians trunc.ply --camera cam.json
+expect_error "--view out of range: exit 1, names the file" 1 "views.json: no view '2'" e10.png \
+    --gaussians one.ply --camera views.json --view 2
 expect_error "missing --camera: usage, exit 2" 2 "missing --camera" e7.png --gaussians one.ply
 expect_error "bad --background: exit 2" 2 "background '1,2'" e8.png --gaussians one.ply \
     --camera cam.json --background 1,2
