@@ -157,6 +157,13 @@ static void check_knn_against_brute(const double *p, int64_t n, const double *q,
             assert_int_equal(idx[i * k + j], j < got ? bi[j] : -1);
             if (j < got) assert_true(d2[i * k + j] == bd[j]);
         }
+        if (i % 10) continue;
+        /* the single query, no seeding: the same answer */
+        int32_t si[E3G_KNN_MAX_K];
+        double sd[E3G_KNN_MAX_K];
+        assert_int_equal(e3g_knn_query(t, q + 3 * i, k, si, sd), got);
+        assert_memory_equal(si, bi, sizeof(int32_t) * got);
+        assert_memory_equal(sd, bd, sizeof(double) * got);
     }
     free(idx);
     free(d2);
@@ -268,6 +275,10 @@ static void check_closest(const double *v, int64_t nv, const int32_t *f, int64_t
         brute_closest(v, f, nf, q + 3 * i, &face, &best);
         assert_int_equal(h[i].face, face);
         assert_true(h[i].d2 == best);
+        e3g_closest_hit one;
+        e3g_closest_query(c, q + 3 * i, &one); /* unseeded: the same answer */
+        assert_int_equal(one.face, face);
+        assert_true(one.d2 == best);
         double s = h[i].bary[0] + h[i].bary[1] + h[i].bary[2];
         assert_true(fabs(s - 1) < 1e-12);
     }
