@@ -3,6 +3,7 @@
  * arguments, load and check both inputs, one timed forward call, one atomic write. It is a viewer
  * of outputs, not a pipeline stage: it renders no turntables and poses nothing. */
 #include "camera_json.h"
+#include "fsutil.h"
 #include "gaussians_ply.h"
 #include "image.h"
 #include "log.h"
@@ -125,9 +126,10 @@ static int parse_args(int argc, char **argv, render_args *a)
 
 static int out_kind_of(const char *path, out_kind *k)
 {
-    const char *dot = strrchr(path, '.');
     const char *slash = strrchr(path, '/');
-    if (!dot || (slash && dot < slash))
+    const char *base = slash ? slash + 1 : path;
+    const char *dot = strrchr(base, '.');
+    if (!dot || dot == base) /* no extension, or a name that is only one (".png") */
         return -1;
     if (strcasecmp(dot, ".png") == 0)
         *k = OUT_PNG;
@@ -212,6 +214,8 @@ static int write_npz(const char *path, const float *rgb, const float *alpha, int
 static int write_output(const char *path, out_kind kind, const float *rgb, const float *alpha,
                         const e3g_camera *cam, int opaque, e3g_err *err)
 {
+    if (e3g_mkdirs_for(path, err) != 0)
+        return -1;
     if (kind == OUT_NPZ)
         return write_npz(path, rgb, alpha, cam->width, cam->height, err);
     int channels;

@@ -163,6 +163,9 @@ check "--view NAME from a cameras.json gives the same image as the same camera a
     cmp -s ref.npz v1.npz
 check "--view 0 picks the other camera" sh -c '! cmp -s ref.npz v0.npz'
 
+"$RENDER" --gaussians one.ply --camera cam.json --out sub/dir/one.png >/dev/null 2>err.log
+check "--out in a folder that does not exist yet" test -s sub/dir/one.png
+
 # 7. Bad inputs: exit status, message naming the file and problem, nothing written.
 # expect_error NAME STATUS PATTERN OUT ARGS...: runs e3g-render, wants STATUS, PATTERN in stderr,
 # and no OUT (nor temporary file) afterwards.
@@ -192,6 +195,8 @@ head -c 200 one.ply >trunc.ply
 expect_error "truncated PLY header: exit 1" 1 "trunc.ply" e6.png --gaussians trunc.ply --camera cam.json
 expect_error "--view out of range: exit 1, names the file" 1 "views.json: no view '2'" e10.png \
     --gaussians one.ply --camera views.json --view 2
+expect_error "a name that is only an extension: exit 2" 2 "unknown extension" hid/.png \
+    --gaussians one.ply --camera cam.json
 expect_error "missing --camera: usage, exit 2" 2 "missing --camera" e7.png --gaussians one.ply
 expect_error "bad --background: exit 2" 2 "background '1,2'" e8.png --gaussians one.ply \
     --camera cam.json --background 1,2
