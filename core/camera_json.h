@@ -31,7 +31,8 @@ int e3g_camera_load_json(const char *path, e3g_camera *cam, e3g_err *err);
  * index ("3") or by its "file" name ("00_1.png"); keys other than the camera's are ignored. */
 int e3g_camera_load_json_view(const char *path, const char *view, e3g_camera *cam, e3g_err *err);
 /* Writes atomically, keys in the order above, numbers with 17 significant digits (exact round
- * trip), two-space indentation: the same camera gives byte-identical files. */
+ * trip), two-space indentation with the matrix on one line: the same camera gives
+ * byte-identical files. */
 int e3g_camera_save_json(const char *path, const e3g_camera *cam, e3g_camera_form form,
                          e3g_err *err);
 
