@@ -25,6 +25,19 @@ typedef struct {
     float *dw_part;           /* backward: items x cout x K */
 } conv_ctx;
 
+/* Output columns [lo, hi) whose input column ox * s - p + kx lies inside [0, W): the rest
+ * reads zero padding. Computed once per kernel column so the inner loops have no branches. */
+static void valid_cols(const conv_ctx *c, int kx, int *lo, int *hi)
+{
+    int a = c->p - kx, b = c->wd - 1 + c->p - kx;
+    *lo = a <= 0 ? 0 : (a + c->s - 1) / c->s;
+    *hi = b < 0 ? 0 : b / c->s + 1;
+    if (*hi > c->wo)
+        *hi = c->wo;
+    if (*lo > *hi)
+        *lo = *hi;
+}
+
 static void im2col(const conv_ctx *c, const float *x, int oy0, int oy1, float *col)
 {
     int pc = (oy1 - oy0) * c->wo;
@@ -33,6 +46,8 @@ static void im2col(const conv_ctx *c, const float *x, int oy0, int oy1, float *c
             for (int kx = 0; kx < c->k; kx++) {
                 float *row = col + (size_t)((ci * c->k + ky) * c->k + kx) * pc;
                 const float *xc = x + (size_t)ci * c->h * c->wd;
+                int lo, hi;
+                valid_cols(c, kx, &lo, &hi);
                 for (int oy = oy0; oy < oy1; oy++) {
                     int iy = oy * c->s - c->p + ky;
                     float *r = row + (size_t)(oy - oy0) * c->wo;
@@ -41,10 +56,16 @@ static void im2col(const conv_ctx *c, const float *x, int oy0, int oy1, float *c
                         continue;
                     }
                     const float *xr = xc + (size_t)iy * c->wd;
-                    for (int ox = 0; ox < c->wo; ox++) {
-                        int ix = ox * c->s - c->p + kx;
-                        r[ox] = (ix >= 0 && ix < c->wd) ? xr[ix] : 0.0f;
-                    }
+                    int off = kx - c->p;   /* input column = ox * s + off */
+                    for (int ox = 0; ox < lo; ox++)
+                        r[ox] = 0.0f;
+                    if (c->s == 1 && hi > lo)
+                        memcpy(r + lo, xr + lo + off, (size_t)(hi - lo) * sizeof(float));
+                    else
+                        for (int ox = lo; ox < hi; ox++)
+                            r[ox] = xr[ox * c->s + off];
+                    for (int ox = hi; ox < c->wo; ox++)
+                        r[ox] = 0.0f;
                 }
             }
 }
@@ -57,16 +78,22 @@ static void col2im(const conv_ctx *c, const float *col, int oy0, int oy1, float 
             for (int kx = 0; kx < c->k; kx++) {
                 const float *row = col + (size_t)((ci * c->k + ky) * c->k + kx) * pc;
                 float *dc = dx + (size_t)ci * c->h * c->wd;
+                int lo, hi;
+                valid_cols(c, kx, &lo, &hi);
                 for (int oy = oy0; oy < oy1; oy++) {
                     int iy = oy * c->s - c->p + ky;
                     if (iy < 0 || iy >= c->h)
                         continue;
                     const float *r = row + (size_t)(oy - oy0) * c->wo;
-                    float *dr = dc + (size_t)iy * c->wd;
-                    for (int ox = 0; ox < c->wo; ox++) {
-                        int ix = ox * c->s - c->p + kx;
-                        if (ix >= 0 && ix < c->wd)
-                            dr[ix] += r[ox];
+                    int off = kx - c->p;
+                    if (c->s == 1) {
+                        float *dr = dc + (size_t)iy * c->wd + lo + off;
+                        for (int ox = 0; ox < hi - lo; ox++)
+                            dr[ox] += r[lo + ox];
+                    } else {
+                        float *dr = dc + (size_t)iy * c->wd;
+                        for (int ox = lo; ox < hi; ox++)
+                            dr[ox * c->s + off] += r[ox];
                     }
                 }
             }
