@@ -10,10 +10,11 @@
 #include "threads.h"
 
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 
 #define TS E3G_SPLAT_TILE
-#define NGRP (TS / 4)
+#define NGRP SPLAT_NGRP
 
 /* ---- per-tile replay (reference renderCUDA backward) ------------------------------------- */
 
@@ -23,10 +24,10 @@ typedef struct bwd_ctx {
 } bwd_ctx;
 
 typedef struct bwd_state {
-    v4f T[TS][NGRP], acc[3][TS][NGRP], last_a[TS][NGRP], last_c[3][TS][NGRP];
-    v4f dp[3][TS][NGRP]; /* dL/d(pixel rgb) */
-    v4f tfx[TS][NGRP];   /* T_final (dL/dalpha - bg . dL/drgb): the background and alpha terms */
-    v4i last[TS][NGRP];
+    vf T[TS][NGRP], acc[3][TS][NGRP], last_a[TS][NGRP], last_c[3][TS][NGRP];
+    vf dp[3][TS][NGRP]; /* dL/d(pixel rgb) */
+    vf tfx[TS][NGRP];   /* T_final (dL/dalpha - bg . dL/drgb): the background and alpha terms */
+    vi last[TS][NGRP];
 } bwd_state;
 
 /* Loads the pixel gradients and forward results of one tile; returns the largest contributor
@@ -38,7 +39,7 @@ static int bwd_init(const bwd_ctx *c, bwd_state *s, int x0, int y0)
     memset(s, 0, sizeof *s);
     for (int y = 0; y < TS && y0 + y < H; y++)
         for (int x = 0; x < TS && x0 + x < W; x++) {
-            int q = x / 4, l = x % 4;
+            int q = x / SPLAT_VL, l = x % SPLAT_VL;
             int64_t pix = (int64_t)(y0 + y) * W + x0 + x;
             float tf = ws->t_final[pix], bgdot = 0;
             s->T[y][q][l] = tf;
@@ -55,69 +56,77 @@ static int bwd_init(const bwd_ctx *c, bwd_state *s, int x0, int y0)
     return jmax;
 }
 
-static float hsum(v4f a) { return (a[0] + a[1]) + (a[2] + a[3]); }
-
-/* Replays Gaussian record rec at tile list index jj over the tile; writes its slot. */
-static void replay_one(bwd_state *s, const float *rec, int jj, int x0, int y0, float *slot)
+/* Replays Gaussian record rec at tile list index jj over the tile, back to front; writes its
+ * slot. Lanes it does not touch keep their state (selects, or T / 1) and add +0 to the sums. */
+SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int y0, float *slot)
 {
-    float u = rec[SPLAT_U], v = rec[SPLAT_V], ex = rec[SPLAT_EXTX], ey = rec[SPLAT_EXTY];
-    const v4f A = v4f_set1(rec[SPLAT_CA]), B = v4f_set1(rec[SPLAT_CB]), Cc = v4f_set1(rec[SPLAT_CC]);
-    const v4f op = v4f_set1(rec[SPLAT_OP]);
-    const v4f col[3] = {v4f_set1(rec[SPLAT_R]), v4f_set1(rec[SPLAT_G]), v4f_set1(rec[SPLAT_B])};
-    const v4f zero = v4f_set1(0.0f), one = v4f_set1(1.0f), half = v4f_set1(0.5f);
-    const v4i idx = v4i_set1(jj);
-    const v4f lane = {0.5f, 1.5f, 2.5f, 3.5f};
-    v4f g[SG_COUNT];
+    const vf A = vf_set1(rec[SPLAT_CA]), B = vf_set1(rec[SPLAT_CB]), Cc = vf_set1(rec[SPLAT_CC]);
+    const vf u = vf_set1(rec[SPLAT_U]), op = vf_set1(rec[SPLAT_OP]);
+    const vf col[3] = {vf_set1(rec[SPLAT_R]), vf_set1(rec[SPLAT_G]), vf_set1(rec[SPLAT_B])};
+    const vf zero = vf_set1(0.0f), one = vf_set1(1.0f), half = vf_set1(0.5f);
+    const vi idx = vi_set1(jj);
+    vf g[SG_COUNT];
     for (int k = 0; k < SG_COUNT; k++)
         g[k] = zero;
-    for (int y = 0; y < TS; y++) {
-        float dys = v - ((float)(y0 + y) + 0.5f);
-        if (fabsf(dys) > ey)
+    splat_rows rt;
+    uint32_t mask = splat_key_rows(rec, x0, y0, &rt);
+    vf Gs[TS * NGRP], alpha[TS * NGRP];
+    int where[TS * NGRP], cnt = 0;
+    while (mask) { /* the lane values first: independent work the CPU overlaps */
+        int bit = __builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
+        mask &= mask - 1;
+        vf dx = u - splat_lane_centres(x0 + SPLAT_VL * q);
+        vf power = splat_power(A, dx, vf_set1(rt.cd[y]), vf_set1(rt.bd[y]));
+        vf G = splat_exp(power);
+        vf a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), op * G);
+        Gs[cnt] = G;
+        alpha[cnt] = vf_and(power <= zero, a); /* power > 0: skipped, as alpha 0 is */
+        where[cnt++] = bit;
+    }
+    for (int k = 0; k < cnt; k++) {
+        int y = where[k] / NGRP, q = where[k] % NGRP;
+        vf a = alpha[k], G = Gs[k];
+        vi ok = (idx < s->last[y][q]) & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
+        if (!vi_any(ok))
             continue;
-        const v4f dy = v4f_set1(dys);
-        for (int q = 0; q < NGRP; q++) {
-            float gx = (float)(x0 + 4 * q);
-            if (u + ex < gx + 0.5f || u - ex > gx + 3.5f)
-                continue;
-            v4f dx = v4f_set1(u) - (v4f_set1(gx) + lane);
-            v4f power = -half * (A * dx * dx + Cc * dy * dy) - B * dx * dy;
-            v4f G = splat_exp4(power);
-            v4f a = v4f_min(v4f_set1(E3G_SPLAT_ALPHA_MAX), op * G);
-            v4i ok = (idx < s->last[y][q]) & (power <= zero) &
-                     (a >= v4f_set1(E3G_SPLAT_ALPHA_MIN));
-            if (!v4i_any(ok))
-                continue;
-            v4f T = s->T[y][q] / (one - a); /* transmittance in front of this splat */
-            v4f wgt = a * T, la = s->last_a[y][q], dLda = zero;
-            for (int ch = 0; ch < 3; ch++) {
-                v4f acc = la * s->last_c[ch][y][q] + (one - la) * s->acc[ch][y][q];
-                dLda = dLda + (col[ch] - acc) * s->dp[ch][y][q];
-                s->acc[ch][y][q] = v4f_sel(ok, acc, s->acc[ch][y][q]);
-                s->last_c[ch][y][q] = v4f_sel(ok, col[ch], s->last_c[ch][y][q]);
-                g[SG_R + ch] += v4f_sel(ok, wgt * s->dp[ch][y][q], zero);
-            }
-            dLda = dLda * T + s->tfx[y][q] / (one - a);
-            s->last_a[y][q] = v4f_sel(ok, a, la);
-            s->T[y][q] = v4f_sel(ok, T, s->T[y][q]);
-            v4f dLdG = op * dLda, gdx = G * dx, gdy = G * dy;
-            g[SG_U] += v4f_sel(ok, dLdG * (-gdx * A - gdy * B), zero);
-            g[SG_V] += v4f_sel(ok, dLdG * (-gdy * Cc - gdx * B), zero);
-            g[SG_A] += v4f_sel(ok, -half * gdx * dx * dLdG, zero);
-            g[SG_B] += v4f_sel(ok, -gdx * dy * dLdG, zero);
-            g[SG_C] += v4f_sel(ok, -half * gdy * dy * dLdG, zero);
-            g[SG_OP] += v4f_sel(ok, G * dLda, zero);
+        const vf dy = vf_set1(rec[SPLAT_V] - ((float)(y0 + y) + 0.5f));
+        vf dx = u - splat_lane_centres(x0 + SPLAT_VL * q);
+        vf at = vf_and(ok, a);
+        vf T = s->T[y][q] / (one - at); /* transmittance in front of this splat */
+        vf wgt = at * T, la = s->last_a[y][q], dLda = zero;
+        for (int ch = 0; ch < 3; ch++) {
+            vf acc = la * s->last_c[ch][y][q] + (one - la) * s->acc[ch][y][q];
+            dLda = dLda + (col[ch] - acc) * s->dp[ch][y][q];
+            s->acc[ch][y][q] = vf_sel(ok, acc, s->acc[ch][y][q]);
+            s->last_c[ch][y][q] = vf_sel(ok, col[ch], s->last_c[ch][y][q]);
+            g[SG_R + ch] += wgt * s->dp[ch][y][q];
         }
+        dLda = vf_and(ok, dLda * T + s->tfx[y][q] / (one - a));
+        s->last_a[y][q] = vf_sel(ok, a, la);
+        s->T[y][q] = T;
+        vf dLdG = op * dLda, gdx = G * dx, gdy = G * dy;
+        g[SG_U] += dLdG * (-gdx * A - gdy * B);
+        g[SG_V] += dLdG * (-gdy * Cc - gdx * B);
+        g[SG_A] += -half * gdx * dx * dLdG;
+        g[SG_B] += -gdx * dy * dLdG;
+        g[SG_C] += -half * gdy * dy * dLdG;
+        g[SG_OP] += G * dLda;
     }
     for (int k = 0; k < SG_COUNT; k++)
-        slot[k] = hsum(g[k]);
+        slot[k] = vf_hsum(g[k]);
 }
 
-static void replay_range(void *vctx, int64_t b, int64_t e, int64_t ci)
+SPLAT_CLONES static void replay_range(void *vctx, int64_t b, int64_t e, int64_t ci)
 {
     (void)ci;
     const bwd_ctx *c = vctx;
     e3g_splat_ws *ws = c->ws;
-    bwd_state *s = e3g_malloc(sizeof *s); /* ~20 KB: off the worker's stack */
+    /* ~40 KB: off the worker's stack; 32-byte aligned for the vector lanes */
+    bwd_state *s = aligned_alloc(32, (sizeof(bwd_state) + 31) / 32 * 32);
+    if (!s) {
+        fprintf(stderr, "e3gen: out of memory\n");
+        abort(); /* as e3g_malloc does */
+    }
     for (int64_t t = b; t < e; t++) {
         int x0 = (int)(t % ws->tiles_x) * TS, y0 = (int)(t / ws->tiles_x) * TS;
         uint32_t start = ws->tile_start[t], end = ws->tile_start[t + 1];
@@ -126,7 +135,9 @@ static void replay_range(void *vctx, int64_t b, int64_t e, int64_t ci)
             memset(ws->slots + (size_t)SG_COUNT * j, 0, sizeof(float) * SG_COUNT);
         for (int jj = jmax - 1; jj >= 0; jj--) {
             uint32_t j = start + (uint32_t)jj;
-            replay_one(s, ws->rec + (size_t)SPLAT_REC * ws->list[j], jj, x0, y0,
+            if (jj >= 8)
+                __builtin_prefetch(ws->srec + (size_t)SPLAT_REC * ws->list[j - 8]);
+            replay_one(s, ws->srec + (size_t)SPLAT_REC * ws->list[j], jj, x0, y0,
                        ws->slots + (size_t)SG_COUNT * j);
         }
     }

@@ -14,6 +14,7 @@ void e3g_splat_ws_free(e3g_splat_ws *ws)
     if (!ws)
         return;
     free(ws->rec);
+    free(ws->srec);
     free(ws->rect);
     free(ws->offset);
     free(ws->depth_key);

@@ -7,14 +7,16 @@
 #include "splat.h"
 #include "splat_config.h"
 
+#include <math.h>
 #include <stdint.h>
 #include <string.h>
 
-/* The record of one projected Gaussian, as the tile loops read it. ext_x / ext_y bound the
- * ellipse outside which alpha < 1/255 (with a safety margin), so whole rows and lane groups can
- * be skipped without changing any result. */
+/* The record of one projected Gaussian, as the tile loops read it. K = 2 ln(255 o), enlarged a
+ * little, bounds the ellipse d^T conic d <= K outside which alpha < 1/255 (K = -1 when the
+ * splat can never reach 1/255), so lane groups outside can be skipped without changing any
+ * result (splat_key_rows). */
 enum { SPLAT_U, SPLAT_V, SPLAT_CA, SPLAT_CB, SPLAT_CC, SPLAT_OP, SPLAT_R, SPLAT_G, SPLAT_B,
-       SPLAT_Z, SPLAT_EXTX, SPLAT_EXTY, SPLAT_REC };
+       SPLAT_Z, SPLAT_K, SPLAT_IA, SPLAT_REC = 16 /* 1 / A; padded to 64 bytes */ };
 
 /* Per-(tile, Gaussian) gradient slot of the backward pass: d/d(u, v), d/d(conic A, B, C),
  * d/d(opacity), d/d(rgb). */
@@ -31,14 +33,16 @@ struct e3g_splat_ws {
 
     /* per Gaussian (capacity cap_g) */
     int64_t cap_g;
-    float *rec;          /* n x SPLAT_REC */
+    float *rec;          /* n x SPLAT_REC, by Gaussian index */
+    float *srec;         /* the visible records again, in depth order (rank), which is the
+                          * order a tile reads them in: nearly sequential memory access */
     int32_t *rect;       /* n x 4: tile x0, y0, x1, y1 (exclusive ends) */
     int64_t *offset;     /* n + 1: prefix of tiles touched, in Gaussian order */
     uint32_t *depth_key, *depth_tmp, *order, *order_tmp; /* depth sort */
 
     /* per key (capacity cap_k) */
     int64_t cap_k;
-    uint32_t *list;      /* Gaussian index of each key, sorted by (tile, depth, index) */
+    uint32_t *list;      /* depth rank (index into srec) of each key, sorted by (tile, rank) */
     uint32_t *gkey;      /* Gaussian g's keys: gkey[offset[g] + k] = position in list */
     float *slots;        /* backward: n_keys x SG_COUNT */
 
@@ -89,42 +93,118 @@ typedef struct splat_proj {
 /* Projects Gaussian i; returns 0 when culled by the near plane. */
 int splat_project(const splat_cam *sc, const e3g_gaussians *g, int64_t i, splat_proj *p);
 
-/* ---- 4-lane vectors (GCC/Clang vector extensions: SSE2 on x86-64, NEON on arm64, scalar
- * code elsewhere; every lane is plain IEEE float arithmetic, so results do not depend on it) --- */
-typedef float v4f __attribute__((vector_size(16)));
-typedef int32_t v4i __attribute__((vector_size(16)));
+/* ---- 8-lane vectors (GCC/Clang vector extensions: two SSE2 ops on baseline x86-64, one AVX op
+ * in the AVX2 clones of the tile loops, NEON pairs on arm64). Every lane is plain IEEE float
+ * arithmetic with no contraction (ISO C mode), so results do not depend on which is used. ------ */
+#define SPLAT_VL 8
+/* The 32-byte vectors only pass between inlined static functions: no ABI is involved. */
+#pragma GCC diagnostic ignored "-Wpsabi"
+#define SPLAT_NGRP (E3G_SPLAT_TILE / SPLAT_VL) /* lane groups per tile row */
+/* Everything the tile loops call is forced inline, so the AVX2 clones compile it for AVX2. */
+#define SPLAT_INLINE static inline __attribute__((always_inline))
+typedef float vf __attribute__((vector_size(4 * SPLAT_VL)));
+typedef int32_t vi __attribute__((vector_size(4 * SPLAT_VL)));
+typedef uint64_t vu64 __attribute__((vector_size(4 * SPLAT_VL)));
 
-static inline v4f v4f_set1(float x) { return (v4f){x, x, x, x}; }
-static inline v4i v4i_set1(int32_t x) { return (v4i){x, x, x, x}; }
-static inline v4f v4f_sel(v4i m, v4f a, v4f b) { return (v4f)(((v4i)a & m) | ((v4i)b & ~m)); }
-static inline v4i v4i_sel(v4i m, v4i a, v4i b) { return (a & m) | (b & ~m); }
-static inline v4f v4f_min(v4f a, v4f b) { return v4f_sel(a < b, a, b); }
-static inline int v4i_any(v4i m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
-
-/* exp(x) for the Gaussian falloff: x clamped to [-87, 0], Cody-Waite reduction by ln 2 and a
- * degree-6 polynomial (relative error about 2e-7). Written once for 4 lanes so forward and
- * backward get bit-identical values (libm's expf is not vectorised, libmvec varies by CPU). */
-static inline v4f splat_exp4(v4f x)
+SPLAT_INLINE vf vf_set1(float x) { return (vf){x, x, x, x, x, x, x, x}; }
+SPLAT_INLINE vi vi_set1(int32_t x) { return (vi){x, x, x, x, x, x, x, x}; }
+SPLAT_INLINE vf vf_sel(vi m, vf a, vf b) { return (vf)(((vi)a & m) | ((vi)b & ~m)); }
+SPLAT_INLINE vi vi_sel(vi m, vi a, vi b) { return (a & m) | (b & ~m); }
+SPLAT_INLINE vf vf_and(vi m, vf a) { return (vf)((vi)a & m); } /* a where m, else +0 */
+SPLAT_INLINE vf vf_min(vf a, vf b) { return vf_sel(a < b, a, b); }
+SPLAT_INLINE int vi_any(vi m)
 {
-    const v4f magic = v4f_set1(12582912.0f); /* 1.5 * 2^23: adding it rounds to an integer */
-    x = v4f_sel(x < v4f_set1(-87.0f), v4f_set1(-87.0f), x);
-    x = v4f_sel(x > v4f_set1(0.0f), v4f_set1(0.0f), x);
-    v4f nf = (x * v4f_set1(1.44269504088896341f) + magic) - magic;
-    v4f r = x - nf * v4f_set1(0.693359375f);          /* ln 2, high part (exact product) */
-    r = r - nf * v4f_set1(-2.12194440e-4f);            /* ln 2, low part */
-    v4f p = v4f_set1(1.0f / 720.0f);
-    p = p * r + v4f_set1(1.0f / 120.0f);
-    p = p * r + v4f_set1(1.0f / 24.0f);
-    p = p * r + v4f_set1(1.0f / 6.0f);
-    p = p * r + v4f_set1(0.5f);
-    p = p * r + v4f_set1(1.0f);
-    p = p * r + v4f_set1(1.0f);
-    v4i n = __builtin_convertvector(nf, v4i);
-    v4f scale = (v4f)((n + v4i_set1(127)) << 23);
-    return p * scale;
+    vu64 w = (vu64)m;
+    return ((w[0] | w[1]) | (w[2] | w[3])) != 0;
+}
+SPLAT_INLINE float vf_hsum(vf a)
+{
+    return ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
+}
+/* Pixel centres x + 0.5 ... x + 7.5 (exact in float). */
+SPLAT_INLINE vf splat_lane_centres(int x)
+{
+    return vf_set1((float)x) + (vf){0.5f, 1.5f, 2.5f, 3.5f, 4.5f, 5.5f, 6.5f, 7.5f};
 }
 
-/* Scalar form for tests: lane 0 of splat_exp4. */
-static inline float splat_exp(float x) { return splat_exp4(v4f_set1(x))[0]; }
+/* exp(x) for the Gaussian falloff, x <= 0 (clamped below at -87): Cody-Waite reduction by ln 2
+ * and a degree-6 polynomial (relative error about 3e-7). Written once for the lanes so forward
+ * and backward get bit-identical values (libm's expf is not vectorised, libmvec varies by CPU). */
+SPLAT_INLINE vf splat_exp(vf x)
+{
+    const vf magic = vf_set1(12582912.0f); /* 1.5 * 2^23: adding it rounds to an integer */
+    x = vf_sel(x < vf_set1(-87.0f), vf_set1(-87.0f), x);
+    vf nf = (x * vf_set1(1.44269504088896341f) + magic) - magic;
+    vf r = x - nf * vf_set1(0.693359375f);         /* ln 2, high part (exact product) */
+    r = r - nf * vf_set1(-2.12194440e-4f);         /* ln 2, low part */
+    /* 1 + r + r^2/2 + ... + r^6/720 in Estrin's form: a short dependency chain */
+    vf r2 = r * r, r4 = r2 * r2;
+    vf t0 = vf_set1(1.0f) + r;
+    vf t1 = vf_set1(0.5f) + r * vf_set1(1.0f / 6.0f);
+    vf t2 = (vf_set1(1.0f / 24.0f) + r * vf_set1(1.0f / 120.0f)) + r2 * vf_set1(1.0f / 720.0f);
+    vf p = (t0 + r2 * t1) + r4 * t2;
+    vi n = __builtin_convertvector(nf, vi);
+    return p * (vf)((n + vi_set1(127)) << 23);
+}
+
+/* The Gaussian exponent at the lanes: power = -0.5 (A dx^2 + C dy^2) - B dx dy, with the row
+ * terms cdy2 = C dy dy and bdy = B dy computed once per row (in both passes, the same way). */
+SPLAT_INLINE vf splat_power(vf A, vf dx, vf cdy2, vf bdy)
+{
+    return vf_set1(-0.5f) * (A * (dx * dx) + cdy2) - bdy * dx;
+}
+
+/* Which lane groups of a tile the splat's alpha >= 1/255 ellipse meets, and the row terms.
+ * Row y (pixel centre y0 + y + 0.5) meets the ellipse d^T conic d <= K (K the enlarged
+ * threshold of the record) in the chord c +- hw, solving A dx^2 + 2 B dy dx + C dy^2 = K; bit
+ * (SPLAT_NGRP y + q) is set when that chord, widened by a margin, reaches the pixel centres of
+ * lane group q (the bit layout assumes SPLAT_NGRP = 2). Skipping the other groups changes no result: their lanes fail the 1/255 test.
+ * Computed the same way by both passes, which then read cd / bd for the lanes. */
+typedef struct splat_rows {
+    float cd[E3G_SPLAT_TILE], bd[E3G_SPLAT_TILE]; /* per row: C dy dy, B dy */
+} splat_rows;
+
+/* x <= hw + margin, for hw = sqrt(h2) >= 0, without the square root (margin 0.1% + 0.02 px). */
+SPLAT_INLINE vi splat_within(vf x, vf h2)
+{
+    vf t = x - vf_set1(0.02f);
+    return (t <= vf_set1(0.0f)) | (t * t <= h2 * vf_set1(1.0021f));
+}
+
+SPLAT_INLINE uint32_t splat_key_rows(const float *rec, int x0, int y0, splat_rows *rt)
+{
+    const vf A = vf_set1(rec[SPLAT_CA]), B = vf_set1(rec[SPLAT_CB]), C = vf_set1(rec[SPLAT_CC]);
+    const vf K = vf_set1(rec[SPLAT_K]), iA = vf_set1(rec[SPLAT_IA]);
+    const vf cu = vf_set1(rec[SPLAT_U] - (float)x0);
+    const vi shift = {0, 2, 4, 6, 8, 10, 12, 14};
+    uint32_t mask = 0;
+    for (int h = 0; h < E3G_SPLAT_TILE / SPLAT_VL; h++) {
+        vf dy = vf_set1(rec[SPLAT_V]) - splat_lane_centres(y0 + SPLAT_VL * h);
+        vf bd = B * dy, cd = (C * dy) * dy;
+        memcpy(rt->bd + SPLAT_VL * h, &bd, sizeof bd);
+        memcpy(rt->cd + SPLAT_VL * h, &cd, sizeof cd);
+        vf disc = bd * bd - A * (cd - K);
+        vf h2 = disc * iA * iA; /* squared half chord */
+        vi valid = disc >= vf_set1(0.0f);
+        vf c = cu + bd * iA;
+        vi bits = vi_set1(0);
+        for (int q = 0; q < SPLAT_NGRP; q++) {
+            float g0 = (float)(SPLAT_VL * q) + 0.5f, g1 = g0 + (float)(SPLAT_VL - 1);
+            vi meet = valid & splat_within(c - vf_set1(g1), h2) & splat_within(vf_set1(g0) - c, h2);
+            bits |= meet & vi_set1(1 << q);
+        }
+        vu64 w = (vu64)(bits << shift); /* lane l's two bits at 2 l: OR the lanes together */
+        uint64_t o = (w[0] | w[1]) | (w[2] | w[3]);
+        mask |= (uint32_t)((o | (o >> 32)) & 0xFFFF) << (16 * h);
+    }
+    return mask;
+}
+
+/* Multiversioned tile loops: an AVX2 clone where the CPU has it (same bits, see above). */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
+#define SPLAT_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define SPLAT_CLONES
+#endif
 
 #endif

@@ -12,7 +12,7 @@
 #include <stdlib.h>
 
 #define TS E3G_SPLAT_TILE
-#define NGRP (TS / 4) /* 4-lane groups per tile row */
+#define NGRP SPLAT_NGRP
 
 /* ---- workspace sizing ------------------------------------------------------------------- */
 
@@ -22,6 +22,7 @@ static void ensure_gaussians(e3g_splat_ws *ws, int64_t n)
         return;
     int64_t c;
     c = 0, e3g_splat_grow((void **)&ws->rec, &c, n, sizeof(float) * SPLAT_REC);
+    c = 0, e3g_splat_grow((void **)&ws->srec, &c, n, sizeof(float) * SPLAT_REC);
     c = 0, e3g_splat_grow((void **)&ws->rect, &c, n, sizeof(int32_t) * 4);
     c = 0, e3g_splat_grow((void **)&ws->offset, &c, n + 1, sizeof(int64_t));
     c = 0, e3g_splat_grow((void **)&ws->depth_key, &c, n, sizeof(uint32_t));
@@ -109,17 +110,23 @@ static int64_t preprocess_one(const pre_ctx *c, int64_t i)
     for (int k = 0; k < 3; k++)
         rec[SPLAT_R + k] = c->g->rgb[3 * i + k];
     rec[SPLAT_Z] = tz;
-    /* alpha >= 1/255 needs d^T cov^-1 d <= 2 ln(255 o): an ellipse with half-widths
-     * sqrt(k cov_xx), sqrt(k cov_yy); the margin covers float rounding of the tests. */
-    if (o * 255.0f > 1.0f) {
-        float k = 2.0f * logf(o * 255.0f);
-        rec[SPLAT_EXTX] = sqrtf(k * p.a) * 1.001f + 0.01f;
-        rec[SPLAT_EXTY] = sqrtf(k * p.c) * 1.001f + 0.01f;
-    } else {
-        rec[SPLAT_EXTX] = rec[SPLAT_EXTY] = -1.0f; /* can never reach 1/255 */
-    }
+    /* alpha >= 1/255 needs d^T conic d <= 2 ln(255 o); the enlarged bound and the margins of
+     * splat_key_rows cover float rounding of the lane tests */
+    rec[SPLAT_K] = -1.0f; /* can never reach 1/255 */
+    if (o * 255.0f > 1.0f)
+        rec[SPLAT_K] = 2.0f * logf(o * 255.0f) * 1.002f + 1e-3f;
+    rec[SPLAT_IA] = 1.0f / rec[SPLAT_CA];
     memcpy(&ws->depth_key[i], &tz, sizeof tz); /* positive floats order like their bits */
     return nt;
+}
+
+static void gather_range(void *vctx, int64_t b, int64_t e, int64_t ci)
+{
+    (void)ci;
+    e3g_splat_ws *ws = vctx;
+    for (int64_t k = b; k < e; k++)
+        memcpy(ws->srec + (size_t)SPLAT_REC * k, ws->rec + (size_t)SPLAT_REC * ws->order[k],
+               sizeof(float) * SPLAT_REC);
 }
 
 static void preprocess_range(void *vctx, int64_t b, int64_t e, int64_t ci)
@@ -166,8 +173,9 @@ static void sort_by_depth(e3g_splat_ws *ws, int64_t m)
         memcpy(ws->order, val, sizeof(uint32_t) * (size_t)m);
 }
 
-/* Fills tile_start and list: for each tile, its Gaussians in depth order (ties by index, since
- * the depth sort is stable over index order); gkey records where each key of a Gaussian went. */
+/* Fills tile_start and list: for each tile, the depth ranks of its Gaussians in order (ties by
+ * index, since the depth sort is stable over index order); gkey records where each key of a
+ * Gaussian went. */
 static void bin_tiles(e3g_splat_ws *ws, int64_t m)
 {
     int64_t ntiles = (int64_t)ws->tiles_x * ws->tiles_y;
@@ -193,7 +201,7 @@ static void bin_tiles(e3g_splat_ws *ws, int64_t m)
         for (int y = r[1]; y < r[3]; y++)
             for (int x = r[0]; x < r[2]; x++) {
                 uint32_t pos = cnt[(int64_t)y * ws->tiles_x + x]++;
-                ws->list[pos] = gi;
+                ws->list[pos] = (uint32_t)k;
                 ws->gkey[slot++] = pos;
             }
     }
@@ -208,56 +216,59 @@ typedef struct fwd_ctx {
 } fwd_ctx;
 
 typedef struct tile_state {
-    v4f T[TS][NGRP], C[3][TS][NGRP], D[TS][NGRP];
-    v4i last[TS][NGRP], done[TS][NGRP];
+    vf T[TS][NGRP], C[3][TS][NGRP], D[TS][NGRP];
+    vi last[TS][NGRP], done[TS][NGRP];
 } tile_state;
 
 static int tile_all_done(const tile_state *s)
 {
-    v4i live = v4i_set1(0);
+    vi live = vi_set1(0);
     for (int y = 0; y < TS; y++)
         for (int q = 0; q < NGRP; q++)
             live |= ~s->done[y][q];
-    return !v4i_any(live);
+    return !vi_any(live);
 }
 
-/* Blends one Gaussian (record rec, list index jj within the tile) into the tile state. */
-static void blend_one(tile_state *s, const float *rec, int jj, int x0, int y0)
+/* Blends one Gaussian (record rec, list index jj within the tile) into the tile state, front to
+ * back: first the alphas of every lane group it reaches (independent work the CPU overlaps),
+ * then the blending, which depends on the state. Lanes that do not take it add +0 and multiply
+ * T by 1, which leaves them bit-unchanged. */
+SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int y0,
+                            int with_depth)
 {
-    float u = rec[SPLAT_U], v = rec[SPLAT_V], ex = rec[SPLAT_EXTX], ey = rec[SPLAT_EXTY];
-    const v4f A = v4f_set1(rec[SPLAT_CA]), B = v4f_set1(rec[SPLAT_CB]), Cc = v4f_set1(rec[SPLAT_CC]);
-    const v4f op = v4f_set1(rec[SPLAT_OP]), z = v4f_set1(rec[SPLAT_Z]);
-    const v4f col[3] = {v4f_set1(rec[SPLAT_R]), v4f_set1(rec[SPLAT_G]), v4f_set1(rec[SPLAT_B])};
-    const v4f zero = v4f_set1(0.0f), one = v4f_set1(1.0f), half = v4f_set1(0.5f);
-    const v4i idx = v4i_set1(jj + 1);
-    const v4f lane = {0.5f, 1.5f, 2.5f, 3.5f};
-    for (int y = 0; y < TS; y++) {
-        float dys = v - ((float)(y0 + y) + 0.5f);
-        if (fabsf(dys) > ey)
-            continue;
-        const v4f dy = v4f_set1(dys);
-        for (int q = 0; q < NGRP; q++) {
-            float gx = (float)(x0 + 4 * q);
-            if (u + ex < gx + 0.5f || u - ex > gx + 3.5f)
-                continue;
-            v4f dx = v4f_set1(u) - (v4f_set1(gx) + lane);
-            v4f power = -half * (A * dx * dx + Cc * dy * dy) - B * dx * dy;
-            v4f a = v4f_min(v4f_set1(E3G_SPLAT_ALPHA_MAX), op * splat_exp4(power));
-            v4i ok = ~s->done[y][q] & (power <= zero) & (a >= v4f_set1(E3G_SPLAT_ALPHA_MIN));
-            if (!v4i_any(ok))
-                continue;
-            v4f T = s->T[y][q];
-            v4f tT = T * (one - a);
-            v4i stop = ok & (tT < v4f_set1(E3G_SPLAT_T_MIN));
-            v4i take = ok & ~stop;
-            v4f w = a * T;
-            for (int ch = 0; ch < 3; ch++)
-                s->C[ch][y][q] = v4f_sel(take, s->C[ch][y][q] + col[ch] * w, s->C[ch][y][q]);
-            s->D[y][q] = v4f_sel(take, s->D[y][q] + z * w, s->D[y][q]);
-            s->T[y][q] = v4f_sel(take, tT, T);
-            s->last[y][q] = v4i_sel(take, idx, s->last[y][q]);
-            s->done[y][q] |= stop;
-        }
+    splat_rows rt;
+    uint32_t mask = splat_key_rows(rec, x0, y0, &rt);
+    vf alpha[TS * NGRP];
+    int where[TS * NGRP], cnt = 0;
+    const vf A = vf_set1(rec[SPLAT_CA]), u = vf_set1(rec[SPLAT_U]), op = vf_set1(rec[SPLAT_OP]);
+    const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
+    while (mask) {
+        int bit = __builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
+        mask &= mask - 1;
+        vf dx = u - splat_lane_centres(x0 + SPLAT_VL * q);
+        vf power = splat_power(A, dx, vf_set1(rt.cd[y]), vf_set1(rt.bd[y]));
+        vf a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), op * splat_exp(power));
+        alpha[cnt] = vf_and(power <= zero, a); /* power > 0: skipped, as alpha 0 is */
+        where[cnt++] = bit;
+    }
+    const vf z = vf_set1(rec[SPLAT_Z]);
+    const vf col[3] = {vf_set1(rec[SPLAT_R]), vf_set1(rec[SPLAT_G]), vf_set1(rec[SPLAT_B])};
+    const vi idx = vi_set1(jj + 1);
+    for (int k = 0; k < cnt; k++) {
+        int y = where[k] / NGRP, q = where[k] % NGRP;
+        vf a = alpha[k], T = s->T[y][q];
+        vi ok = ~s->done[y][q] & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
+        vi stop = ok & (T * (one - a) < vf_set1(E3G_SPLAT_T_MIN));
+        vi take = ok & ~stop;
+        vf at = vf_and(take, a);
+        vf w = at * T;
+        for (int ch = 0; ch < 3; ch++)
+            s->C[ch][y][q] += col[ch] * w;
+        if (with_depth)
+            s->D[y][q] += z * w;
+        s->T[y][q] = T * (one - at);
+        s->last[y][q] = vi_sel(take, idx, s->last[y][q]);
+        s->done[y][q] |= stop;
     }
 }
 
@@ -265,11 +276,11 @@ static void tile_init(tile_state *s, int x0, int y0, int W, int H)
 {
     for (int y = 0; y < TS; y++)
         for (int q = 0; q < NGRP; q++) {
-            s->T[y][q] = v4f_set1(1.0f);
-            s->D[y][q] = s->C[0][y][q] = s->C[1][y][q] = s->C[2][y][q] = v4f_set1(0.0f);
-            s->last[y][q] = v4i_set1(0);
-            for (int l = 0; l < 4; l++) /* pixels outside the image start done */
-                s->done[y][q][l] = (x0 + 4 * q + l >= W || y0 + y >= H) ? -1 : 0;
+            s->T[y][q] = vf_set1(1.0f);
+            s->D[y][q] = s->C[0][y][q] = s->C[1][y][q] = s->C[2][y][q] = vf_set1(0.0f);
+            s->last[y][q] = vi_set1(0);
+            for (int l = 0; l < SPLAT_VL; l++) /* pixels outside the image start done */
+                s->done[y][q][l] = (x0 + SPLAT_VL * q + l >= W || y0 + y >= H) ? -1 : 0;
         }
 }
 
@@ -279,7 +290,7 @@ static void tile_store(const fwd_ctx *c, const tile_state *s, int x0, int y0)
     int W = ws->cam.width, H = ws->cam.height;
     for (int y = 0; y < TS && y0 + y < H; y++)
         for (int x = 0; x < TS && x0 + x < W; x++) {
-            int q = x / 4, l = x % 4;
+            int q = x / SPLAT_VL, l = x % SPLAT_VL;
             int64_t pix = (int64_t)(y0 + y) * W + x0 + x;
             float T = s->T[y][q][l];
             for (int ch = 0; ch < 3; ch++)
@@ -293,7 +304,7 @@ static void tile_store(const fwd_ctx *c, const tile_state *s, int x0, int y0)
         }
 }
 
-static void raster_range(void *vctx, int64_t b, int64_t e, int64_t ci)
+SPLAT_CLONES static void raster_range(void *vctx, int64_t b, int64_t e, int64_t ci)
 {
     (void)ci;
     const fwd_ctx *c = vctx;
@@ -306,7 +317,13 @@ static void raster_range(void *vctx, int64_t b, int64_t e, int64_t ci)
         for (uint32_t j = start; j < end; j++) {
             if (((j - start) & 15) == 0 && tile_all_done(&s))
                 break;
-            blend_one(&s, ws->rec + (size_t)SPLAT_REC * ws->list[j], (int)(j - start), x0, y0);
+            if (j + 8 < end)
+                __builtin_prefetch(ws->srec + (size_t)SPLAT_REC * ws->list[j + 8]);
+            const float *rec = ws->srec + (size_t)SPLAT_REC * ws->list[j];
+            if (c->depth) /* two instances of the loop: no depth work when none is asked for */
+                blend_one(&s, rec, (int)(j - start), x0, y0, 1);
+            else
+                blend_one(&s, rec, (int)(j - start), x0, y0, 0);
         }
         tile_store(c, &s, x0, y0);
     }
@@ -352,6 +369,7 @@ int e3g_splat_forward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussia
     ensure_keys(ws, nk);
     double t2 = e3g_now();
     sort_by_depth(ws, m);
+    e3g_parallel_for(m, 8192, gather_range, ws);
     double t3 = e3g_now();
     bin_tiles(ws, m);
     double t4 = e3g_now();

@@ -257,14 +257,17 @@ static void test_exp(void **state)
 {
     (void)state;
     double worst = 0;
-    for (int k = 0; k <= 200000; k++) {
-        float x = (float)(-87.0 * k / 200000.0);
-        double e = exp((double)x), got = splat_exp(x);
-        worst = fmax(worst, fabs(got - e) / e);
+    for (int k = 0; k <= 200000; k += SPLAT_VL) {
+        vf x, got;
+        for (int l = 0; l < SPLAT_VL; l++)
+            x[l] = (float)(-87.0 * (k + l < 200000 ? k + l : 200000) / 200000.0);
+        got = splat_exp(x);
+        for (int l = 0; l < SPLAT_VL; l++)
+            worst = fmax(worst, fabs(got[l] - exp((double)x[l])) / exp((double)x[l]));
     }
     printf("splat_exp: worst relative error %.3g on [-87, 0]\n", worst);
     assert_true(worst < 1e-6);
-    assert_true(splat_exp(0.0f) == 1.0f);
+    assert_true(splat_exp(vf_set1(0.0f))[3] == 1.0f);
 }
 
 /* One anisotropic, rotated Gaussian against the closed-form 2D Gaussian on every pixel. */

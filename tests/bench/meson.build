@@ -4,6 +4,7 @@ benchmarks = {
   'subdiv' : ['bench_subdiv.c'],
   'bake' : ['bench_bake.c', '../../bake/uvmap.c', '../../bake/volume.c'],
   'views' : ['bench_views.c', '../../bake/views.c', '../../bake/views_shard.c'],
+  'raster' : ['bench_raster.c'],
 }
 foreach name, srcs : benchmarks
   executable('bench_' + name, srcs, dependencies : subdiv_dep)
