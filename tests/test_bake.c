@@ -546,6 +546,24 @@ static void test_posed_on_surface(void **state)
         }
         double p[3];
         lbs_point(A, w + 55 * g, d->anchor_position + 3 * g, p);
+        if (face) {
+            /* Against the centroid of the posed triangle: the difference is
+             * sum_j R_j (1/3) sum_k (w_kj - mean_j)(p_k - c), bounded with |R_j| = 1. */
+            const int32_t *f = d->faces + 3 * g;
+            const double *c = d->anchor_position + 3 * g;
+            double cen[3] = {0, 0, 0}, bound = 0;
+            for (int k = 0; k < 3; k++) {
+                const double *pk = d->vertices + 3 * f[k];
+                double r = sqrt((pk[0] - c[0]) * (pk[0] - c[0]) + (pk[1] - c[1]) * (pk[1] - c[1]) +
+                                (pk[2] - c[2]) * (pk[2] - c[2]));
+                for (int j = 0; j < 55; j++)
+                    bound += fabs(d->weights[55 * (int64_t)f[k] + j] - w[55 * g + j]) * r / 3;
+                for (int a = 0; a < 3; a++) cen[a] += pv[3 * f[k] + a] / 3;
+            }
+            double e = sqrt((p[0] - cen[0]) * (p[0] - cen[0]) + (p[1] - cen[1]) * (p[1] - cen[1]) +
+                            (p[2] - cen[2]) * (p[2] - cen[2]));
+            assert_true(e <= bound + 1e-12);
+        }
         e3g_closest_hit h;
         e3g_closest_query(surf, p, &h);
         double dist = sqrt(h.d2);
