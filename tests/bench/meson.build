@@ -9,3 +9,5 @@ benchmarks = {
 foreach name, srcs : benchmarks
   executable('bench_' + name, srcs, dependencies : subdiv_dep)
 endforeach
+# nn: links the neural-network library of train/nn.
+executable('bench_nn', 'bench_nn.c', dependencies : nn_dep)
