@@ -13,3 +13,11 @@ views_lib = static_library('e3g_views', files('views.c', 'views_shard.c', 'conta
 views_dep = declare_dependency(link_with : views_lib, include_directories : include_directories('.'),
   dependencies : core_dep)
 e3g_views_exe = executable('e3g-views', 'views_main.c', dependencies : views_dep)
+
+# scans (e3g-scans): synthetic clothed subjects and the THuman2.0 reader.
+scans_lib = static_library('e3g_scans',
+  files('scans_params.c', 'scans_layers.c', 'scans_paint.c', 'scans_synth.c', 'thuman.c'),
+  include_directories : inc, dependencies : core_dep)
+scans_dep = declare_dependency(link_with : scans_lib, include_directories : include_directories('.'),
+  dependencies : core_dep)
+e3g_scans_exe = executable('e3g-scans', 'scans_main.c', dependencies : scans_dep)

@@ -54,6 +54,22 @@ const e3g_cfg_key e3g_config_schema[] = {
     {"bake", "bbox_scale", E3G_CFG_FLOAT, "1.2", 1.0, 4.0, NULL,
      "skinning volume box: centred on the dense vertices' box, half-extent times this"},
 
+    /* [scans] — e3g-scans */
+    {"scans", "source", E3G_CFG_ENUM, "synthetic", 0, 0, "synthetic|thuman2",
+     "synthetic: clothed subjects made from the body model; thuman2: a THuman2.0-layout folder"},
+    {"scans", "subjects", E3G_CFG_INT, "24", 1, 100000, NULL,
+     "number of synthetic subjects (s0000, s0001, ...)"},
+    {"scans", "texture_size", E3G_CFG_INT, "512", 64, 8192, NULL,
+     "side of a synthetic subject's texture atlas in texels"},
+    {"scans", "thuman_dir", E3G_CFG_STRING, "", 0, 0, NULL,
+     "thuman2: folder of <id>/<id>.obj + texture (+ smplx_param.pkl unless smplx_dir is set)"},
+    {"scans", "smplx_dir", E3G_CFG_STRING, "", 0, 0, NULL,
+     "thuman2: folder of <id>/smplx_param.pkl fits (THuman2.0_smplx); empty = beside each OBJ"},
+    {"scans", "max_scans", E3G_CFG_INT, "0", 0, 1000000, NULL,
+     "thuman2: use only the first N scan folders by name (0 = all)"},
+    {"scans", "allow_failures", E3G_CFG_BOOL, "false", 0, 0, NULL,
+     "true: scans that fail to load are skipped with a warning and the stage still succeeds"},
+
     /* [views] — e3g-views */
     {"views", "azimuths", E3G_CFG_INT, "18", 1, 99, NULL,
      "cameras per ring, evenly spaced in azimuth from the front (+z); paper: 18"},

@@ -6,6 +6,7 @@ core_sources = files(
   'oiio_bridge.cpp',
   'gaussians.c', 'gaussians_ply.c', 'camera_json.c',
   'mesh.c', 'openmesh_bridge.cpp',
+  'unpickle.c',
   'embree_device.c', 'knn.c', 'skinning.c', 'scales.c',
   'splat_common.c', 'splat_forward.c', 'splat_backward.c',
 )

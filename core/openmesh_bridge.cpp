@@ -128,6 +128,18 @@ void set_corner_uvs(Mesh &m, Mesh::FaceHandle fh, const Mesh::VertexHandle vh[3]
             }
 }
 
+// OpenMesh's OBJ writer lists the texcoords of every halfedge, boundary ones included. Those have
+// no corner; give each the coordinate of a real corner at the same vertex (the face halfedge
+// before its opposite), so no unset, nondeterministic value reaches the file.
+void fill_boundary_uvs(Mesh &m)
+{
+    for (Mesh::HalfedgeIter h = m.halfedges_begin(); h != m.halfedges_end(); ++h)
+        if (m.is_boundary(*h)) {
+            Mesh::HalfedgeHandle inner = m.prev_halfedge_handle(m.opposite_halfedge_handle(*h));
+            m.set_texcoord2D(*h, m.texcoord2D(inner));
+        }
+}
+
 int build_mesh(const e3g_om_tri *t, Mesh &m, std::string &why)
 {
     m.request_halfedge_texcoords2D();
@@ -151,6 +163,8 @@ int build_mesh(const e3g_om_tri *t, Mesh &m, std::string &why)
         if (t->uv_faces)
             set_corner_uvs(m, fh, vh, t, f);
     }
+    if (t->uv_faces)
+        fill_boundary_uvs(m);
     return 0;
 }
 

@@ -47,6 +47,18 @@ const e3g_stage e3g_stages[] = {
         },
         .build_argv = e3g_argv_standard,
     },
+    {
+        .name = "scans", .program = "e3g-scans", .build_dir = "bake", .section = "scans",
+        .shared_keys = {"pipeline.seed"},
+        .inputs = {
+            {.path = "body/model.npz", .flag = "--model", .from = "body"},
+        },
+        .external = {"thuman_dir", "smplx_dir"},
+        .outputs = {
+            {.path = "scans", .is_dir = 1, .flag = "--out-dir"},
+        },
+        .build_argv = e3g_argv_standard,
+    },
 };
 const int e3g_num_stages = (int)E3G_ARRAY_LEN(e3g_stages);
 

@@ -11,6 +11,7 @@ unit_tests = {
   'synth_body' : ['test_synth_body.c'],
   'render' : ['test_render.c'],
   'subdiv' : ['test_subdiv.c'],
+  'unpickle' : ['test_unpickle.c'],
   'bake' : ['test_bake.c', '../bake/uvmap.c', '../bake/volume.c'],
   'gaussians' : ['test_gaussians.c'],
   'splat' : ['test_splat.c'],
