@@ -107,9 +107,11 @@ static void bench_unet(const char *name, const e3g_unet_config *c, int batch, in
     int S = c->image_size;
     double best = 1e30;
     size_t peak = 0;
+    int regrow = 0;
     for (int i = 0; i <= steps; i++) {   /* step 0 plans the arena and is not timed */
         double t = e3g_now();
         e3g_nn_graph_reset(g);
+        regrow += i > 1 && e3g_nn_graph_grew(g);
         e3g_nn_tensor *x = e3g_nn_tensor_new(g, batch, c->in_channels, S, S);
         e3g_nn_tensor *tt = e3g_nn_tensor_new(g, batch, 1, 1, 1);
         e3g_nn_tensor *tgt = e3g_nn_tensor_new(g, batch, c->out_channels, S, S);
@@ -129,11 +131,14 @@ static void bench_unet(const char *name, const e3g_unet_config *c, int batch, in
         if (e3g_nn_graph_peak(g) > peak)
             peak = e3g_nn_graph_peak(g);
     }
+    e3g_nn_graph_reset(g);                 /* did the last timed step fit the planned arena? */
+    regrow += steps > 0 && e3g_nn_graph_grew(g);
     double params = (double)e3g_nn_params_numel(P, -1);
     printf("unet_%s_params: %.2f M\n", name, params * 1e-6);
     printf("unet_%s_step: %.0f ms\n", name, best * 1e3);
     printf("unet_%s_peak_mem: %.0f MiB\n", name, (double)peak / (1 << 20));
     printf("unet_%s_maxrss: %.0f MiB\n", name, maxrss_mib());
+    printf("unet_%s_arena_regrowths: %d count\n", name, regrow);
     fflush(stdout);
     e3g_nn_graph_free(g);
     e3g_nn_adam_free(opt);

@@ -11,3 +11,8 @@ foreach name, srcs : benchmarks
 endforeach
 # nn: links the neural-network library of train/nn.
 executable('bench_nn', 'bench_nn.c', dependencies : nn_dep)
+# nn_dnnl: the same conv shapes through oneDNN, for comparison only; built when libdnnl-dev is.
+dnnl_lib = cc.find_library('dnnl', has_headers : ['dnnl.h'], required : false)
+if dnnl_lib.found()
+  executable('bench_nn_dnnl', 'bench_nn_dnnl.c', dependencies : dnnl_lib)
+endif

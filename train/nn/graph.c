@@ -102,7 +102,8 @@ e3g_nn_tensor *e3g_nn_graph_fail(e3g_nn_graph *g, const char *fmt, ...)
     return NULL;
 }
 
-void *nn_alloc(e3g_nn_graph *g, size_t bytes)
+/* Arena memory; zeroed unless raw (output values every op overwrites in full). */
+static void *arena_take(e3g_nn_graph *g, size_t bytes, int raw)
 {
     size_t n = (bytes + NN_ALIGN - 1) / NN_ALIGN * NN_ALIGN;
     if (n == 0)
@@ -125,39 +126,42 @@ void *nn_alloc(e3g_nn_graph *g, size_t bytes)
     }
     void *p = b->mem + b->used;
     b->used += n;
-    memset(p, 0, n);
+    if (!raw)
+        memset(p, 0, n);
     return p;
 }
+
+void *nn_alloc(e3g_nn_graph *g, size_t bytes) { return arena_take(g, bytes, 0); }
 
 float *e3g_nn_scratch(e3g_nn_graph *g, int64_t count)
 {
     return nn_alloc(g, (size_t)count * sizeof(float));
 }
 
-static e3g_nn_tensor *tensor_alloc(e3g_nn_graph *g, int n, int c, int h, int w)
+static e3g_nn_tensor *tensor_alloc(e3g_nn_graph *g, int n, int c, int h, int w, int raw)
 {
     if (n <= 0 || c <= 0 || h <= 0 || w <= 0)
         return nn_fail(g, "nn: tensor shape (%d,%d,%d,%d): expected positive extents", n, c, h, w);
     e3g_nn_tensor *t = nn_alloc(g, sizeof *t);
     t->n = n, t->c = c, t->h = h, t->w = w;
-    t->v = nn_alloc(g, (size_t)e3g_nn_numel(t) * sizeof(float));
+    t->v = arena_take(g, (size_t)e3g_nn_numel(t) * sizeof(float), raw);
     return t;
 }
 
 e3g_nn_tensor *e3g_nn_tensor_new(e3g_nn_graph *g, int n, int c, int h, int w)
 {
-    return tensor_alloc(g, n, c, h, w);
+    return tensor_alloc(g, n, c, h, w, 1);
 }
 
 e3g_nn_tensor *e3g_nn_tensor_zeros(e3g_nn_graph *g, int n, int c, int h, int w)
 {
-    return tensor_alloc(g, n, c, h, w); /* arena memory is zeroed */
+    return tensor_alloc(g, n, c, h, w, 0);
 }
 
 e3g_nn_tensor *nn_out(e3g_nn_graph *g, int n, int c, int h, int w, e3g_nn_tensor *a,
                       e3g_nn_tensor *b, e3g_nn_tensor *c2)
 {
-    e3g_nn_tensor *t = tensor_alloc(g, n, c, h, w);
+    e3g_nn_tensor *t = tensor_alloc(g, n, c, h, w, 1); /* every op writes its whole output */
     if (t)
         t->needs_grad = (a && a->needs_grad) || (b && b->needs_grad) || (c2 && c2->needs_grad);
     return t;

@@ -71,7 +71,9 @@ float *e3g_nn_scratch(e3g_nn_graph *g, int64_t count);
 
 /* Backward from a scalar (numel 1) loss with seed 1. _seed: from any tensor with a given
  * gradient (numel floats), e.g. the gradient a renderer computed for the sampled attributes.
- * Gradients accumulate into parameters' g (zero them first) and into every needs_grad tensor. */
+ * Gradients accumulate into parameters' g (zero them first) and into every needs_grad tensor.
+ * Call one of them once per step: each call replays the whole tape. To backpropagate several
+ * losses, combine them into one scalar first (e3g_nn_add, e3g_nn_affine). */
 int e3g_nn_backward(e3g_nn_graph *g, e3g_nn_tensor *loss, e3g_err *err);
 int e3g_nn_backward_seed(e3g_nn_graph *g, e3g_nn_tensor *t, const float *seed, e3g_err *err);
 
