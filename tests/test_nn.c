@@ -212,6 +212,19 @@ static void test_linear_norm_grad(void **state)
     e3g_nn_tensor *gn[3] = {leaf(P, "gx", 2, 4, 3, 3, -1, 1), leaf(P, "gg", 4, 1, 1, 1, 0.5f, 1.5f),
                             leaf(P, "gb", 4, 1, 1, 1, -1, 1)};
     gradcheck("group_norm", f_gn, NULL, gn, 3, 1e-2f, 2e-3, 2e-2);
+    {   /* forward: group 1 of item 1 (channels 2, 3) normalised by its own mean and variance */
+        e3g_nn_graph *g = e3g_nn_graph_create(0);
+        e3g_nn_tensor *y = f_gn(g, gn, NULL);
+        const float *x = gn[0]->v + (1 * 4 + 2) * 9;
+        double mu = 0.0, var = 0.0;
+        for (int i = 0; i < 18; i++)
+            mu += x[i] / 18.0;
+        for (int i = 0; i < 18; i++)
+            var += (x[i] - mu) * (x[i] - mu) / 18.0;
+        double want = (x[10] - mu) / sqrt(var + 1e-5) * gn[1]->v[3] + gn[2]->v[3];
+        assert_float_equal(y->v[(1 * 4 + 2) * 9 + 10], want, 1e-5);
+        e3g_nn_graph_free(g);
+    }
     bn_args a = {e3g_nn_buffer(P, "rm", 3, 1, 1, 1, 0.1f, &err),
                  e3g_nn_buffer(P, "rv", 3, 1, 1, 1, 2.0f, &err), 1};
     e3g_nn_tensor *bn[3] = {leaf(P, "bx", 3, 3, 2, 2, -1, 1), leaf(P, "bg", 3, 1, 1, 1, 0.5f, 1.5f),
@@ -439,6 +452,31 @@ static void test_losses(void **state)
         mse += (double)(in[0]->v[i] - in[1]->v[i]) * (in[0]->v[i] - in[1]->v[i]);
     assert_float_equal(e3g_nn_mse(g, in[0], in[1])->v[0], mse / 624, 1e-6);
     assert_float_equal(e3g_nn_ssim(g, in[0], in[0])->v[0], 1.0, 1e-5);
+    /* SSIM against a brute-force 11x11 window (2-D, double, zero outside the image). */
+    double total = 0.0;
+    int H = 12, W = 13;
+    for (int p = 0; p < 4; p++)
+        for (int i = 0; i < H; i++)
+            for (int j = 0; j < W; j++) {
+                double m[5] = {0, 0, 0, 0, 0}, z = 0.0; /* E a, E b, E aa, E bb, E ab */
+                for (int u = -5; u <= 5; u++)
+                    z += exp(-u * u / 4.5);
+                for (int u = -5; u <= 5; u++)
+                    for (int v = -5; v <= 5; v++) {
+                        if (i + u < 0 || i + u >= H || j + v < 0 || j + v >= W)
+                            continue;
+                        double wgt = exp(-(u * u + v * v) / 4.5) / (z * z);
+                        double a = in[0]->v[(p * H + i + u) * W + j + v];
+                        double b = in[1]->v[(p * H + i + u) * W + j + v];
+                        m[0] += wgt * a, m[1] += wgt * b;
+                        m[2] += wgt * a * a, m[3] += wgt * b * b, m[4] += wgt * a * b;
+                    }
+                double c1 = 1e-4, c2 = 9e-4;
+                total += (2 * m[0] * m[1] + c1) * (2 * (m[4] - m[0] * m[1]) + c2) /
+                         ((m[0] * m[0] + m[1] * m[1] + c1) *
+                          (m[2] - m[0] * m[0] + m[3] - m[1] * m[1] + c2));
+            }
+    assert_float_equal(e3g_nn_ssim(g, in[0], in[1])->v[0], total / 624, 1e-5);
     assert_true(e3g_nn_ssim(g, in[0], in[1])->v[0] < 0.5f); /* independent noise */
     e3g_nn_graph_free(g);
     e3g_nn_params_free(P);
