@@ -40,12 +40,20 @@ int e3g_splat_forward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussia
 
 /* Gradients of a loss L, given dL/d(rgb) (H x W x 3, required) and dL/d(alpha) (H x W, or NULL
  * for zero), with respect to the Gaussian parameters, caller-allocated, overwritten (not added):
- *   pos n x 3, scale n x 3 (linear scale), rot n x 4 (w x y z; the derivative of the rendering,
- *   which normalises the quaternion, so it is orthogonal to q), opacity n, rgb n x 3;
- *   mean2d n x 2 (optional, may be NULL): dL/d(u, v) of the projected centre in pixels.
+ *   pos n x 3, scale n x 3 (linear scale), opacity n, rgb n x 3,
+ *   rot n x 4 (w x y z): the exact derivative through the normalisation q / |q| the renderer
+ *     applies (so it is orthogonal to q); the reference differentiates its un-normalised matrix
+ *     and leaves the normalisation to PyTorch, which amounts to the same;
+ *   mean2d n x 2 (optional, may be NULL): dL/d(u, v) of the projected centre, in pixels.
+ * As the reference: replayed back to front per pixel; the alpha = min(0.99, o G) clamp passes
+ * the gradient through as if unclamped; where the 1.3 tan(fov) clamp of x/z (y/z) was active the
+ * covariance's dependence on camera x (y) is dropped, and its z term uses the clamped value. The
+ * background (dL/dT bg) and the alpha output are folded in. Depth is not differentiated.
  * The five parameter arrays are required.
  * Must follow e3g_splat_forward on the same ws with the same cam, g (unchanged) and bg; fails
- * otherwise (checked by size, count and camera). Gaussians the forward skipped get zeros. */
+ * otherwise (checked by count, camera and background). Gaussians the forward skipped get zeros.
+ * Deterministic: every (tile, Gaussian) pair has its own gradient slot, summed per Gaussian in
+ * key order, so the bits do not depend on the thread count. */
 typedef struct e3g_splat_grads {
     float *pos, *scale, *rot, *opacity, *rgb;
     float *mean2d;
@@ -58,7 +66,9 @@ int e3g_splat_backward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussi
 /* Where the last calls spent their time (seconds) and how much work they did: for benchmarks and
  * progress logs. Filled by every forward / backward call on ws. */
 typedef struct e3g_splat_stats {
-    double t_preprocess, t_keys, t_sort, t_ranges, t_raster;  /* forward stages */
+    /* forward: projection, offsets (prefix of tiles touched), depth sort (with the gather of the
+     * records into depth order), binning into tile lists, blending */
+    double t_preprocess, t_keys, t_sort, t_ranges, t_raster;
     double t_bwd_raster;   /* backward: per-tile replay into per-(tile, Gaussian) slots */
     double t_bwd_chain;    /* backward: per-Gaussian slot sums and chain rule to parameters */
     int64_t n_visible;     /* Gaussians that survived culling */

@@ -10,7 +10,6 @@
 #include "threads.h"
 
 #include <math.h>
-#include <stdio.h>
 #include <stdlib.h>
 
 #define TS E3G_SPLAT_TILE
@@ -92,7 +91,8 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
         const vf dy = vf_set1(rec[SPLAT_V] - ((float)(y0 + y) + 0.5f));
         vf dx = u - splat_lane_centres(x0 + SPLAT_VL * q);
         vf at = vf_and(ok, a);
-        vf T = s->T[y][q] / (one - at); /* transmittance in front of this splat */
+        vf inv = one / (one - at);  /* exactly 1 where the splat is not replayed */
+        vf T = s->T[y][q] * inv;     /* transmittance in front of this splat */
         vf wgt = at * T, la = s->last_a[y][q], dLda = zero;
         for (int ch = 0; ch < 3; ch++) {
             vf acc = la * s->last_c[ch][y][q] + (one - la) * s->acc[ch][y][q];
@@ -101,7 +101,7 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
             s->last_c[ch][y][q] = vf_sel(ok, col[ch], s->last_c[ch][y][q]);
             g[SG_R + ch] += wgt * s->dp[ch][y][q];
         }
-        dLda = vf_and(ok, dLda * T + s->tfx[y][q] / (one - a));
+        dLda = vf_and(ok, dLda * T + s->tfx[y][q] * inv);
         s->last_a[y][q] = vf_sel(ok, a, la);
         s->T[y][q] = T;
         vf dLdG = op * dLda, gdx = G * dx, gdy = G * dy;
@@ -121,12 +121,7 @@ SPLAT_CLONES static void replay_range(void *vctx, int64_t b, int64_t e, int64_t 
     (void)ci;
     const bwd_ctx *c = vctx;
     e3g_splat_ws *ws = c->ws;
-    /* ~40 KB: off the worker's stack; 32-byte aligned for the vector lanes */
-    bwd_state *s = aligned_alloc(32, (sizeof(bwd_state) + 31) / 32 * 32);
-    if (!s) {
-        fprintf(stderr, "e3gen: out of memory\n");
-        abort(); /* as e3g_malloc does */
-    }
+    bwd_state st, *s = &st; /* 13 KB on the stack: nothing allocated per call */
     for (int64_t t = b; t < e; t++) {
         int x0 = (int)(t % ws->tiles_x) * TS, y0 = (int)(t / ws->tiles_x) * TS;
         uint32_t start = ws->tile_start[t], end = ws->tile_start[t + 1];
@@ -141,7 +136,6 @@ SPLAT_CLONES static void replay_range(void *vctx, int64_t b, int64_t e, int64_t 
                        ws->slots + (size_t)SG_COUNT * j);
         }
     }
-    free(s);
 }
 
 /* ---- per-Gaussian chain rule (reference computeCov2DCUDA, computeCov3D, preprocessCUDA) -- */

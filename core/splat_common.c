@@ -25,7 +25,7 @@ void e3g_splat_ws_free(e3g_splat_ws *ws)
     free(ws->gkey);
     free(ws->slots);
     free(ws->tile_start);
-    free(ws->tile_fill);
+    free(ws->chunk_cnt);
     free(ws->t_final);
     free(ws->n_contrib);
     free(ws);

@@ -49,7 +49,8 @@ struct e3g_splat_ws {
     /* per tile (capacity cap_t) */
     int64_t cap_t;
     uint32_t *tile_start; /* tiles + 1 */
-    uint32_t *tile_fill;
+    int64_t cap_cc;
+    uint32_t *chunk_cnt; /* binning: per (chunk of the depth order, tile) counts, then slots */
 
     /* per pixel (capacity cap_p) */
     int64_t cap_p;
@@ -127,22 +128,24 @@ SPLAT_INLINE vf splat_lane_centres(int x)
     return vf_set1((float)x) + (vf){0.5f, 1.5f, 2.5f, 3.5f, 4.5f, 5.5f, 6.5f, 7.5f};
 }
 
-/* exp(x) for the Gaussian falloff, x <= 0 (clamped below at -87): Cody-Waite reduction by ln 2
- * and a degree-6 polynomial (relative error about 3e-7). Written once for the lanes so forward
- * and backward get bit-identical values (libm's expf is not vectorised, libmvec varies by CPU). */
+/* exp(x) for the Gaussian falloff. Only x >= -ln 255 (about -5.55) can give alpha >= 1/255, so
+ * x is clamped at -8 without changing any decision (o e^-8 < 1/255 is skipped as the exact value
+ * would be). 2^(x log2 e): round to n, 2^f on [-1/2, 1/2] by a degree-6 polynomial in Estrin's
+ * form (short dependency chains), times 2^n; relative error below 1e-6 on [-8, 0]. Written once
+ * for the lanes so forward and backward get bit-identical values (libm's expf is not
+ * vectorised, libmvec varies by CPU). */
 SPLAT_INLINE vf splat_exp(vf x)
 {
     const vf magic = vf_set1(12582912.0f); /* 1.5 * 2^23: adding it rounds to an integer */
-    x = vf_sel(x < vf_set1(-87.0f), vf_set1(-87.0f), x);
-    vf nf = (x * vf_set1(1.44269504088896341f) + magic) - magic;
-    vf r = x - nf * vf_set1(0.693359375f);         /* ln 2, high part (exact product) */
-    r = r - nf * vf_set1(-2.12194440e-4f);         /* ln 2, low part */
-    /* 1 + r + r^2/2 + ... + r^6/720 in Estrin's form: a short dependency chain */
-    vf r2 = r * r, r4 = r2 * r2;
-    vf t0 = vf_set1(1.0f) + r;
-    vf t1 = vf_set1(0.5f) + r * vf_set1(1.0f / 6.0f);
-    vf t2 = (vf_set1(1.0f / 24.0f) + r * vf_set1(1.0f / 120.0f)) + r2 * vf_set1(1.0f / 720.0f);
-    vf p = (t0 + r2 * t1) + r4 * t2;
+    x = vf_sel(x < vf_set1(-8.0f), vf_set1(-8.0f), x);
+    vf t = x * vf_set1(1.44269504088896341f);
+    vf nf = (t + magic) - magic;
+    vf f = t - nf, f2 = f * f, f4 = f2 * f2;
+    vf p0 = vf_set1(1.0f) + f * vf_set1(0.693147180559945f);
+    vf p1 = vf_set1(0.240226506959101f) + f * vf_set1(0.0555041086648216f);
+    vf p2 = (vf_set1(0.00961812910762848f) + f * vf_set1(0.00133335581464284f)) +
+            f2 * vf_set1(0.000154035303933816f);
+    vf p = (p0 + f2 * p1) + f4 * p2;
     vi n = __builtin_convertvector(nf, vi);
     return p * (vf)((n + vi_set1(127)) << 23);
 }
@@ -183,6 +186,10 @@ SPLAT_INLINE uint32_t splat_key_rows(const float *rec, int x0, int y0, splat_row
         vf bd = B * dy, cd = (C * dy) * dy;
         memcpy(rt->bd + SPLAT_VL * h, &bd, sizeof bd);
         memcpy(rt->cd + SPLAT_VL * h, &cd, sizeof cd);
+        if (rec[SPLAT_IA] < 0) { /* not an ellipse (see preprocess_one): no skipping */
+            mask = ~0u;
+            continue;
+        }
         vf disc = bd * bd - A * (cd - K);
         vf h2 = disc * iA * iA; /* squared half chord */
         vi valid = disc >= vf_set1(0.0f);

@@ -1,7 +1,7 @@
 /* splat_forward.c — the forward pass of the splat rasterizer, step for step as the reference's
  * forward.cu + rasterizer_impl.cu: project every Gaussian (parallel, static chunks), order the
  * (tile, Gaussian) pairs by (tile, depth, index), and blend each 16x16 tile front to back on its
- * own (tiles in parallel, 4 pixels per vector op). It keeps in the workspace what
+ * own (tiles in parallel, 8 pixels per vector op). It keeps in the workspace what
  * splat_backward.c replays; it computes no gradients. */
 #include "splat_common.h"
 
@@ -49,7 +49,6 @@ static void ensure_image(e3g_splat_ws *ws, int64_t tiles, int64_t pixels)
     int64_t c;
     if (tiles + 1 > ws->cap_t || !ws->tile_start) {
         c = 0, e3g_splat_grow((void **)&ws->tile_start, &c, tiles + 1, sizeof(uint32_t));
-        c = 0, e3g_splat_grow((void **)&ws->tile_fill, &c, tiles + 1, sizeof(uint32_t));
         ws->cap_t = tiles + 1;
     }
     if (pixels > ws->cap_p || !ws->t_final) {
@@ -115,7 +114,9 @@ static int64_t preprocess_one(const pre_ctx *c, int64_t i)
     rec[SPLAT_K] = -1.0f; /* can never reach 1/255 */
     if (o * 255.0f > 1.0f)
         rec[SPLAT_K] = 2.0f * logf(o * 255.0f) * 1.002f + 1e-3f;
-    rec[SPLAT_IA] = 1.0f / rec[SPLAT_CA];
+    /* 1 / A for the chord bounds; -1 marks the (float-rounding) case det < 0, where the conic is
+     * no ellipse and every lane group is evaluated, as the reference evaluates every pixel */
+    rec[SPLAT_IA] = det > 0 ? 1.0f / rec[SPLAT_CA] : -1.0f;
     memcpy(&ws->depth_key[i], &tz, sizeof tz); /* positive floats order like their bits */
     return nt;
 }
@@ -175,36 +176,65 @@ static void sort_by_depth(e3g_splat_ws *ws, int64_t m)
 
 /* Fills tile_start and list: for each tile, the depth ranks of its Gaussians in order (ties by
  * index, since the depth sort is stable over index order); gkey records where each key of a
- * Gaussian went. */
-static void bin_tiles(e3g_splat_ws *ws, int64_t m)
+ * Gaussian went. In parallel over fixed chunks of the depth order: each chunk counts its keys per
+ * tile, a serial prefix (tile-major, then chunk) gives every chunk its place in each tile, and
+ * each chunk writes its keys there in its own order: the same list as one pass in order. */
+#define BIN_CHUNK 16384
+
+typedef struct bin_ctx {
+    e3g_splat_ws *ws;
+    int64_t ntiles;
+} bin_ctx;
+
+static void bin_count(void *vctx, int64_t b, int64_t e, int64_t ci)
 {
-    int64_t ntiles = (int64_t)ws->tiles_x * ws->tiles_y;
-    uint32_t *cnt = ws->tile_fill;
-    memset(cnt, 0, sizeof(uint32_t) * (size_t)(ntiles + 1));
-    for (int64_t k = 0; k < m; k++) {
+    const bin_ctx *c = vctx;
+    e3g_splat_ws *ws = c->ws;
+    uint32_t *cnt = ws->chunk_cnt + ci * c->ntiles;
+    memset(cnt, 0, sizeof(uint32_t) * (size_t)c->ntiles);
+    for (int64_t k = b; k < e; k++) {
         const int32_t *r = ws->rect + 4 * ws->order[k];
         for (int y = r[1]; y < r[3]; y++)
             for (int x = r[0]; x < r[2]; x++)
                 cnt[(int64_t)y * ws->tiles_x + x]++;
     }
-    uint32_t sum = 0;
-    for (int64_t t = 0; t < ntiles; t++) {
-        ws->tile_start[t] = sum;
-        sum += cnt[t];
-        cnt[t] = ws->tile_start[t];
-    }
-    ws->tile_start[ntiles] = sum;
-    for (int64_t k = 0; k < m; k++) {
+}
+
+static void bin_write(void *vctx, int64_t b, int64_t e, int64_t ci)
+{
+    const bin_ctx *c = vctx;
+    e3g_splat_ws *ws = c->ws;
+    uint32_t *pos = ws->chunk_cnt + ci * c->ntiles; /* now this chunk's next slot per tile */
+    for (int64_t k = b; k < e; k++) {
         uint32_t gi = ws->order[k];
         const int32_t *r = ws->rect + 4 * gi;
         int64_t slot = ws->offset[gi];
         for (int y = r[1]; y < r[3]; y++)
             for (int x = r[0]; x < r[2]; x++) {
-                uint32_t pos = cnt[(int64_t)y * ws->tiles_x + x]++;
-                ws->list[pos] = (uint32_t)k;
-                ws->gkey[slot++] = pos;
+                uint32_t p = pos[(int64_t)y * ws->tiles_x + x]++;
+                ws->list[p] = (uint32_t)k;
+                ws->gkey[slot++] = p;
             }
     }
+}
+
+static void bin_tiles(e3g_splat_ws *ws, int64_t m)
+{
+    bin_ctx c = {.ws = ws, .ntiles = (int64_t)ws->tiles_x * ws->tiles_y};
+    int64_t nch = e3g_parallel_chunks(m, BIN_CHUNK);
+    e3g_splat_grow((void **)&ws->chunk_cnt, &ws->cap_cc, nch * c.ntiles, sizeof(uint32_t));
+    e3g_parallel_for(m, BIN_CHUNK, bin_count, &c);
+    uint32_t sum = 0;
+    for (int64_t t = 0; t < c.ntiles; t++) {
+        ws->tile_start[t] = sum;
+        for (int64_t ch = 0; ch < nch; ch++) {
+            uint32_t *cc = ws->chunk_cnt + ch * c.ntiles + t, n = *cc;
+            *cc = sum;
+            sum += n;
+        }
+    }
+    ws->tile_start[c.ntiles] = sum;
+    e3g_parallel_for(m, BIN_CHUNK, bin_write, &c);
 }
 
 /* ---- blending: one tile, front to back (reference renderCUDA) ---------------------------- */

@@ -260,13 +260,16 @@ static void test_exp(void **state)
     for (int k = 0; k <= 200000; k += SPLAT_VL) {
         vf x, got;
         for (int l = 0; l < SPLAT_VL; l++)
-            x[l] = (float)(-87.0 * (k + l < 200000 ? k + l : 200000) / 200000.0);
+            x[l] = (float)(-8.0 * (k + l < 200000 ? k + l : 200000) / 200000.0);
         got = splat_exp(x);
         for (int l = 0; l < SPLAT_VL; l++)
             worst = fmax(worst, fabs(got[l] - exp((double)x[l])) / exp((double)x[l]));
     }
-    printf("splat_exp: worst relative error %.3g on [-87, 0]\n", worst);
+    printf("splat_exp: worst relative error %.3g on [-8, 0]\n", worst);
     assert_true(worst < 1e-6);
+    /* below -8 it returns about e^-8: too little for any opacity to reach 1/255 */
+    float far = splat_exp(vf_set1(-50.0f))[0];
+    assert_true(far > 0 && far < 1.0f / 255);
     assert_true(splat_exp(vf_set1(0.0f))[3] == 1.0f);
 }
 
