@@ -361,7 +361,7 @@ static void test_tile_margin(void **state)
     e3g_splat_ws_free(ws);
 }
 
-/* Splats centred on one pixel centre (d = 0 there, so alpha = opacity exactly). */
+/* Splats centred on one pixel centre (d = 0 there, so alpha = opacity). */
 static void stack_scene(scene *s, int n, const double *op, const double *z, int w, int h,
                         const e3g_camera *cam)
 {
@@ -372,8 +372,7 @@ static void stack_scene(scene *s, int n, const double *op, const double *z, int 
         double sg = 0.02 * z[i];
         set_gaussian(s, i, x, y, z[i], sg, sg, sg, q_id, op[i], i == 0, i == 1, i >= 2);
     }
-    scene_sync(s);
-    /* move exactly onto the pixel centre in float: the render must see d = 0 */
+    scene_sync(s); /* float rounding leaves d ~ 1e-6 px: alpha = opacity to ~1e-12 */
 }
 
 static void test_two_splats(void **state)
