@@ -38,7 +38,8 @@ e3g_nn_ema *e3g_nn_ema_create(e3g_nn_params *P, unsigned group_mask, float decay
 void e3g_nn_ema_free(e3g_nn_ema *e);
 /* shadow = decay * shadow + (1 - decay) * param. */
 void e3g_nn_ema_update(e3g_nn_ema *e);
-/* Exchanges the shadow and live values (call again to swap back): to evaluate the EMA model. */
+/* Exchanges the shadow and live values (call again to swap back): to evaluate the EMA model.
+ * Swap between steps only, and swap back before the next optimiser step or checkpoint. */
 void e3g_nn_ema_swap(e3g_nn_ema *e);
 
 /* Writes atomically. adam and ema may be NULL. */
