@@ -266,14 +266,17 @@ static int scan_text(obj_scan *o, char *text, size_t n, int pass, e3g_err *err)
         if (memchr(text + i, '\0', j - i) != NULL)
             return e3g_fail(err, "%s:%d: NUL byte: expected a text file", o->path, o->line + 1);
         char saved = j < n ? text[j] : '\0';
+        int cr = j > i && text[j - 1] == '\r';
         if (j < n)
             text[j] = '\0';
-        if (j > i && text[j - 1] == '\r')
+        if (cr)
             text[j - 1] = '\0';
         o->line++;
         int rc = scan_line(o, text + i, pass, err);
-        if (j < n)
+        if (j < n) /* the text is scanned twice: put the line ends back */
             text[j] = saved;
+        if (cr)
+            text[j - 1] = '\r';
         if (rc != 0)
             return -1;
         i = j + 1;

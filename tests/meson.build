@@ -12,6 +12,8 @@ unit_tests = {
   'render' : ['test_render.c'],
   'subdiv' : ['test_subdiv.c'],
   'unpickle' : ['test_unpickle.c'],
+  'scans' : ['test_scans.c', '../bake/thuman.c', '../bake/scans_params.c', '../bake/scans_synth.c',
+             '../bake/scans_layers.c', '../bake/scans_paint.c'],
   'bake' : ['test_bake.c', '../bake/uvmap.c', '../bake/volume.c'],
   'gaussians' : ['test_gaussians.c'],
   'splat' : ['test_splat.c'],
@@ -43,6 +45,10 @@ test('bake_stage', find_program('test_bake_stage.sh'), suite : 'stage', env : te
      depends : [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe])
 test('render_cli', find_program('test_render_cli.sh'), suite : 'stage', env : test_env,
      timeout : 300, is_parallel : false, depends : [e3g_render_exe])
+
+# The scans stage program end to end (synthetic subjects, a THuman2.0-layout folder).
+test('scans_stage', find_program('test_scans_stage.sh'), suite : 'stage', env : test_env,
+     timeout : 300, is_parallel : false, depends : [e3g_scans_exe, e3g_body_exe])
 
 # libFuzzer target for the npy/npz reader, built with clang and run for a bounded number of runs.
 test('fuzz_npy', find_program('fuzz/run_fuzz.sh'), suite : 'fuzz', env : test_env, timeout : 300,

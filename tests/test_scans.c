@@ -1,0 +1,332 @@
+/* test_scans.c — meshes and THuman2.0 scans: OBJ round trip through OpenMesh with per-corner UVs
+ * and seams (values survive at float precision, a re-save is byte-identical), polygons
+ * triangulated with their corner UVs, corrupt OBJs and materials reported as file:line, and one
+ * THuman2.0-layout scan (a cube, a numpy-written fit pickle) normalised exactly as
+ * (v - transl) / scale + (0, 0.35, 0), with the texture fallback, a missing texture and a
+ * hostile pickle each failing with the file named (a truncated PNG: test_scans_stage.sh). The whole batch program is
+ * tested by tests/test_scans_stage.sh. */
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <setjmp.h>
+#include <cmocka.h>
+
+#include "fsutil.h"
+#include "image.h"
+#include "mesh.h"
+#include "npy.h"
+#include "bake/scans.h"
+
+#include <ftw.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+static char g_dir[64];
+
+static const char *fx(const char *name)
+{
+    static char buf[8][700];
+    static int k;
+    k = (k + 1) % 8;
+    snprintf(buf[k], sizeof buf[k], "%s/%s", g_dir, name);
+    return buf[k];
+}
+
+static int rm_entry(const char *p, const struct stat *sb, int flag, struct FTW *ftw)
+{
+    (void)sb, (void)flag, (void)ftw;
+    return remove(p);
+}
+
+static int setup(void **state)
+{
+    (void)state;
+    const char *src = getenv("E3G_SOURCE_ROOT"), *py = getenv("E3G_PYTHON");
+    if (!src || !py) {
+        fprintf(stderr, "E3G_SOURCE_ROOT and E3G_PYTHON must be set (meson test does)\n");
+        return -1;
+    }
+    snprintf(g_dir, sizeof g_dir, "/tmp/e3g_scans_XXXXXX");
+    if (!mkdtemp(g_dir))
+        return -1;
+    char cmd[2048];
+    snprintf(cmd, sizeof cmd, "'%s' '%s/tests/fixtures/make_pickles.py' '%s/pk'", py, src, g_dir);
+    return system(cmd) == 0 ? 0 : -1;
+}
+
+static int teardown(void **state)
+{
+    (void)state;
+    nftw(g_dir, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
+    return 0;
+}
+
+static void write_text(const char *path, const char *text)
+{
+    e3g_err err;
+    if (e3g_write_file_atomic(path, text, strlen(text), &err) != 0)
+        fail_msg("%s", err.msg);
+}
+
+/* A unit cube, 12 triangles, every face its own UV square: 24 UVs, seams on every edge. */
+static e3g_mesh *make_cube(void)
+{
+    static const int quads[6][4] = {{0, 1, 3, 2}, {4, 6, 7, 5}, {0, 4, 5, 1},
+                                    {2, 3, 7, 6}, {0, 2, 6, 4}, {1, 5, 7, 3}};
+    e3g_mesh *m = e3g_mesh_alloc(8, 12, 24);
+    for (int v = 0; v < 8; v++)
+        for (int k = 0; k < 3; k++)
+            m->verts[3 * v + k] = ((v >> k) & 1) ? 0.75 : -0.25 - 0.1 * k;
+    for (int q = 0; q < 6; q++) {
+        double u0 = (q % 3) / 3.0 + 0.01, v0 = (q / 3) / 2.0 + 0.01, s = 0.3;
+        double corner[4][2] = {{u0, v0}, {u0 + s, v0}, {u0 + s, v0 + s}, {u0, v0 + s}};
+        for (int c = 0; c < 4; c++) {
+            m->uv[2 * (4 * q + c)] = corner[c][0];
+            m->uv[2 * (4 * q + c) + 1] = corner[c][1];
+        }
+        int tri[2][3] = {{0, 1, 2}, {0, 2, 3}};
+        for (int t = 0; t < 2; t++)
+            for (int c = 0; c < 3; c++) {
+                m->faces[3 * (2 * q + t) + c] = quads[q][tri[t][c]];
+                m->uv_faces[3 * (2 * q + t) + c] = 4 * q + tri[t][c];
+            }
+    }
+    return m;
+}
+
+/* Same triangles, corners and UVs (float precision), whatever the index numbering. */
+static void assert_same_corners(const e3g_mesh *a, const e3g_mesh *b)
+{
+    assert_int_equal(a->nf, b->nf);
+    for (int f = 0; f < a->nf; f++)
+        for (int c = 0; c < 3; c++) {
+            const double *pa = a->verts + 3 * a->faces[3 * f + c], *pb = b->verts + 3 * b->faces[3 * f + c];
+            const double *ua = a->uv + 2 * a->uv_faces[3 * f + c], *ub = b->uv + 2 * b->uv_faces[3 * f + c];
+            for (int k = 0; k < 3; k++)
+                assert_true(fabs((double)(float)pa[k] - pb[k]) == 0.0);
+            for (int k = 0; k < 2; k++)
+                assert_true(fabs((double)(float)ua[k] - ub[k]) == 0.0);
+        }
+}
+
+static void test_obj_roundtrip(void **state)
+{
+    (void)state;
+    e3g_err err;
+    e3g_mesh *cube = make_cube(), *back = NULL, *again = NULL;
+    write_text(fx("rt/tex.png"), "not read by the mesh loader");
+    assert_int_equal(e3g_mesh_save(fx("rt/cube.obj"), cube, "tex.png", &err), 0);
+    if (e3g_mesh_load(fx("rt/cube.obj"), &back, &err) != 0)
+        fail_msg("%s", err.msg);
+    assert_int_equal(back->nv, 8);
+    assert_int_equal(back->nuv, 24); /* seams kept: 3 UVs at every cube corner */
+    assert_string_equal(back->texture, fx("rt/tex.png"));
+    assert_same_corners(cube, back);
+    /* a second round trip changes no byte */
+    assert_int_equal(e3g_mesh_save(fx("rt/cube2.obj"), back, "tex.png", &err), 0);
+    assert_int_equal(e3g_mesh_load(fx("rt/cube2.obj"), &again, &err), 0);
+    char *t1, *t2;
+    size_t n1, n2;
+    assert_int_equal(e3g_read_file(fx("rt/cube.obj"), &t1, &n1, &err), 0);
+    assert_int_equal(e3g_read_file(fx("rt/cube2.obj"), &t2, &n2, &err), 0);
+    /* the first line names the .mtl, which differs by name only */
+    const char *b1 = strchr(t1, '\n'), *b2 = strchr(t2, '\n');
+    assert_int_equal(n1 - (size_t)(b1 - t1), n2 - (size_t)(b2 - t2));
+    assert_memory_equal(b1, b2, n1 - (size_t)(b1 - t1));
+    free(t1);
+    free(t2);
+    e3g_mesh_free(again);
+    e3g_mesh_free(back);
+    e3g_mesh_free(cube);
+}
+
+static void test_obj_polygons(void **state)
+{
+    (void)state;
+    /* a quad and a pentagon, relative indices, normals that are ignored, a comment, CRLF */
+    write_text(fx("poly.obj"), "# polygons\r\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
+                               "v 2 0 0\nv 3 0 0\nv 3 1 0\nv 2.5 1.5 0\nv 2 1 0\n"
+                               "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+                               "vt 2 0\nvt 3 0\nvt 3 1\nvt 2.5 1.5\nvt 2 1\nvn 0 0 1\n"
+                               "f 1/1/1 2/2/1 3/3/1 4/4/1\r\nf -5/-5 -4/-4 -3/-3 -2/-2 -1/-1\n");
+    e3g_mesh *m = NULL;
+    e3g_err err;
+    if (e3g_mesh_load(fx("poly.obj"), &m, &err) != 0)
+        fail_msg("%s", err.msg);
+    assert_int_equal(m->nf, 2 + 3);
+    assert_int_equal(m->nv, 9);
+    assert_string_equal(m->texture, "");
+    /* every corner's UV equals its vertex's xy in this file (vt i matches v i) */
+    double area = 0;
+    for (int f = 0; f < m->nf; f++) {
+        const double *p[3];
+        for (int c = 0; c < 3; c++) {
+            p[c] = m->verts + 3 * m->faces[3 * f + c];
+            const double *uv = m->uv + 2 * m->uv_faces[3 * f + c];
+            assert_true(uv[0] == p[c][0] && uv[1] == p[c][1]);
+        }
+        area += 0.5 * ((p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) -
+                       (p[2][0] - p[0][0]) * (p[1][1] - p[0][1]));
+    }
+    assert_true(fabs(area - (1.0 + 1.25)) < 1e-12); /* the fans cover both polygons, CCW */
+    e3g_mesh_free(m);
+}
+
+static void expect_load_error(const char *name, const char *text, const char *want)
+{
+    write_text(fx(name), text);
+    e3g_mesh *m = NULL;
+    e3g_err err = {{0}};
+    int rc = e3g_mesh_load(fx(name), &m, &err);
+    e3g_mesh_free(m);
+    if (rc == 0)
+        fail_msg("%s loaded; expected an error containing '%s'", name, want);
+    if (!strstr(err.msg, want))
+        fail_msg("%s: message '%s' lacks '%s'", name, err.msg, want);
+}
+
+static void test_obj_errors(void **state)
+{
+    (void)state;
+    char want[600];
+    snprintf(want, sizeof want, "%s:3: vertex: coordinate 2 ('abc') is not a finite number",
+             fx("e1.obj"));
+    expect_load_error("e1.obj", "v 0 0 0\nv 1 0 0\nv 1 abc 0\nf 1 2 3\n", want);
+    snprintf(want, sizeof want, "%s:4: face: vertex index 7 out of range", fx("e2.obj"));
+    expect_load_error("e2.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 7\n", want);
+    snprintf(want, sizeof want, "%s:2: vertex: expected 3 numbers, found 2", fx("e3.obj"));
+    expect_load_error("e3.obj", "v 0 0 0\nv 1 0\n", want);
+    snprintf(want, sizeof want, "%s:4: face: texture coordinate index 2 out of range",
+             fx("e4.obj"));
+    expect_load_error("e4.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1/1 2/2 3/1\nvt 0 0\n", want);
+    expect_load_error("e5.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 0 3\n", ":4: face: vertex index 0");
+    expect_load_error("e6.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2\n", ":4: face: expected at least 3");
+    expect_load_error("e7.obj", "v nan 0 0\n", ":1: vertex: coordinate 1 ('nan')");
+    expect_load_error("e8.obj", "v 0 0 0\n", "no faces");
+    expect_load_error("e9.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nf 1/1 2/1 3\n",
+                      ":5: face: some corners have texture coordinates");
+    /* a material whose map_Kd names a missing file */
+    write_text(fx("m/e10.mtl"), "newmtl a\nmap_Kd   gone.png  \n");
+    snprintf(want, sizeof want, "%s:2: map_Kd: texture '%s' does not exist", fx("m/e10.mtl"),
+             fx("m/gone.png"));
+    expect_load_error("m/e10.obj", "mtllib e10.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n", want);
+    e3g_mesh *m = NULL;
+    e3g_err err;
+    assert_int_equal(e3g_mesh_load(fx("missing.obj"), &m, &err), -1);
+    assert_non_null(strstr(err.msg, fx("missing.obj")));
+}
+
+/* ---- one THuman2.0-layout scan ---- */
+
+static e3g_array *fit_array(e3g_npz *z, const char *name)
+{
+    return (e3g_array *)e3g_npz_get(z, name);
+}
+
+static void make_scan(const char *id, int with_png)
+{
+    char path[600];
+    e3g_err err;
+    e3g_mesh *cube = make_cube();
+    snprintf(path, sizeof path, "T/%s/%s.obj", id, id);
+    assert_int_equal(e3g_mesh_save(fx(path), cube, NULL, &err), 0); /* no .mtl: fallback */
+    e3g_mesh_free(cube);
+    if (with_png) {
+        float px[4 * 2 * 3] = {1, 0, 0, 0, 1, 0, 0, 0, 1, 1, 1, 1, 0, 0, 0, 0.5f, 0.5f, 0.5f};
+        snprintf(path, sizeof path, "T/%s/material0.png", id);
+        assert_int_equal(e3g_image_write(fx(path), px, 3, 2, 3, &err), 0);
+    }
+    char cmd[1400];
+    snprintf(path, sizeof path, "T/%s", id);
+    snprintf(cmd, sizeof cmd, "cp '%s' '%s/smplx_param.pkl'", fx("pk/fit_p4.pkl"), fx(path));
+    assert_int_equal(system(cmd), 0);
+}
+
+static void test_thuman_normalise(void **state)
+{
+    (void)state;
+    make_scan("a", 1);
+    e3g_scan s;
+    e3g_err err;
+    if (e3g_thuman_load(fx("T"), NULL, "a", &s, &err) != 0)
+        fail_msg("%s", err.msg);
+    e3g_npz *z = NULL;
+    assert_int_equal(e3g_npz_load(fx("pk/expected.npz"), &z, &err), 0);
+    const double *transl = (const double *)fit_array(z, "transl")->data;
+    const double *betas = (const double *)fit_array(z, "betas")->data;
+    double scale = ((const double *)fit_array(z, "scale")->data)[0];
+    e3g_mesh *cube = make_cube();
+    assert_int_equal(s.mesh->nv, 8);
+    for (int v = 0; v < 8; v++)
+        for (int k = 0; k < 3; k++) {
+            double want = ((double)(float)cube->verts[3 * v + k] - transl[k]) / scale +
+                          (k == 1 ? 0.35 : 0.0);
+            assert_true(s.mesh->verts[3 * v + k] == want);
+        }
+    for (int i = 0; i < 10; i++)
+        assert_true(s.params.betas[i] == betas[i]);
+    assert_true(s.params.scale == 1.0 && s.params.source_scale == scale);
+    assert_true(s.params.transl[0] == 0 && s.params.transl[1] == 0.35 && s.params.transl[2] == 0);
+    for (int k = 0; k < 3; k++)
+        assert_true(s.params.source_transl[k] == transl[k]);
+    assert_int_equal(s.tex_w, 3);
+    assert_int_equal(s.tex_h, 2);
+    assert_true(s.rgb[0] == 1.0f && s.rgb[4] == 1.0f && s.rgb[8] == 1.0f);
+    double packed[E3G_SCANS_NPARAMS];
+    e3g_scan_params_pack(&s.params, packed);
+    assert_true(packed[0] == 1.0 && packed[2] == 0.35 && packed[13] == s.params.body_pose[6]);
+    assert_true(packed[70] == betas[0] && packed[122] == s.params.expression[9]);
+    e3g_scan_clear(&s);
+    e3g_mesh_free(cube);
+    e3g_npz_free(z);
+}
+
+static void expect_thuman_error(const char *id, const char *want)
+{
+    e3g_scan s;
+    e3g_err err = {{0}};
+    if (e3g_thuman_load(fx("T"), NULL, id, &s, &err) == 0) {
+        e3g_scan_clear(&s);
+        fail_msg("scan %s loaded; expected an error containing '%s'", id, want);
+    }
+    if (!strstr(err.msg, want))
+        fail_msg("scan %s: message '%s' lacks '%s'", id, err.msg, want);
+}
+
+static void test_thuman_errors(void **state)
+{
+    (void)state;
+    make_scan("notex", 0);
+    expect_thuman_error("notex", "no texture");
+    expect_thuman_error("notex", "material0.{jpeg,jpg,png}");
+
+    /* A truncated PNG is tested by test_scans_stage.sh: OpenImageIO leaks its error string
+     * there, which LeakSanitizer's fast unwinder cannot attribute to the library. */
+    e3g_err err;
+    make_scan("evil", 1);
+    char marker[600], payload[800];
+    snprintf(marker, sizeof marker, "%s/PWNED", g_dir);
+    int k = snprintf(payload, sizeof payload, "\x80\x02" "cos\nsystem\n" "X%c%c%c%c" "touch %s"
+                     "\x85" "R.", (int)(6 + strlen(marker)), 0, 0, 0, marker);
+    assert_int_equal(e3g_write_file_atomic(fx("T/evil/smplx_param.pkl"), payload, (size_t)k, &err), 0);
+    expect_thuman_error("evil", "'os.system' refused");
+    assert_int_equal(access(marker, F_OK), -1);
+
+    expect_thuman_error("nothere", fx("T/nothere/nothere.obj"));
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_obj_roundtrip),
+        cmocka_unit_test(test_obj_polygons),
+        cmocka_unit_test(test_obj_errors),
+        cmocka_unit_test(test_thuman_normalise),
+        cmocka_unit_test(test_thuman_errors),
+    };
+    return cmocka_run_group_tests(tests, setup, teardown);
+}
