@@ -772,6 +772,39 @@ static void test_adam_schedule(void **state)
     e3g_nn_params_free(P);
 }
 
+/* Two seeds in one backward give the sum of the two single-seed backwards. */
+static void test_backward_multi(void **state)
+{
+    (void)state;
+    e3g_nn_params *P = e3g_nn_params_create(1);
+    e3g_nn_tensor *x = leaf(P, "x", 1, 2, 3, 3, -1, 1), *w = leaf(P, "w", 2, 2, 3, 3, -1, 1);
+    float s1[18], s2[1] = {0.7f}, ref[18] = {0};
+    for (int i = 0; i < 18; i++)
+        s1[i] = frand();
+    e3g_err err;
+    e3g_nn_graph *g = e3g_nn_graph_create(0);
+    for (int pass = 0; pass < 3; pass++) {
+        e3g_nn_graph_reset(g);
+        memset(x->g, 0, sizeof ref);
+        e3g_nn_tensor *y = e3g_nn_silu(g, e3g_nn_conv2d(g, x, w, NULL, 1, 1));
+        e3g_nn_tensor *l = e3g_nn_sum(g, e3g_nn_tanh(g, y));
+        if (pass < 2) {
+            assert_int_equal(pass ? e3g_nn_backward_seed(g, l, s2, &err)
+                                  : e3g_nn_backward_seed(g, y, s1, &err), 0);
+            for (int i = 0; i < 18; i++)
+                ref[i] += x->g[i];
+        } else {
+            e3g_nn_tensor *ts[2] = {y, l};
+            const float *ss[2] = {s1, s2};
+            assert_int_equal(e3g_nn_backward_multi(g, 2, ts, ss, &err), 0);
+            for (int i = 0; i < 18; i++)
+                assert_float_equal(x->g[i], ref[i], 1e-5);
+        }
+    }
+    e3g_nn_graph_free(g);
+    e3g_nn_params_free(P);
+}
+
 static void test_decoders(void **state)
 {
     (void)state;
@@ -818,6 +851,7 @@ int main(void)
         cmocka_unit_test(test_losses),
         cmocka_unit_test(test_errors),
         cmocka_unit_test(test_adam_schedule),
+        cmocka_unit_test(test_backward_multi),
         cmocka_unit_test(test_decoders),
         cmocka_unit_test(test_unet_grad),
         cmocka_unit_test(test_unet_overfit),

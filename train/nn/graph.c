@@ -218,14 +218,25 @@ int e3g_nn_backward(e3g_nn_graph *g, e3g_nn_tensor *loss, e3g_err *err)
 
 int e3g_nn_backward_seed(e3g_nn_graph *g, e3g_nn_tensor *t, const float *seed, e3g_err *err)
 {
-    if (!t)
-        return e3g_fail(err, "nn backward: no tensor (%s)", g->err[0] ? g->err : "NULL");
-    if (!t->needs_grad)
-        return e3g_fail(err, "nn backward: the tensor does not depend on any parameter");
-    float *gt = nn_grad(g, t);
-    int64_t n = e3g_nn_numel(t);
-    for (int64_t i = 0; i < n; i++)
-        gt[i] += seed[i];
+    return e3g_nn_backward_multi(g, 1, &t, &seed, err);
+}
+
+int e3g_nn_backward_multi(e3g_nn_graph *g, int count, e3g_nn_tensor *const *ts,
+                          const float *const *seeds, e3g_err *err)
+{
+    for (int k = 0; k < count; k++) {
+        if (!ts[k])
+            return e3g_fail(err, "nn backward: tensor %d missing (%s)", k,
+                            g->err[0] ? g->err : "NULL");
+        if (!ts[k]->needs_grad)
+            return e3g_fail(err, "nn backward: tensor %d does not depend on any parameter", k);
+    }
+    for (int k = 0; k < count; k++) {
+        float *gt = nn_grad(g, ts[k]);
+        int64_t n = e3g_nn_numel(ts[k]);
+        for (int64_t i = 0; i < n; i++)
+            gt[i] += seeds[k][i];
+    }
     return run_backward(g, err);
 }
 

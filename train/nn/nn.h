@@ -76,6 +76,10 @@ float *e3g_nn_scratch(e3g_nn_graph *g, int64_t count);
  * losses, combine them into one scalar first (e3g_nn_add, e3g_nn_affine). */
 int e3g_nn_backward(e3g_nn_graph *g, e3g_nn_tensor *loss, e3g_err *err);
 int e3g_nn_backward_seed(e3g_nn_graph *g, e3g_nn_tensor *t, const float *seed, e3g_err *err);
+/* One backward from several seeded tensors at once (e.g. a scalar loss with seed {1} and the
+ * renderer's gradient for the sampled attributes): seeds[i] has numel(ts[i]) floats. */
+int e3g_nn_backward_multi(e3g_nn_graph *g, int count, e3g_nn_tensor *const *ts,
+                          const float *const *seeds, e3g_err *err);
 
 /* ------------------------------------------------------------------ ops
  * Every op returns a new arena tensor, or NULL (error recorded in the graph). */
