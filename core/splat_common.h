@@ -16,7 +16,8 @@
  * splat can never reach 1/255), so lane groups outside can be skipped without changing any
  * result (splat_key_rows). */
 enum { SPLAT_U, SPLAT_V, SPLAT_CA, SPLAT_CB, SPLAT_CC, SPLAT_OP, SPLAT_R, SPLAT_G, SPLAT_B,
-       SPLAT_Z, SPLAT_K, SPLAT_IA, SPLAT_REC = 16 /* 1 / A; padded to 64 bytes */ };
+       SPLAT_Z, SPLAT_K, SPLAT_IA /* 1 / A */, SPLAT_EXTY /* half height of the ellipse */,
+       SPLAT_REC = 16 /* padded to 64 bytes */ };
 
 /* Per-(tile, Gaussian) gradient slot of the backward pass: d/d(u, v), d/d(conic A, B, C),
  * d/d(opacity), d/d(rgb). */
@@ -182,6 +183,9 @@ SPLAT_INLINE uint32_t splat_key_rows(const float *rec, int x0, int y0, splat_row
     const vi shift = {0, 2, 4, 6, 8, 10, 12, 14};
     uint32_t mask = 0;
     for (int h = 0; h < E3G_SPLAT_TILE / SPLAT_VL; h++) {
+        float top = (float)(y0 + SPLAT_VL * h) + 0.5f, bottom = top + (float)(SPLAT_VL - 1);
+        if (rec[SPLAT_V] + rec[SPLAT_EXTY] < top || rec[SPLAT_V] - rec[SPLAT_EXTY] > bottom)
+            continue; /* these rows miss the ellipse: their bits stay 0, cd / bd are not read */
         vf dy = vf_set1(rec[SPLAT_V]) - splat_lane_centres(y0 + SPLAT_VL * h);
         vf bd = B * dy, cd = (C * dy) * dy;
         memcpy(rt->bd + SPLAT_VL * h, &bd, sizeof bd);

@@ -117,6 +117,11 @@ static int64_t preprocess_one(const pre_ctx *c, int64_t i)
     /* 1 / A for the chord bounds; -1 marks the (float-rounding) case det < 0, where the conic is
      * no ellipse and every lane group is evaluated, as the reference evaluates every pixel */
     rec[SPLAT_IA] = det > 0 ? 1.0f / rec[SPLAT_CA] : -1.0f;
+    /* rows |dy| > sqrt(K cov_yy) miss the ellipse d^T conic d <= K (cov = conic^-1); infinite
+     * (no row skipped) when it is no ellipse */
+    rec[SPLAT_EXTY] = rec[SPLAT_K] < 0 ? -1.0f
+                      : det > 0        ? sqrtf(rec[SPLAT_K] * p.c) * 1.001f + 0.02f
+                                       : INFINITY;
     memcpy(&ws->depth_key[i], &tz, sizeof tz); /* positive floats order like their bits */
     return nt;
 }
