@@ -59,6 +59,19 @@ const e3g_stage e3g_stages[] = {
         },
         .build_argv = e3g_argv_standard,
     },
+    {
+        /* No seed: the renders are a pure function of the scans and [views]. One job per
+         * identity: with -j N the driver runs N shards (--shard K/N), then the contact sheet. */
+        .name = "views", .program = "e3g-views", .build_dir = "bake", .section = "views",
+        .inputs = {
+            {.path = "scans", .is_dir = 1, .flag = "--scans", .from = "scans"},
+        },
+        .outputs = {
+            {.path = "views", .is_dir = 1, .flag = "--out"},
+        },
+        .build_argv = e3g_argv_standard,
+        .shard_flag = "--shard", .final_flag = "--contact-sheet-only",
+    },
 };
 const int e3g_num_stages = (int)E3G_ARRAY_LEN(e3g_stages);
 

@@ -45,6 +45,9 @@ test('bake_stage', find_program('test_bake_stage.sh'), suite : 'stage', env : te
      depends : [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe])
 test('render_cli', find_program('test_render_cli.sh'), suite : 'stage', env : test_env,
      timeout : 300, is_parallel : false, depends : [e3g_render_exe])
+test('views_stage', find_program('test_views_stage.sh'), suite : 'stage', env : test_env,
+     timeout : 300, is_parallel : false,
+     depends : [e3gen_exe, e3g_body_exe, e3g_scans_exe, e3g_views_exe])
 
 # The scans stage program end to end (synthetic subjects, a THuman2.0-layout folder).
 test('scans_stage', find_program('test_scans_stage.sh'), suite : 'stage', env : test_env,
