@@ -202,24 +202,11 @@ static void select_hair(const e3g_subject_geom *g, const e3g_look *look, uint8_t
         double up = smoothstep(line, line + 0.03, p[1]);
         double lift = look->hair_thickness * (0.35 + 0.65 * up);
         lift += 0.012 * smoothstep(eye_y, crown, p[1]); /* volume on top */
-        if (look->hairstyle != HAIR_SHORT) /* hangs out below the ears */
-            lift += 0.5 * fmax(0.0, eye_y + 0.01 - p[1]);
+        if (look->hairstyle != HAIR_SHORT) { /* hangs out below the ears, without a kink */
+            double below = fmax(0.0, eye_y + 0.01 - p[1]);
+            lift += 0.5 * below * below / (below + 0.02);
+        }
         offset[v] = lift;
-    }
-}
-
-/* Long hair also falls over the upper back. */
-static void select_long_hair_back(const e3g_subject_geom *g, uint8_t *sel, double *offset)
-{
-    double neck_y = rj(g, J_NECK)[1], low = rj(g, J_SPINE3)[1] - 0.04;
-    double cz = rj(g, J_NECK)[2];
-    for (int v = 0; v < g->body->nv; v++) {
-        const double *p = g->rest + 3 * v;
-        if (sel[v] || is_hand_or_head(g, v) || p[2] > cz - 0.02 || fabs(p[0]) > 0.11 ||
-            p[1] < low || p[1] > neck_y + 0.05)
-            continue;
-        sel[v] = 1;
-        offset[v] = 0.03 + 0.05 * (neck_y + 0.05 - p[1]); /* falls away from the back */
     }
 }
 
@@ -389,8 +376,6 @@ int e3g_layers_build(const e3g_subject_geom *g, const e3g_look *look,
         hidden[f] |= fmask[f];
 
     select_hair(g, look, sel, offset);
-    if (look->hairstyle == HAIR_LONG)
-        select_long_hair_back(g, sel, offset);
     faces_of_selection(b, sel, fmask);
     layer_from_faces(g, fmask, offset, &layers[LAYER_HAIR]);
 

@@ -56,7 +56,7 @@ static int face_feature(const paint_ctx *c, const double *p, float *rgb)
     for (int e = 0; e < 2; e++) {
         const double *E = rj(c->g, e ? J_REYE : J_LEYE);
         double d[3] = {p[0] - E[0], p[1] - E[1], p[2] - E[2]}, r = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-        if (r < 0.0138 && d[2] > 0) {
+        if (r < 0.0131 && d[2] > 0) {
             double nz = d[2] / r;
             if (nz > 0.955)
                 memcpy(rgb, pupil, sizeof pupil);
@@ -75,7 +75,7 @@ static int face_feature(const paint_ctx *c, const double *p, float *rgb)
     const double *l = rj(c->g, J_LEYE), *r = rj(c->g, J_REYE);
     double my = 0.5 * (l[1] + r[1]) - 0.0705, mz = 0.5 * (l[2] + r[2]);
     double hw = 0.022, x = fabs(p[0]) / hw;
-    if (x < 1 && fabs(p[1] - my) < 0.002 + 0.0055 * (1 - x * x) && p[2] > mz - 0.01) {
+    if (x < 1 && fabs(p[1] - my) < 0.0015 + 0.0045 * (1 - x * x) && p[2] > mz - 0.01) {
         memcpy(rgb, c->look->lips, 3 * sizeof(float));
         return 1;
     }
