@@ -416,8 +416,8 @@ static json_t *camera_json(const e3g_views_opts *o, const e3g_camera *cam, int a
     e3g_views_angles(o, a, e, &az, &polar);
     e3g_camera_c2w(cam, c2w);
     json_t *m = json_array();
-    for (int k = 0; k < 16; k++)
-        json_array_append_new(m, json_real(c2w[k]));
+    for (int k = 0; k < 16; k++) /* + 0.0: no "-0.0" entries in the file */
+        json_array_append_new(m, json_real(c2w[k] + 0.0));
     json_t *v = json_object();
     json_object_set_new(v, "file", json_string(name));
     json_object_set_new(v, "azimuth_index", json_integer(a));
@@ -439,8 +439,9 @@ static int write_json(const char *path, json_t *root, e3g_err *err)
     char *text = json_dumps(root, JSON_INDENT(1) | JSON_PRESERVE_ORDER | JSON_REAL_PRECISION(17));
     if (!text)
         return e3g_fail(err, "%s: cannot format JSON", path);
+    /* Written with a final newline: the terminator's byte becomes '\n' (n + 1 bytes in all). */
     size_t n = strlen(text);
-    text[n] = '\n'; /* json_dumps leaves room only for the terminator: rewrite it */
+    text[n] = '\n';
     int rc = e3g_write_file_atomic(path, text, n + 1, err);
     free(text);
     return rc;

@@ -7,12 +7,14 @@
 #include "contact_sheet.h"
 #include "fsutil.h"
 #include "log.h"
+#include "threads.h"
 #include "views.h"
 
 #include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 /* Bump the suffix whenever the output for the same inputs changes: the driver hashes this
  * string into the stage stamp. */
@@ -45,7 +47,8 @@ static void usage(FILE *fp)
           "SLURM_ARRAY_TASK_ID/COUNT, so `mpirun -n 8 e3g-views ...` splits the batch. A sharded\n"
           "run makes no contact sheet: run --contact-sheet-only once all shards are done.\n"
           "A scan that fails is reported by name and skipped; the exit status is then 1.\n"
-          "Threads: E3G_THREADS (default: all CPUs); output is the same for any count.\n",
+          "Threads: E3G_THREADS (default: all CPUs, divided among the shards of --shard K/N);\n"
+          "output is the same for any count.\n",
           fp);
 }
 
@@ -192,6 +195,12 @@ static int pick_shard(const views_args *a, int *k, int *n)
     if (a->shard) {
         if (e3g_views_shard_parse(a->shard, k, n, &err) != 0)
             return usage_error("%s", err.msg);
+        /* --shard comes from the driver's -j N: N shards share this machine, so unless the user
+         * chose E3G_THREADS each takes its share of the CPUs (results do not depend on it). */
+        const char *env = getenv("E3G_THREADS");
+        long cpus = sysconf(_SC_NPROCESSORS_ONLN);
+        if ((!env || !*env) && *n > 1 && cpus > 0)
+            e3g_threads_set(cpus / *n > 1 ? (int)(cpus / *n) : 1);
         return -1;
     }
     const char *src = NULL;
