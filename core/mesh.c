@@ -96,8 +96,32 @@ static const char *next_token(const char **p, size_t *len)
     return s;
 }
 
+static void tbuf_append(tbuf *b, const char *s, size_t n)
+{
+    if (b->n + n + 1 > b->cap) {
+        b->cap = b->cap ? 2 * b->cap : 1 << 16;
+        if (b->cap < b->n + n + 1)
+            b->cap = b->n + n + 1;
+        b->s = e3g_realloc(b->s, b->cap);
+    }
+    memcpy(b->s + b->n, s, n);
+    b->n += n;
+    b->s[b->n] = '\0';
+}
+
+/* Plain decimal notation only (what OpenMesh's reader parses): no hex floats, inf or nan. */
+static int plain_number(const char *s, size_t n)
+{
+    for (size_t i = 0; i < n; i++)
+        if (!strchr("0123456789+-.eE", s[i]))
+            return 0;
+    return 1;
+}
+
+/* Checks `need` numbers at the start of rest; *span_end is where the last one ends, so the
+ * checked text can be handed on verbatim (reprinting is the slow part of big files). */
 static int parse_coords(obj_scan *o, const char *rest, int need, double *out, const char *what,
-                        e3g_err *err)
+                        const char **span_end, e3g_err *err)
 {
     const char *p = rest;
     for (int k = 0; k < need; k++) {
@@ -115,10 +139,11 @@ static int parse_coords(obj_scan *o, const char *rest, int need, double *out, co
         char *end;
         errno = 0;
         out[k] = strtod(buf, &end);
-        if (end == buf || *end != '\0' || !isfinite(out[k]))
+        if (end == buf || *end != '\0' || !isfinite(out[k]) || !plain_number(buf, len))
             return e3g_fail(err, "%s:%d: %s: coordinate %d ('%s') is not a finite number",
                             o->path, o->line, what, k + 1, buf);
     }
+    *span_end = p;
     return 0;
 }
 
@@ -237,15 +262,20 @@ static int scan_line(obj_scan *o, char *line, int pass, e3g_err *err)
         return 0;
     }
     double c[3];
+    const char *end = p;
     if (is_v) {
-        if (parse_coords(o, p, 3, c, "vertex", err) != 0)
+        if (parse_coords(o, p, 3, c, "vertex", &end, err) != 0)
             return -1;
-        tbuf_printf(&o->verts, "v %.17g %.17g %.17g\n", c[0], c[1], c[2]);
+        tbuf_append(&o->verts, "v", 1);
+        tbuf_append(&o->verts, p, (size_t)(end - p));
+        tbuf_append(&o->verts, "\n", 1);
         o->nv++;
     } else if (is_vt) {
-        if (parse_coords(o, p, 2, c, "texture coordinate", err) != 0)
+        if (parse_coords(o, p, 2, c, "texture coordinate", &end, err) != 0)
             return -1;
-        tbuf_printf(&o->uvs, "vt %.17g %.17g\n", c[0], c[1]);
+        tbuf_append(&o->uvs, "vt", 2);
+        tbuf_append(&o->uvs, p, (size_t)(end - p));
+        tbuf_append(&o->uvs, "\n", 1);
         o->nvt++;
     } else if (is_f) {
         return parse_face(o, p, err);

@@ -13,7 +13,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
-#include <map>
+#include <unordered_map>
 #include <mutex>
 #include <sstream>
 #include <string>
@@ -55,9 +55,31 @@ void silence_openmesh()
 
 // Per-corner UVs of face f, starting at the halfedge that points to the face's first vertex in
 // fv order, so corners line up with the vertex triple.
+// Exact-value key of a texture coordinate (its two doubles' bits) for the dedupe table.
+struct UvKey {
+    uint64_t a, b;
+    bool operator==(const UvKey &o) const { return a == o.a && b == o.b; }
+};
+struct UvHash {
+    size_t operator()(const UvKey &k) const
+    {
+        return (size_t)(k.a * 0x9E3779B97F4A7C15ull ^ (k.b + 0x632BE59BD9B4E019ull + (k.a << 6)));
+    }
+};
+
+UvKey uv_key(double u, double v)
+{
+    UvKey k;
+    u = u == 0 ? 0.0 : u; // -0 and +0 are one coordinate
+    v = v == 0 ? 0.0 : v;
+    std::memcpy(&k.a, &u, 8);
+    std::memcpy(&k.b, &v, 8);
+    return k;
+}
+
 void extract_faces(const Mesh &m, int with_uv, e3g_om_tri *out)
 {
-    std::map<std::pair<double, double>, int32_t> uv_index;
+    std::unordered_map<UvKey, int32_t, UvHash> uv_index;
     std::vector<double> uvs;
     size_t f = 0;
     for (Mesh::FaceIter fi = m.faces_begin(); fi != m.faces_end(); ++fi, ++f) {
@@ -67,9 +89,9 @@ void extract_faces(const Mesh &m, int with_uv, e3g_om_tri *out)
             if (!with_uv)
                 continue;
             Mesh::TexCoord2D t = m.texcoord2D(*h);
-            std::pair<double, double> key(t[0], t[1]);
-            std::map<std::pair<double, double>, int32_t>::iterator it = uv_index.find(key);
-            if (it == uv_index.end()) {
+            UvKey key = uv_key(t[0], t[1]);
+            std::unordered_map<UvKey, int32_t, UvHash>::iterator it = uv_index.find(key);
+            if (it == uv_index.end()) { // indices in order of first use: deterministic
                 it = uv_index.insert(std::make_pair(key, (int32_t)(uvs.size() / 2))).first;
                 uvs.push_back(t[0]);
                 uvs.push_back(t[1]);
