@@ -67,7 +67,8 @@ static int fail_at(up *u, const char *fmt, ...)
 static int charge(up *u, size_t bytes)
 {
     if (bytes > u->doc->limit - u->doc->bytes)
-        return fail_at(u, "pickle needs more than %s of memory: refused", "the limit");
+        return fail_at(u, "pickle needs more than %zu MiB of memory for its values: refused",
+                       u->doc->limit >> 20);
     u->doc->bytes += bytes;
     return 0;
 }
@@ -143,7 +144,7 @@ static int read_line(up *u, char *buf, size_t cap)
         return fail_at(u, "truncated: %s", "text argument without a newline");
     size_t len = (size_t)(nl - (u->b + u->pos));
     if (len >= cap)
-        return fail_at(u, "text argument longer than %s bytes", "the limit");
+        return fail_at(u, "text argument longer than %zu bytes: refused", cap - 1);
     memcpy(buf, u->b + u->pos, len);
     buf[len] = '\0';
     u->pos += len + 1;
@@ -157,7 +158,7 @@ static int push(up *u, e3g_pyval *v)
     if (!v)
         return -1;
     if (u->sp == MAX_STACK)
-        return fail_at(u, "stack deeper than %s items: refused", "1e6");
+        return fail_at(u, "stack deeper than %d items: refused", MAX_STACK);
     if (u->sp == u->scap) {
         u->scap = u->scap ? 2 * u->scap : 64;
         u->stack = e3g_realloc(u->stack, u->scap * sizeof *u->stack);
@@ -189,7 +190,7 @@ static e3g_pyval *top(up *u)
 static int push_mark(up *u)
 {
     if (u->nmarks == MAX_STACK)
-        return fail_at(u, "more than %s nested marks: refused", "1e6");
+        return fail_at(u, "more than %d nested marks: refused", MAX_STACK);
     if (u->nmarks == u->mcap) {
         u->mcap = u->mcap ? 2 * u->mcap : 16;
         u->marks = e3g_realloc(u->marks, u->mcap * sizeof *u->marks);
@@ -210,7 +211,7 @@ static int pop_mark(up *u, size_t *begin)
 static int memo_put(up *u, uint64_t idx)
 {
     if (idx >= MAX_MEMO)
-        return fail_at(u, "memo index beyond %s: refused", "2^22");
+        return fail_at(u, "memo index %llu beyond %d: refused", (unsigned long long)idx, MAX_MEMO);
     e3g_pyval *v = top(u);
     if (!v)
         return -1;
@@ -288,7 +289,7 @@ static int push_long(up *u, int k)
         return -1;
     uint64_t len = read_le(u, k);
     if (len > 8)
-        return fail_at(u, "integer wider than %s bits: not supported", "64");
+        return fail_at(u, "integer wider than 64 bits: not supported");
     if (need(u, len) != 0)
         return -1;
     uint64_t x = read_le(u, (int)len);
@@ -326,7 +327,7 @@ static int add_items(up *u, e3g_pyval *c, e3g_pyval **src, size_t k)
     if (k == 0)
         return 0;
     if ((size_t)c->n + k > (size_t)1 << 30)
-        return fail_at(u, "container with more than %s items: refused", "2^30");
+        return fail_at(u, "container with more than 2^30 items: refused");
     if (charge(u, k * sizeof *c->items) != 0)
         return -1;
     c->items = e3g_realloc(c->items, ((size_t)c->n + k) * sizeof *c->items);
@@ -445,7 +446,7 @@ static int op_stack_global(up *u)
     if (!module)
         return -1;
     if (module->type != E3G_PY_STR || name->type != E3G_PY_STR)
-        return fail_at(u, "STACK_GLOBAL needs two strings%s", "");
+        return fail_at(u, "STACK_GLOBAL needs two strings");
     return push_global(u, module->s, name->s, "STACK_GLOBAL");
 }
 
@@ -479,7 +480,7 @@ static int make_dtype(up *u, const e3g_pyval *args)
 {
     const e3g_pyval *s = tuple_item(args, 0, E3G_PY_STR);
     if (!s || s->len < 2 || s->len > 4)
-        return fail_at(u, "numpy.dtype: expected a descriptor like 'f4'%s", "");
+        return fail_at(u, "numpy.dtype: expected a descriptor like 'f4'");
     const char *d = s->s;
     char order = '=';
     if (d[0] == '<' || d[0] == '>' || d[0] == '|' || d[0] == '=')
@@ -535,18 +536,18 @@ static double read_elem(const uint8_t *p, const char *dtype)
 static int take_shape(up *u, e3g_pyval *a, const e3g_pyval *shape)
 {
     if (!shape || (shape->type != E3G_PY_TUPLE && shape->type != E3G_PY_LIST))
-        return fail_at(u, "numpy array: shape is not a tuple%s", "");
+        return fail_at(u, "numpy array: shape is not a tuple");
     if (shape->n > E3G_PY_MAXDIM)
-        return fail_at(u, "numpy array: more than %s dimensions", "16");
+        return fail_at(u, "numpy array: more than %d dimensions", E3G_PY_MAXDIM);
     a->ndim = shape->n;
     a->count = 1;
     for (int k = 0; k < shape->n; k++) {
         const e3g_pyval *d = shape->items[k];
         if (d->type != E3G_PY_INT || d->i < 0 || d->i > ((int64_t)1 << 40))
-            return fail_at(u, "numpy array: shape entry is not a sane size%s", "");
+            return fail_at(u, "numpy array: shape entry is not a sane size");
         a->shape[k] = d->i;
         if (d->i && a->count > ((int64_t)1 << 40) / d->i)
-            return fail_at(u, "numpy array: element count is absurd%s", "");
+            return fail_at(u, "numpy array: element count is absurd");
         a->count *= d->i;
     }
     return 0;
@@ -556,7 +557,7 @@ static int take_shape(up *u, e3g_pyval *a, const e3g_pyval *shape)
 static int fill_array(up *u, e3g_pyval *a, const char *dtype, const e3g_pyval *raw, int fortran)
 {
     if (!raw || raw->type != E3G_PY_BYTES)
-        return fail_at(u, "numpy array: data is not a bytes object%s", "");
+        return fail_at(u, "numpy array: data is not a bytes object");
     int size = elem_size(dtype);
     if ((uint64_t)raw->len != (uint64_t)a->count * (uint64_t)size) {
         char what[128];
@@ -598,13 +599,13 @@ static int build_array(up *u, e3g_pyval *a, const e3g_pyval *state)
 {
     int off = state && (state->type == E3G_PY_TUPLE) && state->n == 5 ? 1 : 0;
     if (!state || state->type != E3G_PY_TUPLE || state->n != 4 + off)
-        return fail_at(u, "numpy array: BUILD state is not numpy's 5-tuple%s", "");
+        return fail_at(u, "numpy array: BUILD state is not numpy's 5-tuple");
     const e3g_pyval *dt = state->items[1 + off];
     const e3g_pyval *fort = state->items[2 + off];
     if (!is_internal(dt, K_DTYPE))
-        return fail_at(u, "numpy array: BUILD state has no dtype%s", "");
+        return fail_at(u, "numpy array: BUILD state has no dtype");
     if (fort->type != E3G_PY_BOOL && fort->type != E3G_PY_INT)
-        return fail_at(u, "numpy array: is_fortran is not a bool%s", "");
+        return fail_at(u, "numpy array: is_fortran is not a bool");
     if (take_shape(u, a, state->items[off]) != 0)
         return -1;
     return fill_array(u, a, dt->dtype, state->items[3 + off], fort->i != 0);
@@ -615,7 +616,7 @@ static int build_dtype(up *u, e3g_pyval *d, const e3g_pyval *state)
 {
     const e3g_pyval *order = tuple_item(state, 1, E3G_PY_STR);
     if (!order || order->len != 1 || !strchr("<>|=", order->s[0]))
-        return fail_at(u, "numpy dtype: BUILD state has no byte order%s", "");
+        return fail_at(u, "numpy dtype: BUILD state has no byte order");
     d->dtype[0] = order->s[0];
     return 0;
 }
@@ -629,7 +630,7 @@ static int op_build(up *u)
         return build_array(u, obj, state);
     if (is_internal(obj, K_DTYPE))
         return build_dtype(u, obj, state);
-    return fail_at(u, "BUILD on something that is not a numpy array or dtype: refused%s", "");
+    return fail_at(u, "BUILD on something that is not a numpy array or dtype: refused");
 }
 
 /* _codecs.encode(str, 'latin1'): protocol 2's spelling of bytes. */
@@ -637,7 +638,7 @@ static int codecs_encode(up *u, const e3g_pyval *args)
 {
     const e3g_pyval *s = tuple_item(args, 0, E3G_PY_STR), *enc = tuple_item(args, 1, E3G_PY_STR);
     if (!s || !enc || (strcmp(enc->s, "latin1") != 0 && strcmp(enc->s, "latin-1") != 0))
-        return fail_at(u, "_codecs.encode: only (str, 'latin1') is supported%s", "");
+        return fail_at(u, "_codecs.encode: only (str, 'latin1') is supported");
     uint8_t *out = e3g_malloc(s->len + 1);
     size_t n = 0;
     const uint8_t *p = (const uint8_t *)s->s, *end = p + s->len;
@@ -650,7 +651,7 @@ static int codecs_encode(up *u, const e3g_pyval *args)
             p += 2;
         } else {
             free(out);
-            return fail_at(u, "_codecs.encode: string is not latin-1%s", "");
+            return fail_at(u, "_codecs.encode: string is not latin-1");
         }
     }
     e3g_pyval *v = make_string(u, E3G_PY_BYTES, out, n);
@@ -662,7 +663,7 @@ static int reconstruct(up *u, const e3g_pyval *args)
 {
     const e3g_pyval *cls = tuple_item(args, 0, E3G_PY_INTERNAL);
     if (!is_internal(cls, K_NDARRAY_CLASS))
-        return fail_at(u, "_reconstruct: only numpy.ndarray can be reconstructed%s", "");
+        return fail_at(u, "_reconstruct: only numpy.ndarray can be reconstructed");
     return push(u, new_internal(u, K_UNBUILT_ARRAY));
 }
 
@@ -671,7 +672,7 @@ static int scalar(up *u, const e3g_pyval *args)
 {
     const e3g_pyval *dt = tuple_item(args, 0, E3G_PY_INTERNAL);
     if (!is_internal(dt, K_DTYPE))
-        return fail_at(u, "numpy scalar: expected (dtype, bytes)%s", "");
+        return fail_at(u, "numpy scalar: expected (dtype, bytes)");
     e3g_pyval *a = new_node(u, E3G_PY_INTERNAL);
     if (!a)
         return -1;
@@ -687,7 +688,7 @@ static int frombuffer(up *u, const e3g_pyval *args)
     const e3g_pyval *dt = tuple_item(args, 1, E3G_PY_INTERNAL);
     const e3g_pyval *order = tuple_item(args, 3, E3G_PY_STR);
     if (!is_internal(dt, K_DTYPE) || !order)
-        return fail_at(u, "numpy _frombuffer: expected (buffer, dtype, shape, order)%s", "");
+        return fail_at(u, "numpy _frombuffer: expected (buffer, dtype, shape, order)");
     e3g_pyval *a = new_node(u, E3G_PY_INTERNAL);
     if (!a || take_shape(u, a, tuple_item(args, 2, E3G_PY_INTERNAL)) != 0)
         return -1;
@@ -702,9 +703,9 @@ static int op_reduce(up *u)
     if (!fn)
         return -1;
     if (args->type != E3G_PY_TUPLE)
-        return fail_at(u, "REDUCE: arguments are not a tuple%s", "");
+        return fail_at(u, "REDUCE: arguments are not a tuple");
     if (fn->type != E3G_PY_INTERNAL)
-        return fail_at(u, "REDUCE of something that is not a recognised numpy function%s", "");
+        return fail_at(u, "REDUCE of something that is not a recognised numpy function");
     switch (fn->internal) {
     case K_RECONSTRUCT: return reconstruct(u, args);
     case K_SCALAR: return scalar(u, args);
@@ -715,7 +716,7 @@ static int op_reduce(up *u)
         if (args->n != 0)
             return fail_at(u, "REDUCE of bytes: only bytes() (empty) is supported");
         return push(u, make_string(u, E3G_PY_BYTES, "", 0));
-    default: return fail_at(u, "REDUCE of a numpy object that is not callable here%s", "");
+    default: return fail_at(u, "REDUCE of a numpy object that is not callable here");
     }
 }
 

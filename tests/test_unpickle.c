@@ -3,8 +3,8 @@
  * arrays, numpy scalars, nested plain values), compared exactly with the same arrays saved as npz
  * and read by the project's own npy reader; and hand-written hostile pickles: os.system through
  * GLOBAL and STACK_GLOBAL + REDUCE (a marker file the payload would create must not appear),
- * other refused opcodes, every truncation of a real pickle, absurd lengths, shapes and memo
- * indices. */
+ * other refused opcodes, every truncation of a real pickle, absurd lengths, shapes, memo
+ * indices, nesting and memory. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -294,6 +294,14 @@ static void test_absurd_sizes(void **state)
     deep[n - 1] = '.';
     expect_refused(deep, n, "nested marks");
     free(deep);
+    /* 400k None values: more value memory than a 400 kB pickle may take */
+    n = 2 + 400000 + 1;
+    char *many = e3g_malloc(n);
+    many[0] = (char)0x80, many[1] = 2;
+    memset(many + 2, 'N', 400000);
+    many[n - 1] = '.';
+    expect_refused(many, n, "MiB of memory");
+    free(many);
 }
 
 int main(void)
