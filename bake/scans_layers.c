@@ -191,7 +191,9 @@ static void select_hair(const e3g_subject_geom *g, const e3g_look *look, uint8_t
         int j = g->dominant[v];
         sel[v] = 0;
         offset[v] = 0;
-        int on_head = j == J_HEAD || j == J_JAW || j == J_NECK || g->body->parts[v] == E3G_PART_FACE;
+        /* head and jaw only: the neck tube runs up inside the head, and a shell over both
+         * would show a line where the two cross */
+        int on_head = j == J_HEAD || j == J_JAW;
         if (!on_head || p[1] < neck_y - 0.02 || fabs(p[0]) > 0.16)
             continue;
         double theta = atan2(p[0], p[2] - cz);
