@@ -3,37 +3,28 @@ test_env.set('E3G_SOURCE_ROOT', meson.project_source_root())
 test_env.set('E3G_BUILD_ROOT', meson.project_build_root())
 test_env.set('E3G_PYTHON', '/usr/bin/python3')
 
-# Unit tests (cmocka), one executable per module; suite 'unit' also runs under -Dsanitize=true.
+# Unit tests (cmocka): tests/test_NAME.c linked with the libraries it tests; suite 'unit' also
+# runs under -Dsanitize=true.
 unit_tests = {
-  'npy' : ['test_npy.c'],
-  'core' : ['test_core.c'],
-  'body' : ['test_body.c'],
-  'synth_body' : ['test_synth_body.c'],
-  'render' : ['test_render.c'],
-  'subdiv' : ['test_subdiv.c'],
-  'unpickle' : ['test_unpickle.c'],
-  'scans' : ['test_scans.c', '../bake/thuman.c', '../bake/scans_params.c', '../bake/scans_synth.c',
-             '../bake/scans_layers.c', '../bake/scans_paint.c'],
-  'bake' : ['test_bake.c', '../bake/uvmap.c', '../bake/volume.c'],
-  'gaussians' : ['test_gaussians.c'],
-  'splat' : ['test_splat.c'],
+  'npy' : [core_dep],
+  'core' : [core_dep],
+  'body' : [subdiv_dep],
+  'synth_body' : [subdiv_dep],
+  'render' : [subdiv_dep],
+  'subdiv' : [subdiv_dep],
+  'unpickle' : [core_dep],
+  'scans' : [scans_dep, subdiv_dep],
+  'bake' : [bake_dep],
+  'gaussians' : [core_dep],
+  'splat' : [core_dep],
+  'views' : [views_dep, subdiv_dep],
+  'nn' : [nn_dep],
 }
 if cmocka_dep.found()
-  foreach name, srcs : unit_tests
-    exe = executable('test_' + name, srcs, dependencies : [subdiv_dep, cmocka_dep])
+  foreach name, deps : unit_tests
+    exe = executable('test_' + name, 'test_' + name + '.c', dependencies : deps + [cmocka_dep])
     test(name, exe, suite : 'unit', env : test_env, timeout : 300, is_parallel : false)
   endforeach
-endif
-# views: links the views library of bake/.
-if cmocka_dep.found()
-  test('views', executable('test_views', 'test_views.c', dependencies : [views_dep, cmocka_dep]),
-       suite : 'unit', env : test_env, timeout : 300, is_parallel : false)
-endif
-
-# nn: links the neural-network library of train/nn.
-if cmocka_dep.found()
-  test('nn', executable('test_nn', 'test_nn.c', dependencies : [nn_dep, cmocka_dep]),
-       suite : 'unit', env : test_env, timeout : 300, is_parallel : false)
 endif
 
 # Driver and stage tests: shell scripts that run the built programs.

@@ -1,16 +1,15 @@
 # Benchmarks: `./e3gen bench [NAME]` runs bench_NAME (all when no name). Each prints
 # `name: value unit` lines. Not part of the test suite.
 benchmarks = {
-  'subdiv' : ['bench_subdiv.c'],
-  'bake' : ['bench_bake.c', '../../bake/uvmap.c', '../../bake/volume.c'],
-  'views' : ['bench_views.c', '../../bake/views.c', '../../bake/views_shard.c'],
-  'raster' : ['bench_raster.c'],
+  'subdiv' : [subdiv_dep],
+  'bake' : [bake_dep],
+  'views' : [views_dep, subdiv_dep],
+  'raster' : [core_dep],
+  'nn' : [nn_dep],
 }
-foreach name, srcs : benchmarks
-  executable('bench_' + name, srcs, dependencies : subdiv_dep)
+foreach name, deps : benchmarks
+  executable('bench_' + name, 'bench_' + name + '.c', dependencies : deps)
 endforeach
-# nn: links the neural-network library of train/nn.
-executable('bench_nn', 'bench_nn.c', dependencies : nn_dep)
 # nn_dnnl: the same conv shapes through oneDNN, for comparison only; built when libdnnl-dev is.
 dnnl_lib = cc.find_library('dnnl', has_headers : ['dnnl.h'], required : false)
 if dnnl_lib.found()
