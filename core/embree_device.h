@@ -1,5 +1,5 @@
-/* embree_device.h — the one place the bake library (knn.c, and the UV map) creates and releases
- * its Embree device, and turns Embree's error callback into our e3g_err messages.
+/* embree_device.h — the one place Embree devices are created and released (knn.c, the UV map,
+ * meshrender.c), and turns Embree's error callback into our e3g_err messages.
  * The device is made with "threads=1": Embree's BVH builds are then serial, so the tree does not
  * depend on the machine's core count (our own thread pool runs the queries). Query results of
  * knn.h never depend on the tree anyway (exact answers, ties broken by index). */

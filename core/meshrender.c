@@ -5,6 +5,8 @@
  * own pixel, so output is identical for any thread count. */
 #include "meshrender.h"
 
+#include "embree_device.h"
+
 #include "threads.h"
 
 #include <embree3/rtcore.h>
@@ -25,77 +27,44 @@ static const float GAMMA = 2.2f;
 enum { ROW_CHUNK = 4 };
 
 struct e3g_meshrender {
-    RTCDevice device;
+    e3g_embree *embree; /* the device and its error record (core/embree_device.h) */
+    RTCDevice device;   /* e3g_embree_device(embree) */
     RTCScene scene; /* NULL while no mesh is set */
     int nv, nf;
     double *verts;    /* nv x 3, a copy */
     int32_t *faces;   /* nf x 3, a copy */
     float *vnormals;  /* nv x 3, unit (or zero where undefined) */
-    pthread_mutex_t lock; /* guards emsg: Embree may report from any thread */
-    char emsg[512];
 };
 
-/* ---- Embree errors ---------------------------------------------------------------------- */
-
-static const char *rtc_error_name(enum RTCError code)
-{
-    switch (code) {
-    case RTC_ERROR_NONE: return "no error";
-    case RTC_ERROR_UNKNOWN: return "unknown error";
-    case RTC_ERROR_INVALID_ARGUMENT: return "invalid argument";
-    case RTC_ERROR_INVALID_OPERATION: return "invalid operation";
-    case RTC_ERROR_OUT_OF_MEMORY: return "out of memory";
-    case RTC_ERROR_UNSUPPORTED_CPU: return "unsupported CPU";
-    case RTC_ERROR_CANCELLED: return "cancelled";
-    }
-    return "unrecognised error code";
-}
-
-static void on_rtc_error(void *user, enum RTCError code, const char *str)
-{
-    e3g_meshrender *r = user;
-    pthread_mutex_lock(&r->lock);
-    if (!r->emsg[0]) /* keep the first: later ones are usually consequences */
-        snprintf(r->emsg, sizeof r->emsg, "%s (%s)", str ? str : "", rtc_error_name(code));
-    pthread_mutex_unlock(&r->lock);
-}
+/* ---- Embree errors: core/embree_device.c keeps the first message; these name our step ---- */
 
 static void clear_rtc_error(e3g_meshrender *r)
 {
-    pthread_mutex_lock(&r->lock);
-    r->emsg[0] = '\0';
-    pthread_mutex_unlock(&r->lock);
+    e3g_embree_clear(r->embree);
 }
 
-/* -1 with "meshrender: <what>: <embree message>" if Embree reported anything since the last
+/* -1 with "meshrender: <what>: Embree: <message>" if Embree reported anything since the last
  * clear, else 0. */
 static int check_rtc_error(e3g_meshrender *r, const char *what, e3g_err *err)
 {
-    pthread_mutex_lock(&r->lock);
-    int bad = r->emsg[0] != '\0';
-    if (bad)
-        e3g_fail(err, "meshrender: %s: Embree: %s", what, r->emsg);
-    pthread_mutex_unlock(&r->lock);
-    return bad ? -1 : 0;
+    char step[256];
+    snprintf(step, sizeof step, "meshrender: %s", what);
+    return e3g_embree_check(r->embree, step, err);
 }
 
 /* ---- lifetime ----------------------------------------------------------------------------- */
 
 e3g_meshrender *e3g_meshrender_new(e3g_err *err)
 {
-    /* threads=1: Embree's BVH build is then serial and its tree, hence which of two triangles at
-     * exactly equal distance wins, does not depend on how many cores the machine has. Our own
-     * threads do the (much larger) tracing work. */
-    RTCDevice dev = rtcNewDevice("threads=1");
-    if (!dev) {
-        e3g_fail(err, "meshrender: cannot create Embree device (%s)",
-                 rtc_error_name(rtcGetDeviceError(NULL)));
+    /* The device runs Embree's BVH builds on one thread (embree_device.h): the tree, hence which
+     * of two triangles at exactly equal distance wins, does not depend on how many cores the
+     * machine has. Our own threads do the (much larger) tracing work. */
+    e3g_embree *e = e3g_embree_new(err);
+    if (!e)
         return NULL;
-    }
     e3g_meshrender *r = e3g_calloc(1, sizeof *r);
-    r->device = dev;
-    pthread_mutex_init(&r->lock, NULL);
-    rtcSetDeviceErrorFunction(dev, on_rtc_error, r);
+    r->embree = e;
+    r->device = e3g_embree_device(e);
     return r;
 }
 
@@ -118,9 +87,7 @@ void e3g_meshrender_free(e3g_meshrender *r)
     if (!r)
         return;
     drop_mesh(r);
-    rtcSetDeviceErrorFunction(r->device, NULL, NULL);
-    rtcReleaseDevice(r->device);
-    pthread_mutex_destroy(&r->lock);
+    e3g_embree_free(r->embree);
     free(r);
 }
 
