@@ -5,22 +5,9 @@
 # byte-identical files for 1 and 2 threads; bad input exits 1 leaving nothing behind, bad usage 2.
 # Env: E3G_BUILD_ROOT, E3G_PYTHON (set by meson test). Prints "ok - ..." / "not ok - ...".
 
-set -u
-E3GEN="${E3G_BUILD_ROOT:?}/pipeline/e3gen"
+. "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
+t_begin bake-stage
 BAKE="${E3G_BUILD_ROOT}/bake/e3g-bake"
-PY="${E3G_PYTHON:-/usr/bin/python3}"
-T=$(mktemp -d /tmp/e3g-bake-stage.XXXXXX) || exit 1
-trap 'rm -rf "$T"' EXIT
-cd "$T" || exit 1
-
-fails=0
-count=0
-pass() { count=$((count + 1)); echo "ok - $1"; }
-fail() { count=$((count + 1)); fails=$((fails + 1)); echo "not ok - $1"; }
-check() { d=$1; shift; if "$@"; then pass "$d"; else fail "$d"; fi; }
-run() { "$E3GEN" run "$@" >run.log 2>&1; }
-ran() { grep -q "^e3gen: $1: running" run.log; }
-show_log() { sed 's/^/#   /' "$1"; }
 
 W="$T/work"
 cat >cfg.ini <<EOC
@@ -131,5 +118,4 @@ check "--volume 1,2: usage error, exit 2" test $rc -eq 2 -a ! -e bad
 rc=$?
 check "missing outputs: usage error, exit 2" test $rc -eq 2
 
-echo "# $((count - fails))/$count checks passed"
-[ $fails -eq 0 ]
+t_end

@@ -5,24 +5,10 @@
 # and reports bad configs, bad --only runs and cleans only its own files.
 # Env: E3G_BUILD_ROOT, E3G_SOURCE_ROOT (set by meson test). Prints "ok - ..." / "not ok - ...".
 
-set -u
-E3GEN="${E3G_BUILD_ROOT:?}/pipeline/e3gen"
-SRC="${E3G_SOURCE_ROOT:?}"
-T=$(mktemp -d /tmp/e3g-driver.XXXXXX) || exit 1
-trap 'rm -rf "$T"' EXIT
-cd "$T" || exit 1
+. "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
+t_begin driver
 
-fails=0
-count=0
-pass() { count=$((count + 1)); echo "ok - $1"; }
-fail() { count=$((count + 1)); fails=$((fails + 1)); echo "not ok - $1"; }
-# check DESCRIPTION COMMAND...: passes when the command succeeds.
-check() { d=$1; shift; if "$@"; then pass "$d"; else fail "$d"; fi; }
-# e3gen run with the log kept in run.log (stdout and stderr).
-run() { "$E3GEN" run "$@" >run.log 2>&1; }
-ran() { grep -q "^e3gen: $1: running" run.log; }
 ran_nothing() { ! grep -q ': running' run.log; }
-show_log() { sed 's/^/#   /' "$1"; }
 # Modification time of a file, to nanoseconds.
 mtime() { stat -c %y "$1" 2>/dev/null || echo none; }
 # Sets KEY in [SECTION] of FILE to VALUE (the key must be present).
@@ -34,7 +20,7 @@ set_key() {
 }
 # Every file of a work dir's stage outputs and stamps, relative, sorted.
 artifacts() { (cd "$1" && find body subdiv .e3gen -type f ! -name lock ! -name '*.ini' | sort); }
-same_tree() {
+same_artifacts() {
     [ "$(artifacts "$1")" = "$(artifacts "$2")" ] || return 1
     for f in $(artifacts "$1"); do cmp -s "$1/$f" "$2/$f" || { echo "# differs: $f"; return 1; }; done
 }
@@ -141,8 +127,8 @@ ra=$?
 E3G_THREADS=2 "$E3GEN" run b.ini -j 2 >b.log 2>&1
 rb=$?
 check "runs with E3G_THREADS=1 -j 1 and E3G_THREADS=2 -j 2 succeed" [ $ra = 0 -a $rb = 0 ]
-check "byte-identical artifacts and stamps across work dirs, threads and -j" same_tree wa wb
-check "and identical to the first work dir's" same_tree wa $W
+check "byte-identical artifacts and stamps across work dirs, threads and -j" same_artifacts wa wb
+check "and identical to the first work dir's" same_artifacts wa $W
 
 # 10. A bad config fails before anything runs, naming file:line.
 sed 's/^level *=/levle =/' cfg.ini >bad.ini
@@ -170,5 +156,4 @@ check "clean removed stage outputs and stamps" test ! -e $W/body -a ! -e $W/subd
 check "clean kept other files" test -f $W/notes.txt -a -f cfg.ini -a -f ref_dense.npz -a -d wa
 check "clean printed what it removed" grep -q "removed $W/subdiv" clean.log
 
-echo "# $((count - fails))/$count checks passed"
-[ $fails = 0 ]
+t_end

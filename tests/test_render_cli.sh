@@ -6,21 +6,10 @@
 # for 1 and 2 threads, and bad inputs (non-zero exit, message naming the file, no file left).
 # Env: E3G_BUILD_ROOT, E3G_SOURCE_ROOT, E3G_PYTHON (set by meson test). Prints ok / not ok lines.
 
-set -u
+. "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
+t_begin render-cli
 RENDER="${E3G_BUILD_ROOT:?}/export/e3g-render"
-SRC="${E3G_SOURCE_ROOT:?}"
-PY="${E3G_PYTHON:-/usr/bin/python3}"
 GEN="$SRC/tests/fixtures/gen_gaussians_ply.py"
-T=$(mktemp -d /tmp/e3g-render-cli.XXXXXX) || exit 1
-trap 'rm -rf "$T"' EXIT
-cd "$T" || exit 1
-
-fails=0
-count=0
-pass() { count=$((count + 1)); echo "ok - $1"; }
-fail() { count=$((count + 1)); fails=$((fails + 1)); echo "not ok - $1"; }
-check() { d=$1; shift; if "$@"; then pass "$d"; else fail "$d"; fi; }
-show() { sed 's/^/#   /' "$1"; }
 
 # A 64x48 camera at the origin looking down +z, principal point at the image centre.
 cat >cam.json <<'EOF'
@@ -203,6 +192,4 @@ expect_error "bad --background: exit 2" 2 "background '1,2'" e8.png --gaussians 
 expect_error "bad --threads: exit 2" 2 "threads '0'" e9.png --gaussians one.ply \
     --camera cam.json --threads 0
 
-echo "# $count checks, $fails failed"
-echo "$((count - fails)) passed, $fails failed"
-[ "$fails" -eq 0 ]
+t_end

@@ -7,21 +7,11 @@
 # scans back exactly, names the broken ones and exits 1 (0 with --allow-failures); config keys and errors.
 # Env: E3G_BUILD_ROOT, E3G_SOURCE_ROOT, E3G_PYTHON (set by meson test). Prints "ok - ..." lines.
 
-set -u
-B="${E3G_BUILD_ROOT:?}"
+. "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
+t_begin scans
+B="$E3G_BUILD_ROOT"
 SCANS="$B/bake/e3g-scans"
 BODY="$B/subdiv/e3g-body"
-PY="${E3G_PYTHON:?}"
-T=$(mktemp -d /tmp/e3g-scans.XXXXXX) || exit 1
-trap 'rm -rf "$T"' EXIT
-cd "$T" || exit 1
-
-fails=0
-count=0
-pass() { count=$((count + 1)); echo "ok - $1"; }
-fail() { count=$((count + 1)); fails=$((fails + 1)); echo "not ok - $1"; }
-check() { d=$1; shift; if "$@"; then pass "$d"; else fail "$d"; fi; }
-show() { sed 's/^/#   /' "$1"; }
 
 "$BODY" --out model.npz >body.log 2>&1 || { echo "not ok - e3g-body"; show body.log; exit 1; }
 
@@ -186,5 +176,4 @@ check "synthetic without --model: usage error" sh -c "[ $? -eq 2 ] && grep -q 'n
 "$SCANS" --model nothere.npz --out-dir F >f.log 2>&1
 check "missing model: exit 1 naming it" sh -c "[ $? -eq 1 ] && grep -q nothere.npz f.log"
 
-echo "1..$count"
-[ $fails -eq 0 ]
+t_end

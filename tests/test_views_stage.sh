@@ -6,27 +6,9 @@
 # skipped and fails the run while the others render; bad usage exits 2.
 # Env: E3G_BUILD_ROOT (set by meson test). Prints "ok - ..." / "not ok - ...".
 
-set -u
-E3GEN="${E3G_BUILD_ROOT:?}/pipeline/e3gen"
+. "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
+t_begin views-stage
 VIEWS="${E3G_BUILD_ROOT}/bake/e3g-views"
-T=$(mktemp -d /tmp/e3g-views-stage.XXXXXX) || exit 1
-trap 'rm -rf "$T"' EXIT
-cd "$T" || exit 1
-
-fails=0
-count=0
-pass() { count=$((count + 1)); echo "ok - $1"; }
-fail() { count=$((count + 1)); fails=$((fails + 1)); echo "not ok - $1"; }
-check() { d=$1; shift; if "$@"; then pass "$d"; else fail "$d"; fi; }
-run() { "$E3GEN" run "$@" >run.log 2>&1; }
-ran() { grep -q "^e3gen: $1: running" run.log; }
-show_log() { sed 's/^/#   /' "$1"; }
-# Every file below a folder, relative, sorted.
-files() { (cd "$1" && find . -type f | sort); }
-same_tree() {
-    [ "$(files "$1")" = "$(files "$2")" ] || { echo "# file lists differ: $1 $2"; return 1; }
-    for f in $(files "$1"); do cmp -s "$1/$f" "$2/$f" || { echo "# differs: $f"; return 1; }; done
-}
 
 config() { # config WORK_DIR RESOLUTION
     cat <<EOC
@@ -119,5 +101,4 @@ check "--shard 2/2 exits 2" test $? -eq 2
 "$VIEWS" --scans "$B" --out "$T/x" --shading phong >usage.log 2>&1
 check "--shading phong exits 2" test $? -eq 2
 
-echo "1..$count"
-[ "$fails" -eq 0 ]
+t_end

@@ -1,0 +1,44 @@
+# lib.sh — what every shell test shares: a temporary working folder removed on exit, the
+# "ok - " / "not ok - " check lines that tools/test_summary.py counts, and small helpers for
+# driver runs and folder comparisons. Sourced by tests/test_*.sh as
+#   . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"; t_begin NAME
+# Env: E3G_BUILD_ROOT, E3G_SOURCE_ROOT, E3G_PYTHON (set by meson test).
+
+set -u
+E3GEN="${E3G_BUILD_ROOT:?}/pipeline/e3gen"
+SRC="${E3G_SOURCE_ROOT:?}"
+PY="${E3G_PYTHON:-/usr/bin/python3}"
+
+# t_begin NAME: makes and enters $T (removed at exit).
+t_begin() {
+    T=$(mktemp -d "/tmp/e3g-$1.XXXXXX") || exit 1
+    trap 'rm -rf "$T"' EXIT
+    cd "$T" || exit 1
+}
+
+fails=0
+count=0
+pass() { count=$((count + 1)); echo "ok - $1"; }
+fail() { count=$((count + 1)); fails=$((fails + 1)); echo "not ok - $1"; }
+# check DESCRIPTION COMMAND...: passes when the command succeeds.
+check() { d=$1; shift; if "$@"; then pass "$d"; else fail "$d"; fi; }
+# A file's lines, indented as a comment, to show why a check failed.
+show() { sed 's/^/#   /' "$1"; }
+show_log() { show "$1"; }
+
+# e3gen run with the log kept in run.log (stdout and stderr); ran STAGE: did that run run it.
+run() { "$E3GEN" run "$@" >run.log 2>&1; }
+ran() { grep -q "^e3gen: $1: running" run.log; }
+
+# Every file below a folder, relative, sorted; same_tree A B: same files, same bytes.
+files() { (cd "$1" && find . -type f | sort); }
+same_tree() {
+    [ "$(files "$1")" = "$(files "$2")" ] || { echo "# file lists differ: $1 $2"; return 1; }
+    for f in $(files "$1"); do cmp -s "$1/$f" "$2/$f" || { echo "# differs: $f"; return 1; }; done
+}
+
+# The last lines: a count and the exit status.
+t_end() {
+    echo "# $((count - fails))/$count checks passed"
+    [ "$fails" -eq 0 ]
+}
