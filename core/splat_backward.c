@@ -70,26 +70,31 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
     splat_rows rt;
     uint32_t mask = splat_key_rows(rec, x0, y0, &rt);
     vf Gs[TS * NGRP], alpha[TS * NGRP];
-    int where[TS * NGRP], cnt = 0;
+    unsigned where[TS * NGRP], cnt = 0;
+    /* the column terms of both lane groups, once per key (the same operations as splat_power) */
+    vf dxq[NGRP], adx[NGRP];
+    for (int q = 0; q < NGRP; q++) {
+        dxq[q] = u - splat_lane_centres(x0 + SPLAT_VL * q);
+        adx[q] = A * (dxq[q] * dxq[q]);
+    }
     while (mask) { /* the lane values first: independent work the CPU overlaps */
-        int bit = __builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
+        unsigned bit = (unsigned)__builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
         mask &= mask - 1;
-        vf dx = u - splat_lane_centres(x0 + SPLAT_VL * q);
-        vf power = splat_power(A, dx, vf_set1(rt.cd[y]), vf_set1(rt.bd[y]));
+        vf power = vf_set1(-0.5f) * (adx[q] + vf_set1(rt.cd[y])) - vf_set1(rt.bd[y]) * dxq[q];
         vf G = splat_exp(power);
         vf a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), op * G);
         Gs[cnt] = G;
         alpha[cnt] = vf_and(power <= zero, a); /* power > 0: skipped, as alpha 0 is */
         where[cnt++] = bit;
     }
-    for (int k = 0; k < cnt; k++) {
-        int y = where[k] / NGRP, q = where[k] % NGRP;
+    for (unsigned k = 0; k < cnt; k++) {
+        unsigned y = where[k] / NGRP, q = where[k] % NGRP;
         vf a = alpha[k], G = Gs[k];
         vi ok = (idx < s->last[y][q]) & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
         if (!vi_any(ok))
             continue;
-        const vf dy = vf_set1(rec[SPLAT_V] - ((float)(y0 + y) + 0.5f));
-        vf dx = u - splat_lane_centres(x0 + SPLAT_VL * q);
+        const vf dy = vf_set1(rec[SPLAT_V] - ((float)(y0 + (int)y) + 0.5f));
+        vf dx = dxq[q];
         vf at = vf_and(ok, a);
         vf inv = one / (one - at);  /* exactly 1 where the splat is not replayed */
         vf T = s->T[y][q] * inv;     /* transmittance in front of this splat */

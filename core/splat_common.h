@@ -17,6 +17,7 @@
  * result (splat_key_rows). */
 enum { SPLAT_U, SPLAT_V, SPLAT_CA, SPLAT_CB, SPLAT_CC, SPLAT_OP, SPLAT_R, SPLAT_G, SPLAT_B,
        SPLAT_Z, SPLAT_K, SPLAT_IA /* 1 / A */, SPLAT_EXTY /* half height of the ellipse */,
+       SPLAT_EXTX /* half width of the ellipse (infinite: never skip a tile by it) */,
        SPLAT_REC = 16 /* padded to 64 bytes */ };
 
 /* Per-(tile, Gaussian) gradient slot of the backward pass: d/d(u, v), d/d(conic A, B, C),
@@ -108,8 +109,32 @@ typedef float vf __attribute__((vector_size(4 * SPLAT_VL)));
 typedef int32_t vi __attribute__((vector_size(4 * SPLAT_VL)));
 typedef uint64_t vu64 __attribute__((vector_size(4 * SPLAT_VL)));
 
+/* GCC 12 expands the initializer {x, x, ...} of a non-constant x into a chain of 7 inserts in
+ * the AVX2 clones (it does not see the clone's target there); a 4-lane value in an SSE register
+ * (the empty asm only hands x over to a vector register, lane 0) shuffled to all 8 lanes becomes
+ * one vbroadcastss. Same bits either way: it only moves x. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 12
+typedef float splat_vf4 __attribute__((vector_size(16)));
+SPLAT_INLINE vf vf_set1(float x)
+{
+    if (__builtin_constant_p(x)) /* constants: a vector constant in memory, as before */
+        return (vf){x, x, x, x, x, x, x, x};
+    splat_vf4 h;
+    __asm__("" : "=x"(h) : "0"(x));
+    return __builtin_shufflevector(h, h, 0, 0, 0, 0, 0, 0, 0, 0);
+}
+SPLAT_INLINE vi vi_set1(int32_t x)
+{
+    if (__builtin_constant_p(x))
+        return (vi){x, x, x, x, x, x, x, x};
+    float f;
+    memcpy(&f, &x, sizeof f);
+    return (vi)vf_set1(f);
+}
+#else
 SPLAT_INLINE vf vf_set1(float x) { return (vf){x, x, x, x, x, x, x, x}; }
 SPLAT_INLINE vi vi_set1(int32_t x) { return (vi){x, x, x, x, x, x, x, x}; }
+#endif
 SPLAT_INLINE vf vf_sel(vi m, vf a, vf b) { return (vf)(((vi)a & m) | ((vi)b & ~m)); }
 SPLAT_INLINE vi vi_sel(vi m, vi a, vi b) { return (a & m) | (b & ~m); }
 SPLAT_INLINE vf vf_and(vi m, vf a) { return (vf)((vi)a & m); } /* a where m, else +0 */
@@ -182,6 +207,10 @@ SPLAT_INLINE uint32_t splat_key_rows(const float *rec, int x0, int y0, splat_row
     const vf cu = vf_set1(rec[SPLAT_U] - (float)x0);
     const vi shift = {0, 2, 4, 6, 8, 10, 12, 14};
     uint32_t mask = 0;
+    /* the ellipse's columns miss the tile's pixel centres: no lane can reach 1/255 */
+    if (rec[SPLAT_U] + rec[SPLAT_EXTX] < (float)x0 + 0.5f ||
+        rec[SPLAT_U] - rec[SPLAT_EXTX] > (float)x0 + ((float)E3G_SPLAT_TILE - 0.5f))
+        return 0;
     for (int h = 0; h < E3G_SPLAT_TILE / SPLAT_VL; h++) {
         float top = (float)(y0 + SPLAT_VL * h) + 0.5f, bottom = top + (float)(SPLAT_VL - 1);
         if (rec[SPLAT_V] + rec[SPLAT_EXTY] < top || rec[SPLAT_V] - rec[SPLAT_EXTY] > bottom)

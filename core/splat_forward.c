@@ -122,6 +122,10 @@ static int64_t preprocess_one(const pre_ctx *c, int64_t i)
     rec[SPLAT_EXTY] = rec[SPLAT_K] < 0 ? -1.0f
                       : det > 0        ? sqrtf(rec[SPLAT_K] * p.c) * 1.001f + 0.02f
                                        : INFINITY;
+    /* columns |dx| > sqrt(K cov_xx) likewise (used only where the splat can reach 1/255 and is an
+     * ellipse: elsewhere the row and lane-group tests decide, as before) */
+    rec[SPLAT_EXTX] = rec[SPLAT_K] >= 0 && det > 0 ? sqrtf(rec[SPLAT_K] * p.a) * 1.001f + 0.02f
+                                                   : INFINITY;
     memcpy(&ws->depth_key[i], &tz, sizeof tz); /* positive floats order like their bits */
     return nt;
 }
@@ -273,15 +277,22 @@ SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int
 {
     splat_rows rt;
     uint32_t mask = splat_key_rows(rec, x0, y0, &rt);
+    if (!mask)
+        return;
     vf alpha[TS * NGRP];
-    int where[TS * NGRP], cnt = 0;
+    unsigned where[TS * NGRP], cnt = 0;
     const vf A = vf_set1(rec[SPLAT_CA]), u = vf_set1(rec[SPLAT_U]), op = vf_set1(rec[SPLAT_OP]);
     const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
+    /* the column terms of both lane groups, once per key (the same operations as splat_power) */
+    vf dxq[NGRP], adx[NGRP];
+    for (int q = 0; q < NGRP; q++) {
+        dxq[q] = u - splat_lane_centres(x0 + SPLAT_VL * q);
+        adx[q] = A * (dxq[q] * dxq[q]);
+    }
     while (mask) {
-        int bit = __builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
+        unsigned bit = (unsigned)__builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
         mask &= mask - 1;
-        vf dx = u - splat_lane_centres(x0 + SPLAT_VL * q);
-        vf power = splat_power(A, dx, vf_set1(rt.cd[y]), vf_set1(rt.bd[y]));
+        vf power = vf_set1(-0.5f) * (adx[q] + vf_set1(rt.cd[y])) - vf_set1(rt.bd[y]) * dxq[q];
         vf a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), op * splat_exp(power));
         alpha[cnt] = vf_and(power <= zero, a); /* power > 0: skipped, as alpha 0 is */
         where[cnt++] = bit;
@@ -289,8 +300,8 @@ SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int
     const vf z = vf_set1(rec[SPLAT_Z]);
     const vf col[3] = {vf_set1(rec[SPLAT_R]), vf_set1(rec[SPLAT_G]), vf_set1(rec[SPLAT_B])};
     const vi idx = vi_set1(jj + 1);
-    for (int k = 0; k < cnt; k++) {
-        int y = where[k] / NGRP, q = where[k] % NGRP;
+    for (unsigned k = 0; k < cnt; k++) {
+        unsigned y = where[k] / NGRP, q = where[k] % NGRP;
         vf a = alpha[k], T = s->T[y][q];
         vi ok = ~s->done[y][q] & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
         vi stop = ok & (T * (one - a) < vf_set1(E3G_SPLAT_T_MIN));

@@ -5,7 +5,7 @@
  * frames/s, the stage profile, and a plain single-threaded per-Gaussian bounding-box renderer
  * (same projection, depth sort, blend into each splat's box) as the baseline, same scene, same run.
  * Prints `name: value unit` lines. E3G_BENCH_REPS sets the repetitions (best is kept);
- * E3G_BENCH_PNG=path writes the 100k 1024^2 frame. */
+ * E3G_BENCH_PNG=path writes the 100k 1024^2 frame; E3G_BENCH_CASE=100k_1024 (say) runs one case. */
 #include "image.h"
 #include "log.h"
 #include "splat.h"
@@ -259,9 +259,15 @@ int main(void)
     printf("raster_threads: %d count\n", e3g_threads_get());
     const int64_t ns[2] = {100000, 300000};
     const int res[2] = {512, 1024};
+    const char *only = getenv("E3G_BENCH_CASE");
     for (int a = 0; a < 2; a++)
-        for (int b = 0; b < 2; b++)
+        for (int b = 0; b < 2; b++) {
+            char tag[32];
+            snprintf(tag, sizeof tag, "%lldk_%d", (long long)(ns[a] / 1000), res[b]);
+            if (only && *only && strcmp(only, tag) != 0)
+                continue;
             if (bench_one(ns[a], res[b], reps))
                 return 1;
+        }
     return 0;
 }
