@@ -156,8 +156,9 @@ SPLAT_INLINE vf splat_lane_centres(int x)
 
 /* exp(x) for the Gaussian falloff. Only x >= -ln 255 (about -5.55) can give alpha >= 1/255, so
  * x is clamped at -8 without changing any decision (o e^-8 < 1/255 is skipped as the exact value
- * would be). 2^(x log2 e): round to n, 2^f on [-1/2, 1/2] by a degree-6 polynomial in Estrin's
- * form (short dependency chains), times 2^n; relative error below 1e-6 on [-8, 0]. Written once
+ * would be). 2^(x log2 e): round to n, 2^f on [-1/2, 1/2] by a degree-5 polynomial in Estrin's
+ * form (short dependency chains; relative-error least-squares fit, 1.8e-7 on [-1/2, 1/2]), times
+ * 2^n; relative error below 6e-7 on [-8, 0] in float, mostly from rounding x log2 e. Written once
  * for the lanes so forward and backward get bit-identical values (libm's expf is not
  * vectorised, libmvec varies by CPU). */
 SPLAT_INLINE vf splat_exp(vf x)
@@ -167,13 +168,13 @@ SPLAT_INLINE vf splat_exp(vf x)
     vf t = x * vf_set1(1.44269504088896341f);
     vf nf = (t + magic) - magic;
     vf f = t - nf, f2 = f * f, f4 = f2 * f2;
-    vf p0 = vf_set1(1.0f) + f * vf_set1(0.693147180559945f);
-    vf p1 = vf_set1(0.240226506959101f) + f * vf_set1(0.0555041086648216f);
-    vf p2 = (vf_set1(0.00961812910762848f) + f * vf_set1(0.00133335581464284f)) +
-            f2 * vf_set1(0.000154035303933816f);
+    vf p0 = vf_set1(1.0f) + f * vf_set1(0.693146967f);
+    vf p1 = vf_set1(0.240221198f) + f * vf_set1(0.0555071331f);
+    vf p2 = vf_set1(0.00967553977f) + f * vf_set1(0.00132764521f);
     vf p = (p0 + f2 * p1) + f4 * p2;
-    vi n = __builtin_convertvector(nf, vi);
-    return p * (vf)((n + vi_set1(127)) << 23);
+    /* 2^n: the low bits of t + magic are n (two's complement), so shifting them to the exponent
+     * field drops the rest: the same n as converting nf, one instruction less */
+    return p * (vf)(((vi)(t + magic) << 23) + vi_set1(127 << 23));
 }
 
 /* The Gaussian exponent at the lanes: power = -0.5 (A dx^2 + C dy^2) - B dx dy, with the row
