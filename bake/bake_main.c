@@ -4,6 +4,7 @@
  * (command line over the [bake] section of --config), library calls, artifacts out. The three
  * files are all written under temporary names first and renamed into place only when all
  * succeeded. Usage errors exit 2, runtime errors exit 1 with "e3g-bake: <message>". */
+#include "cli.h"
 #include "config.h"
 #include "embree_device.h"
 #include "fsutil.h"
@@ -24,7 +25,6 @@
  * string into the stage stamp. */
 #define BAKE_VERSION "e3g-bake " E3G_VERSION " (bake-1)"
 
-#define EXIT_USAGE 2
 #define NOUT 3
 
 typedef struct bake_args {
@@ -59,14 +59,7 @@ static void usage(FILE *fp)
           fp);
 }
 
-static int usage_error(const char *fmt, const char *what)
-{
-    fputs("e3g-bake: ", stderr);
-    fprintf(stderr, fmt, what);
-    fputs("\n", stderr);
-    usage(stderr);
-    return EXIT_USAGE;
-}
+static const e3g_cli_info cli = {"e3g-bake", BAKE_VERSION, usage, 0};
 
 static int runtime_error(const e3g_err *err)
 {
@@ -74,56 +67,23 @@ static int runtime_error(const e3g_err *err)
     return 1;
 }
 
-static const char **option_slot(bake_args *a, const char *name)
-{
-    static const char *const names[] = {"--config", "--dense", "--out-dir", "--anchors",
-                                        "--volume-out", "--uvmap", "--uv-size", "--volume",
-                                        "--knn"};
-    const char **slots[] = {&a->config, &a->dense, &a->out_dir, &a->out[0], &a->out[1],
-                            &a->out[2], &a->uv_size, &a->volume, &a->knn};
-    for (size_t i = 0; i < E3G_ARRAY_LEN(names); i++)
-        if (strcmp(name, names[i]) == 0) return slots[i];
-    return NULL;
-}
-
 /* Returns -1 to continue, else an exit code (0 for --help / --version). */
 static int parse_args(int argc, char **argv, bake_args *a)
 {
     memset(a, 0, sizeof *a);
-    for (int i = 1; i < argc; i++) {
-        const char *arg = argv[i];
-        if (strcmp(arg, "--help") == 0 || strcmp(arg, "-h") == 0) {
-            usage(stdout);
-            return 0;
-        }
-        if (strcmp(arg, "--version") == 0) {
-            puts(BAKE_VERSION);
-            return 0;
-        }
-        char name[64];
-        const char *eq = strchr(arg, '=');
-        size_t n = eq ? (size_t)(eq - arg) : strlen(arg);
-        snprintf(name, sizeof name, "%.*s", (int)(n < sizeof name ? n : sizeof name - 1), arg);
-        const char **slot = option_slot(a, name);
-        if (!slot) return usage_error("unknown argument '%s'", arg);
-        if (eq)
-            *slot = eq + 1;
-        else if (i + 1 < argc)
-            *slot = argv[++i];
-        else
-            return usage_error("option '%s' needs a value", arg);
-    }
-    return -1;
-}
-
-static int parse_int(const char *s, long lo, long hi, int *out)
-{
-    char *end = NULL;
-    errno = 0;
-    long v = strtol(s, &end, 10);
-    if (errno || end == s || *end || v < lo || v > hi) return -1;
-    *out = (int)v;
-    return 0;
+    const e3g_cli_opt opts[] = {
+        {"--config", E3G_CLI_VALUE, .value = &a->config},
+        {"--dense", E3G_CLI_VALUE, .value = &a->dense},
+        {"--out-dir", E3G_CLI_VALUE, .value = &a->out_dir},
+        {"--anchors", E3G_CLI_VALUE, .value = &a->out[0]},
+        {"--volume-out", E3G_CLI_VALUE, .value = &a->out[1]},
+        {"--uvmap", E3G_CLI_VALUE, .value = &a->out[2]},
+        {"--uv-size", E3G_CLI_VALUE, .value = &a->uv_size},
+        {"--volume", E3G_CLI_VALUE, .value = &a->volume},
+        {"--knn", E3G_CLI_VALUE, .value = &a->knn},
+        {0},
+    };
+    return e3g_cli_parse(argc, argv, opts, &cli);
 }
 
 /* "D,H,W", each 2..1024. */
@@ -134,7 +94,7 @@ static int parse_grid(const char *s, e3g_volume_opts *o)
     snprintf(buf, sizeof buf, "%s", s);
     char *save = NULL, *tok = strtok_r(buf, ",", &save);
     for (int i = 0; i < 3; i++, tok = strtok_r(NULL, ",", &save))
-        if (!tok || parse_int(tok, 2, 1024, &v[i])) return -1;
+        if (!tok || e3g_cli_int(tok, 2, 1024, &v[i])) return -1;
     if (tok) return -1;
     o->d = v[0];
     o->h = v[1];
@@ -168,12 +128,14 @@ static int resolve_options(const bake_args *a, bake_opts *o)
         opts_from_config(c, o);
         e3g_config_free(c);
     }
-    if (a->uv_size && parse_int(a->uv_size, 1, 8192, &o->uv_size))
-        return usage_error("--uv-size '%s': expected an integer 1..8192", a->uv_size);
+    if (a->uv_size && e3g_cli_int(a->uv_size, 1, 8192, &o->uv_size))
+        return e3g_cli_usage_error(&cli, "--uv-size '%s': expected an integer 1..8192",
+                                   a->uv_size);
     if (a->volume && parse_grid(a->volume, &o->vol))
-        return usage_error("--volume '%s': expected D,H,W with each 2..1024", a->volume);
-    if (a->knn && parse_int(a->knn, 1, 63, &o->vol.k))
-        return usage_error("--knn '%s': expected an integer 1..63", a->knn);
+        return e3g_cli_usage_error(&cli, "--volume '%s': expected D,H,W with each 2..1024",
+                                   a->volume);
+    if (a->knn && e3g_cli_int(a->knn, 1, 63, &o->vol.k))
+        return e3g_cli_usage_error(&cli, "--knn '%s': expected an integer 1..63", a->knn);
     return -1;
 }
 
@@ -279,10 +241,11 @@ int main(int argc, char **argv)
     int rc = parse_args(argc, argv, &a);
     if (rc >= 0) return rc;
     char path[NOUT][4096];
-    if (!a.dense) return usage_error("%s", "--dense is required");
+    if (!a.dense) return e3g_cli_usage_error(&cli, "--dense is required");
     if (output_paths(&a, path))
-        return usage_error("%s", "--out-dir, or all of --anchors, --volume-out and --uvmap, "
-                           "are required");
+        return e3g_cli_usage_error(&cli,
+                                   "--out-dir, or all of --anchors, --volume-out and --uvmap, "
+                                   "are required");
     bake_opts o;
     rc = resolve_options(&a, &o);
     if (rc >= 0) return rc;

@@ -4,6 +4,7 @@
  * thread count); a scan that fails is reported by name and skipped, and the run then ends
  * non-zero listing the failures unless [scans] allow_failures is set. Thin: plan, library, report. */
 #include "body.h"
+#include "cli.h"
 #include "config.h"
 #include "fsutil.h"
 #include "log.h"
@@ -17,7 +18,6 @@
 
 /* Bump the suffix whenever the stage's output for the same inputs changes. */
 #define SCANS_VERSION "e3g-scans " E3G_VERSION " (scans-1)"
-#define EXIT_USAGE 2
 
 typedef struct scans_args {
     const char *config, *model, *out_dir, *subjects, *source, *thuman_dir, *smplx_dir;
@@ -44,61 +44,26 @@ static void usage(FILE *fp)
           fp);
 }
 
-static int usage_error(const char *fmt, const char *what)
-{
-    fputs("e3g-scans: ", stderr);
-    fprintf(stderr, fmt, what);
-    fputs("\n", stderr);
-    usage(stderr);
-    return EXIT_USAGE;
-}
-
-static const char **option_slot(scans_args *a, const char *name)
-{
-    static const char *const names[] = {"--config", "--model", "--out-dir", "--subjects",
-                                        "--source", "--thuman-dir", "--smplx-dir",
-                                        "--texture-size", "--seed"};
-    const char **slots[] = {&a->config, &a->model, &a->out_dir, &a->subjects, &a->source,
-                            &a->thuman_dir, &a->smplx_dir, &a->texture_size, &a->seed};
-    for (size_t i = 0; i < E3G_ARRAY_LEN(names); i++)
-        if (strcmp(name, names[i]) == 0)
-            return slots[i];
-    return NULL;
-}
+static const e3g_cli_info cli = {"e3g-scans", SCANS_VERSION, usage, 0};
 
 /* Returns -1 to continue, else an exit code. */
 static int parse_args(int argc, char **argv, scans_args *a)
 {
     memset(a, 0, sizeof *a);
-    for (int i = 1; i < argc; i++) {
-        const char *arg = argv[i];
-        if (strcmp(arg, "--help") == 0 || strcmp(arg, "-h") == 0) {
-            usage(stdout);
-            return 0;
-        }
-        if (strcmp(arg, "--version") == 0) {
-            puts(SCANS_VERSION);
-            return 0;
-        }
-        if (strcmp(arg, "--allow-failures") == 0) {
-            a->allow_failures = 1;
-            continue;
-        }
-        char name[64];
-        const char *eq = strchr(arg, '=');
-        size_t n = eq ? (size_t)(eq - arg) : strlen(arg);
-        snprintf(name, sizeof name, "%.*s", (int)(n < sizeof name ? n : sizeof name - 1), arg);
-        const char **slot = option_slot(a, name);
-        if (!slot)
-            return usage_error("unknown argument '%s'", arg);
-        if (eq)
-            *slot = eq + 1;
-        else if (i + 1 < argc)
-            *slot = argv[++i];
-        else
-            return usage_error("option '%s' needs a value", arg);
-    }
-    return -1;
+    const e3g_cli_opt opts[] = {
+        {"--config", E3G_CLI_VALUE, .value = &a->config},
+        {"--model", E3G_CLI_VALUE, .value = &a->model},
+        {"--out-dir", E3G_CLI_VALUE, .value = &a->out_dir},
+        {"--subjects", E3G_CLI_VALUE, .value = &a->subjects},
+        {"--source", E3G_CLI_VALUE, .value = &a->source},
+        {"--thuman-dir", E3G_CLI_VALUE, .value = &a->thuman_dir},
+        {"--smplx-dir", E3G_CLI_VALUE, .value = &a->smplx_dir},
+        {"--texture-size", E3G_CLI_VALUE, .value = &a->texture_size},
+        {"--seed", E3G_CLI_VALUE, .value = &a->seed},
+        {"--allow-failures", E3G_CLI_FLAG, .flag = &a->allow_failures, .set = 1},
+        {0},
+    };
+    return e3g_cli_parse(argc, argv, opts, &cli);
 }
 
 /* ---- the plan: command line over config over defaults ---- */
@@ -110,17 +75,13 @@ typedef struct scans_plan {
     const char *thuman_dir, *smplx_dir, *model, *out_dir;
 } scans_plan;
 
-static int parse_int(const char *s, const char *opt, long lo, long hi, long *out)
+static int parse_int(const char *s, const char *opt, long lo, long hi, int *out)
 {
-    char *end;
-    long v = strtol(s, &end, 10);
-    if (end == s || *end || v < lo || v > hi) {
-        fprintf(stderr, "e3g-scans: option '%s': expected an integer in [%ld, %ld], got '%s'\n",
-                opt, lo, hi, s);
-        return -1;
-    }
-    *out = v;
-    return 0;
+    if (e3g_cli_int(s, lo, hi, out) == 0)
+        return 0;
+    fprintf(stderr, "e3g-scans: option '%s': expected an integer in [%ld, %ld], got '%s'\n", opt,
+            lo, hi, s);
+    return -1;
 }
 
 static int make_plan(const scans_args *a, const e3g_config *cfg, scans_plan *p)
@@ -145,21 +106,16 @@ static int make_plan(const scans_args *a, const e3g_config *cfg, scans_plan *p)
                                                      : "";
     p->model = a->model;
     p->out_dir = a->out_dir;
-    long v;
-    if (a->subjects) {
-        if (parse_int(a->subjects, "--subjects", 1, 100000, &v) != 0)
-            return -1;
-        p->subjects = (int)v;
-    }
-    if (a->texture_size) {
-        if (parse_int(a->texture_size, "--texture-size", 64, 8192, &v) != 0)
-            return -1;
-        p->texture_size = (int)v;
-    }
+    int seed;
+    if (a->subjects && parse_int(a->subjects, "--subjects", 1, 100000, &p->subjects) != 0)
+        return -1;
+    if (a->texture_size &&
+        parse_int(a->texture_size, "--texture-size", 64, 8192, &p->texture_size) != 0)
+        return -1;
     if (a->seed) {
-        if (parse_int(a->seed, "--seed", 0, 2147483647L, &v) != 0)
+        if (parse_int(a->seed, "--seed", 0, 2147483647L, &seed) != 0)
             return -1;
-        p->seed = (uint64_t)v;
+        p->seed = (uint64_t)seed;
     }
     if (!p->out_dir) {
         fprintf(stderr, "e3g-scans: --out-dir is required\n");
@@ -302,7 +258,7 @@ int main(int argc, char **argv)
     scans_plan plan;
     if (make_plan(&a, cfg, &plan) != 0) {
         e3g_config_free(cfg);
-        return EXIT_USAGE;
+        return E3G_CLI_EXIT_USAGE;
     }
     e3g_body *body = NULL;
     if (!plan.thuman && e3g_body_load(plan.model, &body, &err) != 0) {

@@ -3,6 +3,7 @@
  * contact sheet when it handled the whole batch. A bad scan is reported by name and skipped; the
  * run then exits 1 listing the failures. Thin: arguments over the [views] config section in,
  * library calls (views.h, contact_sheet.h), artifacts out. Usage errors exit 2. */
+#include "cli.h"
 #include "config.h"
 #include "contact_sheet.h"
 #include "fsutil.h"
@@ -10,7 +11,6 @@
 #include "threads.h"
 #include "views.h"
 
-#include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -19,7 +19,6 @@
 /* Bump the suffix whenever the output for the same inputs changes: the driver hashes this
  * string into the stage stamp. */
 #define VIEWS_VERSION "e3g-views " E3G_VERSION " (views-1)"
-#define EXIT_USAGE 2
 
 typedef struct views_args {
     const char *config, *scans, *out, *ids, *shard;
@@ -52,81 +51,36 @@ static void usage(FILE *fp)
           fp);
 }
 
-static int usage_error(const char *fmt, const char *what)
-{
-    fputs("e3g-views: ", stderr);
-    fprintf(stderr, fmt, what);
-    fputs("\n", stderr);
-    usage(stderr);
-    return EXIT_USAGE;
-}
-
-static const char **option_slot(views_args *a, const char *name)
-{
-    static const char *const names[] = {"--config", "--scans", "--out", "--ids", "--shard",
-                                        "--azimuths", "--elevations", "--resolution",
-                                        "--shading"};
-    const char **slots[] = {&a->config, &a->scans, &a->out, &a->ids, &a->shard, &a->azimuths,
-                            &a->elevations, &a->resolution, &a->shading};
-    for (size_t i = 0; i < E3G_ARRAY_LEN(names); i++)
-        if (strcmp(name, names[i]) == 0)
-            return slots[i];
-    return NULL;
-}
+static const e3g_cli_info cli = {"e3g-views", VIEWS_VERSION, usage, 0};
 
 /* Returns -1 to continue, else an exit code (0 for --help / --version). */
 static int parse_args(int argc, char **argv, views_args *a)
 {
     memset(a, 0, sizeof *a);
     a->antialias = -1;
-    for (int i = 1; i < argc; i++) {
-        const char *arg = argv[i];
-        if (strcmp(arg, "--help") == 0 || strcmp(arg, "-h") == 0) {
-            usage(stdout);
-            return 0;
-        }
-        if (strcmp(arg, "--version") == 0) {
-            puts(VIEWS_VERSION);
-            return 0;
-        }
-        if (strcmp(arg, "--antialias") == 0 || strcmp(arg, "--no-antialias") == 0) {
-            a->antialias = arg[2] != 'n';
-            continue;
-        }
-        if (strcmp(arg, "--contact-sheet-only") == 0) {
-            a->sheet_only = 1;
-            continue;
-        }
-        char name[64];
-        const char *eq = strchr(arg, '=');
-        size_t n = eq ? (size_t)(eq - arg) : strlen(arg);
-        snprintf(name, sizeof name, "%.*s", (int)(n < sizeof name ? n : sizeof name - 1), arg);
-        const char **slot = option_slot(a, name);
-        if (!slot)
-            return usage_error("unknown argument '%s'", arg);
-        if (eq)
-            *slot = eq + 1;
-        else if (i + 1 < argc)
-            *slot = argv[++i];
-        else
-            return usage_error("option '%s' needs a value", arg);
-    }
+    const e3g_cli_opt opts[] = {
+        {"--config", E3G_CLI_VALUE, .value = &a->config},
+        {"--scans", E3G_CLI_VALUE, .value = &a->scans},
+        {"--out", E3G_CLI_VALUE, .value = &a->out},
+        {"--ids", E3G_CLI_VALUE, .value = &a->ids},
+        {"--shard", E3G_CLI_VALUE, .value = &a->shard},
+        {"--azimuths", E3G_CLI_VALUE, .value = &a->azimuths},
+        {"--elevations", E3G_CLI_VALUE, .value = &a->elevations},
+        {"--resolution", E3G_CLI_VALUE, .value = &a->resolution},
+        {"--shading", E3G_CLI_VALUE, .value = &a->shading},
+        {"--antialias", E3G_CLI_FLAG, .flag = &a->antialias, .set = 1},
+        {"--no-antialias", E3G_CLI_FLAG, .flag = &a->antialias, .set = 0},
+        {"--contact-sheet-only", E3G_CLI_FLAG, .flag = &a->sheet_only, .set = 1},
+        {0},
+    };
+    int rc = e3g_cli_parse(argc, argv, opts, &cli);
+    if (rc >= 0)
+        return rc;
     if (!a->out)
-        return usage_error("%s", "--out DIR is required");
+        return e3g_cli_usage_error(&cli, "--out DIR is required");
     if (!a->scans && !a->sheet_only)
-        return usage_error("%s", "--scans DIR is required");
+        return e3g_cli_usage_error(&cli, "--scans DIR is required");
     return -1;
-}
-
-static int parse_int(const char *s, long lo, long hi, int *out)
-{
-    char *end = NULL;
-    errno = 0;
-    long v = strtol(s, &end, 10);
-    if (errno || end == s || *end || v < lo || v > hi)
-        return -1;
-    *out = (int)v;
-    return 0;
 }
 
 /* Options from the config (or the schema defaults), then the command line over them, plus the
@@ -146,15 +100,17 @@ static int resolve_opts(const views_args *a, e3g_views_opts *o, e3g_sheet_opts *
     so->max_identities = (int)e3g_config_int(cfg, "views", "sheet_identities");
     so->columns = (int)e3g_config_int(cfg, "views", "sheet_views");
     e3g_config_free(cfg);
-    if (a->azimuths && parse_int(a->azimuths, 1, E3G_VIEWS_MAX_AZIMUTHS, &o->azimuths))
-        return usage_error("--azimuths: expected 1..99, got '%s'", a->azimuths);
-    if (a->elevations && parse_int(a->elevations, 1, E3G_VIEWS_MAX_ELEVATIONS, &o->elevations))
-        return usage_error("--elevations: expected 1..9, got '%s'", a->elevations);
-    if (a->resolution && parse_int(a->resolution, 16, 4096, &o->resolution))
-        return usage_error("--resolution: expected 16..4096, got '%s'", a->resolution);
+    if (a->azimuths && e3g_cli_int(a->azimuths, 1, E3G_VIEWS_MAX_AZIMUTHS, &o->azimuths))
+        return e3g_cli_usage_error(&cli, "--azimuths: expected 1..99, got '%s'", a->azimuths);
+    if (a->elevations && e3g_cli_int(a->elevations, 1, E3G_VIEWS_MAX_ELEVATIONS, &o->elevations))
+        return e3g_cli_usage_error(&cli, "--elevations: expected 1..9, got '%s'", a->elevations);
+    if (a->resolution && e3g_cli_int(a->resolution, 16, 4096, &o->resolution))
+        return e3g_cli_usage_error(&cli, "--resolution: expected 16..4096, got '%s'",
+                                   a->resolution);
     if (a->shading) {
         if (strcmp(a->shading, "unlit") && strcmp(a->shading, "lambert"))
-            return usage_error("--shading: expected unlit or lambert, got '%s'", a->shading);
+            return e3g_cli_usage_error(&cli, "--shading: expected unlit or lambert, got '%s'",
+                                       a->shading);
         o->shading = a->shading[0] == 'l' ? E3G_VIEWS_LAMBERT : E3G_VIEWS_UNLIT;
     }
     if (a->antialias >= 0)
@@ -194,7 +150,7 @@ static int pick_shard(const views_args *a, int *k, int *n)
     *n = 1;
     if (a->shard) {
         if (e3g_views_shard_parse(a->shard, k, n, &err) != 0)
-            return usage_error("%s", err.msg);
+            return e3g_cli_usage_error(&cli, "%s", err.msg);
         /* --shard comes from the driver's -j N: N shards share this machine, so unless the user
          * chose E3G_THREADS each takes its share of the CPUs (results do not depend on it). */
         const char *env = getenv("E3G_THREADS");
@@ -301,7 +257,9 @@ int main(int argc, char **argv)
     e3g_err err;
     if (a.ids) {
         if (split_ids(a.ids, &ids, &n) != 0)
-            return usage_error("--ids: expected comma-separated folder names, got '%s'", a.ids);
+            return e3g_cli_usage_error(&cli,
+                                       "--ids: expected comma-separated folder names, got '%s'",
+                                       a.ids);
     } else if (e3g_views_list_ids(a.scans, &ids, &n, &err) != 0) {
         fprintf(stderr, "e3g-views: %s\n", err.msg);
         return 1;

@@ -9,6 +9,7 @@ core_sources = files(
   'unpickle.c',
   'embree_device.c', 'knn.c', 'skinning.c', 'scales.c',
   'splat_common.c', 'splat_forward.c', 'splat_backward.c',
+  'cli.c',
 )
 core_deps = [m_dep, threads_dep, zlib_dep, inih_dep, jansson_dep, xxhash_dep, oiio_dep, embree_dep]
 # OpenMesh (core/openmesh_bridge.cpp): Debian's openmesh.pc has a wrong libdir; find the library.

@@ -3,6 +3,7 @@
  * arguments, load and check both inputs, one timed forward call, one atomic write. It is a viewer
  * of outputs, not a pipeline stage: it renders no turntables and poses nothing. */
 #include "camera_json.h"
+#include "cli.h"
 #include "fsutil.h"
 #include "gaussians_ply.h"
 #include "image.h"
@@ -20,7 +21,6 @@
 
 #define RENDER_VERSION "e3g-render " E3G_VERSION " (render-1)"
 
-#define EXIT_USAGE 2
 /* 2^28 pixels (16384 x 16384): beyond this the buffers alone pass 8 GiB. */
 #define MAX_PIXELS (1LL << 28)
 
@@ -60,14 +60,7 @@ static void usage(FILE *fp)
           fp);
 }
 
-static int usage_error(const char *fmt, const char *what)
-{
-    fputs("e3g-render: ", stderr);
-    fprintf(stderr, fmt, what);
-    fputs("\n", stderr);
-    fputs("(e3g-render --help for usage)\n", stderr);
-    return EXIT_USAGE;
-}
+static const e3g_cli_info cli = {"e3g-render", RENDER_VERSION, usage, 1};
 
 static int runtime_error(const e3g_err *err)
 {
@@ -75,52 +68,28 @@ static int runtime_error(const e3g_err *err)
     return 1;
 }
 
-static const char **option_slot(render_args *a, const char *name)
-{
-    static const char *const names[] = {"--gaussians", "--camera", "--out", "--background",
-                                        "--threads", "--view"};
-    const char **slots[] = {&a->gaussians, &a->camera, &a->out, &a->background, &a->threads,
-                            &a->view};
-    for (size_t i = 0; i < E3G_ARRAY_LEN(names); i++)
-        if (strcmp(name, names[i]) == 0)
-            return slots[i];
-    return NULL;
-}
-
 /* Returns -1 to continue, else an exit code (0 for --help / --version). */
 static int parse_args(int argc, char **argv, render_args *a)
 {
     memset(a, 0, sizeof *a);
-    for (int i = 1; i < argc; i++) {
-        const char *arg = argv[i];
-        if (strcmp(arg, "--help") == 0 || strcmp(arg, "-h") == 0) {
-            usage(stdout);
-            return 0;
-        }
-        if (strcmp(arg, "--version") == 0) {
-            puts(RENDER_VERSION);
-            return 0;
-        }
-        char name[64];
-        const char *eq = strchr(arg, '=');
-        size_t n = eq ? (size_t)(eq - arg) : strlen(arg);
-        snprintf(name, sizeof name, "%.*s", (int)(n < sizeof name ? n : sizeof name - 1), arg);
-        const char **slot = option_slot(a, name);
-        if (!slot)
-            return usage_error("unknown argument '%s'", arg);
-        if (eq)
-            *slot = eq + 1;
-        else if (i + 1 < argc)
-            *slot = argv[++i];
-        else
-            return usage_error("option '%s' needs a value", arg);
-    }
+    const e3g_cli_opt opts[] = {
+        {"--gaussians", E3G_CLI_VALUE, .value = &a->gaussians},
+        {"--camera", E3G_CLI_VALUE, .value = &a->camera},
+        {"--out", E3G_CLI_VALUE, .value = &a->out},
+        {"--background", E3G_CLI_VALUE, .value = &a->background},
+        {"--threads", E3G_CLI_VALUE, .value = &a->threads},
+        {"--view", E3G_CLI_VALUE, .value = &a->view},
+        {0},
+    };
+    int rc = e3g_cli_parse(argc, argv, opts, &cli);
+    if (rc >= 0)
+        return rc;
     if (!a->gaussians)
-        return usage_error("%s", "missing --gaussians G.ply");
+        return e3g_cli_usage_error(&cli, "missing --gaussians G.ply");
     if (!a->camera)
-        return usage_error("%s", "missing --camera C.json");
+        return e3g_cli_usage_error(&cli, "missing --camera C.json");
     if (!a->out)
-        return usage_error("%s", "missing --out OUT (.png, .exr or .npz)");
+        return e3g_cli_usage_error(&cli, "missing --out OUT (.png, .exr or .npz)");
     return -1;
 }
 
@@ -159,16 +128,6 @@ static int parse_background(const char *s, float bg[3])
     while (isspace((unsigned char)*p))
         p++;
     return *p ? -1 : 0;
-}
-
-static int parse_threads(const char *s, int *n)
-{
-    char *end;
-    long v = strtol(s, &end, 10);
-    if (end == s || *end || v < 1 || v > 1024)
-        return -1;
-    *n = (int)v;
-    return 0;
 }
 
 /* ---- outputs ------------------------------------------------------------------------------ */
@@ -279,15 +238,18 @@ int main(int argc, char **argv)
         return rc;
     out_kind kind;
     if (out_kind_of(a.out, &kind) != 0)
-        return usage_error("--out '%s': unknown extension (expected .png, .exr or .npz)", a.out);
+        return e3g_cli_usage_error(&cli,
+                                   "--out '%s': unknown extension (expected .png, .exr or .npz)",
+                                   a.out);
     float bg[3] = {0, 0, 0};
     if (a.background && parse_background(a.background, bg) != 0)
-        return usage_error("--background '%s': expected three numbers >= 0 as R,G,B",
-                           a.background);
+        return e3g_cli_usage_error(&cli, "--background '%s': expected three numbers >= 0 as R,G,B",
+                                   a.background);
     int threads;
     if (a.threads) {
-        if (parse_threads(a.threads, &threads) != 0)
-            return usage_error("--threads '%s': expected a whole number in 1..1024", a.threads);
+        if (e3g_cli_int(a.threads, 1, 1024, &threads) != 0)
+            return e3g_cli_usage_error(&cli, "--threads '%s': expected a whole number in 1..1024",
+                                       a.threads);
         e3g_threads_set(threads);
     }
     return render(&a, kind, bg, a.background != NULL);

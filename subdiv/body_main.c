@@ -3,13 +3,13 @@
  * previews; and `e3g-body pose`, which runs LBS for one JSON parameter set and writes the posed
  * vertices and joints. Thin: arguments in, library calls, artifacts out (written atomically). */
 #include "body.h"
+#include "cli.h"
 #include "config.h"
 #include "log.h"
 #include "npy.h"
 #include "preview.h"
 #include "synth_body.h"
 
-#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -17,8 +17,6 @@
 /* Bump the suffix whenever the stage's output for the same inputs changes: the driver hashes
  * this string into the stage stamp. */
 #define BODY_VERSION "e3g-body " E3G_VERSION " (body-1)"
-
-#define EXIT_USAGE 2
 
 typedef struct body_args {
     int pose;               /* the `pose` subcommand */
@@ -44,14 +42,7 @@ static void usage(FILE *fp)
           fp);
 }
 
-static int usage_error(const char *fmt, const char *what)
-{
-    fputs("e3g-body: ", stderr);
-    fprintf(stderr, fmt, what);
-    fputs("\n", stderr);
-    usage(stderr);
-    return EXIT_USAGE;
-}
+static const e3g_cli_info cli = {"e3g-body", BODY_VERSION, usage, 0};
 
 static int runtime_error(const e3g_err *err)
 {
@@ -59,51 +50,26 @@ static int runtime_error(const e3g_err *err)
     return 1;
 }
 
-/* Options that take a value, and where each one goes. */
-static const char **option_slot(body_args *a, const char *name)
-{
-    static const char *const names[] = {"--config", "--model", "--out", "--preview", "--params",
-                                        "--height", "--preview-size"};
-    const char **slots[] = {&a->config, &a->model, &a->out, &a->preview, &a->params,
-                            &a->height, &a->preview_size};
-    for (size_t i = 0; i < E3G_ARRAY_LEN(names); i++)
-        if (strcmp(name, names[i]) == 0)
-            return slots[i];
-    return NULL;
-}
-
 /* Returns -1 to continue, else an exit code (0 for --help / --version). */
 static int parse_args(int argc, char **argv, body_args *a)
 {
     memset(a, 0, sizeof *a);
-    int i = 1;
-    if (argc > 1 && strcmp(argv[1], "pose") == 0)
-        a->pose = 1, i = 2;
-    for (; i < argc; i++) {
-        const char *arg = argv[i];
-        if (strcmp(arg, "--help") == 0 || strcmp(arg, "-h") == 0) {
-            usage(stdout);
-            return 0;
-        }
-        if (strcmp(arg, "--version") == 0) {
-            puts(BODY_VERSION);
-            return 0;
-        }
-        char name[64];
-        const char *eq = strchr(arg, '=');
-        size_t n = eq ? (size_t)(eq - arg) : strlen(arg);
-        snprintf(name, sizeof name, "%.*s", (int)(n < sizeof name ? n : sizeof name - 1), arg);
-        const char **slot = option_slot(a, name);
-        if (!slot)
-            return usage_error("unknown argument '%s'", arg);
-        if (eq)
-            *slot = eq + 1;
-        else if (i + 1 < argc)
-            *slot = argv[++i];
-        else
-            return usage_error("option '%s' needs a value", arg);
+    const e3g_cli_opt opts[] = {
+        {"--config", E3G_CLI_VALUE, .value = &a->config},
+        {"--model", E3G_CLI_VALUE, .value = &a->model},
+        {"--out", E3G_CLI_VALUE, .value = &a->out},
+        {"--preview", E3G_CLI_VALUE, .value = &a->preview},
+        {"--params", E3G_CLI_VALUE, .value = &a->params},
+        {"--height", E3G_CLI_VALUE, .value = &a->height},
+        {"--preview-size", E3G_CLI_VALUE, .value = &a->preview_size},
+        {0},
+    };
+    /* `e3g-body pose ...`: the subcommand's options follow its name. */
+    if (argc > 1 && strcmp(argv[1], "pose") == 0) {
+        a->pose = 1;
+        return e3g_cli_parse(argc - 1, argv + 1, opts, &cli);
     }
-    return -1;
+    return e3g_cli_parse(argc, argv, opts, &cli);
 }
 
 /* Writes f4 when every float of the body survives a round trip through float (the official
@@ -130,9 +96,9 @@ static int body_is_f32(const e3g_body *b)
 static int run_pose(const body_args *a)
 {
     if (!a->model || !a->params || !a->out)
-        return usage_error("%s", "pose needs --model, --params and --out");
+        return e3g_cli_usage_error(&cli, "pose needs --model, --params and --out");
     if (a->config || a->height || a->preview || a->preview_size)
-        return usage_error("%s", "pose takes only --model, --params and --out");
+        return e3g_cli_usage_error(&cli, "pose takes only --model, --params and --out");
     e3g_err err = {{0}};
     e3g_body *b = NULL;
     e3g_pose_params p;
@@ -166,15 +132,11 @@ typedef struct body_plan {
 
 static int parse_number(const char *s, const char *opt, double lo, double hi, double *out)
 {
-    char *end;
-    double v = strtod(s, &end);
-    if (end == s || *end || !isfinite(v) || v < lo || v > hi) {
-        fprintf(stderr, "e3g-body: option '%s': expected a number in [%g, %g], got '%s'\n", opt,
-                lo, hi, s);
-        return -1;
-    }
-    *out = v;
-    return 0;
+    if (e3g_cli_float(s, lo, hi, out) == 0)
+        return 0;
+    fprintf(stderr, "e3g-body: option '%s': expected a number in [%g, %g], got '%s'\n", opt, lo,
+            hi, s);
+    return -1;
 }
 
 static int make_plan(const body_args *a, const e3g_config *cfg, body_plan *plan)
@@ -223,9 +185,9 @@ static int build_body(const body_plan *plan, e3g_body **b, e3g_err *err)
 static int run_stage(const body_args *a)
 {
     if (a->params)
-        return usage_error("%s", "--params belongs to 'e3g-body pose'");
+        return e3g_cli_usage_error(&cli, "--params belongs to 'e3g-body pose'");
     if (!a->out && !a->preview)
-        return usage_error("%s", "nothing to do: give --out OUT.npz and/or --preview DIR");
+        return e3g_cli_usage_error(&cli, "nothing to do: give --out OUT.npz and/or --preview DIR");
     e3g_err err = {{0}};
     e3g_config *cfg = NULL;
     if (a->config && e3g_config_load(a->config, &cfg, &err) != 0)
@@ -236,7 +198,7 @@ static int run_stage(const body_args *a)
     if (rc != 0) {
         if (cfg)
             e3g_config_free(cfg);
-        return EXIT_USAGE;
+        return E3G_CLI_EXIT_USAGE;
     }
     rc = build_body(&plan, &b, &err);
     if (rc == 0)

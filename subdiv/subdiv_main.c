@@ -4,11 +4,11 @@
  * Thin: arguments (command line over the [subdiv] section of --config) in, library calls, artifact
  * out. Usage errors exit 2, runtime errors exit 1 with "e3g-subdiv: <message>". */
 #include "body.h"
+#include "cli.h"
 #include "config.h"
 #include "dense.h"
 #include "log.h"
 
-#include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -17,7 +17,6 @@
  * string into the stage stamp. */
 #define SUBDIV_VERSION "e3g-subdiv " E3G_VERSION " (subdiv-1)"
 
-#define EXIT_USAGE 2
 #define LEVEL_MAX 4 /* as the [subdiv] level key of the config schema */
 
 typedef struct subdiv_args {
@@ -44,14 +43,7 @@ static void usage(FILE *fp)
           fp);
 }
 
-static int usage_error(const char *fmt, const char *what)
-{
-    fputs("e3g-subdiv: ", stderr);
-    fprintf(stderr, fmt, what);
-    fputs("\n", stderr);
-    usage(stderr);
-    return EXIT_USAGE;
-}
+static const e3g_cli_info cli = {"e3g-subdiv", SUBDIV_VERSION, usage, 0};
 
 static int runtime_error(const e3g_err *err)
 {
@@ -59,61 +51,24 @@ static int runtime_error(const e3g_err *err)
     return 1;
 }
 
-static const char **option_slot(subdiv_args *a, const char *name)
-{
-    static const char *const names[] = {"--config", "--model", "--out", "--level", "--scheme",
-                                        "--num-betas", "--num-expression"};
-    const char **slots[] = {&a->config, &a->model, &a->out, &a->level, &a->scheme,
-                            &a->num_betas, &a->num_expression};
-    for (size_t i = 0; i < E3G_ARRAY_LEN(names); i++)
-        if (strcmp(name, names[i]) == 0) return slots[i];
-    return NULL;
-}
-
 /* Returns -1 to continue, else an exit code (0 for --help / --version). */
 static int parse_args(int argc, char **argv, subdiv_args *a)
 {
     memset(a, 0, sizeof *a);
     a->posedirs = -1;
-    for (int i = 1; i < argc; i++) {
-        const char *arg = argv[i];
-        if (strcmp(arg, "--help") == 0 || strcmp(arg, "-h") == 0) {
-            usage(stdout);
-            return 0;
-        }
-        if (strcmp(arg, "--version") == 0) {
-            puts(SUBDIV_VERSION);
-            return 0;
-        }
-        if (strcmp(arg, "--posedirs") == 0 || strcmp(arg, "--no-posedirs") == 0) {
-            a->posedirs = arg[2] != 'n';
-            continue;
-        }
-        char name[64];
-        const char *eq = strchr(arg, '=');
-        size_t n = eq ? (size_t)(eq - arg) : strlen(arg);
-        snprintf(name, sizeof name, "%.*s", (int)(n < sizeof name ? n : sizeof name - 1), arg);
-        const char **slot = option_slot(a, name);
-        if (!slot) return usage_error("unknown argument '%s'", arg);
-        if (eq)
-            *slot = eq + 1;
-        else if (i + 1 < argc)
-            *slot = argv[++i];
-        else
-            return usage_error("option '%s' needs a value", arg);
-    }
-    return -1;
-}
-
-/* A whole decimal integer in [lo, hi], or -1. */
-static int parse_int(const char *s, long lo, long hi, int *out)
-{
-    char *end = NULL;
-    errno = 0;
-    long v = strtol(s, &end, 10);
-    if (errno || end == s || *end || v < lo || v > hi) return -1;
-    *out = (int)v;
-    return 0;
+    const e3g_cli_opt opts[] = {
+        {"--config", E3G_CLI_VALUE, .value = &a->config},
+        {"--model", E3G_CLI_VALUE, .value = &a->model},
+        {"--out", E3G_CLI_VALUE, .value = &a->out},
+        {"--level", E3G_CLI_VALUE, .value = &a->level},
+        {"--scheme", E3G_CLI_VALUE, .value = &a->scheme},
+        {"--num-betas", E3G_CLI_VALUE, .value = &a->num_betas},
+        {"--num-expression", E3G_CLI_VALUE, .value = &a->num_expression},
+        {"--posedirs", E3G_CLI_FLAG, .flag = &a->posedirs, .set = 1},
+        {"--no-posedirs", E3G_CLI_FLAG, .flag = &a->posedirs, .set = 0},
+        {0},
+    };
+    return e3g_cli_parse(argc, argv, opts, &cli);
 }
 
 /* Options from the config (or the defaults), then the command line over them. Returns -1 to go
@@ -137,15 +92,16 @@ static int resolve_options(const subdiv_args *a, e3g_dense_opts *o)
             return runtime_error(&err);
         }
     }
-    if (a->level && parse_int(a->level, 0, LEVEL_MAX, &o->level))
-        return usage_error("--level '%s': expected an integer 0..4", a->level);
+    if (a->level && e3g_cli_int(a->level, 0, LEVEL_MAX, &o->level))
+        return e3g_cli_usage_error(&cli, "--level '%s': expected an integer 0..4", a->level);
     if (a->scheme && e3g_osd_scheme_parse(a->scheme, &o->scheme))
-        return usage_error("--scheme '%s': expected linear or loop", a->scheme);
-    if (a->num_betas && parse_int(a->num_betas, 0, 300, &o->num_betas))
-        return usage_error("--num-betas '%s': expected an integer 0..300", a->num_betas);
-    if (a->num_expression && parse_int(a->num_expression, 0, 100, &o->num_expression))
-        return usage_error("--num-expression '%s': expected an integer 0..100",
-                           a->num_expression);
+        return e3g_cli_usage_error(&cli, "--scheme '%s': expected linear or loop", a->scheme);
+    if (a->num_betas && e3g_cli_int(a->num_betas, 0, 300, &o->num_betas))
+        return e3g_cli_usage_error(&cli, "--num-betas '%s': expected an integer 0..300",
+                                   a->num_betas);
+    if (a->num_expression && e3g_cli_int(a->num_expression, 0, 100, &o->num_expression))
+        return e3g_cli_usage_error(&cli, "--num-expression '%s': expected an integer 0..100",
+                                   a->num_expression);
     if (a->posedirs >= 0) o->posedirs = a->posedirs;
     return -1;
 }
@@ -156,7 +112,8 @@ int main(int argc, char **argv)
     subdiv_args a;
     int rc = parse_args(argc, argv, &a);
     if (rc >= 0) return rc;
-    if (!a.model || !a.out) return usage_error("%s", "--model and --out are required");
+    if (!a.model || !a.out)
+        return e3g_cli_usage_error(&cli, "--model and --out are required");
     e3g_dense_opts o;
     rc = resolve_options(&a, &o);
     if (rc >= 0) return rc;

@@ -19,6 +19,7 @@ unit_tests = {
   'splat' : [core_dep],
   'views' : [views_dep, subdiv_dep],
   'nn' : [nn_dep],
+  'cli' : [core_dep],
 }
 if cmocka_dep.found()
   foreach name, deps : unit_tests

@@ -1,0 +1,121 @@
+/* cli.c — the shared command-line parser (cli.h): matches `--name`, `--name value` and
+ * `--name=value` against a program's option table, answers --help and --version, and reports
+ * usage errors as "PROG: message" with a near-miss suggestion. It never exits and keeps no state:
+ * what the values mean, and which options are required, is left to each program. */
+#include "cli.h"
+
+#include "config.h"
+
+#include <errno.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdlib.h>
+#include <string.h>
+
+static void usage_tail(const e3g_cli_info *info)
+{
+    if (info->short_errors)
+        fprintf(stderr, "(%s --help for usage)\n", info->prog);
+    else if (info->usage)
+        info->usage(stderr);
+}
+
+int e3g_cli_usage_error(const e3g_cli_info *info, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    fprintf(stderr, "%s: ", info->prog);
+    vfprintf(stderr, fmt, ap);
+    fputc('\n', stderr);
+    va_end(ap);
+    usage_tail(info);
+    return E3G_CLI_EXIT_USAGE;
+}
+
+/* The option whose name is exactly the first n characters of arg, or NULL. */
+static const e3g_cli_opt *find_opt(const e3g_cli_opt *opts, const char *arg, size_t n)
+{
+    for (const e3g_cli_opt *o = opts; o->name; o++)
+        if (strlen(o->name) == n && strncmp(o->name, arg, n) == 0)
+            return o;
+    return NULL;
+}
+
+/* Nearest option name to `typed`, when a few edits fix it (as the config's suggestions: up to
+ * 2, or a third of the length); first wins on ties. */
+static const char *suggest(const e3g_cli_opt *opts, const char *typed)
+{
+    int len = (int)strlen(typed), limit = len / 3 > 2 ? len / 3 : 2;
+    const char *best = NULL;
+    int best_d = limit + 1;
+    for (const e3g_cli_opt *o = opts; o->name; o++) {
+        int d = e3g_edit_distance(typed, o->name);
+        if (d < best_d)
+            best = o->name, best_d = d;
+    }
+    return best;
+}
+
+static int unknown(const e3g_cli_opt *opts, const e3g_cli_info *info, const char *arg, size_t n)
+{
+    char typed[128];
+    snprintf(typed, sizeof typed, "%.*s", (int)(n < sizeof typed ? n : sizeof typed - 1), arg);
+    const char *near = arg[0] == '-' ? suggest(opts, typed) : NULL;
+    if (near)
+        return e3g_cli_usage_error(info, "unknown argument '%s'; did you mean '%s'?", arg, near);
+    return e3g_cli_usage_error(info, "unknown argument '%s'", arg);
+}
+
+int e3g_cli_parse(int argc, char **argv, const e3g_cli_opt *opts, const e3g_cli_info *info)
+{
+    for (int i = 1; i < argc; i++) {
+        const char *arg = argv[i];
+        if (strcmp(arg, "--help") == 0 || strcmp(arg, "-h") == 0) {
+            if (info->usage)
+                info->usage(stdout);
+            return 0;
+        }
+        if (strcmp(arg, "--version") == 0) {
+            puts(info->version);
+            return 0;
+        }
+        const char *eq = strchr(arg, '=');
+        size_t n = eq ? (size_t)(eq - arg) : strlen(arg);
+        const e3g_cli_opt *o = find_opt(opts, arg, n);
+        if (!o)
+            return unknown(opts, info, arg, n);
+        if (o->kind == E3G_CLI_FLAG) {
+            if (eq)
+                return e3g_cli_usage_error(info, "option '%s' takes no value", o->name);
+            *o->flag = o->set;
+        } else if (eq) {
+            *o->value = eq + 1;
+        } else if (i + 1 < argc) {
+            *o->value = argv[++i];
+        } else {
+            return e3g_cli_usage_error(info, "option '%s' needs a value", arg);
+        }
+    }
+    return -1;
+}
+
+int e3g_cli_int(const char *s, long lo, long hi, int *out)
+{
+    char *end = NULL;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (errno || end == s || *end || v < lo || v > hi)
+        return -1;
+    *out = (int)v;
+    return 0;
+}
+
+int e3g_cli_float(const char *s, double lo, double hi, double *out)
+{
+    char *end = NULL;
+    double v = strtod(s, &end);
+    if (end == s || *end || !isfinite(v) || v < lo || v > hi)
+        return -1;
+    *out = v;
+    return 0;
+}
