@@ -57,7 +57,7 @@ struct e3g_splat_ws {
     /* per pixel (capacity cap_p) */
     int64_t cap_p;
     float *t_final;
-    int32_t *n_contrib;  /* per pixel: keys of its tile processed up to the last one blended */
+    int32_t *n_contrib;  /* per pixel: keys of its tile it considered (up to where it stopped) */
 
     e3g_splat_stats stats;
 };

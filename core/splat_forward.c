@@ -254,9 +254,11 @@ typedef struct fwd_ctx {
     float *rgb, *alpha, *depth;
 } fwd_ctx;
 
+/* stop: the list index of the splat at which the pixel stopped (T would fall below 1e-4), or
+ * INT32_MAX while it runs; the pixel blends every splat before it that reaches 1/255. */
 typedef struct tile_state {
     vf T[TS][NGRP], C[3][TS][NGRP], D[TS][NGRP];
-    vi last[TS][NGRP], done[TS][NGRP];
+    vi stop[TS][NGRP], done[TS][NGRP];
 } tile_state;
 
 static int tile_all_done(const tile_state *s)
@@ -299,13 +301,16 @@ SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int
     }
     const vf z = vf_set1(rec[SPLAT_Z]);
     const vf col[3] = {vf_set1(rec[SPLAT_R]), vf_set1(rec[SPLAT_G]), vf_set1(rec[SPLAT_B])};
-    const vi idx = vi_set1(jj + 1);
     for (unsigned k = 0; k < cnt; k++) {
         unsigned y = where[k] / NGRP, q = where[k] % NGRP;
         vf a = alpha[k], T = s->T[y][q];
-        vi ok = ~s->done[y][q] & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
-        vi stop = ok & (T * (one - a) < vf_set1(E3G_SPLAT_T_MIN));
-        vi take = ok & ~stop;
+        vi take = ~s->done[y][q] & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
+        vi stop = take & (T * (one - a) < vf_set1(E3G_SPLAT_T_MIN));
+        if (__builtin_expect(vi_any(stop), 0)) { /* rare: the bookkeeping only here */
+            s->done[y][q] |= stop;
+            s->stop[y][q] = vi_sel(stop, vi_set1(jj), s->stop[y][q]);
+            take &= ~stop;
+        }
         vf at = vf_and(take, a);
         vf w = at * T;
         for (int ch = 0; ch < 3; ch++)
@@ -313,8 +318,6 @@ SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int
         if (with_depth)
             s->D[y][q] += z * w;
         s->T[y][q] = T * (one - at);
-        s->last[y][q] = vi_sel(take, idx, s->last[y][q]);
-        s->done[y][q] |= stop;
     }
 }
 
@@ -324,13 +327,15 @@ static void tile_init(tile_state *s, int x0, int y0, int W, int H)
         for (int q = 0; q < NGRP; q++) {
             s->T[y][q] = vf_set1(1.0f);
             s->D[y][q] = s->C[0][y][q] = s->C[1][y][q] = s->C[2][y][q] = vf_set1(0.0f);
-            s->last[y][q] = vi_set1(0);
+            s->stop[y][q] = vi_set1(INT32_MAX);
             for (int l = 0; l < SPLAT_VL; l++) /* pixels outside the image start done */
                 s->done[y][q][l] = (x0 + SPLAT_VL * q + l >= W || y0 + y >= H) ? -1 : 0;
         }
 }
 
-static void tile_store(const fwd_ctx *c, const tile_state *s, int x0, int y0)
+/* n_contrib: the splats of the tile list a pixel considered, [0, stop) or all `count` of them; the
+ * backward replays those that reach 1/255 there, exactly the ones blended. */
+static void tile_store(const fwd_ctx *c, const tile_state *s, int x0, int y0, int32_t count)
 {
     e3g_splat_ws *ws = c->ws;
     int W = ws->cam.width, H = ws->cam.height;
@@ -346,7 +351,7 @@ static void tile_store(const fwd_ctx *c, const tile_state *s, int x0, int y0)
             if (c->depth)
                 c->depth[pix] = s->D[y][q][l];
             ws->t_final[pix] = T;
-            ws->n_contrib[pix] = s->last[y][q][l];
+            ws->n_contrib[pix] = s->stop[y][q][l] < count ? s->stop[y][q][l] : count;
         }
 }
 
@@ -371,7 +376,7 @@ SPLAT_CLONES static void raster_range(void *vctx, int64_t b, int64_t e, int64_t 
             else
                 blend_one(&s, rec, (int)(j - start), x0, y0, 0);
         }
-        tile_store(c, &s, x0, y0);
+        tile_store(c, &s, x0, y0, (int32_t)(end - start));
     }
 }
 
