@@ -22,8 +22,13 @@ typedef struct bwd_ctx {
     const float *bg, *dL_drgb, *dL_dalpha;
 } bwd_ctx;
 
+/* The reference carries, per pixel, the colour accumulated behind the current splat relative to
+ * the transmittance after it (accum_rec, with the last colour and alpha); the same quantity in
+ * absolute terms, S = sum over the splats behind of c a T, needs no per-splat colour state: with
+ * T the transmittance in front of the splat, T (c - accum_rec) = T c - S / (1 - a). Only the
+ * dot product Sd = S . dL/d(pixel rgb) is needed. */
 typedef struct bwd_state {
-    vf T[TS][NGRP], acc[3][TS][NGRP], last_a[TS][NGRP], last_c[3][TS][NGRP];
+    vf T[TS][NGRP], Sd[TS][NGRP];
     vf dp[3][TS][NGRP]; /* dL/d(pixel rgb) */
     vf tfx[TS][NGRP];   /* T_final (dL/dalpha - bg . dL/drgb): the background and alpha terms */
     vi last[TS][NGRP];
@@ -59,10 +64,10 @@ static int bwd_init(const bwd_ctx *c, bwd_state *s, int x0, int y0)
  * slot. Lanes it does not touch keep their state (selects, or T / 1) and add +0 to the sums. */
 SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int y0, float *slot)
 {
-    const vf A = vf_set1(rec[SPLAT_CA]), B = vf_set1(rec[SPLAT_CB]), Cc = vf_set1(rec[SPLAT_CC]);
+    const vf A = vf_set1(rec[SPLAT_CA]);
     const vf u = vf_set1(rec[SPLAT_U]), op = vf_set1(rec[SPLAT_OP]);
     const vf col[3] = {vf_set1(rec[SPLAT_R]), vf_set1(rec[SPLAT_G]), vf_set1(rec[SPLAT_B])};
-    const vf zero = vf_set1(0.0f), one = vf_set1(1.0f), half = vf_set1(0.5f);
+    const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
     const vi idx = vi_set1(jj);
     vf g[SG_COUNT];
     for (int k = 0; k < SG_COUNT; k++)
@@ -98,26 +103,33 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
         vf at = vf_and(ok, a);
         vf inv = one / (one - at);  /* exactly 1 where the splat is not replayed */
         vf T = s->T[y][q] * inv;     /* transmittance in front of this splat */
-        vf wgt = at * T, la = s->last_a[y][q], dLda = zero;
-        for (int ch = 0; ch < 3; ch++) {
-            vf acc = la * s->last_c[ch][y][q] + (one - la) * s->acc[ch][y][q];
-            dLda = dLda + (col[ch] - acc) * s->dp[ch][y][q];
-            s->acc[ch][y][q] = vf_sel(ok, acc, s->acc[ch][y][q]);
-            s->last_c[ch][y][q] = vf_sel(ok, col[ch], s->last_c[ch][y][q]);
-            g[SG_R + ch] += wgt * s->dp[ch][y][q];
-        }
-        dLda = vf_and(ok, dLda * T + s->tfx[y][q] * inv);
-        s->last_a[y][q] = vf_sel(ok, a, la);
+        vf wgt = at * T;             /* 0 where the splat is not replayed */
+        vf d0 = s->dp[0][y][q], d1 = s->dp[1][y][q], d2 = s->dp[2][y][q];
+        vf cd = (col[0] * d0 + col[1] * d1) + col[2] * d2, Sd = s->Sd[y][q];
+        vf dLda = vf_and(ok, T * cd + inv * (s->tfx[y][q] - Sd));
+        s->Sd[y][q] = Sd + wgt * cd;
         s->T[y][q] = T;
-        vf dLdG = op * dLda, gdx = G * dx, gdy = G * dy;
-        g[SG_U] += dLdG * (-gdx * A - gdy * B);
-        g[SG_V] += dLdG * (-gdy * Cc - gdx * B);
-        g[SG_A] += -half * gdx * dx * dLdG;
-        g[SG_B] += -gdx * dy * dLdG;
-        g[SG_C] += -half * gdy * dy * dLdG;
-        g[SG_OP] += G * dLda;
+        g[SG_R] += wgt * d0;
+        g[SG_G] += wgt * d1;
+        g[SG_B2] += wgt * d2;
+        /* with h = dL/dG G: dL/du = -(A Sx + B Sy), dL/dv = -(C Sy + B Sx), dL/dA = -Sxx / 2,
+         * dL/dB = -Sxy, dL/dC = -Syy / 2 for the sums Sx = sum h dx, Sxx = sum h dx dx, ...:
+         * the conic terms leave the per-pixel loop */
+        vf gd = G * dLda, h = op * gd, hx = h * dx, hy = h * dy;
+        g[SG_U] += hx;
+        g[SG_V] += hy;
+        g[SG_A] += hx * dx;
+        g[SG_B] += hx * dy;
+        g[SG_C] += hy * dy;
+        g[SG_OP] += gd;
     }
-    for (int k = 0; k < SG_COUNT; k++)
+    float sx = vf_hsum(g[SG_U]), sy = vf_hsum(g[SG_V]);
+    slot[SG_U] = -(rec[SPLAT_CA] * sx + rec[SPLAT_CB] * sy);
+    slot[SG_V] = -(rec[SPLAT_CC] * sy + rec[SPLAT_CB] * sx);
+    slot[SG_A] = -0.5f * vf_hsum(g[SG_A]);
+    slot[SG_B] = -vf_hsum(g[SG_B]);
+    slot[SG_C] = -0.5f * vf_hsum(g[SG_C]);
+    for (int k = SG_OP; k < SG_COUNT; k++)
         slot[k] = vf_hsum(g[k]);
 }
 
