@@ -22,8 +22,13 @@ unit_tests = {
   'cli' : [core_dep],
 }
 if cmocka_dep.found()
+  # tests/testutil.c: temp folders, fixture scripts and a seeded RNG shared by the unit tests.
+  testutil_dep = declare_dependency(
+    link_with : static_library('e3g_testutil', 'testutil.c', dependencies : core_dep),
+    include_directories : include_directories('.'))
   foreach name, deps : unit_tests
-    exe = executable('test_' + name, 'test_' + name + '.c', dependencies : deps + [cmocka_dep])
+    exe = executable('test_' + name, 'test_' + name + '.c',
+                     dependencies : deps + [cmocka_dep, testutil_dep])
     test(name, exe, suite : 'unit', env : test_env, timeout : 300, is_parallel : false)
   endforeach
 endif

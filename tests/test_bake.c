@@ -14,6 +14,7 @@
 #include "log.h"
 #include "scales.h"
 #include "skinning.h"
+#include "testutil.h"
 #include "subdiv/dense.h"
 #include "subdiv/synth_body.h"
 #include "threads.h"
@@ -27,18 +28,7 @@
 
 /* ---- helpers ------------------------------------------------------------------------------ */
 
-static uint64_t rng_state = 0x243F6A8885A308D3ull;
-
-static double urand(void) /* splitmix64 -> [0, 1) */
-{
-    uint64_t z = (rng_state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    z ^= z >> 31;
-    return (double)(z >> 11) / 9007199254740992.0;
-}
-
-static double urange(double a, double b) { return a + (b - a) * urand(); }
+static t_rng g_rng = {0x243F6A8885A308D3ull};
 
 typedef struct pair { double d2; int32_t i; } pair;
 
@@ -93,13 +83,14 @@ static double *lattice_points(int n)
 {
     double *p = malloc(sizeof(double) * 3 * n);
     for (int i = 0; i < n; i++) {
-        if (i > 10 && urand() < 0.05) {
-            int j = (int)(urand() * i);
+        if (i > 10 && t_urand(&g_rng) < 0.05) {
+            int j = (int)(t_urand(&g_rng) * i);
             memcpy(p + 3 * i, p + 3 * j, 3 * sizeof(double));
             continue;
         }
         for (int c = 0; c < 3; c++)
-            p[3 * i + c] = urand() < 0.5 ? floor(urange(0, 12)) * 0.25 : urange(-0.3, 3.3);
+            p[3 * i + c] = t_urand(&g_rng) < 0.5 ? floor(t_urange(&g_rng, 0, 12)) * 0.25
+                                                 : t_urange(&g_rng, -0.3, 3.3);
     }
     return p;
 }
@@ -293,14 +284,14 @@ static void test_closest_random(void **state)
     double *v = malloc(sizeof(double) * 9 * nt), *q = malloc(sizeof(double) * 3 * nq);
     int32_t *f = malloc(sizeof(int32_t) * 3 * nt);
     for (int t = 0; t < nt; t++) {
-        double c[3] = {urange(-1, 1), urange(-1, 1), urange(-1, 1)};
+        double c[3] = {t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1)};
         for (int k = 0; k < 3; k++) {
-            for (int a = 0; a < 3; a++) v[9 * t + 3 * k + a] = c[a] + urange(-0.1, 0.1);
+            for (int a = 0; a < 3; a++) v[9 * t + 3 * k + a] = c[a] + t_urange(&g_rng, -0.1, 0.1);
             f[3 * t + k] = 3 * t + k;
         }
         if (t % 50 == 7) memcpy(v + 9 * t + 6, v + 9 * t + 3, 3 * sizeof(double)); /* sliver */
     }
-    for (int i = 0; i < 3 * nq; i++) q[i] = urange(-1.5, 1.5);
+    for (int i = 0; i < 3 * nq; i++) q[i] = t_urange(&g_rng, -1.5, 1.5);
     check_closest(v, 3 * nt, f, nt, q, nq);
     free(v);
     free(f);
@@ -316,8 +307,8 @@ static void test_body_knn_closest(void **state)
     int nq = 120;
     double *q = malloc(sizeof(double) * 3 * nq);
     for (int i = 0; i < nq; i++) {
-        const double *v = d->vertices + 3 * (int64_t)(urand() * d->nv);
-        for (int c = 0; c < 3; c++) q[3 * i + c] = v[c] + urange(-0.05, 0.05);
+        const double *v = d->vertices + 3 * (int64_t)(t_urand(&g_rng) * d->nv);
+        for (int c = 0; c < 3; c++) q[3 * i + c] = v[c] + t_urange(&g_rng, -0.05, 0.05);
     }
     check_knn_against_brute(d->vertices, d->nv, q, nq, 10);
     check_closest(d->vertices, d->nv, d->faces, d->nf, q, nq / 3);

@@ -10,7 +10,6 @@
 
 #include <dirent.h>
 #include <fcntl.h>
-#include <ftw.h>
 #include <math.h>
 #include <pthread.h>
 #include <signal.h>
@@ -26,27 +25,21 @@
 #include "fsutil.h"
 #include "hash.h"
 #include "log.h"
+#include "testutil.h"
 #include "threads.h"
 
 static char tmpdir[256];
 
-static int rm_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)
-{
-    (void)st, (void)flag, (void)ftw;
-    return remove(path);
-}
-
 static int group_setup(void **state)
 {
     (void)state;
-    snprintf(tmpdir, sizeof tmpdir, "/tmp/e3g-test-core-XXXXXX");
-    return mkdtemp(tmpdir) ? 0 : -1;
+    return t_tmpdir(tmpdir, sizeof tmpdir, "test_core");
 }
 
 static int group_teardown(void **state)
 {
     (void)state;
-    return nftw(tmpdir, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
+    return t_rmtree(tmpdir);
 }
 
 static void tmp_path(char *buf, size_t cap, const char *name)

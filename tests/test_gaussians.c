@@ -15,9 +15,9 @@
 #include "gaussians.h"
 #include "gaussians_ply.h"
 #include "npy.h"
+#include "testutil.h"
 
 #include <float.h>
-#include <ftw.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -28,64 +28,34 @@
 
 static char g_dir[64];
 
-static uint64_t rng_state = 0x243F6A8885A308D3ull;
+static t_rng g_rng = {0x243F6A8885A308D3ull};
 
-static double urand(void) /* splitmix64 -> [0, 1) */
-{
-    uint64_t z = (rng_state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    z ^= z >> 31;
-    return (double)(z >> 11) / 9007199254740992.0;
-}
-
-static double urange(double a, double b) { return a + (b - a) * urand(); }
-
-static const char *tmp(const char *name)
-{
-    static char buf[4][256];
-    static int k;
-    k = (k + 1) % 4;
-    snprintf(buf[k], sizeof buf[k], "%s/%s", g_dir, name);
-    return buf[k];
-}
-
-static int rm_entry(const char *p, const struct stat *sb, int flag, struct FTW *ftw)
-{
-    (void)sb, (void)flag, (void)ftw;
-    return remove(p);
-}
+static const char *tmp(const char *name) { return t_path(g_dir, name); }
 
 static int group_setup(void **state)
 {
     (void)state;
-    strcpy(g_dir, "/tmp/e3g_test_gaussians_XXXXXX");
-    return mkdtemp(g_dir) ? 0 : -1;
+    return t_tmpdir(g_dir, sizeof g_dir, "test_gaussians");
 }
 
 static int group_teardown(void **state)
 {
     (void)state;
-    nftw(g_dir, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
+    t_rmtree(g_dir);
     return 0;
 }
 
-/* Runs tests/fixtures/gen_gaussians_ply.py with the given arguments. */
+/* Runs tests/fixtures/gen_gaussians_ply.py with the given (quoted) arguments. */
 static void gen_ply(const char *args)
 {
-    const char *src = getenv("E3G_SOURCE_ROOT"), *py = getenv("E3G_PYTHON");
-    if (!src || !py)
-        fail_msg("E3G_SOURCE_ROOT and E3G_PYTHON must be set (meson test does)");
-    char cmd[2048];
-    snprintf(cmd, sizeof cmd, "'%s' '%s/tests/fixtures/gen_gaussians_ply.py' %s", py, src, args);
-    if (system(cmd) != 0)
-        fail_msg("fixture script failed: %s", cmd);
+    if (t_run_fixture_args("tests/fixtures/gen_gaussians_ply.py", args) != 0)
+        fail_msg("tests/fixtures/gen_gaussians_ply.py %s failed (see stderr)", args);
 }
 
 static void random_quat(float q[4])
 {
     for (int k = 0; k < 4; k++)
-        q[k] = (float)urange(-1, 1);
+        q[k] = (float)t_urange(&g_rng, -1, 1);
 }
 
 static double qnorm(const float q[4])
@@ -138,7 +108,8 @@ static void test_quat_matrix(void **state)
 {
     (void)state;
     for (int it = 0; it < 2000; it++) {
-        float q[4], R[9], v[3] = {(float)urange(-1, 1), (float)urange(-1, 1), (float)urange(-1, 1)};
+        float q[4], R[9], v[3] = {(float)t_urange(&g_rng, -1, 1), (float)t_urange(&g_rng, -1, 1),
+                                  (float)t_urange(&g_rng, -1, 1)};
         random_quat(q);
         if (qnorm(q) < 0.05)
             continue;
@@ -166,7 +137,7 @@ static void test_quat_from_matrix(void **state)
         float q[4], R[9], back[4];
         random_quat(q);
         int dom = it % 4;
-        q[dom] = (float)(3 * (q[dom] >= 0 ? 1 : -1)) * (float)urange(0.5, 1);
+        q[dom] = (float)(3 * (q[dom] >= 0 ? 1 : -1)) * (float)t_urange(&g_rng, 0.5, 1);
         if (it % 40 == 0)
             q[0] = 0; /* half turns */
         double n = qnorm(q);
@@ -191,7 +162,8 @@ static void test_axis_angle(void **state)
     double angles[] = {0, 1e-9, 1e-6, 9.9e-5, 1.01e-4, 1e-3, 0.5, 1.5, 3.0, 3.14159};
     for (size_t a = 0; a < E3G_ARRAY_LEN(angles); a++)
         for (int it = 0; it < 50; it++) {
-            double d[3] = {urange(-1, 1), urange(-1, 1), urange(-1, 1)};
+            double d[3] = {t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1),
+                           t_urange(&g_rng, -1, 1)};
             double dn = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
             double r[3];
             float rf[3], q[4], R[9];
@@ -271,18 +243,18 @@ static e3g_gaussians *random_gaussians(int64_t n, int rest)
     g->sh_rest = rest ? e3g_malloc((size_t)(n * rest) * sizeof(float)) : NULL;
     for (int64_t i = 0; i < n; i++) {
         for (int k = 0; k < 3; k++) {
-            g->pos[3 * i + k] = (float)urange(-2, 2);
-            g->scale[3 * i + k] = (float)exp(urange(-7, 0));
-            g->rgb[3 * i + k] = (float)urange(-0.2, 1.2);
+            g->pos[3 * i + k] = (float)t_urange(&g_rng, -2, 2);
+            g->scale[3 * i + k] = (float)exp(t_urange(&g_rng, -7, 0));
+            g->rgb[3 * i + k] = (float)t_urange(&g_rng, -0.2, 1.2);
         }
         float q[4];
         random_quat(q);
         double nq = qnorm(q);
         for (int k = 0; k < 4; k++)
             g->rot[4 * i + k] = (float)(q[k] / nq);
-        g->opacity[i] = (float)urange(0.001, 0.999);
+        g->opacity[i] = (float)t_urange(&g_rng, 0.001, 0.999);
         for (int r = 0; r < rest; r++)
-            g->sh_rest[i * rest + r] = (float)urange(-1, 1);
+            g->sh_rest[i * rest + r] = (float)t_urange(&g_rng, -1, 1);
     }
     g->opacity[0] = 0; /* the ends of [0, 1] must stay finite */
     if (n > 1)
@@ -652,14 +624,14 @@ static void test_ply_mutations(void **state)
         for (int it = 0; it < 1500; it++) {
             memcpy(buf, orig, n);
             size_t len = n;
-            int edits = 1 + (int)(urand() * 3);
+            int edits = 1 + (int)(t_urand(&g_rng) * 3);
             for (int e = 0; e < edits; e++) {
-                size_t at = (size_t)(urand() * (double)len);
-                double kind = urand();
+                size_t at = (size_t)(t_urand(&g_rng) * (double)len);
+                double kind = t_urand(&g_rng);
                 if (kind < 0.6)
-                    buf[at] = (unsigned char)(urand() * 256);
+                    buf[at] = (unsigned char)(t_urand(&g_rng) * 256);
                 else if (kind < 0.8)
-                    buf[at] = "0123456789 \n-."[(int)(urand() * 14)];
+                    buf[at] = "0123456789 \n-."[(int)(t_urand(&g_rng) * 14)];
                 else
                     len = at;
             }

@@ -9,7 +9,6 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
-#include <ftw.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -17,6 +16,7 @@
 
 #include "fsutil.h"
 #include "npy.h"
+#include "testutil.h"
 
 /* Test-only hook in npy.c (not in npy.h): lowers the size from which zip64 fields are used. */
 void e3g_npz_set_zip64_limit_for_tests(uint64_t limit);
@@ -156,19 +156,10 @@ static int parse_header_text(const char *header, const void *data, size_t dn, e3
     return rc;
 }
 
-static int rm_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)
-{
-    (void)st;
-    (void)flag;
-    (void)ftw;
-    return remove(path);
-}
-
 static int group_setup(void **state)
 {
     (void)state;
-    snprintf(tmpdir, sizeof tmpdir, "/tmp/e3g_test_npy_XXXXXX");
-    if (!mkdtemp(tmpdir))
+    if (t_tmpdir(tmpdir, sizeof tmpdir, "test_npy") != 0)
         return -1;
     snprintf(fixdir, sizeof fixdir, "%s/numpy", tmpdir);
     e3g_err err;
@@ -188,7 +179,7 @@ static int group_setup(void **state)
 static int group_teardown(void **state)
 {
     (void)state;
-    nftw(tmpdir, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
+    t_rmtree(tmpdir);
     return 0;
 }
 

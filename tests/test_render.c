@@ -13,10 +13,10 @@
 #include "meshrender.h"
 #include "subdiv/preview.h"
 #include "subdiv/synth_body.h"
+#include "testutil.h"
 #include "threads.h"
 
 #include <dirent.h>
-#include <ftw.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -26,18 +26,7 @@
 
 /* ---- helpers ------------------------------------------------------------------------------ */
 
-static uint64_t rng_state = 0x9E3779B97F4A7C15ull;
-
-static double urand(void) /* splitmix64 -> [0, 1) */
-{
-    uint64_t z = (rng_state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    z ^= z >> 31;
-    return (double)(z >> 11) / 9007199254740992.0;
-}
-
-static double urange(double a, double b) { return a + (b - a) * urand(); }
+static t_rng g_rng = {0x9E3779B97F4A7C15ull};
 
 static double dot3(const double a[3], const double b[3])
 {
@@ -50,20 +39,6 @@ static void cross3(const double a[3], const double b[3], double c[3])
     c[1] = a[2] * b[0] - a[0] * b[2];
     c[2] = a[0] * b[1] - a[1] * b[0];
 }
-
-static int rm_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)
-{
-    (void)st, (void)flag, (void)ftw;
-    return remove(path);
-}
-
-static void make_tmpdir(char dir[64])
-{
-    strcpy(dir, "/tmp/e3g_test_render_XXXXXX");
-    assert_non_null(mkdtemp(dir));
-}
-
-static void remove_tree(const char *dir) { nftw(dir, rm_entry, 16, FTW_DEPTH | FTW_PHYS); }
 
 static int count_entries(const char *dir)
 {
@@ -80,19 +55,19 @@ static int count_entries(const char *dir)
 
 static void random_camera(e3g_camera *cam)
 {
-    double eye[3] = {urange(-6, 6), urange(-6, 6), urange(-6, 6)};
-    double target[3] = {urange(-1, 1), urange(-1, 1), urange(-1, 1)};
-    double up[3] = {urange(-0.3, 0.3), 1, urange(-0.3, 0.3)};
+    double eye[3] = {t_urange(&g_rng, -6, 6), t_urange(&g_rng, -6, 6), t_urange(&g_rng, -6, 6)};
+    double target[3] = {t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1)};
+    double up[3] = {t_urange(&g_rng, -0.3, 0.3), 1, t_urange(&g_rng, -0.3, 0.3)};
     if (fabs(eye[0] - target[0]) + fabs(eye[2] - target[2]) < 0.5)
         eye[0] += 2;
     e3g_err err;
     assert_int_equal(e3g_camera_look_at(cam, eye, target, up, &err), 0);
-    cam->width = 64 + (int)(urand() * 512);
-    cam->height = 48 + (int)(urand() * 512);
-    cam->fx = urange(50, 2000);
-    cam->fy = cam->fx * urange(0.9, 1.1);
-    cam->cx = cam->width * urange(0.4, 0.6);
-    cam->cy = cam->height * urange(0.4, 0.6);
+    cam->width = 64 + (int)(t_urand(&g_rng) * 512);
+    cam->height = 48 + (int)(t_urand(&g_rng) * 512);
+    cam->fx = t_urange(&g_rng, 50, 2000);
+    cam->fy = cam->fx * t_urange(&g_rng, 0.9, 1.1);
+    cam->cx = cam->width * t_urange(&g_rng, 0.4, 0.6);
+    cam->cy = cam->height * t_urange(&g_rng, 0.4, 0.6);
 }
 
 /* ---- camera ------------------------------------------------------------------------------- */
@@ -103,7 +78,8 @@ static void test_camera_project_ray_roundtrip(void **state)
     for (int trial = 0; trial < 200; trial++) {
         e3g_camera cam;
         random_camera(&cam);
-        double px = urange(0, cam.width), py = urange(0, cam.height), s = urange(0.1, 50);
+        double px = t_urange(&g_rng, 0, cam.width), py = t_urange(&g_rng, 0, cam.height),
+               s = t_urange(&g_rng, 0.1, 50);
         double o[3], d[3];
         e3g_camera_pixel_ray(&cam, px, py, o, d);
         assert_true(fabs(dot3(d, d) - 1) < 1e-12);
@@ -147,9 +123,10 @@ static void test_camera_look_at(void **state)
 {
     (void)state;
     for (int trial = 0; trial < 200; trial++) {
-        double eye[3] = {urange(-5, 5), urange(-5, 5), urange(-5, 5)};
-        double target[3] = {urange(-5, 5), urange(-5, 5), urange(-5, 5)};
-        double up[3] = {urange(-1, 1), urange(-1, 1), urange(-1, 1)};
+        double eye[3] = {t_urange(&g_rng, -5, 5), t_urange(&g_rng, -5, 5), t_urange(&g_rng, -5, 5)};
+        double target[3] = {t_urange(&g_rng, -5, 5), t_urange(&g_rng, -5, 5),
+                            t_urange(&g_rng, -5, 5)};
+        double up[3] = {t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1)};
         e3g_camera cam;
         e3g_camera_intrinsics_fov(&cam, 100, 80, 1.0);
         assert_int_equal(e3g_camera_look_at(&cam, eye, target, up, NULL), 0);
@@ -262,7 +239,7 @@ static test_mesh make_test_mesh(void)
     v[3 * nv + 0] = 0, v[3 * nv + 1] = 1, v[3 * nv + 2] = 0, nv++;
     for (int i = 1; i < LAT; i++)
         for (int j = 0; j < LON; j++) {
-            double th = M_PI * i / LAT, ph = 2 * M_PI * j / LON, r = urange(0.85, 1.15);
+            double th = M_PI * i / LAT, ph = 2 * M_PI * j / LON, r = t_urange(&g_rng, 0.85, 1.15);
             v[3 * nv + 0] = f32(r * sin(th) * cos(ph));
             v[3 * nv + 1] = f32(r * cos(th));
             v[3 * nv + 2] = f32(r * sin(th) * sin(ph));
@@ -285,10 +262,11 @@ static test_mesh make_test_mesh(void)
         }
 #undef RING
     for (int k = 0; k < LOOSE; k++) {
-        double c[3] = {urange(-1.3, 1.3), urange(-1.3, 1.3), urange(-1.3, 1.3)};
+        double c[3] = {t_urange(&g_rng, -1.3, 1.3), t_urange(&g_rng, -1.3, 1.3),
+                       t_urange(&g_rng, -1.3, 1.3)};
         for (int q = 0; q < 3; q++) {
             for (int d = 0; d < 3; d++)
-                v[3 * nv + d] = f32(c[d] + urange(-0.5, 0.5));
+                v[3 * nv + d] = f32(c[d] + t_urange(&g_rng, -0.5, 0.5));
             f[3 * nf + q] = nv++;
         }
         nf++;
@@ -462,7 +440,7 @@ static void test_meshrender_threads_and_coverage(void **state)
     assert_int_equal(e3g_meshrender_set_mesh(r, m.v, m.nv, m.f, m.nf, &err), 0);
     float *rgb = malloc(sizeof(float) * 3 * m.nv);
     for (int i = 0; i < 3 * m.nv; i++)
-        rgb[i] = (float)urand();
+        rgb[i] = (float)t_urand(&g_rng);
     e3g_camera cam;
     double eye[3] = {-2.0, 1.0, 3.0}, target[3] = {0, 0, 0}, up[3] = {0, 1, 0};
     assert_int_equal(e3g_camera_look_at(&cam, eye, target, up, &err), 0);
@@ -582,7 +560,7 @@ static void check_png_roundtrip(const char *dir, int ch)
     enum { W = 17, H = 11 };
     float px[W * H * 4];
     for (int i = 0; i < W * H * ch; i++)
-        px[i] = (float)urange(-0.1, 1.1);
+        px[i] = (float)t_urange(&g_rng, -0.1, 1.1);
     px[0] = NAN;
     char path[256];
     snprintf(path, sizeof path, "%s/rt%d.png", dir, ch);
@@ -607,7 +585,7 @@ static void check_exr_roundtrip(const char *dir, int ch)
     enum { W = 13, H = 7 };
     float px[W * H * 4];
     for (int i = 0; i < W * H * ch; i++)
-        px[i] = (float)(urange(-2, 2) * pow(10, urange(-6, 6)));
+        px[i] = (float)(t_urange(&g_rng, -2, 2) * pow(10, t_urange(&g_rng, -6, 6)));
     px[1] = 1e-30f;
     px[2] = -0.0f;
     char path[256];
@@ -628,7 +606,7 @@ static void test_image_roundtrip(void **state)
 {
     (void)state;
     char dir[64];
-    make_tmpdir(dir);
+    assert_int_equal(t_tmpdir(dir, sizeof dir, "test_render"), 0);
     for (int ch = 1; ch <= 4; ch++) {
         if (ch == 2)
             continue;
@@ -637,14 +615,14 @@ static void test_image_roundtrip(void **state)
     }
     /* no temporary file was left beside the six images */
     assert_int_equal(count_entries(dir), 6);
-    remove_tree(dir);
+    t_rmtree(dir);
 }
 
 static void test_image_errors(void **state)
 {
     (void)state;
     char dir[64], path[256];
-    make_tmpdir(dir);
+    assert_int_equal(t_tmpdir(dir, sizeof dir, "test_render"), 0);
     float px[4 * 4 * 3] = {0};
     e3g_err err;
 
@@ -674,7 +652,7 @@ static void test_image_errors(void **state)
     assert_int_equal(e3g_image_read(path, &back, &w, &h, &c, &err), -1);
     assert_non_null(strstr(err.msg, path));
     assert_null(back);
-    remove_tree(dir);
+    t_rmtree(dir);
 }
 
 /* ---- body preview ------------------------------------------------------------------------- */
@@ -757,7 +735,7 @@ static void test_body_preview(void **state)
     e3g_err err;
     assert_int_equal(e3g_synth_body_build(&o, &b, &err), 0);
     char dir[64], sub[2][128];
-    make_tmpdir(dir);
+    assert_int_equal(t_tmpdir(dir, sizeof dir, "test_render"), 0);
     int saved = e3g_threads_get();
     for (int k = 0; k < 2; k++) {
         snprintf(sub[k], sizeof sub[k], "%s/t%d/preview", dir, k + 1);
@@ -804,7 +782,7 @@ static void test_body_preview(void **state)
     snprintf(bad, sizeof bad, "%s/t1/preview/tpose_front.png/x", dir);
     assert_int_equal(e3g_body_preview(b, bad, 32, &err), -1);
     assert_true(strlen(err.msg) > 0);
-    remove_tree(dir);
+    t_rmtree(dir);
     e3g_body_free(b);
 }
 

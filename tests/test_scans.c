@@ -15,9 +15,9 @@
 #include "image.h"
 #include "mesh.h"
 #include "npy.h"
+#include "testutil.h"
 #include "bake/scans.h"
 
-#include <ftw.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -27,41 +27,20 @@
 
 static char g_dir[64];
 
-static const char *fx(const char *name)
-{
-    static char buf[8][700];
-    static int k;
-    k = (k + 1) % 8;
-    snprintf(buf[k], sizeof buf[k], "%s/%s", g_dir, name);
-    return buf[k];
-}
-
-static int rm_entry(const char *p, const struct stat *sb, int flag, struct FTW *ftw)
-{
-    (void)sb, (void)flag, (void)ftw;
-    return remove(p);
-}
+static const char *fx(const char *name) { return t_path(g_dir, name); }
 
 static int setup(void **state)
 {
     (void)state;
-    const char *src = getenv("E3G_SOURCE_ROOT"), *py = getenv("E3G_PYTHON");
-    if (!src || !py) {
-        fprintf(stderr, "E3G_SOURCE_ROOT and E3G_PYTHON must be set (meson test does)\n");
+    if (t_tmpdir(g_dir, sizeof g_dir, "scans") != 0)
         return -1;
-    }
-    snprintf(g_dir, sizeof g_dir, "/tmp/e3g_scans_XXXXXX");
-    if (!mkdtemp(g_dir))
-        return -1;
-    char cmd[2048];
-    snprintf(cmd, sizeof cmd, "'%s' '%s/tests/fixtures/make_pickles.py' '%s/pk'", py, src, g_dir);
-    return system(cmd) == 0 ? 0 : -1;
+    return t_run_fixture("tests/fixtures/make_pickles.py", fx("pk"));
 }
 
 static int teardown(void **state)
 {
     (void)state;
-    nftw(g_dir, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
+    t_rmtree(g_dir);
     return 0;
 }
 

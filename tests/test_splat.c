@@ -11,6 +11,7 @@
 
 #include "splat.h"
 #include "splat_common.h"
+#include "testutil.h"
 #include "threads.h"
 
 #include <math.h>
@@ -20,18 +21,7 @@
 
 /* ---- helpers ------------------------------------------------------------------------------ */
 
-static uint64_t rng_state = 0x2545F4914F6CDD1Dull;
-
-static double urand(void) /* splitmix64 -> [0, 1) */
-{
-    uint64_t z = (rng_state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    z ^= z >> 31;
-    return (double)(z >> 11) / 9007199254740992.0;
-}
-
-static double urange(double a, double b) { return a + (b - a) * urand(); }
+static t_rng g_rng = {0x2545F4914F6CDD1Dull};
 
 /* Camera at the origin looking down +z, 60 degree vertical field of view. */
 static void front_camera(e3g_camera *cam, int w, int h)
@@ -454,10 +444,13 @@ static void random_scene(scene *s, int n, double xy, double z0, double z1, doubl
 {
     scene_alloc(s, n);
     for (int i = 0; i < n; i++) {
-        double q[4] = {urange(-1, 1), urange(-1, 1), urange(-1, 1), urange(-1, 1)};
-        double z = urange(z0, z1);
-        set_gaussian(s, i, urange(-xy, xy) * z, urange(-xy, xy) * z, z, urange(s0, s1),
-                     urange(s0, s1), urange(s0, s1), q, urange(o0, o1), urand(), urand(), urand());
+        double q[4] = {t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1),
+                       t_urange(&g_rng, -1, 1)};
+        double z = t_urange(&g_rng, z0, z1);
+        set_gaussian(s, i, t_urange(&g_rng, -xy, xy) * z, t_urange(&g_rng, -xy, xy) * z, z,
+                     t_urange(&g_rng, s0, s1), t_urange(&g_rng, s0, s1),
+                     t_urange(&g_rng, s0, s1), q, t_urange(&g_rng, o0, o1), t_urand(&g_rng),
+                     t_urand(&g_rng), t_urand(&g_rng));
     }
     scene_sync(s);
 }
@@ -540,9 +533,9 @@ static void test_threads(void **state)
     size_t np = (size_t)cam.width * cam.height;
     float *wr = malloc(sizeof(float) * np * 3), *wa = malloc(sizeof(float) * np);
     for (size_t k = 0; k < np * 3; k++)
-        wr[k] = (float)urange(-1, 1);
+        wr[k] = (float)t_urange(&g_rng, -1, 1);
     for (size_t k = 0; k < np; k++)
-        wa[k] = (float)urange(-1, 1);
+        wa[k] = (float)t_urange(&g_rng, -1, 1);
     render_out o[2];
     grads g[2];
     e3g_splat_ws *ws = e3g_splat_ws_new();
@@ -610,14 +603,14 @@ static void test_gradients(void **state)
         }
         scene s;
         random_scene(&s, 8 + 6 * sc, 0.3, 2, 3, 0.04, 0.15, 0.2, 0.7);
-        float bg[3] = {(float)urand(), (float)urand(), (float)urand()};
+        float bg[3] = {(float)t_urand(&g_rng), (float)t_urand(&g_rng), (float)t_urand(&g_rng)};
         double bgd[3] = {bg[0], bg[1], bg[2]};
         size_t np = 32 * 32;
         float *wr = malloc(sizeof(float) * np * 3), *wa = malloc(sizeof(float) * np);
         for (size_t k = 0; k < np * 3; k++)
-            wr[k] = (float)urange(-1, 1);
+            wr[k] = (float)t_urange(&g_rng, -1, 1);
         for (size_t k = 0; k < np; k++)
-            wa[k] = (float)urange(-1, 1);
+            wa[k] = (float)t_urange(&g_rng, -1, 1);
         e3g_splat_ws *ws = e3g_splat_ws_new();
         render_out o;
         render(ws, &cam, &s, bg, &o);
@@ -675,7 +668,7 @@ static void test_mean2d(void **state)
     size_t np = 32 * 32;
     float *wr = malloc(sizeof(float) * np * 3);
     for (size_t k = 0; k < np * 3; k++)
-        wr[k] = (float)urange(-1, 1);
+        wr[k] = (float)t_urange(&g_rng, -1, 1);
     /* an isotropic Gaussian near the optical axis: its covariance hardly depends on x (through
      * J02 = -fx x / z^2 only), so dL/dx = dL/du fx / z to within a few per cent */
     scene t;

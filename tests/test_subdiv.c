@@ -16,9 +16,9 @@
 #include "npy.h"
 #include "subdiv/osd_bridge.h"
 #include "subdiv/synth_body.h"
+#include "testutil.h"
 #include "threads.h"
 
-#include <ftw.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -166,20 +166,13 @@ static int base_edges(const e3g_body *b, int32_t (*e)[2])
 static int setup(void **state)
 {
     (void)state;
-    snprintf(g_dir, sizeof g_dir, "/tmp/e3g_subdiv_XXXXXX");
-    return mkdtemp(g_dir) ? 0 : -1;
-}
-
-static int rm_entry(const char *p, const struct stat *sb, int flag, struct FTW *ftw)
-{
-    (void)sb, (void)flag, (void)ftw;
-    return remove(p);
+    return t_tmpdir(g_dir, sizeof g_dir, "subdiv");
 }
 
 static int teardown(void **state)
 {
     (void)state;
-    return nftw(g_dir, rm_entry, 8, FTW_DEPTH | FTW_PHYS);
+    return t_rmtree(g_dir);
 }
 
 /* ---- linear: exact midpoints, seams stay seams ---- */

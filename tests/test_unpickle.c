@@ -13,9 +13,9 @@
 
 #include "fsutil.h"
 #include "npy.h"
+#include "testutil.h"
 #include "unpickle.h"
 
-#include <ftw.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -24,38 +24,14 @@
 static char g_dir[64];
 static e3g_npz *g_expected;
 
-static const char *fx(const char *name)
-{
-    static char buf[4][512];
-    static int k;
-    k = (k + 1) % 4;
-    snprintf(buf[k], sizeof buf[k], "%s/%s", g_dir, name);
-    return buf[k];
-}
-
-static int rm_entry(const char *p, const struct stat *sb, int flag, struct FTW *ftw)
-{
-    (void)sb, (void)flag, (void)ftw;
-    return remove(p);
-}
+static const char *fx(const char *name) { return t_path(g_dir, name); }
 
 static int setup(void **state)
 {
     (void)state;
-    const char *src = getenv("E3G_SOURCE_ROOT"), *py = getenv("E3G_PYTHON");
-    if (!src || !py) {
-        fprintf(stderr, "E3G_SOURCE_ROOT and E3G_PYTHON must be set (meson test does)\n");
+    if (t_tmpdir(g_dir, sizeof g_dir, "unpickle") != 0 ||
+        t_run_fixture("tests/fixtures/make_pickles.py", g_dir) != 0)
         return -1;
-    }
-    snprintf(g_dir, sizeof g_dir, "/tmp/e3g_unpickle_XXXXXX");
-    if (!mkdtemp(g_dir))
-        return -1;
-    char cmd[2048];
-    snprintf(cmd, sizeof cmd, "'%s' '%s/tests/fixtures/make_pickles.py' '%s'", py, src, g_dir);
-    if (system(cmd) != 0) {
-        fprintf(stderr, "fixture script failed: %s\n", cmd);
-        return -1;
-    }
     e3g_err err;
     if (e3g_npz_load(fx("expected.npz"), &g_expected, &err) != 0) {
         fprintf(stderr, "%s\n", err.msg);
@@ -68,7 +44,7 @@ static int teardown(void **state)
 {
     (void)state;
     e3g_npz_free(g_expected);
-    nftw(g_dir, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
+    t_rmtree(g_dir);
     return 0;
 }
 

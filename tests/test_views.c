@@ -17,9 +17,9 @@
 #include "image.h"
 #include "mesh.h"
 #include "splat.h"
+#include "testutil.h"
 #include "threads.h"
 
-#include <ftw.h>
 #include <jansson.h>
 #include <math.h>
 #include <stdio.h>
@@ -30,23 +30,6 @@
 #include <unistd.h>
 
 /* ---- helpers ------------------------------------------------------------------------------ */
-
-static int rm_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)
-{
-    (void)st, (void)flag, (void)ftw;
-    return remove(path);
-}
-
-static void make_tmpdir(char dir[64])
-{
-    snprintf(dir, 64, "/tmp/e3g-test-views.XXXXXX");
-    assert_non_null(mkdtemp(dir));
-}
-
-static void rm_tree(const char *dir)
-{
-    nftw(dir, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
-}
 
 static int exists(const char *path)
 {
@@ -442,7 +425,7 @@ static void test_identity_cameras_json(void **state)
 {
     (void)state;
     char dir[64], scans[128], out[128], path[512];
-    make_tmpdir(dir);
+    assert_int_equal(t_tmpdir(dir, sizeof dir, "test_views"), 0);
     snprintf(scans, sizeof scans, "%s/scans", dir);
     snprintf(out, sizeof out, "%s/views", dir);
     assert_int_equal(mkdir(scans, 0777), 0);
@@ -531,7 +514,7 @@ static void test_identity_cameras_json(void **state)
     assert_true(w == 4 * 32 + 5 * 4 && h == 32 + 2 * 4 && c == 3);
     free(img);
     e3g_views_renderer_free(r);
-    rm_tree(dir);
+    t_rmtree(dir);
 }
 
 /* ---- bad scans ---------------------------------------------------------------------------- */
@@ -555,7 +538,7 @@ static void test_bad_scans(void **state)
 {
     (void)state;
     char dir[64], scans[128], out[128], path[512];
-    make_tmpdir(dir);
+    assert_int_equal(t_tmpdir(dir, sizeof dir, "test_views"), 0);
     snprintf(scans, sizeof scans, "%s/scans", dir);
     snprintf(out, sizeof out, "%s/views", dir);
     assert_int_equal(mkdir(scans, 0777), 0);
@@ -615,7 +598,7 @@ static void test_bad_scans(void **state)
     snprintf(cmd, sizeof cmd, "test -z \"$(ls -A %s)\"", out);
     assert_int_equal(system(cmd), 0);
     e3g_views_renderer_free(r);
-    rm_tree(dir);
+    t_rmtree(dir);
 }
 
 /* ---- determinism and shards --------------------------------------------------------------- */
@@ -728,7 +711,7 @@ static void test_shards(void **state)
 
     /* The identity list: sorted folders only, no hidden or temporary ones. */
     char dir[64], p[128];
-    make_tmpdir(dir);
+    assert_int_equal(t_tmpdir(dir, sizeof dir, "test_views"), 0);
     const char *names[] = {"b", "a10", "a2", ".hidden", "c.tmp.123"};
     for (int i = 0; i < 5; i++) {
         snprintf(p, sizeof p, "%s/%s", dir, names[i]);
@@ -743,7 +726,7 @@ static void test_shards(void **state)
     assert_string_equal(ids[1], "a2");
     assert_string_equal(ids[2], "b");
     e3g_views_free_ids(ids, n);
-    rm_tree(dir);
+    t_rmtree(dir);
 }
 
 int main(void)
