@@ -144,13 +144,13 @@ SPLAT_CLONES static void replay_range(void *vctx, int64_t b, int64_t e, int64_t 
         uint32_t start = ws->tile_start[t], end = ws->tile_start[t + 1];
         int jmax = bwd_init(c, s, x0, y0);
         for (uint32_t j = start + (uint32_t)jmax; j < end; j++) /* never reached: zero */
-            memset(ws->slots + (size_t)SG_COUNT * j, 0, sizeof(float) * SG_COUNT);
+            memset(ws->slots + (size_t)SG_COUNT * ws->kslot[j], 0, sizeof(float) * SG_COUNT);
         for (int jj = jmax - 1; jj >= 0; jj--) {
             uint32_t j = start + (uint32_t)jj;
             if (jj >= 8)
                 __builtin_prefetch(ws->srec + (size_t)SPLAT_REC * ws->list[j - 8]);
             replay_one(s, ws->srec + (size_t)SPLAT_REC * ws->list[j], jj, x0, y0,
-                       ws->slots + (size_t)SG_COUNT * j);
+                       ws->slots + (size_t)SG_COUNT * ws->kslot[j]);
         }
     }
 }
@@ -246,7 +246,7 @@ static void chain_one(const chain_ctx *c, int64_t i)
     float s[SG_COUNT] = {0};
     for (int64_t k = ws->offset[i]; k < ws->offset[i + 1]; k++) /* key order: deterministic */
         for (int e = 0; e < SG_COUNT; e++)
-            s[e] += ws->slots[(size_t)SG_COUNT * ws->gkey[k] + e];
+            s[e] += ws->slots[(size_t)SG_COUNT * k + e];
     memset(o->pos + 3 * i, 0, 3 * sizeof(float));
     memset(o->scale + 3 * i, 0, 3 * sizeof(float));
     memset(o->rot + 4 * i, 0, 4 * sizeof(float));

@@ -45,7 +45,8 @@ struct e3g_splat_ws {
     /* per key (capacity cap_k) */
     int64_t cap_k;
     uint32_t *list;      /* depth rank (index into srec) of each key, sorted by (tile, rank) */
-    uint32_t *gkey;      /* Gaussian g's keys: gkey[offset[g] + k] = position in list */
+    uint32_t *kslot;     /* per list position: the key's index in Gaussian order, offset[g] + k,
+                          * where backward puts its gradient slot (so the sums read in order) */
     float *slots;        /* backward: n_keys x SG_COUNT */
 
     /* per tile (capacity cap_t) */

@@ -38,7 +38,7 @@ static void ensure_keys(e3g_splat_ws *ws, int64_t nk)
         return;
     int64_t c;
     c = 0, e3g_splat_grow((void **)&ws->list, &c, nk, sizeof(uint32_t));
-    c = 0, e3g_splat_grow((void **)&ws->gkey, &c, nk, sizeof(uint32_t));
+    c = 0, e3g_splat_grow((void **)&ws->kslot, &c, nk, sizeof(uint32_t));
     free(ws->slots); /* backward allocates it on first use */
     ws->slots = NULL;
     ws->cap_k = nk;
@@ -184,10 +184,10 @@ static void sort_by_depth(e3g_splat_ws *ws, int64_t m)
 }
 
 /* Fills tile_start and list: for each tile, the depth ranks of its Gaussians in order (ties by
- * index, since the depth sort is stable over index order); gkey records where each key of a
- * Gaussian went. In parallel over fixed chunks of the depth order: each chunk counts its keys per
- * tile, a serial prefix (tile-major, then chunk) gives every chunk its place in each tile, and
- * each chunk writes its keys there in its own order: the same list as one pass in order. */
+ * index, since the depth sort is stable over index order); kslot records, per list position, the
+ * key's index in Gaussian order. In parallel over fixed chunks of the depth order: each chunk
+ * counts its keys per tile, a serial prefix (tile-major, then chunk) gives every chunk its place in
+ * each tile, and each chunk writes its keys there in its own order: the same list as one pass. */
 #define BIN_CHUNK 16384
 
 typedef struct bin_ctx {
@@ -222,7 +222,7 @@ static void bin_write(void *vctx, int64_t b, int64_t e, int64_t ci)
             for (int x = r[0]; x < r[2]; x++) {
                 uint32_t p = pos[(int64_t)y * ws->tiles_x + x]++;
                 ws->list[p] = (uint32_t)k;
-                ws->gkey[slot++] = p;
+                ws->kslot[p] = (uint32_t)slot++;
             }
     }
 }
