@@ -138,7 +138,7 @@ SPLAT_CLONES static void replay_range(void *vctx, int64_t b, int64_t e, int64_t 
     (void)ci;
     const bwd_ctx *c = vctx;
     e3g_splat_ws *ws = c->ws;
-    bwd_state st, *s = &st; /* 13 KB on the stack: nothing allocated per call */
+    bwd_state st, *s = &st; /* 7 KB on the stack: nothing allocated per call */
     for (int64_t t = b; t < e; t++) {
         int x0 = (int)(t % ws->tiles_x) * TS, y0 = (int)(t / ws->tiles_x) * TS;
         uint32_t start = ws->tile_start[t], end = ws->tile_start[t + 1];
@@ -147,8 +147,10 @@ SPLAT_CLONES static void replay_range(void *vctx, int64_t b, int64_t e, int64_t 
             memset(ws->slots + (size_t)SG_COUNT * ws->kslot[j], 0, sizeof(float) * SG_COUNT);
         for (int jj = jmax - 1; jj >= 0; jj--) {
             uint32_t j = start + (uint32_t)jj;
-            if (jj >= 8)
+            if (jj >= 8) { /* the record read soon, and the slot written soon (scattered) */
                 __builtin_prefetch(ws->srec + (size_t)SPLAT_REC * ws->list[j - 8]);
+                __builtin_prefetch(ws->slots + (size_t)SG_COUNT * ws->kslot[j - 8], 1);
+            }
             replay_one(s, ws->srec + (size_t)SPLAT_REC * ws->list[j], jj, x0, y0,
                        ws->slots + (size_t)SG_COUNT * ws->kslot[j]);
         }
