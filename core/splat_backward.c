@@ -82,12 +82,15 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
         dxq[q] = u - splat_lane_centres(x0 + SPLAT_VL * q);
         adx[q] = A * (dxq[q] * dxq[q]);
     }
+    const int cap = rec[SPLAT_OP] > E3G_SPLAT_ALPHA_MAX;
     while (mask) { /* the lane values first: independent work the CPU overlaps */
         unsigned bit = (unsigned)__builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
         mask &= mask - 1;
         vf power = vf_set1(-0.5f) * (adx[q] + vf_set1(rt.cd[y])) - vf_set1(rt.bd[y]) * dxq[q];
         vf G = splat_exp(power);
-        vf a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), op * G);
+        vf a = op * G;
+        if (cap) /* as in the forward: a no-op for o <= 0.99 */
+            a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), a);
         Gs[cnt] = G;
         alpha[cnt] = vf_and(power <= zero, a); /* power > 0: skipped, as alpha 0 is */
         where[cnt++] = bit;

@@ -291,11 +291,15 @@ SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int
         dxq[q] = u - splat_lane_centres(x0 + SPLAT_VL * q);
         adx[q] = A * (dxq[q] * dxq[q]);
     }
+    /* o <= 0.99: o G <= 0.99 wherever power <= 0 (G <= 1 there), so the cap is a no-op */
+    const int cap = rec[SPLAT_OP] > E3G_SPLAT_ALPHA_MAX;
     while (mask) {
         unsigned bit = (unsigned)__builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
         mask &= mask - 1;
         vf power = vf_set1(-0.5f) * (adx[q] + vf_set1(rt.cd[y])) - vf_set1(rt.bd[y]) * dxq[q];
-        vf a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), op * splat_exp(power));
+        vf a = op * splat_exp(power);
+        if (cap)
+            a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), a);
         alpha[cnt] = vf_and(power <= zero, a); /* power > 0: skipped, as alpha 0 is */
         where[cnt++] = bit;
     }
