@@ -91,16 +91,15 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
         vf a = op * G;
         if (cap) /* as in the forward: a no-op for o <= 0.99 */
             a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), a);
-        Gs[cnt] = G;
-        alpha[cnt] = vf_and(power <= zero, a); /* power > 0: skipped, as alpha 0 is */
+        vi inside = power <= zero; /* power > 0: skipped, as alpha 0 is */
+        Gs[cnt] = vf_and(inside, G); /* (and no overflowed exp can reach the sums as 0 * inf) */
+        alpha[cnt] = vf_and(inside, a);
         where[cnt++] = bit;
     }
     for (unsigned k = 0; k < cnt; k++) {
         unsigned y = where[k] / NGRP, q = where[k] % NGRP;
         vf a = alpha[k], G = Gs[k];
         vi ok = (idx < s->last[y][q]) & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
-        if (!vi_any(ok))
-            continue;
         const vf dy = vf_set1(rec[SPLAT_V] - ((float)(y0 + (int)y) + 0.5f));
         vf dx = dxq[q];
         vf at = vf_and(ok, a);
