@@ -76,18 +76,19 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
     uint32_t mask = splat_key_rows(rec, x0, y0, &rt);
     vf Gs[TS * NGRP], alpha[TS * NGRP];
     unsigned where[TS * NGRP], cnt = 0;
-    /* the column terms of both lane groups, once per key (the same operations as splat_power) */
+    /* the column terms of both lane groups, once per key; the exponent in base 2,
+     * t = -log2(e) (A dx dx + C dy dy) / 2 - log2(e) B dy dx, from them and the row terms */
     vf dxq[NGRP], adx[NGRP];
     for (int q = 0; q < NGRP; q++) {
         dxq[q] = u - splat_lane_centres(x0 + SPLAT_VL * q);
-        adx[q] = A * (dxq[q] * dxq[q]);
+        adx[q] = (A * (dxq[q] * dxq[q])) * vf_set1(-0.5f * SPLAT_LOG2E);
     }
     const int cap = rec[SPLAT_OP] > E3G_SPLAT_ALPHA_MAX;
     while (mask) { /* the lane values first: independent work the CPU overlaps */
         unsigned bit = (unsigned)__builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
         mask &= mask - 1;
-        vf power = vf_set1(-0.5f) * (adx[q] + vf_set1(rt.cd[y])) - vf_set1(rt.bd[y]) * dxq[q];
-        vf G = splat_exp(power);
+        vf power = (adx[q] + vf_set1(rt.cl[y])) - vf_set1(rt.bl[y]) * dxq[q]; /* base 2 */
+        vf G = splat_exp2(power);
         vf a = op * G;
         if (cap) /* as in the forward: a no-op for o <= 0.99 */
             a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), a);

@@ -162,11 +162,12 @@ SPLAT_INLINE vf splat_lane_centres(int x)
  * 2^n; relative error below 6e-7 on [-8, 0] in float, mostly from rounding x log2 e. Written once
  * for the lanes so forward and backward get bit-identical values (libm's expf is not
  * vectorised, libmvec varies by CPU). */
-SPLAT_INLINE vf splat_exp(vf x)
+#define SPLAT_LOG2E 1.44269504088896341f
+
+/* 2^t for t = x log2 e, t >= -8 log2 e (the clamp of splat_exp). */
+SPLAT_INLINE vf splat_exp2_core(vf t)
 {
     const vf magic = vf_set1(12582912.0f); /* 1.5 * 2^23: adding it rounds to an integer */
-    x = vf_sel(x < vf_set1(-8.0f), vf_set1(-8.0f), x);
-    vf t = x * vf_set1(1.44269504088896341f);
     vf nf = (t + magic) - magic;
     vf f = t - nf, f2 = f * f, f4 = f2 * f2;
     vf p0 = vf_set1(1.0f) + f * vf_set1(0.693146967f);
@@ -178,11 +179,18 @@ SPLAT_INLINE vf splat_exp(vf x)
     return p * (vf)(((vi)(t + magic) << 23) + vi_set1(127 << 23));
 }
 
-/* The Gaussian exponent at the lanes: power = -0.5 (A dx^2 + C dy^2) - B dx dy, with the row
- * terms cdy2 = C dy dy and bdy = B dy computed once per row (in both passes, the same way). */
-SPLAT_INLINE vf splat_power(vf A, vf dx, vf cdy2, vf bdy)
+SPLAT_INLINE vf splat_exp(vf x)
 {
-    return vf_set1(-0.5f) * (A * (dx * dx) + cdy2) - bdy * dx;
+    x = vf_sel(x < vf_set1(-8.0f), vf_set1(-8.0f), x);
+    return splat_exp2_core(x * vf_set1(SPLAT_LOG2E));
+}
+
+/* e^x for t = x log2 e given (the tile loops fold log2 e into the exponent's terms); the same
+ * values as splat_exp(t / log2 e) up to the rounding of t. */
+SPLAT_INLINE vf splat_exp2(vf t)
+{
+    const vf lo = vf_set1(-8.0f * SPLAT_LOG2E);
+    return splat_exp2_core(vf_sel(t < lo, lo, t));
 }
 
 /* Which lane groups of a tile the splat's alpha >= 1/255 ellipse meets, and the row terms.
@@ -190,9 +198,12 @@ SPLAT_INLINE vf splat_power(vf A, vf dx, vf cdy2, vf bdy)
  * threshold of the record) in the chord c +- hw, solving A dx^2 + 2 B dy dx + C dy^2 = K; bit
  * (SPLAT_NGRP y + q) is set when that chord, widened by a margin, reaches the pixel centres of
  * lane group q (the bit layout assumes SPLAT_NGRP = 2). Skipping the other groups changes no result: their lanes fail the 1/255 test.
- * Computed the same way by both passes, which then read cd / bd for the lanes. */
+ * Computed the same way by both passes, which then read the base-2 row terms cl / bl for the
+ * lanes: t = (-log2(e) A dx dx / 2 + cl) - bl dx, the exponent -(A dx^2 + C dy^2) / 2 - B dx dy
+ * times log2 e. */
 typedef struct splat_rows {
     float cd[E3G_SPLAT_TILE], bd[E3G_SPLAT_TILE]; /* per row: C dy dy, B dy */
+    float cl[E3G_SPLAT_TILE], bl[E3G_SPLAT_TILE]; /* the same times -log2(e) / 2 and log2(e) */
 } splat_rows;
 
 /* x <= hw + margin, for hw = sqrt(h2) >= 0, without the square root (margin 0.1% + 0.02 px). */
@@ -221,6 +232,9 @@ SPLAT_INLINE uint32_t splat_key_rows(const float *rec, int x0, int y0, splat_row
         vf bd = B * dy, cd = (C * dy) * dy;
         memcpy(rt->bd + SPLAT_VL * h, &bd, sizeof bd);
         memcpy(rt->cd + SPLAT_VL * h, &cd, sizeof cd);
+        vf bl = bd * vf_set1(SPLAT_LOG2E), cl = cd * vf_set1(-0.5f * SPLAT_LOG2E);
+        memcpy(rt->bl + SPLAT_VL * h, &bl, sizeof bl);
+        memcpy(rt->cl + SPLAT_VL * h, &cl, sizeof cl);
         if (rec[SPLAT_IA] < 0) { /* not an ellipse (see preprocess_one): no skipping */
             mask = ~0u;
             continue;

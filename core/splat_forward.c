@@ -285,19 +285,20 @@ SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int
     unsigned where[TS * NGRP], cnt = 0;
     const vf A = vf_set1(rec[SPLAT_CA]), u = vf_set1(rec[SPLAT_U]), op = vf_set1(rec[SPLAT_OP]);
     const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
-    /* the column terms of both lane groups, once per key (the same operations as splat_power) */
+    /* the column terms of both lane groups, once per key; the exponent in base 2,
+     * t = -log2(e) (A dx dx + C dy dy) / 2 - log2(e) B dy dx, from them and the row terms */
     vf dxq[NGRP], adx[NGRP];
     for (int q = 0; q < NGRP; q++) {
         dxq[q] = u - splat_lane_centres(x0 + SPLAT_VL * q);
-        adx[q] = A * (dxq[q] * dxq[q]);
+        adx[q] = (A * (dxq[q] * dxq[q])) * vf_set1(-0.5f * SPLAT_LOG2E);
     }
     /* o <= 0.99: o G <= 0.99 wherever power <= 0 (G <= 1 there), so the cap is a no-op */
     const int cap = rec[SPLAT_OP] > E3G_SPLAT_ALPHA_MAX;
     while (mask) {
         unsigned bit = (unsigned)__builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
         mask &= mask - 1;
-        vf power = vf_set1(-0.5f) * (adx[q] + vf_set1(rt.cd[y])) - vf_set1(rt.bd[y]) * dxq[q];
-        vf a = op * splat_exp(power);
+        vf power = (adx[q] + vf_set1(rt.cl[y])) - vf_set1(rt.bl[y]) * dxq[q]; /* base 2 */
+        vf a = op * splat_exp2(power);
         if (cap)
             a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), a);
         alpha[cnt] = vf_and(power <= zero, a); /* power > 0: skipped, as alpha 0 is */
