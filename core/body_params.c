@@ -4,6 +4,7 @@
  * the file and the key (unknown keys with the nearest known one). */
 #include "body.h"
 #include "config.h"
+#include "json_util.h"
 
 #include <jansson.h>
 #include <math.h>
@@ -19,20 +20,6 @@ static const char *const known_keys[] = {
     "left_hand_pose", "right_hand_pose", "hand_pca", "flat_hand_mean", "transl",
 };
 
-static const char *json_kind(const json_t *v)
-{
-    switch (json_typeof(v)) {
-    case JSON_OBJECT: return "an object";
-    case JSON_ARRAY: return "an array";
-    case JSON_STRING: return "a string";
-    case JSON_INTEGER:
-    case JSON_REAL: return "a number";
-    case JSON_TRUE:
-    case JSON_FALSE: return "a boolean";
-    default: return "null";
-    }
-}
-
 /* Reads the numeric array `key` into dst. Exactly `want` numbers when exact, else 0..want
  * numbers; the count read goes to *n (may be NULL). Absent keys leave dst untouched (zeros). */
 static int read_numbers(const char *path, const json_t *root, const char *key, double *dst,
@@ -44,7 +31,7 @@ static int read_numbers(const char *path, const json_t *root, const char *key, d
     const char *how = exact ? "" : "at most ";
     if (!json_is_array(a))
         return e3g_fail(err, "%s: key '%s': expected an array of %s%d numbers, got %s", path, key,
-                        how, want, json_kind(a));
+                        how, want, e3g_json_kind(a));
     int got = (int)json_array_size(a);
     if (exact ? got != want : got > want)
         return e3g_fail(err, "%s: key '%s': expected %s%d numbers, got %d", path, key, how, want,
@@ -53,7 +40,7 @@ static int read_numbers(const char *path, const json_t *root, const char *key, d
         const json_t *x = json_array_get(a, (size_t)i);
         if (!json_is_number(x))
             return e3g_fail(err, "%s: key '%s': element %d: expected a number, got %s", path,
-                            key, i, json_kind(x));
+                            key, i, e3g_json_kind(x));
         double v = json_number_value(x);
         if (!isfinite(v))
             return e3g_fail(err, "%s: key '%s': element %d: expected a finite number", path, key,
@@ -67,30 +54,10 @@ static int read_numbers(const char *path, const json_t *root, const char *key, d
 
 static int check_known_keys(const char *path, json_t *root, e3g_err *err)
 {
-    const char *key;
-    json_t *val;
-    json_object_foreach(root, key, val) {
-        const char *best = NULL;
-        int best_d = 1 << 30;
-        for (size_t i = 0; i < E3G_ARRAY_LEN(known_keys); i++) {
-            if (strcmp(key, known_keys[i]) == 0) {
-                best = NULL;
-                best_d = 0;
-                break;
-            }
-            int d = e3g_edit_distance(key, known_keys[i]);
-            if (d < best_d)
-                best_d = d, best = known_keys[i];
-        }
-        if (best_d == 0)
-            continue;
-        if (best && best_d <= 3)
-            return e3g_fail(err, "%s: unknown key '%s' (did you mean '%s'?)", path, key, best);
-        return e3g_fail(err, "%s: unknown key '%s' (expected one of betas, expression, "
-                        "global_orient, body_pose, jaw_pose, leye_pose, reye_pose, left_hand_pose, "
-                        "right_hand_pose, hand_pca, flat_hand_mean, transl)", path, key);
-    }
-    return 0;
+    return e3g_json_check_keys(root, known_keys, E3G_ARRAY_LEN(known_keys), path,
+                               "one of betas, expression, global_orient, body_pose, jaw_pose, "
+                               "leye_pose, reye_pose, left_hand_pose, right_hand_pose, hand_pca, "
+                               "flat_hand_mean, transl", err);
 }
 
 static int read_flags(const char *path, const json_t *root, e3g_pose_params *p, e3g_err *err)
@@ -106,7 +73,7 @@ static int read_flags(const char *path, const json_t *root, e3g_pose_params *p, 
     if (v) {
         if (!json_is_boolean(v))
             return e3g_fail(err, "%s: key 'flat_hand_mean': expected true or false, got %s", path,
-                            json_kind(v));
+                            e3g_json_kind(v));
         p->flat_hand_mean = json_is_true(v);
     }
     return 0;
@@ -116,7 +83,7 @@ static int read_params(const char *path, json_t *root, e3g_pose_params *p, e3g_e
 {
     if (!json_is_object(root))
         return e3g_fail(err, "%s: expected a JSON object of SMPL-X parameters, got %s", path,
-                        json_kind(root));
+                        e3g_json_kind(root));
     if (check_known_keys(path, root, err) != 0 || read_flags(path, root, p, err) != 0)
         return -1;
     int nh = p->hand_pca > 0 ? p->hand_pca : 45;

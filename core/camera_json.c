@@ -5,6 +5,7 @@
 #include "camera_json.h"
 
 #include "config.h"
+#include "json_util.h"
 #include "fsutil.h"
 
 #include <math.h>
@@ -14,40 +15,11 @@
 static const char *const known_keys[] = {"width", "height", "fx", "fy", "cx", "cy",
                                          "world_to_camera", "camera_to_world"};
 
-static const char *json_kind(const json_t *v)
-{
-    switch (json_typeof(v)) {
-    case JSON_OBJECT: return "an object";
-    case JSON_ARRAY: return "an array";
-    case JSON_STRING: return "a string";
-    case JSON_INTEGER:
-    case JSON_REAL: return "a number";
-    case JSON_TRUE:
-    case JSON_FALSE: return "a boolean";
-    default: return "null";
-    }
-}
-
 static int check_known_keys(const json_t *obj, const char *what, e3g_err *err)
 {
-    const char *key;
-    json_t *val;
-    json_object_foreach((json_t *)obj, key, val) {
-        const char *best = NULL;
-        int best_d = 1 << 30;
-        for (size_t i = 0; i < E3G_ARRAY_LEN(known_keys) && best_d > 0; i++) {
-            int d = e3g_edit_distance(key, known_keys[i]);
-            if (d < best_d)
-                best_d = d, best = known_keys[i];
-        }
-        if (best_d == 0)
-            continue;
-        if (best_d <= 3)
-            return e3g_fail(err, "%s: unknown key '%s' (did you mean '%s'?)", what, key, best);
-        return e3g_fail(err, "%s: unknown key '%s' (expected width, height, fx, fy, cx, cy and "
-                             "world_to_camera or camera_to_world)", what, key);
-    }
-    return 0;
+    return e3g_json_check_keys(obj, known_keys, E3G_ARRAY_LEN(known_keys), what,
+                               "width, height, fx, fy, cx, cy and world_to_camera or "
+                               "camera_to_world", err);
 }
 
 static int get_number(const json_t *obj, const char *what, const char *key, double *v,
@@ -57,7 +29,7 @@ static int get_number(const json_t *obj, const char *what, const char *key, doub
     if (!x)
         return e3g_fail(err, "%s: missing key '%s'", what, key);
     if (!json_is_number(x))
-        return e3g_fail(err, "%s: key '%s': expected a number, got %s", what, key, json_kind(x));
+        return e3g_fail(err, "%s: key '%s': expected a number, got %s", what, key, e3g_json_kind(x));
     *v = json_number_value(x);
     if (!isfinite(*v))
         return e3g_fail(err, "%s: key '%s': expected a finite number", what, key);
@@ -67,7 +39,7 @@ static int get_number(const json_t *obj, const char *what, const char *key, doub
 /* width / height: a positive whole number (12 or 12.0). */
 static int get_size(const json_t *obj, const char *what, const char *key, int *v, e3g_err *err)
 {
-    double d;
+    double d = 0.0;
     if (get_number(obj, what, key, &d, err) != 0)
         return -1;
     if (!(d >= 1 && d <= 65536 && d == floor(d)))
@@ -82,7 +54,7 @@ static int get_matrix_entry(const json_t *x, const char *what, const char *key, 
 {
     if (!json_is_number(x))
         return e3g_fail(err, "%s: key '%s': entry %d: expected a number, got %s", what, key, i,
-                        json_kind(x));
+                        e3g_json_kind(x));
     *v = json_number_value(x);
     if (!isfinite(*v))
         return e3g_fail(err, "%s: key '%s': entry %d is not finite", what, key, i);
@@ -95,7 +67,7 @@ static int get_matrix(const json_t *a, const char *what, const char *key, double
 {
     const char *want = "expected 16 numbers (row-major 4x4) or 4 rows of 4";
     if (!json_is_array(a))
-        return e3g_fail(err, "%s: key '%s': %s, got %s", what, key, want, json_kind(a));
+        return e3g_fail(err, "%s: key '%s': %s, got %s", what, key, want, e3g_json_kind(a));
     size_t n = json_array_size(a);
     if (n == 4 && json_is_array(json_array_get(a, 0))) {
         for (size_t r = 0; r < 4; r++) {
@@ -200,7 +172,7 @@ int e3g_camera_from_json(const json_t *obj, const char *what, int allow_extra, e
 {
     if (!json_is_object(obj))
         return e3g_fail(err, "%s: expected a JSON object (a camera), got %s", what,
-                        json_kind(obj));
+                        e3g_json_kind(obj));
     if (!allow_extra && check_known_keys(obj, what, err) != 0)
         return -1;
     e3g_camera c;

@@ -1,7 +1,7 @@
 core_sources = files(
   'e3g.c', 'fsutil.c', 'log.c', 'hash.c', 'threads.c',
   'npy.c', 'config.c', 'config_schema.c',
-  'body.c', 'body_params.c',
+  'body.c', 'body_params.c', 'json_util.c',
   'camera.c', 'meshrender.c',
   'oiio_bridge.cpp',
   'gaussians.c', 'gaussians_ply.c', 'camera_json.c',
