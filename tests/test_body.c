@@ -600,12 +600,8 @@ static void test_program_pose(void **state)
 static void test_program_version(void **state)
 {
     (void)state;
-    char cmd[1024], line[256] = {0};
-    snprintf(cmd, sizeof cmd, "'%s/subdiv/e3g-body' --version", getenv("E3G_BUILD_ROOT"));
-    FILE *p = popen(cmd, "r");
-    assert_non_null(p);
-    assert_non_null(fgets(line, sizeof line, p));
-    assert_int_equal(pclose(p), 0);
+    char line[256] = {0};
+    assert_int_equal(t_program_line("subdiv/e3g-body", "--version", line, sizeof line), 0);
     assert_string_equal(line, "e3g-body " E3G_VERSION " (body-1)\n");
 }
 

@@ -866,12 +866,8 @@ static void test_program(void **state)
 static void test_version(void **state)
 {
     (void)state;
-    char cmd[1024], line[256] = {0};
-    snprintf(cmd, sizeof cmd, "'%s/subdiv/e3g-subdiv' --version", getenv("E3G_BUILD_ROOT"));
-    FILE *p = popen(cmd, "r");
-    assert_non_null(p);
-    assert_non_null(fgets(line, sizeof line, p));
-    assert_int_equal(pclose(p), 0);
+    char line[256] = {0};
+    assert_int_equal(t_program_line("subdiv/e3g-subdiv", "--version", line, sizeof line), 0);
     assert_string_equal(line, "e3g-subdiv " E3G_VERSION " (subdiv-1)\n");
 }
 

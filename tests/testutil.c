@@ -1,5 +1,6 @@
 /* testutil.c — the unit tests' shared helpers (see testutil.h): temp folders, recursive delete,
- * path joining, fixture scripts through $E3G_PYTHON, and a splitmix64 generator. Test code only:
+ * path joining, fixture scripts through $E3G_PYTHON, a program's first output line, and a
+ * splitmix64 generator. Test code only:
  * it reports failures on stderr and leaves the assertion to the caller. */
 #include "testutil.h"
 
@@ -60,6 +61,33 @@ int t_run_fixture_args(const char *script_rel, const char *args)
     int st = system(cmd);
     if (st == -1 || !WIFEXITED(st) || WEXITSTATUS(st) != 0) {
         fprintf(stderr, "fixture script failed: %s\n", cmd);
+        return -1;
+    }
+    return 0;
+}
+
+int t_program_line(const char *prog_rel, const char *args, char *line, size_t n)
+{
+    const char *build = getenv("E3G_BUILD_ROOT");
+    if (!build) {
+        fprintf(stderr, "E3G_BUILD_ROOT must be set (meson test does)\n");
+        return -1;
+    }
+    char cmd[4096];
+    int len = snprintf(cmd, sizeof cmd, "'%s/%s' %s", build, prog_rel, args);
+    if (len < 0 || (size_t)len >= sizeof cmd) {
+        fprintf(stderr, "program command too long: %s %s\n", prog_rel, args);
+        return -1;
+    }
+    FILE *p = popen(cmd, "r");
+    if (!p) {
+        fprintf(stderr, "cannot run: %s\n", cmd);
+        return -1;
+    }
+    int got = fgets(line, (int)n, p) != NULL;
+    int st = pclose(p);
+    if (!got || st == -1 || !WIFEXITED(st) || WEXITSTATUS(st) != 0) {
+        fprintf(stderr, "%s: %s\n", cmd, got ? "failed" : "printed nothing");
         return -1;
     }
     return 0;

@@ -25,6 +25,11 @@ int t_run_fixture(const char *script_rel, const char *dir);
 /* As t_run_fixture, with args pasted into the command line as they are (the caller quotes). */
 int t_run_fixture_args(const char *script_rel, const char *args);
 
+/* Runs "$E3G_BUILD_ROOT/<prog_rel> <args>" and copies the first line of its standard output
+ * (newline included) into line. Returns 0 when a line was read and the program exited with
+ * status 0, else -1 with a message on stderr. */
+int t_program_line(const char *prog_rel, const char *args, char *line, size_t n);
+
 /* splitmix64. Initialise with {seed} or t_rng_seed; the first draw advances the state first,
  * so a given seed yields the same sequence as the generators the tests carried before. */
 typedef struct {
