@@ -27,11 +27,17 @@ typedef struct bwd_ctx {
  * absolute terms, S = sum over the splats behind of c a T, needs no per-splat colour state: with
  * T the transmittance in front of the splat, T (c - accum_rec) = T c - S / (1 - a). Only the
  * dot product Sd = S . dL/d(pixel rgb) is needed. */
+#define NLG (NGRP * TS)
+typedef struct bwd_px { /* one lane group; flat index 16 q + y, as the forward's tile state */
+    vf T, Sd;
+    vf dp[3]; /* dL/d(pixel rgb) */
+    vf tfx;   /* T_final (dL/dalpha - bg . dL/drgb): the background and alpha terms */
+    vi last;
+    vf pad;   /* 128 bytes */
+} bwd_px;
+
 typedef struct bwd_state {
-    vf T[TS][NGRP], Sd[TS][NGRP];
-    vf dp[3][TS][NGRP]; /* dL/d(pixel rgb) */
-    vf tfx[TS][NGRP];   /* T_final (dL/dalpha - bg . dL/drgb): the background and alpha terms */
-    vi last[TS][NGRP];
+    bwd_px px[NLG];
 } bwd_state;
 
 /* Loads the pixel gradients and forward results of one tile; returns the largest contributor
@@ -43,97 +49,102 @@ static int bwd_init(const bwd_ctx *c, bwd_state *s, int x0, int y0)
     memset(s, 0, sizeof *s);
     for (int y = 0; y < TS && y0 + y < H; y++)
         for (int x = 0; x < TS && x0 + x < W; x++) {
-            int q = x / SPLAT_VL, l = x % SPLAT_VL;
+            int g = TS * (x / SPLAT_VL) + y, l = x % SPLAT_VL;
             int64_t pix = (int64_t)(y0 + y) * W + x0 + x;
             float tf = ws->t_final[pix], bgdot = 0;
-            s->T[y][q][l] = tf;
+            bwd_px *p = &s->px[g];
+            p->T[l] = tf;
             for (int ch = 0; ch < 3; ch++) {
                 float d = c->dL_drgb[3 * pix + ch];
-                s->dp[ch][y][q][l] = d;
+                p->dp[ch][l] = d;
                 bgdot += c->bg[ch] * d;
             }
             float da = c->dL_dalpha ? c->dL_dalpha[pix] : 0.0f;
-            s->tfx[y][q][l] = tf * (da - bgdot);
-            s->last[y][q][l] = ws->n_contrib[pix];
+            p->tfx[l] = tf * (da - bgdot);
+            p->last[l] = ws->n_contrib[pix];
             jmax = ws->n_contrib[pix] > jmax ? ws->n_contrib[pix] : jmax;
         }
     return jmax;
 }
 
-/* Replays Gaussian record rec at tile list index jj over the tile, back to front; writes its
- * slot. Lanes it does not touch keep their state (selects, or T / 1) and add +0 to the sums. */
+/* What one splat replays: its colour and opacity, list index, and its gradient sums. */
+typedef struct replay_src {
+    vf col[3], op, idx;
+    vf g[SG_COUNT];
+} replay_src;
+
+/* Replays lane group gi of the splat, with G its Gaussian values there (where ok), back to
+ * front. Lanes it does not touch keep their state (T / 1) and add +0 to the sums. */
+SPLAT_INLINE void replay_px(bwd_state *s, int gi, vf G, vi ok, vf dx, vf dy, replay_src *r)
+{
+    const vf one = vf_set1(1.0f);
+    bwd_px *p = &s->px[gi];
+    vf a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), r->op * G); /* the forward's alpha, bit for bit */
+    ok &= ((vi)r->idx < p->last) & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
+    vf at = vf_and(ok, a);
+    vf inv = one / (one - at); /* exactly 1 where the splat is not replayed */
+    vf T = p->T * inv;         /* transmittance in front of this splat */
+    vf wgt = at * T;           /* 0 where the splat is not replayed */
+    vf d0 = p->dp[0], d1 = p->dp[1], d2 = p->dp[2];
+    vf cd = (r->col[0] * d0 + r->col[1] * d1) + r->col[2] * d2, Sd = p->Sd;
+    vf dLda = vf_and(ok, T * cd + inv * (p->tfx - Sd));
+    p->Sd = Sd + wgt * cd;
+    p->T = T;
+    r->g[SG_R] += wgt * d0;
+    r->g[SG_G] += wgt * d1;
+    r->g[SG_B2] += wgt * d2;
+    /* with h = dL/dG G: dL/du = -(A Sx + B Sy), dL/dv = -(C Sy + B Sx), dL/dA = -Sxx / 2,
+     * dL/dB = -Sxy, dL/dC = -Syy / 2 for the sums Sx = sum h dx, Sxx = sum h dx dx, ...: the
+     * conic terms leave the per-pixel loop. (G is finite: the general exponent is clamped, the
+     * fast one bounded, and not-replayed lanes have dLda = 0.) */
+    vf gd = G * dLda, h = r->op * gd, hx = h * dx, hy = h * dy;
+    r->g[SG_U] += hx;
+    r->g[SG_V] += hy;
+    r->g[SG_A] += hx * dx;
+    r->g[SG_B] += hx * dy;
+    r->g[SG_C] += hy * dy;
+    r->g[SG_OP] += gd;
+}
+
+/* Replays Gaussian record rec at tile list index jj over the tile on the pixels splat_key_setup
+ * names (the forward blended it nowhere else), with the forward's G; writes its slot. */
 SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int y0, float *slot)
 {
-    const vf A = vf_set1(rec[SPLAT_CA]);
-    const vf u = vf_set1(rec[SPLAT_U]), op = vf_set1(rec[SPLAT_OP]);
-    const vf col[3] = {vf_set1(rec[SPLAT_R]), vf_set1(rec[SPLAT_G]), vf_set1(rec[SPLAT_B])};
-    const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
-    const vi idx = vi_set1(jj);
-    vf g[SG_COUNT];
+    replay_src r = {.col = {vf_set1(rec[SPLAT_R]), vf_set1(rec[SPLAT_G]), vf_set1(rec[SPLAT_B])},
+                    .op = vf_set1(rec[SPLAT_OP]), .idx = (vf)vi_set1(jj)};
     for (int k = 0; k < SG_COUNT; k++)
-        g[k] = zero;
-    splat_rows rt;
-    uint32_t mask = splat_key_rows(rec, x0, y0, &rt);
-    vf Gs[TS * NGRP], alpha[TS * NGRP];
-    unsigned where[TS * NGRP], cnt = 0;
-    /* the column terms of both lane groups, once per key; the exponent in base 2,
-     * t = -log2(e) (A dx dx + C dy dy) / 2 - log2(e) B dy dx, from them and the row terms */
-    vf dxq[NGRP], adx[NGRP];
-    for (int q = 0; q < NGRP; q++) {
-        dxq[q] = u - splat_lane_centres(x0 + SPLAT_VL * q);
-        adx[q] = (A * (dxq[q] * dxq[q])) * vf_set1(-0.5f * SPLAT_LOG2E);
+        r.g[k] = vf_set1(0.0f);
+    splat_key k;
+    if (splat_key_setup(rec, x0, y0, &k)) {
+        const vf zero = vf_set1(0.0f);
+        const vi all = vi_set1(-1);
+        for (int q = 0; q < NGRP; q++) {
+            int y = k.j0[q], end = y + k.len[q];
+            if (k.fast) {
+                vf G = k.g0[q];
+                for (; y < end; y++) {
+                    vf Gy = G;
+                    G = splat_step(G, k.ec[q], k.er[y]);
+                    replay_px(s, TS * q + y, Gy, all, k.dx[q], vf_set1(k.dy[y]), &r);
+                }
+            } else {
+                for (; y < end; y++) {
+                    vf power = splat_power(&k, q, y); /* > 0 is skipped, as alpha 0 is */
+                    replay_px(s, TS * q + y, splat_exp2(power), power <= zero, k.dx[q],
+                              vf_set1(k.dy[y]), &r);
+                }
+            }
+        }
     }
-    const int cap = rec[SPLAT_OP] > E3G_SPLAT_ALPHA_MAX;
-    while (mask) { /* the lane values first: independent work the CPU overlaps */
-        unsigned bit = (unsigned)__builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
-        mask &= mask - 1;
-        vf power = (adx[q] + vf_set1(rt.cl[y])) - vf_set1(rt.bl[y]) * dxq[q]; /* base 2 */
-        vf G = splat_exp2(power);
-        vf a = op * G;
-        if (cap) /* as in the forward: a no-op for o <= 0.99 */
-            a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), a);
-        vi inside = power <= zero; /* power > 0: skipped, as alpha 0 is */
-        Gs[cnt] = vf_and(inside, G); /* (and no overflowed exp can reach the sums as 0 * inf) */
-        alpha[cnt] = vf_and(inside, a);
-        where[cnt++] = bit;
-    }
-    for (unsigned k = 0; k < cnt; k++) {
-        unsigned y = where[k] / NGRP, q = where[k] % NGRP;
-        vf a = alpha[k], G = Gs[k];
-        vi ok = (idx < s->last[y][q]) & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
-        const vf dy = vf_set1(rec[SPLAT_V] - ((float)(y0 + (int)y) + 0.5f));
-        vf dx = dxq[q];
-        vf at = vf_and(ok, a);
-        vf inv = one / (one - at);  /* exactly 1 where the splat is not replayed */
-        vf T = s->T[y][q] * inv;     /* transmittance in front of this splat */
-        vf wgt = at * T;             /* 0 where the splat is not replayed */
-        vf d0 = s->dp[0][y][q], d1 = s->dp[1][y][q], d2 = s->dp[2][y][q];
-        vf cd = (col[0] * d0 + col[1] * d1) + col[2] * d2, Sd = s->Sd[y][q];
-        vf dLda = vf_and(ok, T * cd + inv * (s->tfx[y][q] - Sd));
-        s->Sd[y][q] = Sd + wgt * cd;
-        s->T[y][q] = T;
-        g[SG_R] += wgt * d0;
-        g[SG_G] += wgt * d1;
-        g[SG_B2] += wgt * d2;
-        /* with h = dL/dG G: dL/du = -(A Sx + B Sy), dL/dv = -(C Sy + B Sx), dL/dA = -Sxx / 2,
-         * dL/dB = -Sxy, dL/dC = -Syy / 2 for the sums Sx = sum h dx, Sxx = sum h dx dx, ...:
-         * the conic terms leave the per-pixel loop */
-        vf gd = G * dLda, h = op * gd, hx = h * dx, hy = h * dy;
-        g[SG_U] += hx;
-        g[SG_V] += hy;
-        g[SG_A] += hx * dx;
-        g[SG_B] += hx * dy;
-        g[SG_C] += hy * dy;
-        g[SG_OP] += gd;
-    }
+    const vf *g = r.g;
     float sx = vf_hsum(g[SG_U]), sy = vf_hsum(g[SG_V]);
     slot[SG_U] = -(rec[SPLAT_CA] * sx + rec[SPLAT_CB] * sy);
     slot[SG_V] = -(rec[SPLAT_CC] * sy + rec[SPLAT_CB] * sx);
     slot[SG_A] = -0.5f * vf_hsum(g[SG_A]);
     slot[SG_B] = -vf_hsum(g[SG_B]);
     slot[SG_C] = -0.5f * vf_hsum(g[SG_C]);
-    for (int k = SG_OP; k < SG_COUNT; k++)
-        slot[k] = vf_hsum(g[k]);
+    for (int e = SG_OP; e < SG_COUNT; e++)
+        slot[e] = vf_hsum(g[e]);
 }
 
 SPLAT_CLONES static void replay_range(void *vctx, int64_t b, int64_t e, int64_t ci)

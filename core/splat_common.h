@@ -13,10 +13,11 @@
 
 /* The record of one projected Gaussian, as the tile loops read it. K = 2 ln(255 o), enlarged a
  * little, bounds the ellipse d^T conic d <= K outside which alpha < 1/255 (K = -1 when the
- * splat can never reach 1/255), so lane groups outside can be skipped without changing any
- * result (splat_key_rows). */
+ * splat can never reach 1/255), so pixels outside can be skipped without changing any result
+ * (splat_key_setup). */
 enum { SPLAT_U, SPLAT_V, SPLAT_CA, SPLAT_CB, SPLAT_CC, SPLAT_OP, SPLAT_R, SPLAT_G, SPLAT_B,
-       SPLAT_Z, SPLAT_K, SPLAT_IA /* 1 / A */, SPLAT_EXTY /* half height of the ellipse */,
+       SPLAT_Z, SPLAT_K, SPLAT_IC /* 1 / C, or -1: not an ellipse */,
+       SPLAT_DET /* conic determinant A C - B^2 */, SPLAT_EXTY /* half height of the ellipse */,
        SPLAT_EXTX /* half width of the ellipse (infinite: never skip a tile by it) */,
        SPLAT_REC = 16 /* padded to 64 bytes */ };
 
@@ -97,62 +98,70 @@ typedef struct splat_proj {
 /* Projects Gaussian i; returns 0 when culled by the near plane. */
 int splat_project(const splat_cam *sc, const e3g_gaussians *g, int64_t i, splat_proj *p);
 
-/* ---- 8-lane vectors (GCC/Clang vector extensions: two SSE2 ops on baseline x86-64, one AVX op
- * in the AVX2 clones of the tile loops, NEON pairs on arm64). Every lane is plain IEEE float
- * arithmetic with no contraction (ISO C mode), so results do not depend on which is used. ------ */
-#define SPLAT_VL 8
-/* The 32-byte vectors only pass between inlined static functions: no ABI is involved. */
-#pragma GCC diagnostic ignored "-Wpsabi"
-#define SPLAT_NGRP (E3G_SPLAT_TILE / SPLAT_VL) /* lane groups per tile row */
+/* ---- 4-lane vectors (GCC/Clang vector extensions: one SSE op on x86-64, VEX-encoded in the
+ * AVX2 clones of the tile loops, one NEON op on arm64). Every lane is plain IEEE float arithmetic
+ * with no contraction (ISO C mode), so results do not depend on which is used. Four lanes, not
+ * eight: a splat's chord in a tile row is a few pixels long, so narrower groups waste fewer lanes
+ * outside it, and on CPUs that split 256-bit operations in two halves (Zen 1, this project's
+ * machine) eight lanes cost as much per lane as four. ------------------------------------- */
+#define SPLAT_VL 4
+#define SPLAT_NGRP (E3G_SPLAT_TILE / SPLAT_VL) /* lane groups (of columns) per tile row */
 /* Everything the tile loops call is forced inline, so the AVX2 clones compile it for AVX2. */
 #define SPLAT_INLINE static inline __attribute__((always_inline))
 typedef float vf __attribute__((vector_size(4 * SPLAT_VL)));
 typedef int32_t vi __attribute__((vector_size(4 * SPLAT_VL)));
-typedef uint64_t vu64 __attribute__((vector_size(4 * SPLAT_VL)));
 
-/* GCC 12 expands the initializer {x, x, ...} of a non-constant x into a chain of 7 inserts in
- * the AVX2 clones (it does not see the clone's target there); a 4-lane value in an SSE register
- * (the empty asm only hands x over to a vector register, lane 0) shuffled to all 8 lanes becomes
- * one vbroadcastss. Same bits either way: it only moves x. */
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 12
-typedef float splat_vf4 __attribute__((vector_size(16)));
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#define SPLAT_X86 1
+#endif
+
+/* One vshufps from the lane-0 register (an initializer {x, x, x, x} of a non-constant x can
+ * become a chain of inserts in the target clones). Same bits either way: it only moves x. */
+#if defined(SPLAT_X86) && defined(__GNUC__) && !defined(__clang__)
 SPLAT_INLINE vf vf_set1(float x)
 {
-    if (__builtin_constant_p(x)) /* constants: a vector constant in memory, as before */
-        return (vf){x, x, x, x, x, x, x, x};
-    splat_vf4 h;
+    if (__builtin_constant_p(x)) /* constants: a vector constant in memory */
+        return (vf){x, x, x, x};
+    vf h;
     __asm__("" : "=x"(h) : "0"(x));
-    return __builtin_shufflevector(h, h, 0, 0, 0, 0, 0, 0, 0, 0);
-}
-SPLAT_INLINE vi vi_set1(int32_t x)
-{
-    if (__builtin_constant_p(x))
-        return (vi){x, x, x, x, x, x, x, x};
-    float f;
-    memcpy(&f, &x, sizeof f);
-    return (vi)vf_set1(f);
+    return __builtin_shufflevector(h, h, 0, 0, 0, 0);
 }
 #else
-SPLAT_INLINE vf vf_set1(float x) { return (vf){x, x, x, x, x, x, x, x}; }
-SPLAT_INLINE vi vi_set1(int32_t x) { return (vi){x, x, x, x, x, x, x, x}; }
+SPLAT_INLINE vf vf_set1(float x) { return (vf){x, x, x, x}; }
 #endif
+SPLAT_INLINE vi vi_set1(int32_t x) { return (vi){x, x, x, x}; }
 SPLAT_INLINE vf vf_sel(vi m, vf a, vf b) { return (vf)(((vi)a & m) | ((vi)b & ~m)); }
 SPLAT_INLINE vi vi_sel(vi m, vi a, vi b) { return (a & m) | (b & ~m); }
-SPLAT_INLINE vf vf_and(vi m, vf a) { return (vf)((vi)a & m); } /* a where m, else +0 */
+SPLAT_INLINE vf vf_and(vi m, vf a) { return (vf)((vi)a & m); }     /* a where m, else +0 */
+SPLAT_INLINE vf vf_andnot(vi m, vf a) { return (vf)((vi)a & ~m); } /* a where not m, else +0 */
+#ifdef SPLAT_X86
+/* minps / maxps: b where a, b compare false (NaN), as the generic forms below */
+SPLAT_INLINE vf vf_min(vf a, vf b) { return (vf)_mm_min_ps((__m128)a, (__m128)b); }
+SPLAT_INLINE vf vf_max(vf a, vf b) { return (vf)_mm_max_ps((__m128)a, (__m128)b); }
+SPLAT_INLINE vf vf_sqrt(vf a) { return (vf)_mm_sqrt_ps((__m128)a); }
+SPLAT_INLINE int vi_any(vi m) { return _mm_movemask_ps((__m128)m) != 0; }
+#else
 SPLAT_INLINE vf vf_min(vf a, vf b) { return vf_sel(a < b, a, b); }
-SPLAT_INLINE int vi_any(vi m)
+SPLAT_INLINE vf vf_max(vf a, vf b) { return vf_sel(a > b, a, b); }
+SPLAT_INLINE vf vf_sqrt(vf a) { return (vf){sqrtf(a[0]), sqrtf(a[1]), sqrtf(a[2]), sqrtf(a[3])}; }
+SPLAT_INLINE int vi_any(vi m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
+#endif
+SPLAT_INLINE float vf_hsum(vf a) { return (a[0] + a[1]) + (a[2] + a[3]); }
+SPLAT_INLINE float vf_hmin(vf a)
 {
-    vu64 w = (vu64)m;
-    return ((w[0] | w[1]) | (w[2] | w[3])) != 0;
+    vf b = vf_min(a, __builtin_shufflevector(a, a, 2, 3, 0, 1));
+    return vf_min(b, __builtin_shufflevector(b, b, 1, 0, 3, 2))[0];
 }
-SPLAT_INLINE float vf_hsum(vf a)
+SPLAT_INLINE float vf_hmax(vf a)
 {
-    return ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
+    vf b = vf_max(a, __builtin_shufflevector(a, a, 2, 3, 0, 1));
+    return vf_max(b, __builtin_shufflevector(b, b, 1, 0, 3, 2))[0];
 }
-/* Pixel centres x + 0.5 ... x + 7.5 (exact in float). */
+/* Pixel centres x + 0.5 ... x + 3.5 (exact in float). */
 SPLAT_INLINE vf splat_lane_centres(int x)
 {
-    return vf_set1((float)x) + (vf){0.5f, 1.5f, 2.5f, 3.5f, 4.5f, 5.5f, 6.5f, 7.5f};
+    return vf_set1((float)x) + (vf){0.5f, 1.5f, 2.5f, 3.5f};
 }
 
 /* exp(x) for the Gaussian falloff. Only x >= -ln 255 (about -5.55) can give alpha >= 1/255, so
@@ -168,7 +177,8 @@ SPLAT_INLINE vf splat_lane_centres(int x)
 SPLAT_INLINE vf splat_exp2_core(vf t)
 {
     const vf magic = vf_set1(12582912.0f); /* 1.5 * 2^23: adding it rounds to an integer */
-    vf nf = (t + magic) - magic;
+    vf tm = t + magic;
+    vf nf = tm - magic;
     vf f = t - nf, f2 = f * f, f4 = f2 * f2;
     vf p0 = vf_set1(1.0f) + f * vf_set1(0.693146967f);
     vf p1 = vf_set1(0.240221198f) + f * vf_set1(0.0555071331f);
@@ -176,84 +186,173 @@ SPLAT_INLINE vf splat_exp2_core(vf t)
     vf p = (p0 + f2 * p1) + f4 * p2;
     /* 2^n: the low bits of t + magic are n (two's complement), so shifting them to the exponent
      * field drops the rest: the same n as converting nf, one instruction less */
-    return p * (vf)(((vi)(t + magic) << 23) + vi_set1(127 << 23));
+    return p * (vf)(((vi)tm << 23) + vi_set1(127 << 23));
 }
 
 SPLAT_INLINE vf splat_exp(vf x)
 {
-    x = vf_sel(x < vf_set1(-8.0f), vf_set1(-8.0f), x);
-    return splat_exp2_core(x * vf_set1(SPLAT_LOG2E));
+    return splat_exp2_core(vf_max(x, vf_set1(-8.0f)) * vf_set1(SPLAT_LOG2E));
 }
 
 /* e^x for t = x log2 e given (the tile loops fold log2 e into the exponent's terms); the same
  * values as splat_exp(t / log2 e) up to the rounding of t. */
 SPLAT_INLINE vf splat_exp2(vf t)
 {
-    const vf lo = vf_set1(-8.0f * SPLAT_LOG2E);
-    return splat_exp2_core(vf_sel(t < lo, lo, t));
+    return splat_exp2_core(vf_max(t, vf_set1(-8.0f * SPLAT_LOG2E)));
 }
 
-/* Which lane groups of a tile the splat's alpha >= 1/255 ellipse meets, and the row terms.
- * Row y (pixel centre y0 + y + 0.5) meets the ellipse d^T conic d <= K (K the enlarged
- * threshold of the record) in the chord c +- hw, solving A dx^2 + 2 B dy dx + C dy^2 = K; bit
- * (SPLAT_NGRP y + q) is set when that chord, widened by a margin, reaches the pixel centres of
- * lane group q (the bit layout assumes SPLAT_NGRP = 2). Skipping the other groups changes no result: their lanes fail the 1/255 test.
- * Computed the same way by both passes, which then read the base-2 row terms cl / bl for the
- * lanes: t = (-log2(e) A dx dx / 2 + cl) - bl dx, the exponent -(A dx^2 + C dy^2) / 2 - B dx dy
- * times log2 e. */
-typedef struct splat_rows {
-    float cd[E3G_SPLAT_TILE], bd[E3G_SPLAT_TILE]; /* per row: C dy dy, B dy */
-    float cl[E3G_SPLAT_TILE], bl[E3G_SPLAT_TILE]; /* the same times -log2(e) / 2 and log2(e) */
-} splat_rows;
-
-/* x <= hw + margin, for hw = sqrt(h2) >= 0, without the square root (margin 0.1% + 0.02 px). */
-SPLAT_INLINE vi splat_within(vf x, vf h2)
+/* 2^t, t in [-60, 60], to 1.7 ulp (degree-6 relative-error fit, 2.0e-9, in Horner's form): the
+ * factors of the row recurrence (splat_key), whose error a recurrence repeats once per row. */
+SPLAT_INLINE vf splat_exp2_fine(vf t)
 {
-    vf t = x - vf_set1(0.02f);
-    return (t <= vf_set1(0.0f)) | (t * t <= h2 * vf_set1(1.0021f));
+    const vf magic = vf_set1(12582912.0f);
+    vf tm = t + magic;
+    vf f = t - (tm - magic);
+    vf p = vf_set1(0.000153540896f) * f + vf_set1(0.00133987877f);
+    p = p * f + vf_set1(0.00961843319f);
+    p = p * f + vf_set1(0.0555033274f);
+    p = p * f + vf_set1(0.240226477f);
+    p = p * f + vf_set1(0.693147182f);
+    p = p * f + vf_set1(1.0f);
+    return p * (vf)(((vi)tm << 23) + vi_set1(127 << 23));
 }
 
-SPLAT_INLINE uint32_t splat_key_rows(const float *rec, int x0, int y0, splat_rows *rt)
+/* What both passes need of one (tile, Gaussian) pair: which pixels to evaluate and how to get
+ * their Gaussian values G = e^power. Column group q (pixels x0 + 4q .. x0 + 4q + 3) is evaluated
+ * on rows j0[q] .. j0[q] + len[q] - 1: the rows its four columns' chords of the ellipse
+ * d^T conic d <= K meet (K the enlarged threshold of the record), widened by a margin; skipping
+ * every other pixel changes no result: there alpha < 1/255. Both passes read the same values, so
+ * they compute the same G to the bit.
+ *
+ * G itself, two ways. The general way, as the reference: pixel (x, y) has the base-2 exponent
+ *   t = (adx[q] + cl[y]) - bl[y] dx[q],   i.e. -log2(e) ((A dx^2 + C dy^2) / 2 + B dx dy),
+ * dx = u - (x + 0.5), dy = v - (y + 0.5), and G = 2^t (splat_exp2). The fast way (fast = 1):
+ * down a column t changes by log2(e) (B dx + C (dy - 1/2)) from row y to y + 1, a column term
+ * plus a row term, so G(y + 1) = G(y) ec[q] er[y] from G(j0) = g0[q]: two multiplications per
+ * pixel group instead of an exponential. The factors come from splat_exp2_fine; fast is set only
+ * where the recurrence keeps G to a few ulp more than the general way (relative error below about
+ * 3e-6, measured in the tests): a true ellipse, t >= -24 at both ends of every column (no
+ * underflow on the way: t is concave along a column), and steps whose exponent terms sum to at
+ * most 40 in magnitude over the column (each step's rounding is relative to them). */
+typedef struct splat_key {
+    int fast;
+    int j0[SPLAT_NGRP], len[SPLAT_NGRP];
+    vf dx[SPLAT_NGRP], adx[SPLAT_NGRP];
+    vf g0[SPLAT_NGRP], ec[SPLAT_NGRP];
+    float cl[E3G_SPLAT_TILE], bl[E3G_SPLAT_TILE], dy[E3G_SPLAT_TILE], er[E3G_SPLAT_TILE];
+} splat_key;
+
+/* Lane q of the result: the smallest (largest) lane of v[q]. A 4 x 4 transpose folded into the
+ * reduction: 9 operations for the four column groups at once. */
+SPLAT_INLINE vf splat_min_each(const vf v[4])
 {
-    const vf A = vf_set1(rec[SPLAT_CA]), B = vf_set1(rec[SPLAT_CB]), C = vf_set1(rec[SPLAT_CC]);
-    const vf K = vf_set1(rec[SPLAT_K]), iA = vf_set1(rec[SPLAT_IA]);
-    const vf cu = vf_set1(rec[SPLAT_U] - (float)x0);
-    const vi shift = {0, 2, 4, 6, 8, 10, 12, 14};
-    uint32_t mask = 0;
-    /* the ellipse's columns miss the tile's pixel centres: no lane can reach 1/255 */
-    if (rec[SPLAT_U] + rec[SPLAT_EXTX] < (float)x0 + 0.5f ||
-        rec[SPLAT_U] - rec[SPLAT_EXTX] > (float)x0 + ((float)E3G_SPLAT_TILE - 0.5f))
-        return 0;
-    for (int h = 0; h < E3G_SPLAT_TILE / SPLAT_VL; h++) {
-        float top = (float)(y0 + SPLAT_VL * h) + 0.5f, bottom = top + (float)(SPLAT_VL - 1);
-        if (rec[SPLAT_V] + rec[SPLAT_EXTY] < top || rec[SPLAT_V] - rec[SPLAT_EXTY] > bottom)
-            continue; /* these rows miss the ellipse: their bits stay 0, cd / bd are not read */
-        vf dy = vf_set1(rec[SPLAT_V]) - splat_lane_centres(y0 + SPLAT_VL * h);
-        vf bd = B * dy, cd = (C * dy) * dy;
-        memcpy(rt->bd + SPLAT_VL * h, &bd, sizeof bd);
-        memcpy(rt->cd + SPLAT_VL * h, &cd, sizeof cd);
-        vf bl = bd * vf_set1(SPLAT_LOG2E), cl = cd * vf_set1(-0.5f * SPLAT_LOG2E);
-        memcpy(rt->bl + SPLAT_VL * h, &bl, sizeof bl);
-        memcpy(rt->cl + SPLAT_VL * h, &cl, sizeof cl);
-        if (rec[SPLAT_IA] < 0) { /* not an ellipse (see preprocess_one): no skipping */
-            mask = ~0u;
+    vf ab = vf_min(__builtin_shufflevector(v[0], v[1], 0, 4, 1, 5),
+                   __builtin_shufflevector(v[0], v[1], 2, 6, 3, 7));
+    vf cd = vf_min(__builtin_shufflevector(v[2], v[3], 0, 4, 1, 5),
+                   __builtin_shufflevector(v[2], v[3], 2, 6, 3, 7));
+    return vf_min(__builtin_shufflevector(ab, cd, 0, 1, 4, 5),
+                  __builtin_shufflevector(ab, cd, 2, 3, 6, 7));
+}
+SPLAT_INLINE vf splat_max_each(const vf v[4])
+{
+    vf ab = vf_max(__builtin_shufflevector(v[0], v[1], 0, 4, 1, 5),
+                   __builtin_shufflevector(v[0], v[1], 2, 6, 3, 7));
+    vf cd = vf_max(__builtin_shufflevector(v[2], v[3], 0, 4, 1, 5),
+                   __builtin_shufflevector(v[2], v[3], 2, 6, 3, 7));
+    return vf_max(__builtin_shufflevector(ab, cd, 0, 1, 4, 5),
+                  __builtin_shufflevector(ab, cd, 2, 3, 6, 7));
+}
+
+SPLAT_INLINE vf vf_abs(vf a) { return (vf)((vi)a & vi_set1(0x7FFFFFFF)); }
+
+/* The general exponent of column group q's lanes on row y. */
+SPLAT_INLINE vf splat_power(const splat_key *k, int q, int y)
+{
+    return (k->adx[q] + vf_set1(k->cl[y])) - vf_set1(k->bl[y]) * k->dx[q];
+}
+
+/* The fast way's factors and whether it applies (see splat_key). */
+SPLAT_INLINE void splat_key_fast(const float *rec, splat_key *k)
+{
+    const float LB = SPLAT_LOG2E * rec[SPLAT_CB], LC = SPLAT_LOG2E * rec[SPLAT_CC];
+    int fast = rec[SPLAT_IC] > 0;
+    for (int q = 0; q < SPLAT_NGRP && fast; q++) {
+        if (!k->len[q])
             continue;
-        }
-        vf disc = bd * bd - A * (cd - K);
-        vf h2 = disc * iA * iA; /* squared half chord */
-        vi valid = disc >= vf_set1(0.0f);
-        vf c = cu + bd * iA;
-        vi bits = vi_set1(0);
-        for (int q = 0; q < SPLAT_NGRP; q++) {
-            float g0 = (float)(SPLAT_VL * q) + 0.5f, g1 = g0 + (float)(SPLAT_VL - 1);
-            vi meet = valid & splat_within(c - vf_set1(g1), h2) & splat_within(vf_set1(g0) - c, h2);
-            bits |= meet & vi_set1(1 << q);
-        }
-        vu64 w = (vu64)(bits << shift); /* lane l's two bits at 2 l: OR the lanes together */
-        uint64_t o = (w[0] | w[1]) | (w[2] | w[3]);
-        mask |= (uint32_t)((o | (o >> 32)) & 0xFFFF) << (16 * h);
+        int ya = k->j0[q], yb = ya + k->len[q] - 1;
+        vf ta = splat_power(k, q, ya), tb = splat_power(k, q, yb);
+        vf ecarg = vf_min(vf_max(vf_set1(LB) * k->dx[q], vf_set1(-60.0f)), vf_set1(60.0f));
+        float rows = fmaxf(fabsf(LC * (k->dy[ya] - 0.5f)), fabsf(LC * (k->dy[yb] - 0.5f)));
+        float steps = (float)(k->len[q] - 1) * (vf_hmax(vf_abs(ecarg)) + rows);
+        fast = vf_hmin(vf_min(ta, tb)) >= -24.0f && steps <= 40.0f;
+        k->g0[q] = splat_exp2_core(vf_max(ta, vf_set1(-100.0f)));
+        k->ec[q] = splat_exp2_fine(ecarg);
     }
-    return mask;
+    k->fast = fast;
+    if (!fast)
+        return;
+    for (int r = 0; r < E3G_SPLAT_TILE / SPLAT_VL; r++) {
+        vf dy;
+        memcpy(&dy, k->dy + SPLAT_VL * r, sizeof dy);
+        vf er = splat_exp2_fine(vf_set1(LC) * (dy - vf_set1(0.5f)));
+        memcpy(k->er + SPLAT_VL * r, &er, sizeof er);
+    }
+}
+
+/* One step of the fast way: G on the next row. */
+SPLAT_INLINE vf splat_step(vf G, vf ec, float er) { return G * (ec * vf_set1(er)); }
+
+/* Fills k for the record at the tile whose top-left pixel is (x0, y0); returns 0 when no pixel of
+ * the tile can reach alpha 1/255. The rows of the four column groups are found branch-free. */
+SPLAT_INLINE int splat_key_setup(const float *rec, int x0, int y0, splat_key *k)
+{
+    _Static_assert(SPLAT_NGRP == 4, "splat_min_each reduces four column groups");
+    const float u = rec[SPLAT_U], v = rec[SPLAT_V], ex = rec[SPLAT_EXTX], ey = rec[SPLAT_EXTY];
+    if (rec[SPLAT_K] < 0 || u + ex < (float)x0 + 0.5f ||
+        u - ex > (float)x0 + ((float)E3G_SPLAT_TILE - 0.5f) || v + ey < (float)y0 + 0.5f ||
+        v - ey > (float)y0 + ((float)E3G_SPLAT_TILE - 0.5f))
+        return 0; /* the ellipse's box misses the tile's pixel centres */
+    const vf A = vf_set1(rec[SPLAT_CA]), B = vf_set1(rec[SPLAT_CB]), C = vf_set1(rec[SPLAT_CC]);
+    const vf CK = vf_set1(rec[SPLAT_CC] * rec[SPLAT_K]), D = vf_set1(rec[SPLAT_DET]);
+    const vf iC = vf_set1(rec[SPLAT_IC]), uu = vf_set1(u), zero = vf_set1(0.0f);
+    const vf vy = vf_set1(v - ((float)y0 + 0.5f)); /* row j's centre is v - dy = y0 + j + 0.5 */
+    vf top[SPLAT_NGRP], bot[SPLAT_NGRP];
+    for (int q = 0; q < SPLAT_NGRP; q++) {
+        vf dx = uu - splat_lane_centres(x0 + SPLAT_VL * q), dx2 = dx * dx;
+        k->dx[q] = dx;
+        k->adx[q] = (A * dx2) * vf_set1(-0.5f * SPLAT_LOG2E);
+        /* column dx meets the ellipse at dy = (-B dx +- sqrt(C K - det dx^2)) / C, i.e. at rows
+         * j = vy + (B dx -+ sqrt(...)) / C; widened by 0.1% + 0.02 px */
+        vf disc = CK - D * dx2;
+        vf hw = (vf_sqrt(vf_max(disc, zero)) * iC) * vf_set1(1.001f) + vf_set1(0.02f);
+        vf cen = vy + (B * dx) * iC;
+        vi miss = disc < zero;
+        top[q] = vf_sel(miss, vf_set1(64.0f), cen - hw);
+        bot[q] = vf_sel(miss, vf_set1(-64.0f), cen + hw);
+    }
+    /* rows [ceil(top), floor(bot)] per group, clamped to the tile; the conversions round up at
+     * worst (x + 32 may round to the next integer): one row more, never one less */
+    vf t = vf_min(vf_max(splat_min_each(top), zero), vf_set1(16.0f));
+    vf b = vf_min(vf_max(splat_max_each(bot), vf_set1(-1.0f)), vf_set1(15.5f));
+    vi j0 = vi_set1(32) - __builtin_convertvector(vf_set1(32.0f) - t, vi);
+    vi j1 = __builtin_convertvector(b + vf_set1(32.0f), vi) - vi_set1(32);
+    if (rec[SPLAT_IC] < 0) /* not an ellipse (see preprocess_one): every row of every group */
+        j0 = vi_set1(0), j1 = vi_set1(E3G_SPLAT_TILE - 1);
+    vi len = j1 - j0 + vi_set1(1);
+    len &= len > vi_set1(0);
+    if (!vi_any(len != vi_set1(0)))
+        return 0;
+    memcpy(k->j0, &j0, sizeof j0);
+    memcpy(k->len, &len, sizeof len);
+    for (int r = 0; r < E3G_SPLAT_TILE / SPLAT_VL; r++) { /* row terms, 4 rows at a time */
+        vf dy = vf_set1(v) - splat_lane_centres(y0 + SPLAT_VL * r);
+        vf bl = (B * dy) * vf_set1(SPLAT_LOG2E), cl = ((C * dy) * dy) * vf_set1(-0.5f * SPLAT_LOG2E);
+        memcpy(k->bl + SPLAT_VL * r, &bl, sizeof bl);
+        memcpy(k->cl + SPLAT_VL * r, &cl, sizeof cl);
+        memcpy(k->dy + SPLAT_VL * r, &dy, sizeof dy);
+    }
+    splat_key_fast(rec, k);
+    return 1;
 }
 
 /* Multiversioned tile loops: an AVX2 clone where the CPU has it (same bits, see above). */

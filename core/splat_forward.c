@@ -1,7 +1,7 @@
 /* splat_forward.c — the forward pass of the splat rasterizer, step for step as the reference's
  * forward.cu + rasterizer_impl.cu: project every Gaussian (parallel, static chunks), order the
  * (tile, Gaussian) pairs by (tile, depth, index), and blend each 16x16 tile front to back on its
- * own (tiles in parallel, 8 pixels per vector op). It keeps in the workspace what
+ * own (tiles in parallel, 4 pixels per vector op). It keeps in the workspace what
  * splat_backward.c replays; it computes no gradients. */
 #include "splat_common.h"
 
@@ -114,9 +114,11 @@ static int64_t preprocess_one(const pre_ctx *c, int64_t i)
     rec[SPLAT_K] = -1.0f; /* can never reach 1/255 */
     if (o * 255.0f > 1.0f)
         rec[SPLAT_K] = 2.0f * logf(o * 255.0f) * 1.002f + 1e-3f;
-    /* 1 / A for the chord bounds; -1 marks the (float-rounding) case det < 0, where the conic is
-     * no ellipse and every lane group is evaluated, as the reference evaluates every pixel */
-    rec[SPLAT_IA] = det > 0 ? 1.0f / rec[SPLAT_CA] : -1.0f;
+    /* 1 / C and the conic's determinant (1 / det) for the column chords; 1 / C = -1 marks the
+     * (float-rounding) case det < 0, where the conic is no ellipse and every pixel of the
+     * splat's tiles is evaluated, as the reference evaluates every pixel */
+    rec[SPLAT_IC] = det > 0 ? 1.0f / rec[SPLAT_CC] : -1.0f;
+    rec[SPLAT_DET] = det_inv;
     /* rows |dy| > sqrt(K cov_yy) miss the ellipse d^T conic d <= K (cov = conic^-1); infinite
      * (no row skipped) when it is no ellipse */
     rec[SPLAT_EXTY] = rec[SPLAT_K] < 0 ? -1.0f
@@ -254,87 +256,103 @@ typedef struct fwd_ctx {
     float *rgb, *alpha, *depth;
 } fwd_ctx;
 
-/* stop: the list index of the splat at which the pixel stopped (T would fall below 1e-4), or
- * INT32_MAX while it runs; the pixel blends every splat before it that reaches 1/255. */
+/* The tile's pixels in lane groups, flat index 16 q + y for column group q, row y (a splat's
+ * pixels are visited column group by column group). stop: the list index of the splat at which
+ * the pixel stopped (T would fall below 1e-4), or INT32_MAX while it runs; the pixel blends every
+ * splat before it that reaches 1/255. */
+#define NLG (NGRP * TS)
+typedef struct tile_px {
+    vf T, C[3];
+} tile_px;
+
 typedef struct tile_state {
-    vf T[TS][NGRP], C[3][TS][NGRP], D[TS][NGRP];
-    vi stop[TS][NGRP], done[TS][NGRP];
+    tile_px px[NLG];
+    vf D[NLG];
+    vi stop[NLG], done[NLG];
 } tile_state;
 
 static int tile_all_done(const tile_state *s)
 {
     vi live = vi_set1(0);
-    for (int y = 0; y < TS; y++)
-        for (int q = 0; q < NGRP; q++)
-            live |= ~s->done[y][q];
+    for (int i = 0; i < NLG; i++)
+        live |= ~s->done[i];
     return !vi_any(live);
 }
 
-/* Blends one Gaussian (record rec, list index jj within the tile) into the tile state, front to
- * back: first the alphas of every lane group it reaches (independent work the CPU overlaps),
- * then the blending, which depends on the state. Lanes that do not take it add +0 and multiply
- * T by 1, which leaves them bit-unchanged. */
+/* What one splat blends: its colour, depth, list index and the constants of the loop. */
+typedef struct blend_src {
+    vf col[3], z, op;
+    int jj;
+} blend_src;
+
+/* Blends alpha a (where ok) into lane group g, front to back. Lanes that do not take it add +0
+ * and multiply T by 1, which leaves them bit-unchanged. */
+SPLAT_INLINE void blend_px(tile_state *s, int g, vf a, vi ok, const blend_src *b, int with_depth)
+{
+    const vf one = vf_set1(1.0f);
+    tile_px *p = &s->px[g];
+    vf T = p->T;
+    vi take = ~s->done[g] & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN)) & ok;
+    vf at = vf_and(take, a);
+    vf Tn = T * (one - at);
+    vi stop = take & (Tn < vf_set1(E3G_SPLAT_T_MIN)); /* on taken lanes Tn = T (1 - a) */
+    if (__builtin_expect(vi_any(stop), 0)) { /* rare: the bookkeeping only here */
+        s->done[g] |= stop;
+        s->stop[g] = vi_sel(stop, vi_set1(b->jj), s->stop[g]);
+        at = vf_andnot(stop, at);
+        Tn = vf_sel(stop, T, Tn);
+    }
+    vf w = at * T;
+    for (int ch = 0; ch < 3; ch++)
+        p->C[ch] += b->col[ch] * w;
+    if (with_depth)
+        s->D[g] += b->z * w;
+    p->T = Tn;
+}
+
+/* Blends one Gaussian (record rec, list index jj within the tile) into the tile state over the
+ * pixels splat_key_setup names, alpha = min(0.99, o G). The cap is always applied: for o <= 0.99
+ * it is a no-op (o G <= 0.99 where power <= 0, G <= 1 there). */
 SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int y0,
                             int with_depth)
 {
-    splat_rows rt;
-    uint32_t mask = splat_key_rows(rec, x0, y0, &rt);
-    if (!mask)
+    splat_key k;
+    if (!splat_key_setup(rec, x0, y0, &k))
         return;
-    vf alpha[TS * NGRP];
-    unsigned where[TS * NGRP], cnt = 0;
-    const vf A = vf_set1(rec[SPLAT_CA]), u = vf_set1(rec[SPLAT_U]), op = vf_set1(rec[SPLAT_OP]);
-    const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
-    /* the column terms of both lane groups, once per key; the exponent in base 2,
-     * t = -log2(e) (A dx dx + C dy dy) / 2 - log2(e) B dy dx, from them and the row terms */
-    vf dxq[NGRP], adx[NGRP];
+    const blend_src b = {.col = {vf_set1(rec[SPLAT_R]), vf_set1(rec[SPLAT_G]),
+                                 vf_set1(rec[SPLAT_B])},
+                         .z = vf_set1(rec[SPLAT_Z]), .op = vf_set1(rec[SPLAT_OP]), .jj = jj};
+    const vf amax = vf_set1(E3G_SPLAT_ALPHA_MAX), zero = vf_set1(0.0f);
+    const vi all = vi_set1(-1);
     for (int q = 0; q < NGRP; q++) {
-        dxq[q] = u - splat_lane_centres(x0 + SPLAT_VL * q);
-        adx[q] = (A * (dxq[q] * dxq[q])) * vf_set1(-0.5f * SPLAT_LOG2E);
-    }
-    /* o <= 0.99: o G <= 0.99 wherever power <= 0 (G <= 1 there), so the cap is a no-op */
-    const int cap = rec[SPLAT_OP] > E3G_SPLAT_ALPHA_MAX;
-    while (mask) {
-        unsigned bit = (unsigned)__builtin_ctz(mask), y = bit / NGRP, q = bit % NGRP;
-        mask &= mask - 1;
-        vf power = (adx[q] + vf_set1(rt.cl[y])) - vf_set1(rt.bl[y]) * dxq[q]; /* base 2 */
-        vf a = op * splat_exp2(power);
-        if (cap)
-            a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), a);
-        alpha[cnt] = vf_and(power <= zero, a); /* power > 0: skipped, as alpha 0 is */
-        where[cnt++] = bit;
-    }
-    const vf z = vf_set1(rec[SPLAT_Z]);
-    const vf col[3] = {vf_set1(rec[SPLAT_R]), vf_set1(rec[SPLAT_G]), vf_set1(rec[SPLAT_B])};
-    for (unsigned k = 0; k < cnt; k++) {
-        unsigned y = where[k] / NGRP, q = where[k] % NGRP;
-        vf a = alpha[k], T = s->T[y][q];
-        vi take = ~s->done[y][q] & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
-        vi stop = take & (T * (one - a) < vf_set1(E3G_SPLAT_T_MIN));
-        if (__builtin_expect(vi_any(stop), 0)) { /* rare: the bookkeeping only here */
-            s->done[y][q] |= stop;
-            s->stop[y][q] = vi_sel(stop, vi_set1(jj), s->stop[y][q]);
-            take &= ~stop;
+        int y = k.j0[q], end = y + k.len[q];
+        if (k.fast) {
+            vf G = k.g0[q];
+            for (; y < end; y++) {
+                vf a = vf_min(amax, b.op * G);
+                G = splat_step(G, k.ec[q], k.er[y]);
+                blend_px(s, TS * q + y, a, all, &b, with_depth);
+            }
+        } else {
+            for (; y < end; y++) {
+                vf power = splat_power(&k, q, y); /* > 0 is skipped, as alpha 0 is */
+                vf a = vf_min(amax, b.op * splat_exp2(power));
+                blend_px(s, TS * q + y, a, power <= zero, &b, with_depth);
+            }
         }
-        vf at = vf_and(take, a);
-        vf w = at * T;
-        for (int ch = 0; ch < 3; ch++)
-            s->C[ch][y][q] += col[ch] * w;
-        if (with_depth)
-            s->D[y][q] += z * w;
-        s->T[y][q] = T * (one - at);
     }
 }
 
 static void tile_init(tile_state *s, int x0, int y0, int W, int H)
 {
-    for (int y = 0; y < TS; y++)
-        for (int q = 0; q < NGRP; q++) {
-            s->T[y][q] = vf_set1(1.0f);
-            s->D[y][q] = s->C[0][y][q] = s->C[1][y][q] = s->C[2][y][q] = vf_set1(0.0f);
-            s->stop[y][q] = vi_set1(INT32_MAX);
+    for (int q = 0; q < NGRP; q++)
+        for (int y = 0; y < TS; y++) {
+            int g = TS * q + y;
+            s->px[g].T = vf_set1(1.0f);
+            s->D[g] = s->px[g].C[0] = s->px[g].C[1] = s->px[g].C[2] = vf_set1(0.0f);
+            s->stop[g] = vi_set1(INT32_MAX);
             for (int l = 0; l < SPLAT_VL; l++) /* pixels outside the image start done */
-                s->done[y][q][l] = (x0 + SPLAT_VL * q + l >= W || y0 + y >= H) ? -1 : 0;
+                s->done[g][l] = (x0 + SPLAT_VL * q + l >= W || y0 + y >= H) ? -1 : 0;
         }
 }
 
@@ -346,17 +364,17 @@ static void tile_store(const fwd_ctx *c, const tile_state *s, int x0, int y0, in
     int W = ws->cam.width, H = ws->cam.height;
     for (int y = 0; y < TS && y0 + y < H; y++)
         for (int x = 0; x < TS && x0 + x < W; x++) {
-            int q = x / SPLAT_VL, l = x % SPLAT_VL;
+            int g = TS * (x / SPLAT_VL) + y, l = x % SPLAT_VL;
             int64_t pix = (int64_t)(y0 + y) * W + x0 + x;
-            float T = s->T[y][q][l];
+            float T = s->px[g].T[l];
             for (int ch = 0; ch < 3; ch++)
-                c->rgb[3 * pix + ch] = s->C[ch][y][q][l] + T * c->bg[ch];
+                c->rgb[3 * pix + ch] = s->px[g].C[ch][l] + T * c->bg[ch];
             if (c->alpha)
                 c->alpha[pix] = 1.0f - T;
             if (c->depth)
-                c->depth[pix] = s->D[y][q][l];
+                c->depth[pix] = s->D[g][l];
             ws->t_final[pix] = T;
-            ws->n_contrib[pix] = s->stop[y][q][l] < count ? s->stop[y][q][l] : count;
+            ws->n_contrib[pix] = s->stop[g][l] < count ? s->stop[g][l] : count;
         }
 }
 
