@@ -46,6 +46,30 @@ static int bwd_init(const bwd_ctx *c, bwd_state *s, int x0, int y0)
 {
     const e3g_splat_ws *ws = c->ws;
     int W = ws->cam.width, H = ws->cam.height, jmax = 0;
+    if (x0 + TS <= W && y0 + TS <= H) { /* a whole tile: four pixels at a time */
+        const vf bg0 = vf_set1(c->bg[0]), bg1 = vf_set1(c->bg[1]), bg2 = vf_set1(c->bg[2]);
+        vi mx = vi_set1(0);
+        for (int y = 0; y < TS; y++)
+            for (int q = 0; q < NGRP; q++) {
+                bwd_px *p = &s->px[TS * q + y];
+                int64_t pix = (int64_t)(y0 + y) * W + x0 + SPLAT_VL * q;
+                vf tf, da = vf_set1(0.0f);
+                memcpy(&tf, ws->t_final + pix, sizeof tf);
+                splat_load_rgb4(c->dL_drgb + 3 * pix, &p->dp[0], &p->dp[1], &p->dp[2]);
+                if (c->dL_dalpha)
+                    memcpy(&da, c->dL_dalpha + pix, sizeof da);
+                /* the scalar path's order: ((0 + bg0 d0) + bg1 d1) + bg2 d2 */
+                vf bgdot = ((vf_set1(0.0f) + bg0 * p->dp[0]) + bg1 * p->dp[1]) + bg2 * p->dp[2];
+                p->T = tf;
+                p->Sd = vf_set1(0.0f);
+                p->tfx = tf * (da - bgdot);
+                memcpy(&p->last, ws->n_contrib + pix, sizeof p->last);
+                mx = vi_sel(p->last > mx, p->last, mx);
+            }
+        for (int l = 0; l < SPLAT_VL; l++)
+            jmax = mx[l] > jmax ? mx[l] : jmax;
+        return jmax;
+    }
     memset(s, 0, sizeof *s);
     for (int y = 0; y < TS && y0 + y < H; y++)
         for (int x = 0; x < TS && x0 + x < W; x++) {

@@ -158,6 +158,31 @@ SPLAT_INLINE float vf_hmax(vf a)
     vf b = vf_max(a, __builtin_shufflevector(a, a, 2, 3, 0, 1));
     return vf_max(b, __builtin_shufflevector(b, b, 1, 0, 3, 2))[0];
 }
+/* Four rgb pixels between planar vectors (r, g, b) and their interleaved layout r0 g0 b0 r1 ... */
+SPLAT_INLINE void splat_store_rgb4(float *dst, vf r, vf g, vf b)
+{
+    vf rg01 = __builtin_shufflevector(r, g, 0, 4, 1, 5), rg23 = __builtin_shufflevector(r, g, 2, 6, 3, 7);
+    vf v0 = __builtin_shufflevector(rg01, b, 0, 1, 4, 2);
+    vf v1 = __builtin_shufflevector(__builtin_shufflevector(rg01, b, 3, 5, 3, 5), rg23, 0, 1, 4, 5);
+    vf v2 = __builtin_shufflevector(b, rg23, 2, 6, 7, 3);
+    memcpy(dst, &v0, sizeof v0);
+    memcpy(dst + 4, &v1, sizeof v1);
+    memcpy(dst + 8, &v2, sizeof v2);
+}
+SPLAT_INLINE void splat_load_rgb4(const float *src, vf *r, vf *g, vf *b)
+{
+    vf v0, v1, v2; /* r0 g0 b0 r1 | g1 b1 r2 g2 | b2 r3 g3 b3 */
+    memcpy(&v0, src, sizeof v0);
+    memcpy(&v1, src + 4, sizeof v1);
+    memcpy(&v2, src + 8, sizeof v2);
+    *r = __builtin_shufflevector(__builtin_shufflevector(v0, v1, 0, 3, 6, 6),
+                                 v2, 0, 1, 2, 5);
+    *g = __builtin_shufflevector(__builtin_shufflevector(v0, v1, 1, 4, 7, 7),
+                                 v2, 0, 1, 2, 6);
+    *b = __builtin_shufflevector(__builtin_shufflevector(v0, v1, 2, 5, 5, 5),
+                                 v2, 0, 1, 4, 7);
+}
+
 /* Pixel centres x + 0.5 ... x + 3.5 (exact in float). */
 SPLAT_INLINE vf splat_lane_centres(int x)
 {

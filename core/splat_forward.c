@@ -345,14 +345,17 @@ SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int
 
 static void tile_init(tile_state *s, int x0, int y0, int W, int H)
 {
+    int full = x0 + TS <= W && y0 + TS <= H;
     for (int q = 0; q < NGRP; q++)
         for (int y = 0; y < TS; y++) {
             int g = TS * q + y;
             s->px[g].T = vf_set1(1.0f);
             s->D[g] = s->px[g].C[0] = s->px[g].C[1] = s->px[g].C[2] = vf_set1(0.0f);
             s->stop[g] = vi_set1(INT32_MAX);
-            for (int l = 0; l < SPLAT_VL; l++) /* pixels outside the image start done */
-                s->done[g][l] = (x0 + SPLAT_VL * q + l >= W || y0 + y >= H) ? -1 : 0;
+            s->done[g] = vi_set1(0);
+            if (!full) /* pixels outside the image start done */
+                for (int l = 0; l < SPLAT_VL; l++)
+                    s->done[g][l] = (x0 + SPLAT_VL * q + l >= W || y0 + y >= H) ? -1 : 0;
         }
 }
 
@@ -362,6 +365,26 @@ static void tile_store(const fwd_ctx *c, const tile_state *s, int x0, int y0, in
 {
     e3g_splat_ws *ws = c->ws;
     int W = ws->cam.width, H = ws->cam.height;
+    if (x0 + TS <= W && y0 + TS <= H) { /* a whole tile: four pixels at a time */
+        const vf bg0 = vf_set1(c->bg[0]), bg1 = vf_set1(c->bg[1]), bg2 = vf_set1(c->bg[2]);
+        const vi cnt = vi_set1(count);
+        for (int y = 0; y < TS; y++)
+            for (int q = 0; q < NGRP; q++) {
+                const tile_px *p = &s->px[TS * q + y];
+                int64_t pix = (int64_t)(y0 + y) * W + x0 + SPLAT_VL * q;
+                vf T = p->T, one_t = vf_set1(1.0f) - T;
+                splat_store_rgb4(c->rgb + 3 * pix, p->C[0] + T * bg0, p->C[1] + T * bg1,
+                                 p->C[2] + T * bg2);
+                if (c->alpha)
+                    memcpy(c->alpha + pix, &one_t, sizeof one_t);
+                if (c->depth)
+                    memcpy(c->depth + pix, &s->D[TS * q + y], sizeof(vf));
+                memcpy(ws->t_final + pix, &T, sizeof T);
+                vi st = s->stop[TS * q + y], nc = vi_sel(st < cnt, st, cnt);
+                memcpy(ws->n_contrib + pix, &nc, sizeof nc);
+            }
+        return;
+    }
     for (int y = 0; y < TS && y0 + y < H; y++)
         for (int x = 0; x < TS && x0 + x < W; x++) {
             int g = TS * (x / SPLAT_VL) + y, l = x % SPLAT_VL;
