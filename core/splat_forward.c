@@ -110,7 +110,7 @@ static int64_t preprocess_one(const pre_ctx *c, int64_t i)
         rec[SPLAT_R + k] = c->g->rgb[3 * i + k];
     rec[SPLAT_Z] = tz;
     /* alpha >= 1/255 needs d^T conic d <= 2 ln(255 o); the enlarged bound and the margins of
-     * splat_key_rows cover float rounding of the lane tests */
+     * splat_key_setup cover float rounding of the lane tests */
     rec[SPLAT_K] = -1.0f; /* can never reach 1/255 */
     if (o * 255.0f > 1.0f)
         rec[SPLAT_K] = 2.0f * logf(o * 255.0f) * 1.002f + 1e-3f;
@@ -128,6 +128,26 @@ static int64_t preprocess_one(const pre_ctx *c, int64_t i)
      * ellipse: elsewhere the row and lane-group tests decide, as before) */
     rec[SPLAT_EXTX] = rec[SPLAT_K] >= 0 && det > 0 ? sqrtf(rec[SPLAT_K] * p.a) * 1.001f + 0.02f
                                                    : INFINITY;
+    if (rec[SPLAT_K] < 0) /* no pixel can take it */
+        return rect[0] = rect[1] = rect[2] = rect[3] = 0, 0;
+    if (det > 0) {
+        /* only the tiles whose pixel centres the ellipse's box meets: splat_key_setup rejects the
+         * others by the same test, so leaving them out of the lists changes no pixel (widened by
+         * 0.01 px for the rounding of these divisions) */
+        float ex = rec[SPLAT_EXTX] + 0.01f, ey = rec[SPLAT_EXTY] + 0.01f;
+        float lim_x = (float)ws->tiles_x + 1.0f, lim_y = (float)ws->tiles_y + 1.0f;
+        int tx0 = (int)fminf(fmaxf(ceilf((u - ex - (TS - 0.5f)) / TS), -1.0f), lim_x);
+        int tx1 = (int)fminf(fmaxf(floorf((u + ex - 0.5f) / TS) + 1.0f, -1.0f), lim_x);
+        int ty0 = (int)fminf(fmaxf(ceilf((v - ey - (TS - 0.5f)) / TS), -1.0f), lim_y);
+        int ty1 = (int)fminf(fmaxf(floorf((v + ey - 0.5f) / TS) + 1.0f, -1.0f), lim_y);
+        rect[0] = rect[0] > tx0 ? rect[0] : tx0;
+        rect[1] = rect[1] > ty0 ? rect[1] : ty0;
+        rect[2] = rect[2] < tx1 ? rect[2] : tx1;
+        rect[3] = rect[3] < ty1 ? rect[3] : ty1;
+        if (rect[2] <= rect[0] || rect[3] <= rect[1])
+            return rect[0] = rect[1] = rect[2] = rect[3] = 0, 0;
+        nt = (int64_t)(rect[2] - rect[0]) * (rect[3] - rect[1]);
+    }
     memcpy(&ws->depth_key[i], &tz, sizeof tz); /* positive floats order like their bits */
     return nt;
 }
