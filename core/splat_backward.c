@@ -144,8 +144,10 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
         const vi all = vi_set1(-1);
         for (int q = 0; q < NGRP; q++) {
             int y = k.j0[q], end = y + k.len[q];
-            if (k.fast) {
-                vf G = k.g0[q];
+            vf G;
+            if (y >= end)
+                continue;
+            if (splat_group_fast(&k, q, &G)) {
                 for (; y < end; y++) {
                     vf Gy = G;
                     G = splat_step(G, k.ec[q], k.er[y]);

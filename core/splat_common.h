@@ -19,7 +19,8 @@ enum { SPLAT_U, SPLAT_V, SPLAT_CA, SPLAT_CB, SPLAT_CC, SPLAT_OP, SPLAT_R, SPLAT_
        SPLAT_Z, SPLAT_K, SPLAT_IC /* 1 / C, or -1: not an ellipse */,
        SPLAT_DET /* conic determinant A C - B^2 */, SPLAT_EXTY /* half height of the ellipse */,
        SPLAT_EXTX /* half width of the ellipse (infinite: never skip a tile by it) */,
-       SPLAT_REC = 16 /* padded to 64 bytes */ };
+       SPLAT_STEP /* bound on a row step's exponent terms, or -1: no row recurrence */,
+       SPLAT_REC = 16 /* 64 bytes */ };
 
 /* Per-(tile, Gaussian) gradient slot of the backward pass: d/d(u, v), d/d(conic A, B, C),
  * d/d(opacity), d/d(rgb). */
@@ -70,6 +71,11 @@ void e3g_splat_grow(void **p, int64_t *cap, int64_t need, size_t size);
 /* Checks camera, pointers and every Gaussian parameter; fills err naming the field. */
 int e3g_splat_validate(const e3g_camera *cam, const e3g_gaussians *g, const float bg[3],
                        e3g_err *err);
+
+/* max / min of two finite floats: one instruction (libm's fmaxf / fminf, which must treat NaN
+ * specially, are calls here). */
+static inline float splat_maxf(float a, float b) { return a > b ? a : b; }
+static inline float splat_minf(float a, float b) { return a < b ? a : b; }
 
 /* The camera as floats, as the per-Gaussian code uses it. */
 typedef struct splat_cam {
@@ -246,24 +252,23 @@ SPLAT_INLINE vf splat_exp2_fine(vf t)
  * their Gaussian values G = e^power. Column group q (pixels x0 + 4q .. x0 + 4q + 3) is evaluated
  * on rows j0[q] .. j0[q] + len[q] - 1: the rows its four columns' chords of the ellipse
  * d^T conic d <= K meet (K the enlarged threshold of the record), widened by a margin; skipping
- * every other pixel changes no result: there alpha < 1/255. Both passes read the same values, so
- * they compute the same G to the bit.
+ * every other pixel changes no result: there alpha < 1/255. Both passes read the same values
+ * and make the same choices, so they compute the same G to the bit.
  *
  * G itself, two ways. The general way, as the reference: pixel (x, y) has the base-2 exponent
  *   t = (adx[q] + cl[y]) - bl[y] dx[q],   i.e. -log2(e) ((A dx^2 + C dy^2) / 2 + B dx dy),
- * dx = u - (x + 0.5), dy = v - (y + 0.5), and G = 2^t (splat_exp2). The fast way (fast = 1):
- * down a column t changes by log2(e) (B dx + C (dy - 1/2)) from row y to y + 1, a column term
- * plus a row term, so G(y + 1) = G(y) ec[q] er[y] from G(j0) = g0[q]: two multiplications per
- * pixel group instead of an exponential. The factors come from splat_exp2_fine; fast is set only
- * where the recurrence keeps G to a few ulp more than the general way (relative error below about
- * 3e-6, measured in the tests): a true ellipse, t >= -24 at both ends of every column (no
- * underflow on the way: t is concave along a column), and steps whose exponent terms sum to at
- * most 40 in magnitude over the column (each step's rounding is relative to them). */
+ * dx = u - (x + 0.5), dy = v - (y + 0.5), and G = 2^t (splat_exp2). The fast way: down a column
+ * t changes by log2(e) (B dx + C (dy - 1/2)) from row y to y + 1, a column term plus a row term,
+ * so G(y + 1) = G(y) ec[q] er[y] from G(j0) = 2^t: two multiplications per pixel group instead
+ * of an exponential. The factors come from splat_exp2_fine. A group goes the fast way only where
+ * that keeps G within a few ulp of the general way (splat_group_fast): a true ellipse whose step
+ * terms sum to at most 40 in magnitude over the group's rows (each step's rounding is relative to
+ * them), and t >= -24 at both ends of every column (no underflow on the way: t is concave along
+ * a column). */
 typedef struct splat_key {
-    int fast;
+    int fast; /* the key's step terms allow the fast way (each group still checks its ends) */
     int j0[SPLAT_NGRP], len[SPLAT_NGRP];
-    vf dx[SPLAT_NGRP], adx[SPLAT_NGRP];
-    vf g0[SPLAT_NGRP], ec[SPLAT_NGRP];
+    vf dx[SPLAT_NGRP], adx[SPLAT_NGRP], ec[SPLAT_NGRP];
     float cl[E3G_SPLAT_TILE], bl[E3G_SPLAT_TILE], dy[E3G_SPLAT_TILE], er[E3G_SPLAT_TILE];
 } splat_key;
 
@@ -296,32 +301,47 @@ SPLAT_INLINE vf splat_power(const splat_key *k, int q, int y)
     return (k->adx[q] + vf_set1(k->cl[y])) - vf_set1(k->bl[y]) * k->dx[q];
 }
 
-/* The fast way's factors and whether it applies (see splat_key). */
+/* The fast way's factors, where the key allows it (see splat_key): 2^(LB dx) for group 0 and the
+ * group offsets 2^(-4 q LB), whose products give every group's column factors; the row factors
+ * 2^(LC (dy - 1/2)) likewise from rows 0..3 and the offsets 2^(-4 b LC) (LB, LC: log2(e) B, C).
+ * The record's step bound keeps every argument within +-60 (splat_forward.c). */
 SPLAT_INLINE void splat_key_fast(const float *rec, splat_key *k)
 {
-    const float LB = SPLAT_LOG2E * rec[SPLAT_CB], LC = SPLAT_LOG2E * rec[SPLAT_CC];
-    int fast = rec[SPLAT_IC] > 0;
-    for (int q = 0; q < SPLAT_NGRP && fast; q++) {
-        if (!k->len[q])
-            continue;
-        int ya = k->j0[q], yb = ya + k->len[q] - 1;
-        vf ta = splat_power(k, q, ya), tb = splat_power(k, q, yb);
-        vf ecarg = vf_min(vf_max(vf_set1(LB) * k->dx[q], vf_set1(-60.0f)), vf_set1(60.0f));
-        float rows = fmaxf(fabsf(LC * (k->dy[ya] - 0.5f)), fabsf(LC * (k->dy[yb] - 0.5f)));
-        float steps = (float)(k->len[q] - 1) * (vf_hmax(vf_abs(ecarg)) + rows);
-        fast = vf_hmin(vf_min(ta, tb)) >= -24.0f && steps <= 40.0f;
-        k->g0[q] = splat_exp2_core(vf_max(ta, vf_set1(-100.0f)));
-        k->ec[q] = splat_exp2_fine(ecarg);
-    }
-    k->fast = fast;
-    if (!fast)
+    vi l4;
+    memcpy(&l4, k->len, sizeof l4);
+    vi m = vi_sel(l4 > __builtin_shufflevector(l4, l4, 2, 3, 0, 1), l4,
+                  __builtin_shufflevector(l4, l4, 2, 3, 0, 1));
+    m = vi_sel(m > __builtin_shufflevector(m, m, 1, 0, 3, 2), m,
+               __builtin_shufflevector(m, m, 1, 0, 3, 2));
+    k->fast = rec[SPLAT_STEP] >= 0 && (float)(m[0] - 1) * rec[SPLAT_STEP] <= 64.0f;
+    if (!k->fast)
         return;
-    for (int r = 0; r < E3G_SPLAT_TILE / SPLAT_VL; r++) {
-        vf dy;
-        memcpy(&dy, k->dy + SPLAT_VL * r, sizeof dy);
-        vf er = splat_exp2_fine(vf_set1(LC) * (dy - vf_set1(0.5f)));
-        memcpy(k->er + SPLAT_VL * r, &er, sizeof er);
+    const vf LB = vf_set1(SPLAT_LOG2E * rec[SPLAT_CB]), LC = vf_set1(SPLAT_LOG2E * rec[SPLAT_CC]);
+    const vf m4 = {-4.0f, -8.0f, -12.0f, 0.0f};
+    vf dy0;
+    memcpy(&dy0, k->dy, sizeof dy0);
+    vf ec0 = splat_exp2_fine(LB * k->dx[0]), ecq = splat_exp2_fine(LB * m4);
+    vf er0 = splat_exp2_fine(LC * (dy0 - vf_set1(0.5f))), erb = splat_exp2_fine(LC * m4);
+    k->ec[0] = ec0;
+    memcpy(k->er, &er0, sizeof er0);
+    for (int q = 1; q < SPLAT_NGRP; q++) {
+        k->ec[q] = ec0 * vf_set1(ecq[q - 1]);
+        vf er = er0 * vf_set1(erb[q - 1]);
+        memcpy(k->er + SPLAT_VL * q, &er, sizeof er);
     }
+}
+
+/* Whether column group q (len[q] > 0) goes the fast way; if so *G is its G on row j0[q]. */
+SPLAT_INLINE int splat_group_fast(const splat_key *k, int q, vf *G)
+{
+    if (!k->fast)
+        return 0;
+    int ya = k->j0[q], yb = ya + k->len[q] - 1;
+    vf ta = splat_power(k, q, ya), tb = splat_power(k, q, yb);
+    if (vi_any((ta < vf_set1(-24.0f)) | (tb < vf_set1(-24.0f))))
+        return 0;
+    *G = splat_exp2_core(ta);
+    return 1;
 }
 
 /* One step of the fast way: G on the next row. */

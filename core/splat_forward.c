@@ -92,8 +92,8 @@ static int64_t preprocess_one(const pre_ctx *c, int64_t i)
         return 0;
     float det_inv = 1.0f / det;
     float mid = 0.5f * (p.a + p.c);
-    float disc = sqrtf(fmaxf(E3G_SPLAT_LAMBDA_FLOOR, mid * mid - det));
-    float lmax = fmaxf(mid + disc, mid - disc);
+    float disc = sqrtf(splat_maxf(E3G_SPLAT_LAMBDA_FLOOR, mid * mid - det));
+    float lmax = splat_maxf(mid + disc, mid - disc);
     int radius = (int)ceilf(E3G_SPLAT_RADIUS_SIGMAS * sqrtf(lmax));
     float tz = p.t[2];
     float u = c->sc.fx * p.t[0] / tz + c->sc.cx, v = c->sc.fy * p.t[1] / tz + c->sc.cy;
@@ -128,6 +128,15 @@ static int64_t preprocess_one(const pre_ctx *c, int64_t i)
      * ellipse: elsewhere the row and lane-group tests decide, as before) */
     rec[SPLAT_EXTX] = rec[SPLAT_K] >= 0 && det > 0 ? sqrtf(rec[SPLAT_K] * p.a) * 1.001f + 0.02f
                                                    : INFINITY;
+    /* the row recurrence (splat_key): in the tiles listed below |dx| <= EXTX + 20 and
+     * |dy| <= EXTY + 20 px, so its factors' arguments stay within +-60 where these bounds hold;
+     * on the pixels evaluated |dx| <= EXTX + 4, |dy - 1/2| <= EXTY + 1.5, which bounds one step's
+     * exponent terms */
+    float lb = fabsf(SPLAT_LOG2E * rec[SPLAT_CB]), lc = fabsf(SPLAT_LOG2E * rec[SPLAT_CC]);
+    rec[SPLAT_STEP] = -1.0f;
+    if (rec[SPLAT_K] >= 0 && det > 0 && lb * (rec[SPLAT_EXTX] + 20.0f) <= 60.0f &&
+        lc * (rec[SPLAT_EXTY] + 20.0f) <= 60.0f)
+        rec[SPLAT_STEP] = lb * (rec[SPLAT_EXTX] + 4.0f) + lc * (rec[SPLAT_EXTY] + 1.5f);
     if (rec[SPLAT_K] < 0) /* no pixel can take it */
         return rect[0] = rect[1] = rect[2] = rect[3] = 0, 0;
     if (det > 0) {
@@ -136,10 +145,10 @@ static int64_t preprocess_one(const pre_ctx *c, int64_t i)
          * 0.01 px for the rounding of these divisions) */
         float ex = rec[SPLAT_EXTX] + 0.01f, ey = rec[SPLAT_EXTY] + 0.01f;
         float lim_x = (float)ws->tiles_x + 1.0f, lim_y = (float)ws->tiles_y + 1.0f;
-        int tx0 = (int)fminf(fmaxf(ceilf((u - ex - (TS - 0.5f)) / TS), -1.0f), lim_x);
-        int tx1 = (int)fminf(fmaxf(floorf((u + ex - 0.5f) / TS) + 1.0f, -1.0f), lim_x);
-        int ty0 = (int)fminf(fmaxf(ceilf((v - ey - (TS - 0.5f)) / TS), -1.0f), lim_y);
-        int ty1 = (int)fminf(fmaxf(floorf((v + ey - 0.5f) / TS) + 1.0f, -1.0f), lim_y);
+        int tx0 = (int)splat_minf(splat_maxf(ceilf((u - ex - (TS - 0.5f)) / TS), -1.0f), lim_x);
+        int tx1 = (int)splat_minf(splat_maxf(floorf((u + ex - 0.5f) / TS) + 1.0f, -1.0f), lim_x);
+        int ty0 = (int)splat_minf(splat_maxf(ceilf((v - ey - (TS - 0.5f)) / TS), -1.0f), lim_y);
+        int ty1 = (int)splat_minf(splat_maxf(floorf((v + ey - 0.5f) / TS) + 1.0f, -1.0f), lim_y);
         rect[0] = rect[0] > tx0 ? rect[0] : tx0;
         rect[1] = rect[1] > ty0 ? rect[1] : ty0;
         rect[2] = rect[2] < tx1 ? rect[2] : tx1;
@@ -346,8 +355,10 @@ SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int
     const vi all = vi_set1(-1);
     for (int q = 0; q < NGRP; q++) {
         int y = k.j0[q], end = y + k.len[q];
-        if (k.fast) {
-            vf G = k.g0[q];
+        vf G;
+        if (y >= end)
+            continue;
+        if (splat_group_fast(&k, q, &G)) {
             for (; y < end; y++) {
                 vf a = vf_min(amax, b.op * G);
                 G = splat_step(G, k.ec[q], k.er[y]);
