@@ -107,62 +107,95 @@ void splat_cam_init(const e3g_camera *cam, splat_cam *sc)
     sc->lim_y = E3G_SPLAT_FOV_CLAMP * ((float)cam->height / (2.0f * sc->fy));
 }
 
-void splat_quat_matrix(const float q[4], float qn[4], float R[9])
+/* Rotation matrix (row-major) of the normalised quaternions q (w, x, y, z); qn = q / |q|. */
+static void quat_matrix4(const vf q[4], vf qn[4], vf R[9])
 {
-    float inv = 1.0f / sqrtf(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-    float w = q[0] * inv, x = q[1] * inv, y = q[2] * inv, z = q[3] * inv;
+    const vf one = vf_set1(1.0f), two = vf_set1(2.0f);
+    vf inv = one / vf_sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    vf w = q[0] * inv, x = q[1] * inv, y = q[2] * inv, z = q[3] * inv;
     qn[0] = w, qn[1] = x, qn[2] = y, qn[3] = z;
-    R[0] = 1.f - 2.f * (y * y + z * z), R[1] = 2.f * (x * y - w * z), R[2] = 2.f * (x * z + w * y);
-    R[3] = 2.f * (x * y + w * z), R[4] = 1.f - 2.f * (x * x + z * z), R[5] = 2.f * (y * z - w * x);
-    R[6] = 2.f * (x * z - w * y), R[7] = 2.f * (y * z + w * x), R[8] = 1.f - 2.f * (x * x + y * y);
+    R[0] = one - two * (y * y + z * z), R[1] = two * (x * y - w * z), R[2] = two * (x * z + w * y);
+    R[3] = two * (x * y + w * z), R[4] = one - two * (x * x + z * z), R[5] = two * (y * z - w * x);
+    R[6] = two * (x * z - w * y), R[7] = two * (y * z + w * x), R[8] = one - two * (x * x + y * y);
 }
 
 /* Sigma = Rq S^2 Rq^T, upper triangle xx xy xz yy yz zz. */
-static void cov3d(const float Rq[9], const float s[3], float c[6])
+static void cov3d4(const vf Rq[9], const vf s[3], vf c[6])
 {
-    float s2[3] = {s[0] * s[0], s[1] * s[1], s[2] * s[2]};
-    int idx[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
+    vf s2[3] = {s[0] * s[0], s[1] * s[1], s[2] * s[2]};
+    static const int idx[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
     for (int e = 0; e < 6; e++) {
-        const float *ri = Rq + 3 * idx[e][0], *rj = Rq + 3 * idx[e][1];
+        const vf *ri = Rq + 3 * idx[e][0], *rj = Rq + 3 * idx[e][1];
         c[e] = ri[0] * rj[0] * s2[0] + ri[1] * rj[1] * s2[1] + ri[2] * rj[2] * s2[2];
     }
 }
 
-static float clampf(float x, float lo, float hi) { return x < lo ? lo : x > hi ? hi : x; }
+static vf clamp4(vf x, vf lo, vf hi) { return vf_sel(x < lo, lo, vf_sel(x > hi, hi, x)); }
+
+vi splat_project4(const splat_cam *sc, const e3g_gaussians *g, int64_t i, int count,
+                  splat_proj4 *p)
+{
+    vf m[3], s[3], q[4];
+    for (int l = 0; l < SPLAT_VL; l++) {
+        int64_t j = i + (l < count ? l : count - 1);
+        for (int k = 0; k < 3; k++)
+            m[k][l] = g->pos[3 * j + k], s[k][l] = g->scale[3 * j + k];
+        for (int k = 0; k < 4; k++)
+            q[k][l] = g->rot[4 * j + k];
+    }
+    for (int r = 0; r < 3; r++)
+        p->t[r] = vf_set1(sc->R[3 * r]) * m[0] + vf_set1(sc->R[3 * r + 1]) * m[1] +
+                  vf_set1(sc->R[3 * r + 2]) * m[2] + vf_set1(sc->t[r]);
+    vf tz = p->t[2], tz2 = tz * tz;
+    vi valid = tz > vf_set1(E3G_SPLAT_NEAR);
+    const vf lx = vf_set1(sc->lim_x), ly = vf_set1(sc->lim_y);
+    const vf fx = vf_set1(sc->fx), fy = vf_set1(sc->fy);
+    vf txtz = p->t[0] / tz, tytz = p->t[1] / tz;
+    p->clamp_x = (txtz < -lx) | (txtz > lx);
+    p->clamp_y = (tytz < -ly) | (tytz > ly);
+    p->tc[0] = clamp4(txtz, -lx, lx) * tz;
+    p->tc[1] = clamp4(tytz, -ly, ly) * tz;
+    p->J[0] = fx / tz;
+    p->J[1] = -(fx * p->tc[0]) / tz2;
+    p->J[2] = fy / tz;
+    p->J[3] = -(fy * p->tc[1]) / tz2;
+    for (int k = 0; k < 3; k++) {
+        p->M[k] = p->J[0] * vf_set1(sc->R[k]) + p->J[1] * vf_set1(sc->R[6 + k]);
+        p->M[3 + k] = p->J[2] * vf_set1(sc->R[3 + k]) + p->J[3] * vf_set1(sc->R[6 + k]);
+    }
+    quat_matrix4(q, p->qn, p->Rq);
+    cov3d4(p->Rq, s, p->cov3);
+    const vf *c = p->cov3, *M = p->M;
+    vf S[9] = {c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5]};
+    vf SM0[3], SM1[3]; /* Sigma m0, Sigma m1 */
+    for (int r = 0; r < 3; r++) {
+        SM0[r] = S[3 * r] * M[0] + S[3 * r + 1] * M[1] + S[3 * r + 2] * M[2];
+        SM1[r] = S[3 * r] * M[3] + S[3 * r + 1] * M[4] + S[3 * r + 2] * M[5];
+    }
+    const vf lp = vf_set1(E3G_SPLAT_LOWPASS);
+    p->a = M[0] * SM0[0] + M[1] * SM0[1] + M[2] * SM0[2] + lp;
+    p->b = M[0] * SM1[0] + M[1] * SM1[1] + M[2] * SM1[2];
+    p->c = M[3] * SM1[0] + M[4] * SM1[1] + M[5] * SM1[2] + lp;
+    return valid;
+}
 
 int splat_project(const splat_cam *sc, const e3g_gaussians *g, int64_t i, splat_proj *p)
 {
-    const float *m = g->pos + 3 * i;
-    for (int r = 0; r < 3; r++)
-        p->t[r] = sc->R[3 * r] * m[0] + sc->R[3 * r + 1] * m[1] + sc->R[3 * r + 2] * m[2] +
-                  sc->t[r];
-    float tz = p->t[2];
-    if (!(tz > E3G_SPLAT_NEAR))
+    splat_proj4 p4;
+    vi valid = splat_project4(sc, g, i, 1, &p4);
+    if (!valid[0])
         return 0;
-    float txtz = p->t[0] / tz, tytz = p->t[1] / tz;
-    p->clamp_x = txtz < -sc->lim_x || txtz > sc->lim_x;
-    p->clamp_y = tytz < -sc->lim_y || tytz > sc->lim_y;
-    p->tc[0] = clampf(txtz, -sc->lim_x, sc->lim_x) * tz;
-    p->tc[1] = clampf(tytz, -sc->lim_y, sc->lim_y) * tz;
-    p->J[0] = sc->fx / tz;
-    p->J[1] = -(sc->fx * p->tc[0]) / (tz * tz);
-    p->J[2] = sc->fy / tz;
-    p->J[3] = -(sc->fy * p->tc[1]) / (tz * tz);
-    for (int k = 0; k < 3; k++) {
-        p->M[k] = p->J[0] * sc->R[k] + p->J[1] * sc->R[6 + k];
-        p->M[3 + k] = p->J[2] * sc->R[3 + k] + p->J[3] * sc->R[6 + k];
-    }
-    splat_quat_matrix(g->rot + 4 * i, p->qn, p->Rq);
-    cov3d(p->Rq, g->scale + 3 * i, p->cov3);
-    const float *c = p->cov3;
-    float S[9] = {c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5]};
-    float SM0[3], SM1[3]; /* Sigma m0, Sigma m1 */
-    for (int r = 0; r < 3; r++) {
-        SM0[r] = S[3 * r] * p->M[0] + S[3 * r + 1] * p->M[1] + S[3 * r + 2] * p->M[2];
-        SM1[r] = S[3 * r] * p->M[3] + S[3 * r + 1] * p->M[4] + S[3 * r + 2] * p->M[5];
-    }
-    p->a = p->M[0] * SM0[0] + p->M[1] * SM0[1] + p->M[2] * SM0[2] + E3G_SPLAT_LOWPASS;
-    p->b = p->M[0] * SM1[0] + p->M[1] * SM1[1] + p->M[2] * SM1[2];
-    p->c = p->M[3] * SM1[0] + p->M[4] * SM1[1] + p->M[5] * SM1[2] + E3G_SPLAT_LOWPASS;
+    for (int k = 0; k < 3; k++)
+        p->t[k] = p4.t[k][0];
+    for (int k = 0; k < 2; k++)
+        p->tc[k] = p4.tc[k][0];
+    p->clamp_x = p4.clamp_x[0] != 0, p->clamp_y = p4.clamp_y[0] != 0;
+    for (int k = 0; k < 4; k++)
+        p->J[k] = p4.J[k][0], p->qn[k] = p4.qn[k][0];
+    for (int k = 0; k < 6; k++)
+        p->M[k] = p4.M[k][0], p->cov3[k] = p4.cov3[k][0];
+    for (int k = 0; k < 9; k++)
+        p->Rq[k] = p4.Rq[k][0];
+    p->a = p4.a[0], p->b = p4.b[0], p->c = p4.c[0];
     return 1;
 }

@@ -86,9 +86,6 @@ typedef struct splat_cam {
 
 void splat_cam_init(const e3g_camera *cam, splat_cam *sc);
 
-/* Rotation matrix (row-major) of the normalised quaternion q (w, x, y, z); qn receives q/|q|. */
-void splat_quat_matrix(const float q[4], float qn[4], float Rq[9]);
-
 /* Everything the projection of one Gaussian computes that backward needs again. */
 typedef struct splat_proj {
     float t[3];        /* camera-space mean */
@@ -101,7 +98,7 @@ typedef struct splat_proj {
     float a, b, c;     /* 2D covariance including the low-pass */
 } splat_proj;
 
-/* Projects Gaussian i; returns 0 when culled by the near plane. */
+/* Projects Gaussian i; returns 0 when culled by the near plane. One lane of splat_project4. */
 int splat_project(const splat_cam *sc, const e3g_gaussians *g, int64_t i, splat_proj *p);
 
 /* ---- 4-lane vectors (GCC/Clang vector extensions: one SSE op on x86-64, VEX-encoded in the
@@ -399,6 +396,19 @@ SPLAT_INLINE int splat_key_setup(const float *rec, int x0, int y0, splat_key *k)
     splat_key_fast(rec, k);
     return 1;
 }
+
+/* splat_proj for four Gaussians, lane l holding Gaussian i + l (the last one again in lanes
+ * >= count). The one projection: splat_project is lane 0 of it, so forward and backward see the
+ * same bits. Returns the lanes in front of the near plane (-1) and the others (0). */
+typedef struct splat_proj4 {
+    vf t[3], tc[2];
+    vi clamp_x, clamp_y;
+    vf J[4], M[6], cov3[6], Rq[9], qn[4];
+    vf a, b, c;
+} splat_proj4;
+
+vi splat_project4(const splat_cam *sc, const e3g_gaussians *g, int64_t i, int count,
+                  splat_proj4 *p);
 
 /* Multiversioned tile loops: an AVX2 clone where the CPU has it (same bits, see above). */
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)

@@ -66,99 +66,130 @@ typedef struct pre_ctx {
     splat_cam sc;
 } pre_ctx;
 
-static int clampi(int x, int lo, int hi) { return x < lo ? lo : x > hi ? hi : x; }
-
-/* The reference's getRect, in its pixel coordinates (pixel i sampled at i, i.e. ours - 0.5). */
-static void tile_rect(float pu, float pv, int radius, int tx, int ty, int32_t r[4])
+SPLAT_INLINE vi vi_min(vi a, vi b) { return vi_sel(a < b, a, b); }
+SPLAT_INLINE vi vi_max(vi a, vi b) { return vi_sel(a > b, a, b); }
+SPLAT_INLINE vi vi_trunc(vf x) { return __builtin_convertvector(x, vi); } /* as C's (int) */
+/* floor / ceil of x in [-2^30, 2^30] */
+SPLAT_INLINE vi vi_floor(vf x)
 {
-    float rr = (float)radius;
-    r[0] = clampi((int)((pu - rr) / TS), 0, tx);
-    r[1] = clampi((int)((pv - rr) / TS), 0, ty);
-    r[2] = clampi((int)((pu + rr + TS - 1) / TS), 0, tx);
-    r[3] = clampi((int)((pv + rr + TS - 1) / TS), 0, ty);
+    vi i = vi_trunc(x);
+    return i + (__builtin_convertvector(i, vf) > x); /* true is -1 */
+}
+SPLAT_INLINE vi vi_ceil(vf x)
+{
+    vi i = vi_trunc(x);
+    return i - (__builtin_convertvector(i, vf) < x);
 }
 
-/* Projects Gaussian i into its record; returns the number of tiles it touches (0: culled). */
-static int64_t preprocess_one(const pre_ctx *c, int64_t i)
+/* Transposes the 4 x 4 block (rows a..d: one field each, lane l = Gaussian l). */
+SPLAT_INLINE void transpose4(vf v[4])
+{
+    vf ab0 = __builtin_shufflevector(v[0], v[1], 0, 4, 1, 5);
+    vf ab1 = __builtin_shufflevector(v[0], v[1], 2, 6, 3, 7);
+    vf cd0 = __builtin_shufflevector(v[2], v[3], 0, 4, 1, 5);
+    vf cd1 = __builtin_shufflevector(v[2], v[3], 2, 6, 3, 7);
+    v[0] = __builtin_shufflevector(ab0, cd0, 0, 1, 4, 5);
+    v[1] = __builtin_shufflevector(ab0, cd0, 2, 3, 6, 7);
+    v[2] = __builtin_shufflevector(ab1, cd1, 0, 1, 4, 5);
+    v[3] = __builtin_shufflevector(ab1, cd1, 2, 3, 6, 7);
+}
+
+/* Projects Gaussians i .. i + count - 1 (count <= 4) into their records and tile rectangles,
+ * four at a time; offset[j + 1] receives the number of tiles Gaussian j touches (0: culled). The
+ * reference's getRect is computed in its pixel coordinates (pixel i sampled at i: ours - 0.5). */
+static void preprocess4(const pre_ctx *c, int64_t i, int count)
 {
     e3g_splat_ws *ws = c->ws;
-    int32_t *rect = ws->rect + 4 * i;
-    rect[0] = rect[1] = rect[2] = rect[3] = 0;
-    splat_proj p;
-    if (!splat_project(&c->sc, c->g, i, &p))
-        return 0;
-    float det = p.a * p.c - p.b * p.b;
-    if (det == 0.0f)
-        return 0;
-    float det_inv = 1.0f / det;
-    float mid = 0.5f * (p.a + p.c);
-    float disc = sqrtf(splat_maxf(E3G_SPLAT_LAMBDA_FLOOR, mid * mid - det));
-    float lmax = splat_maxf(mid + disc, mid - disc);
-    int radius = (int)ceilf(E3G_SPLAT_RADIUS_SIGMAS * sqrtf(lmax));
-    float tz = p.t[2];
-    float u = c->sc.fx * p.t[0] / tz + c->sc.cx, v = c->sc.fy * p.t[1] / tz + c->sc.cy;
-    tile_rect(u - 0.5f, v - 0.5f, radius, ws->tiles_x, ws->tiles_y, rect);
-    int64_t nt = (int64_t)(rect[2] - rect[0]) * (rect[3] - rect[1]);
-    if (radius <= 0 || nt == 0)
-        return 0;
-    float o = c->g->opacity[i];
-    float *rec = ws->rec + SPLAT_REC * i;
-    rec[SPLAT_U] = u, rec[SPLAT_V] = v;
-    rec[SPLAT_CA] = p.c * det_inv, rec[SPLAT_CB] = -p.b * det_inv, rec[SPLAT_CC] = p.a * det_inv;
-    rec[SPLAT_OP] = o;
-    for (int k = 0; k < 3; k++)
-        rec[SPLAT_R + k] = c->g->rgb[3 * i + k];
-    rec[SPLAT_Z] = tz;
+    const e3g_gaussians *g = c->g;
+    splat_proj4 p;
+    vi live = splat_project4(&c->sc, g, i, count, &p);
+    const vf zero = vf_set1(0.0f), one = vf_set1(1.0f), ts = vf_set1((float)TS);
+    vf det = p.a * p.c - p.b * p.b;
+    live &= det != zero;
+    vf det_inv = one / det;
+    vf mid = vf_set1(0.5f) * (p.a + p.c);
+    vf disc = vf_sqrt(vf_max(vf_set1(E3G_SPLAT_LAMBDA_FLOOR), mid * mid - det));
+    vf lmax = vf_max(mid + disc, mid - disc);
+    vf rad = vf_min(vf_set1(E3G_SPLAT_RADIUS_SIGMAS) * vf_sqrt(lmax), vf_set1(1e9f));
+    vi radius = vi_ceil(rad);
+    vf tz = p.t[2];
+    vf u = vf_set1(c->sc.fx) * p.t[0] / tz + vf_set1(c->sc.cx);
+    vf v = vf_set1(c->sc.fy) * p.t[1] / tz + vf_set1(c->sc.cy);
+    /* getRect, clamped to the tile grid */
+    const vi tx = vi_set1(ws->tiles_x), ty = vi_set1(ws->tiles_y), z0 = vi_set1(0);
+    vf rr = __builtin_convertvector(radius, vf), pu = u - vf_set1(0.5f), pv = v - vf_set1(0.5f);
+    const vf big = vf_set1(1e9f);
+    vi r0 = vi_min(vi_max(vi_trunc(vf_min(vf_max((pu - rr) / ts, -big), big)), z0), tx);
+    vi r1 = vi_min(vi_max(vi_trunc(vf_min(vf_max((pv - rr) / ts, -big), big)), z0), ty);
+    vi r2 = vi_min(vi_max(vi_trunc(vf_min(vf_max((pu + rr + vf_set1(TS - 1)) / ts, -big), big)),
+                          z0), tx);
+    vi r3 = vi_min(vi_max(vi_trunc(vf_min(vf_max((pv + rr + vf_set1(TS - 1)) / ts, -big), big)),
+                          z0), ty);
+    live &= (radius > z0) & (r2 > r0) & (r3 > r1);
+    vf op, col[3];
+    for (int l = 0; l < SPLAT_VL; l++) {
+        int64_t j = i + (l < count ? l : count - 1);
+        op[l] = g->opacity[j];
+        for (int k = 0; k < 3; k++)
+            col[k][l] = g->rgb[3 * j + k];
+    }
+    vf A = p.c * det_inv, B = -p.b * det_inv, C = p.a * det_inv;
     /* alpha >= 1/255 needs d^T conic d <= 2 ln(255 o); the enlarged bound and the margins of
-     * splat_key_setup cover float rounding of the lane tests */
-    rec[SPLAT_K] = -1.0f; /* can never reach 1/255 */
-    if (o * 255.0f > 1.0f)
-        rec[SPLAT_K] = 2.0f * logf(o * 255.0f) * 1.002f + 1e-3f;
+     * splat_key_setup cover float rounding of the lane tests; -1: can never reach 1/255, and
+     * then no pixel takes the splat */
+    vf K = vf_set1(-1.0f);
+    for (int l = 0; l < SPLAT_VL; l++)
+        if (op[l] * 255.0f > 1.0f)
+            K[l] = 2.0f * logf(op[l] * 255.0f) * 1.002f + 1e-3f;
+    vi reach = K >= zero, ell = det > zero;
+    live &= reach;
     /* 1 / C and the conic's determinant (1 / det) for the column chords; 1 / C = -1 marks the
      * (float-rounding) case det < 0, where the conic is no ellipse and every pixel of the
      * splat's tiles is evaluated, as the reference evaluates every pixel */
-    rec[SPLAT_IC] = det > 0 ? 1.0f / rec[SPLAT_CC] : -1.0f;
-    rec[SPLAT_DET] = det_inv;
-    /* rows |dy| > sqrt(K cov_yy) miss the ellipse d^T conic d <= K (cov = conic^-1); infinite
-     * (no row skipped) when it is no ellipse */
-    rec[SPLAT_EXTY] = rec[SPLAT_K] < 0 ? -1.0f
-                      : det > 0        ? sqrtf(rec[SPLAT_K] * p.c) * 1.001f + 0.02f
-                                       : INFINITY;
-    /* columns |dx| > sqrt(K cov_xx) likewise (used only where the splat can reach 1/255 and is an
-     * ellipse: elsewhere the row and lane-group tests decide, as before) */
-    rec[SPLAT_EXTX] = rec[SPLAT_K] >= 0 && det > 0 ? sqrtf(rec[SPLAT_K] * p.a) * 1.001f + 0.02f
-                                                   : INFINITY;
+    vf IC = vf_sel(ell, one / C, vf_set1(-1.0f));
+    /* rows |dy| > sqrt(K cov_yy) miss the ellipse d^T conic d <= K (cov = conic^-1), columns
+     * |dx| > sqrt(K cov_xx) likewise; infinite (nothing skipped) when it is no ellipse */
+    const vf inf = vf_set1(INFINITY);
+    vf ey = vf_sel(ell, vf_sqrt(K * p.c) * vf_set1(1.001f) + vf_set1(0.02f), inf);
+    vf ex = vf_sel(ell, vf_sqrt(K * p.a) * vf_set1(1.001f) + vf_set1(0.02f), inf);
     /* the row recurrence (splat_key): in the tiles listed below |dx| <= EXTX + 20 and
      * |dy| <= EXTY + 20 px, so its factors' arguments stay within +-60 where these bounds hold;
      * on the pixels evaluated |dx| <= EXTX + 4, |dy - 1/2| <= EXTY + 1.5, which bounds one step's
      * exponent terms */
-    float lb = fabsf(SPLAT_LOG2E * rec[SPLAT_CB]), lc = fabsf(SPLAT_LOG2E * rec[SPLAT_CC]);
-    rec[SPLAT_STEP] = -1.0f;
-    if (rec[SPLAT_K] >= 0 && det > 0 && lb * (rec[SPLAT_EXTX] + 20.0f) <= 60.0f &&
-        lc * (rec[SPLAT_EXTY] + 20.0f) <= 60.0f)
-        rec[SPLAT_STEP] = lb * (rec[SPLAT_EXTX] + 4.0f) + lc * (rec[SPLAT_EXTY] + 1.5f);
-    if (rec[SPLAT_K] < 0) /* no pixel can take it */
-        return rect[0] = rect[1] = rect[2] = rect[3] = 0, 0;
-    if (det > 0) {
-        /* only the tiles whose pixel centres the ellipse's box meets: splat_key_setup rejects the
-         * others by the same test, so leaving them out of the lists changes no pixel (widened by
-         * 0.01 px for the rounding of these divisions) */
-        float ex = rec[SPLAT_EXTX] + 0.01f, ey = rec[SPLAT_EXTY] + 0.01f;
-        float lim_x = (float)ws->tiles_x + 1.0f, lim_y = (float)ws->tiles_y + 1.0f;
-        int tx0 = (int)splat_minf(splat_maxf(ceilf((u - ex - (TS - 0.5f)) / TS), -1.0f), lim_x);
-        int tx1 = (int)splat_minf(splat_maxf(floorf((u + ex - 0.5f) / TS) + 1.0f, -1.0f), lim_x);
-        int ty0 = (int)splat_minf(splat_maxf(ceilf((v - ey - (TS - 0.5f)) / TS), -1.0f), lim_y);
-        int ty1 = (int)splat_minf(splat_maxf(floorf((v + ey - 0.5f) / TS) + 1.0f, -1.0f), lim_y);
-        rect[0] = rect[0] > tx0 ? rect[0] : tx0;
-        rect[1] = rect[1] > ty0 ? rect[1] : ty0;
-        rect[2] = rect[2] < tx1 ? rect[2] : tx1;
-        rect[3] = rect[3] < ty1 ? rect[3] : ty1;
-        if (rect[2] <= rect[0] || rect[3] <= rect[1])
-            return rect[0] = rect[1] = rect[2] = rect[3] = 0, 0;
-        nt = (int64_t)(rect[2] - rect[0]) * (rect[3] - rect[1]);
+    vf lb = vf_abs(vf_set1(SPLAT_LOG2E) * B), lc = vf_abs(vf_set1(SPLAT_LOG2E) * C);
+    vi stepok = ell & (lb * (ex + vf_set1(20.0f)) <= vf_set1(60.0f)) &
+                (lc * (ey + vf_set1(20.0f)) <= vf_set1(60.0f));
+    vf step = vf_sel(stepok, lb * (ex + vf_set1(4.0f)) + lc * (ey + vf_set1(1.5f)),
+                     vf_set1(-1.0f));
+    /* only the tiles whose pixel centres the ellipse's box meets: splat_key_setup rejects the
+     * others by the same test, so leaving them out of the lists changes no pixel (widened by
+     * 0.01 px for the rounding of these divisions) */
+    const vf e1 = vf_set1(0.01f), lo = vf_set1(-2.0f);
+    const vf hx = vf_set1((float)ws->tiles_x + 2.0f), hy = vf_set1((float)ws->tiles_y + 2.0f);
+    vf ex1 = ex + e1, ey1 = ey + e1;
+    vi t0 = vi_ceil(vf_min(vf_max((u - ex1 - vf_set1(TS - 0.5f)) / ts, lo), hx));
+    vi t1 = vi_floor(vf_min(vf_max((u + ex1 - vf_set1(0.5f)) / ts, lo), hx)) + vi_set1(1);
+    vi t2 = vi_ceil(vf_min(vf_max((v - ey1 - vf_set1(TS - 0.5f)) / ts, lo), hy));
+    vi t3 = vi_floor(vf_min(vf_max((v + ey1 - vf_set1(0.5f)) / ts, lo), hy)) + vi_set1(1);
+    r0 = vi_sel(ell, vi_max(r0, t0), r0), r1 = vi_sel(ell, vi_max(r1, t2), r1);
+    r2 = vi_sel(ell, vi_min(r2, t1), r2), r3 = vi_sel(ell, vi_min(r3, t3), r3);
+    live &= (r2 > r0) & (r3 > r1);
+    r0 &= live, r1 &= live, r2 &= live, r3 &= live; /* culled: an empty rectangle */
+    vf rows[4][4] = {{u, v, A, B}, {C, op, col[0], col[1]}, {col[2], tz, K, IC},
+                     {det_inv, ey, ex, step}};
+    for (int b = 0; b < 4; b++)
+        transpose4(rows[b]);
+    vf rect[4] = {(vf)r0, (vf)r1, (vf)r2, (vf)r3};
+    transpose4(rect);
+    for (int l = 0; l < count; l++) {
+        int64_t j = i + l;
+        for (int b = 0; b < 4; b++)
+            memcpy(ws->rec + SPLAT_REC * j + 4 * b, &rows[b][l], sizeof(vf));
+        memcpy(ws->rect + 4 * j, &rect[l], sizeof(vf));
+        float zl = tz[l];
+        memcpy(&ws->depth_key[j], &zl, sizeof zl); /* positive floats order like their bits */
+        ws->offset[j + 1] = live[l] ? (int64_t)(r2[l] - r0[l]) * (r3[l] - r1[l]) : 0;
     }
-    memcpy(&ws->depth_key[i], &tz, sizeof tz); /* positive floats order like their bits */
-    return nt;
 }
 
 static void gather_range(void *vctx, int64_t b, int64_t e, int64_t ci)
@@ -173,9 +204,8 @@ static void gather_range(void *vctx, int64_t b, int64_t e, int64_t ci)
 static void preprocess_range(void *vctx, int64_t b, int64_t e, int64_t ci)
 {
     (void)ci;
-    const pre_ctx *c = vctx;
-    for (int64_t i = b; i < e; i++)
-        c->ws->offset[i + 1] = preprocess_one(c, i);
+    for (int64_t i = b; i < e; i += SPLAT_VL)
+        preprocess4(vctx, i, e - i < SPLAT_VL ? (int)(e - i) : SPLAT_VL);
 }
 
 /* ---- ordering: depth sort of the visible Gaussians, then a stable bucket pass by tile ------ */
