@@ -97,13 +97,14 @@ typedef struct replay_src {
     vf g[SG_COUNT];
 } replay_src;
 
-/* Replays lane group gi of the splat, with G its Gaussian values there (where ok), back to
- * front. Lanes it does not touch keep their state (T / 1) and add +0 to the sums. */
-SPLAT_INLINE void replay_px(bwd_state *s, int gi, vf G, vi ok, vf dx, vf dy, replay_src *r)
+/* Replays lane group gi of the splat, with oG = o G its opacity times Gaussian values there
+ * (where ok), back to front. Lanes it does not touch keep their state (T / 1) and add +0 to the
+ * sums. */
+SPLAT_INLINE void replay_px(bwd_state *s, int gi, vf oG, vi ok, vf dx, vf dy, replay_src *r)
 {
     const vf one = vf_set1(1.0f);
     bwd_px *p = &s->px[gi];
-    vf a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), r->op * G); /* the forward's alpha, bit for bit */
+    vf a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), oG); /* the forward's alpha, bit for bit */
     ok &= ((vi)r->idx < p->last) & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
     vf at = vf_and(ok, a);
     vf inv = one / (one - at); /* exactly 1 where the splat is not replayed */
@@ -117,17 +118,18 @@ SPLAT_INLINE void replay_px(bwd_state *s, int gi, vf G, vi ok, vf dx, vf dy, rep
     r->g[SG_R] += wgt * d0;
     r->g[SG_G] += wgt * d1;
     r->g[SG_B2] += wgt * d2;
-    /* with h = dL/dG G: dL/du = -(A Sx + B Sy), dL/dv = -(C Sy + B Sx), dL/dA = -Sxx / 2,
-     * dL/dB = -Sxy, dL/dC = -Syy / 2 for the sums Sx = sum h dx, Sxx = sum h dx dx, ...: the
-     * conic terms leave the per-pixel loop. (G is finite: the general exponent is clamped, the
-     * fast one bounded, and not-replayed lanes have dLda = 0.) */
-    vf gd = G * dLda, h = r->op * gd, hx = h * dx, hy = h * dy;
+    /* with h = dL/dG G = o G dL/dalpha: dL/du = -(A Sx + B Sy), dL/dv = -(C Sy + B Sx),
+     * dL/dA = -Sxx / 2, dL/dB = -Sxy, dL/dC = -Syy / 2 for the sums Sx = sum h dx,
+     * Sxx = sum h dx dx, ...: the conic terms leave the per-pixel loop; dL/do = sum h / o.
+     * (oG is finite: the general exponent is clamped, the fast one bounded, and not-replayed
+     * lanes have dLda = 0.) */
+    vf h = oG * dLda, hx = h * dx, hy = h * dy;
     r->g[SG_U] += hx;
     r->g[SG_V] += hy;
     r->g[SG_A] += hx * dx;
     r->g[SG_B] += hx * dy;
     r->g[SG_C] += hy * dy;
-    r->g[SG_OP] += gd;
+    r->g[SG_OP] += h;
 }
 
 /* Replays Gaussian record rec at tile list index jj over the tile on the pixels splat_key_setup
@@ -147,7 +149,7 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
             vf G;
             if (y >= end)
                 continue;
-            if (splat_group_fast(&k, q, &G)) {
+            if (splat_group_fast(&k, q, r.op, &G)) {
                 for (; y < end; y++) {
                     vf Gy = G;
                     G = splat_step(G, k.ec[q], k.er[y]);
@@ -156,7 +158,7 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
             } else {
                 for (; y < end; y++) {
                     vf power = splat_power(&k, q, y); /* > 0 is skipped, as alpha 0 is */
-                    replay_px(s, TS * q + y, splat_exp2(power), power <= zero, k.dx[q],
+                    replay_px(s, TS * q + y, r.op * splat_exp2(power), power <= zero, k.dx[q],
                               vf_set1(k.dy[y]), &r);
                 }
             }
@@ -169,7 +171,8 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
     slot[SG_A] = -0.5f * vf_hsum(g[SG_A]);
     slot[SG_B] = -vf_hsum(g[SG_B]);
     slot[SG_C] = -0.5f * vf_hsum(g[SG_C]);
-    for (int e = SG_OP; e < SG_COUNT; e++)
+    slot[SG_OP] = vf_hsum(g[SG_OP]) / rec[SPLAT_OP]; /* o > 1/255 for every listed splat */
+    for (int e = SG_OP + 1; e < SG_COUNT; e++)
         slot[e] = vf_hsum(g[e]);
 }
 

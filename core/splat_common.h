@@ -256,8 +256,8 @@ SPLAT_INLINE vf splat_exp2_fine(vf t)
  *   t = (adx[q] + cl[y]) - bl[y] dx[q],   i.e. -log2(e) ((A dx^2 + C dy^2) / 2 + B dx dy),
  * dx = u - (x + 0.5), dy = v - (y + 0.5), and G = 2^t (splat_exp2). The fast way: down a column
  * t changes by log2(e) (B dx + C (dy - 1/2)) from row y to y + 1, a column term plus a row term,
- * so G(y + 1) = G(y) ec[q] er[y] from G(j0) = 2^t: two multiplications per pixel group instead
- * of an exponential. The factors come from splat_exp2_fine. A group goes the fast way only where
+ * so G(y + 1) = G(y) ec[q] er[y] from G(j0) = 2^t (carried as o G): two multiplications per
+ * pixel group instead of an exponential. The factors come from splat_exp2_fine. A group goes the fast way only where
  * that keeps G within a few ulp of the general way (splat_group_fast): a true ellipse whose step
  * terms sum to at most 40 in magnitude over the group's rows (each step's rounding is relative to
  * them), and t >= -24 at both ends of every column (no underflow on the way: t is concave along
@@ -328,8 +328,9 @@ SPLAT_INLINE void splat_key_fast(const float *rec, splat_key *k)
     }
 }
 
-/* Whether column group q (len[q] > 0) goes the fast way; if so *G is its G on row j0[q]. */
-SPLAT_INLINE int splat_group_fast(const splat_key *k, int q, vf *G)
+/* Whether column group q (len[q] > 0) goes the fast way; if so *oG is o G on row j0[q] (the
+ * recurrence carries the opacity along: alpha = min(0.99, oG)). */
+SPLAT_INLINE int splat_group_fast(const splat_key *k, int q, vf op, vf *oG)
 {
     if (!k->fast)
         return 0;
@@ -337,7 +338,7 @@ SPLAT_INLINE int splat_group_fast(const splat_key *k, int q, vf *G)
     vf ta = splat_power(k, q, ya), tb = splat_power(k, q, yb);
     if (vi_any((ta < vf_set1(-24.0f)) | (tb < vf_set1(-24.0f))))
         return 0;
-    *G = splat_exp2_core(ta);
+    *oG = op * splat_exp2_core(ta);
     return 1;
 }
 

@@ -388,9 +388,9 @@ SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int
         vf G;
         if (y >= end)
             continue;
-        if (splat_group_fast(&k, q, &G)) {
+        if (splat_group_fast(&k, q, b.op, &G)) {
             for (; y < end; y++) {
-                vf a = vf_min(amax, b.op * G);
+                vf a = vf_min(amax, G);
                 G = splat_step(G, k.ec[q], k.er[y]);
                 blend_px(s, TS * q + y, a, all, &b, with_depth);
             }
