@@ -57,11 +57,10 @@ static int check_finite(const float *a, int64_t n, int stride, const char *field
     return 0;
 }
 
-int e3g_splat_validate(const e3g_camera *cam, const e3g_gaussians *g, const float bg[3],
-                       e3g_err *err)
+int e3g_splat_validate_args(const e3g_camera *cam, const e3g_gaussians *g, const float bg[3],
+                            e3g_err *err)
 {
-    static const char *const xyz[] = {"x", "y", "z"}, *const wxyz[] = {"w", "x", "y", "z"},
-                             *const rgb[] = {"r", "g", "b"}, *const one[] = {"value"};
+    static const char *const rgb[] = {"r", "g", "b"};
     if (!cam || !g || !bg)
         return e3g_fail(err, "splat: camera, Gaussians and background are required");
     if (e3g_camera_validate(cam, "splat camera", err))
@@ -73,6 +72,13 @@ int e3g_splat_validate(const e3g_camera *cam, const e3g_gaussians *g, const floa
     for (int k = 0; k < 3; k++)
         if (!isfinite(bg[k]))
             return e3g_fail(err, "splat: background %s: expected a finite number", rgb[k]);
+    return 0;
+}
+
+int e3g_splat_validate_gaussians(const e3g_gaussians *g, e3g_err *err)
+{
+    static const char *const xyz[] = {"x", "y", "z"}, *const wxyz[] = {"w", "x", "y", "z"},
+                             *const rgb[] = {"r", "g", "b"}, *const one[] = {"value"};
     if (check_finite(g->pos, g->n, 3, "position", xyz, err) ||
         check_finite(g->scale, g->n, 3, "scale", xyz, err) ||
         check_finite(g->rot, g->n, 4, "rotation", wxyz, err) ||

@@ -68,9 +68,15 @@ struct e3g_splat_ws {
 /* Grows *p to hold `need` elements of `size` bytes (contents not kept); returns 0. */
 void e3g_splat_grow(void **p, int64_t *cap, int64_t need, size_t size);
 
-/* Checks camera, pointers and every Gaussian parameter; fills err naming the field. */
-int e3g_splat_validate(const e3g_camera *cam, const e3g_gaussians *g, const float bg[3],
-                       e3g_err *err);
+/* Checks camera, count, pointers and background; fills err naming the field. */
+int e3g_splat_validate_args(const e3g_camera *cam, const e3g_gaussians *g, const float bg[3],
+                            e3g_err *err);
+
+/* Checks every Gaussian parameter (finite; scale >= 0; quaternion not zero; opacity 0..1) in
+ * field order, then Gaussian order; fills err naming the first bad one. The forward runs the same
+ * tests four lanes at a time inside its preprocessing (splat_bad4) and calls this only to word
+ * the error. */
+int e3g_splat_validate_gaussians(const e3g_gaussians *g, e3g_err *err);
 
 /* max / min of two finite floats: one instruction (libm's fmaxf / fminf, which must treat NaN
  * specially, are calls here). */

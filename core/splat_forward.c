@@ -9,6 +9,7 @@
 #include "threads.h"
 
 #include <math.h>
+#include <stdatomic.h>
 #include <stdlib.h>
 
 #define TS E3G_SPLAT_TILE
@@ -64,6 +65,7 @@ typedef struct pre_ctx {
     e3g_splat_ws *ws;
     const e3g_gaussians *g;
     splat_cam sc;
+    atomic_int bad; /* some Gaussian failed the parameter checks */
 } pre_ctx;
 
 SPLAT_INLINE vi vi_min(vi a, vi b) { return vi_sel(a < b, a, b); }
@@ -97,7 +99,7 @@ SPLAT_INLINE void transpose4(vf v[4])
 /* Projects Gaussians i .. i + count - 1 (count <= 4) into their records and tile rectangles,
  * four at a time; offset[j + 1] receives the number of tiles Gaussian j touches (0: culled). The
  * reference's getRect is computed in its pixel coordinates (pixel i sampled at i: ours - 0.5). */
-static void preprocess4(const pre_ctx *c, int64_t i, int count)
+static void preprocess4(pre_ctx *c, int64_t i, int count)
 {
     e3g_splat_ws *ws = c->ws;
     const e3g_gaussians *g = c->g;
@@ -126,13 +128,28 @@ static void preprocess4(const pre_ctx *c, int64_t i, int count)
     vi r3 = vi_min(vi_max(vi_trunc(vf_min(vf_max((pv + rr + vf_set1(TS - 1)) / ts, -big), big)),
                           z0), ty);
     live &= (radius > z0) & (r2 > r0) & (r3 > r1);
-    vf op, col[3];
+    vf op, col[3], pos[3], sca[3], rot[4];
     for (int l = 0; l < SPLAT_VL; l++) {
         int64_t j = i + (l < count ? l : count - 1);
         op[l] = g->opacity[j];
         for (int k = 0; k < 3; k++)
-            col[k][l] = g->rgb[3 * j + k];
+            col[k][l] = g->rgb[3 * j + k], pos[k][l] = g->pos[3 * j + k],
+            sca[k][l] = g->scale[3 * j + k];
+        for (int k = 0; k < 4; k++)
+            rot[k][l] = g->rot[4 * j + k];
     }
+    /* e3g_splat_validate_gaussians' tests: finite (x - x is 0 only for finite x), scale >= 0,
+     * |q|^2 >= 1e-20 (the same sum), 0 <= o <= 1 */
+    vi ok = (op - op == zero) & (op >= zero) & (op <= one);
+    for (int k = 0; k < 3; k++)
+        ok &= (col[k] - col[k] == zero) & (pos[k] - pos[k] == zero) &
+              (sca[k] - sca[k] == zero) & (sca[k] >= zero);
+    for (int k = 0; k < 4; k++)
+        ok &= rot[k] - rot[k] == zero;
+    ok &= rot[0] * rot[0] + rot[1] * rot[1] + rot[2] * rot[2] + rot[3] * rot[3] >=
+          vf_set1(1e-20f);
+    if (vi_any(~ok))
+        atomic_store_explicit(&c->bad, 1, memory_order_relaxed);
     vf A = p.c * det_inv, B = -p.b * det_inv, C = p.a * det_inv;
     /* alpha >= 1/255 needs d^T conic d <= 2 ln(255 o); the enlarged bound and the margins of
      * splat_key_setup cover float rounding of the lane tests; -1: can never reach 1/255, and
@@ -495,7 +512,7 @@ int e3g_splat_forward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussia
     if (!ws || !rgb)
         return e3g_fail(err, "splat forward: workspace and rgb output are required");
     ws->valid = 0; /* a failed call leaves nothing for backward to use */
-    if (e3g_splat_validate(cam, g, bg, err))
+    if (e3g_splat_validate_args(cam, g, bg, err))
         return -1;
     int64_t n = g->n;
     ws->n = n;
@@ -511,6 +528,12 @@ int e3g_splat_forward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussia
     pre_ctx pc = {.ws = ws, .g = g};
     splat_cam_init(cam, &pc.sc);
     e3g_parallel_for(n, 2048, preprocess_range, &pc);
+    if (atomic_load(&pc.bad)) { /* a bad parameter: the serial check names the first one */
+        if (e3g_splat_validate_gaussians(g, err))
+            return -1;
+        return e3g_fail(err, "splat forward: a Gaussian parameter failed the preprocessing check "
+                        "but not the serial one (internal error)");
+    }
     double t1 = e3g_now();
 
     ws->offset[0] = 0;

@@ -724,6 +724,29 @@ static void test_errors(void **state)
     s.g.opacity[4] = 1.5f;
     expect_error(&cam, &s, "opacity of Gaussian 4");
     s.g.opacity[4] = 0.5f;
+    /* the preprocessing checks four Gaussians at a time: the remainder lane (4 of 5) and every
+     * field; the first bad field in field order is named, as the serial check orders them */
+    s.g.rgb[3 * 4 + 2] = NAN;
+    expect_error(&cam, &s, "colour of Gaussian 4 (b)");
+    s.g.rot[4 * 1 + 3] = -INFINITY;
+    expect_error(&cam, &s, "rotation of Gaussian 1 (z)");
+    s.g.rot[4 * 1 + 3] = 0.1f, s.g.rgb[3 * 4 + 2] = 0.5f;
+    s.g.opacity[2] = -0.01f;
+    expect_error(&cam, &s, "opacity of Gaussian 2");
+    s.g.opacity[2] = 0.5f;
+    {
+        float img[32 * 32 * 3], bgz[3] = {0, 0, 0};
+        for (int k = 0; k < 32 * 32 * 3; k++)
+            img[k] = 7.0f;
+        s.g.scale[3 * 4] = NAN;
+        e3g_splat_ws *w = e3g_splat_ws_new();
+        e3g_err e = {{0}};
+        assert_int_equal(e3g_splat_forward(w, &cam, &s.g, bgz, img, NULL, NULL, &e), -1);
+        for (int k = 0; k < 32 * 32 * 3; k++) /* nothing written on failure */
+            assert_true(img[k] == 7.0f);
+        s.g.scale[3 * 4] = 0.1f;
+        e3g_splat_ws_free(w);
+    }
     e3g_camera bad = cam;
     bad.fx = 0;
     expect_error(&bad, &s, "splat camera");
