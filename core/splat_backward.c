@@ -187,15 +187,15 @@ SPLAT_CLONES static void replay_range(void *vctx, int64_t b, int64_t e, int64_t 
         uint32_t start = ws->tile_start[t], end = ws->tile_start[t + 1];
         int jmax = bwd_init(c, s, x0, y0);
         for (uint32_t j = start + (uint32_t)jmax; j < end; j++) /* never reached: zero */
-            memset(ws->slots + (size_t)SG_COUNT * ws->kslot[j], 0, sizeof(float) * SG_COUNT);
+            memset(ws->slots + (size_t)SG_COUNT * ws->list[j].slot, 0, sizeof(float) * SG_COUNT);
         for (int jj = jmax - 1; jj >= 0; jj--) {
             uint32_t j = start + (uint32_t)jj;
             if (jj >= 8) { /* the record read soon, and the slot written soon (scattered) */
-                __builtin_prefetch(ws->srec + (size_t)SPLAT_REC * ws->list[j - 8]);
-                __builtin_prefetch(ws->slots + (size_t)SG_COUNT * ws->kslot[j - 8], 1);
+                __builtin_prefetch(ws->srec + (size_t)SPLAT_REC * ws->list[j - 8].rank);
+                __builtin_prefetch(ws->slots + (size_t)SG_COUNT * ws->list[j - 8].slot, 1);
             }
-            replay_one(s, ws->srec + (size_t)SPLAT_REC * ws->list[j], jj, x0, y0,
-                       ws->slots + (size_t)SG_COUNT * ws->kslot[j]);
+            replay_one(s, ws->srec + (size_t)SPLAT_REC * ws->list[j].rank, jj, x0, y0,
+                       ws->slots + (size_t)SG_COUNT * ws->list[j].slot);
         }
     }
 }

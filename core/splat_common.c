@@ -22,7 +22,6 @@ void e3g_splat_ws_free(e3g_splat_ws *ws)
     free(ws->order);
     free(ws->order_tmp);
     free(ws->list);
-    free(ws->kslot);
     free(ws->slots);
     free(ws->tile_start);
     free(ws->chunk_cnt);

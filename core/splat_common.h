@@ -26,6 +26,13 @@ enum { SPLAT_U, SPLAT_V, SPLAT_CA, SPLAT_CB, SPLAT_CC, SPLAT_OP, SPLAT_R, SPLAT_
  * d/d(opacity), d/d(rgb). */
 enum { SG_U, SG_V, SG_A, SG_B, SG_C, SG_OP, SG_R, SG_G, SG_B2, SG_COUNT };
 
+/* One (tile, Gaussian) key in the tile lists: the Gaussian's depth rank (index into srec) and the
+ * key's index in Gaussian order, offset[g] + k, where backward puts its gradient slot (so the
+ * per-Gaussian sums read in order). */
+typedef struct splat_keyref {
+    uint32_t rank, slot;
+} splat_keyref;
+
 struct e3g_splat_ws {
     /* what the last forward saw; backward checks it */
     int valid;
@@ -46,9 +53,8 @@ struct e3g_splat_ws {
 
     /* per key (capacity cap_k) */
     int64_t cap_k;
-    uint32_t *list;      /* depth rank (index into srec) of each key, sorted by (tile, rank) */
-    uint32_t *kslot;     /* per list position: the key's index in Gaussian order, offset[g] + k,
-                          * where backward puts its gradient slot (so the sums read in order) */
+    splat_keyref *list;  /* the keys sorted by (tile, rank): one array, so binning writes each
+                          * key to one place */
     float *slots;        /* backward: n_keys x SG_COUNT */
 
     /* per tile (capacity cap_t) */

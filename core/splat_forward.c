@@ -38,8 +38,7 @@ static void ensure_keys(e3g_splat_ws *ws, int64_t nk)
     if (nk <= ws->cap_k && ws->list)
         return;
     int64_t c;
-    c = 0, e3g_splat_grow((void **)&ws->list, &c, nk, sizeof(uint32_t));
-    c = 0, e3g_splat_grow((void **)&ws->kslot, &c, nk, sizeof(uint32_t));
+    c = 0, e3g_splat_grow((void **)&ws->list, &c, nk, sizeof(splat_keyref));
     free(ws->slots); /* backward allocates it on first use */
     ws->slots = NULL;
     ws->cap_k = nk;
@@ -262,7 +261,7 @@ static void sort_by_depth(e3g_splat_ws *ws, int64_t m)
 }
 
 /* Fills tile_start and list: for each tile, the depth ranks of its Gaussians in order (ties by
- * index, since the depth sort is stable over index order); kslot records, per list position, the
+ * index, since the depth sort is stable over index order), each with its slot: the
  * key's index in Gaussian order. In parallel over fixed chunks of the depth order: each chunk
  * counts its keys per tile, a serial prefix (tile-major, then chunk) gives every chunk its place in
  * each tile, and each chunk writes its keys there in its own order: the same list as one pass. */
@@ -299,8 +298,7 @@ static void bin_write(void *vctx, int64_t b, int64_t e, int64_t ci)
         for (int y = r[1]; y < r[3]; y++)
             for (int x = r[0]; x < r[2]; x++) {
                 uint32_t p = pos[(int64_t)y * ws->tiles_x + x]++;
-                ws->list[p] = (uint32_t)k;
-                ws->kslot[p] = (uint32_t)slot++;
+                ws->list[p] = (splat_keyref){(uint32_t)k, (uint32_t)slot++};
             }
     }
 }
@@ -493,8 +491,8 @@ SPLAT_CLONES static void raster_range(void *vctx, int64_t b, int64_t e, int64_t 
             if (((j - start) & 15) == 0 && tile_all_done(&s))
                 break;
             if (j + 8 < end)
-                __builtin_prefetch(ws->srec + (size_t)SPLAT_REC * ws->list[j + 8]);
-            const float *rec = ws->srec + (size_t)SPLAT_REC * ws->list[j];
+                __builtin_prefetch(ws->srec + (size_t)SPLAT_REC * ws->list[j + 8].rank);
+            const float *rec = ws->srec + (size_t)SPLAT_REC * ws->list[j].rank;
             if (c->depth) /* two instances of the loop: no depth work when none is asked for */
                 blend_one(&s, rec, (int)(j - start), x0, y0, 1);
             else
