@@ -21,6 +21,7 @@ void e3g_splat_ws_free(e3g_splat_ws *ws)
     free(ws->depth_tmp);
     free(ws->order);
     free(ws->order_tmp);
+    free(ws->sort_hist);
     free(ws->list);
     free(ws->slots);
     free(ws->tile_start);
@@ -40,7 +41,11 @@ void e3g_splat_grow(void **p, int64_t *cap, int64_t need, size_t size)
         return;
     int64_t c = need + need / 4 + 16;
     free(*p);
-    *p = e3g_malloc((size_t)c * size);
+    /* 64-byte aligned, so a 64-byte Gaussian record is one cache line, not two */
+    size_t bytes = ((size_t)c * size + 63) & ~(size_t)63;
+    *p = aligned_alloc(64, bytes);
+    if (!*p)
+        *p = e3g_malloc(bytes); /* e3g_malloc reports and aborts on exhaustion */
     *cap = c;
 }
 

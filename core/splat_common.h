@@ -50,6 +50,8 @@ struct e3g_splat_ws {
     int32_t *rect;       /* n x 4: tile x0, y0, x1, y1 (exclusive ends) */
     int64_t *offset;     /* n + 1: prefix of tiles touched, in Gaussian order */
     uint32_t *depth_key, *depth_tmp, *order, *order_tmp; /* depth sort */
+    int64_t cap_sh;
+    int64_t *sort_hist;  /* depth sort: per (chunk, digit) counts, then places */
 
     /* per key (capacity cap_k) */
     int64_t cap_k;

@@ -226,33 +226,66 @@ static void preprocess_range(void *vctx, int64_t b, int64_t e, int64_t ci)
 
 /* ---- ordering: depth sort of the visible Gaussians, then a stable bucket pass by tile ------ */
 
-/* Stable LSD radix sort of ws->order[0..m) by ws->depth_key[order[k]], 11-bit digits. */
+/* Stable LSD radix sort of ws->order[0..m) by ws->depth_key[order[k]], 11-bit digits, in
+ * parallel over fixed chunks: each chunk counts its digits, a serial prefix (digit-major, then
+ * chunk) places every chunk's run of each digit, and each chunk scatters its keys in its own
+ * order: the same order as one serial pass, for any thread count. */
+#define SORT_CHUNK 16384
+#define SORT_DIGITS 2048
+
+typedef struct sort_ctx {
+    e3g_splat_ws *ws;
+    const uint32_t *key, *val;
+    uint32_t *key2, *val2;
+    int shift, first;
+} sort_ctx;
+
+static void sort_count(void *vctx, int64_t b, int64_t e, int64_t ci)
+{
+    const sort_ctx *c = vctx;
+    int64_t *h = c->ws->sort_hist + ci * SORT_DIGITS;
+    memset(h, 0, sizeof(int64_t) * SORT_DIGITS);
+    uint32_t *key = (uint32_t *)c->key;
+    for (int64_t k = b; k < e; k++) {
+        if (c->first) /* the keys in visible order, gathered on the first pass */
+            key[k] = c->ws->depth_key[c->val[k]];
+        h[(key[k] >> c->shift) & (SORT_DIGITS - 1)]++;
+    }
+}
+
+static void sort_scatter(void *vctx, int64_t b, int64_t e, int64_t ci)
+{
+    const sort_ctx *c = vctx;
+    int64_t *pos = c->ws->sort_hist + ci * SORT_DIGITS; /* now this chunk's next place */
+    for (int64_t k = b; k < e; k++) {
+        int64_t p = pos[(c->key[k] >> c->shift) & (SORT_DIGITS - 1)]++;
+        c->key2[p] = c->key[k];
+        c->val2[p] = c->val[k];
+    }
+}
+
 static void sort_by_depth(e3g_splat_ws *ws, int64_t m)
 {
+    int64_t nch = e3g_parallel_chunks(m, SORT_CHUNK);
+    e3g_splat_grow((void **)&ws->sort_hist, &ws->cap_sh, nch * SORT_DIGITS, sizeof(int64_t));
     uint32_t *key = ws->depth_tmp, *val = ws->order, *key2 = ws->depth_key, *val2 = ws->order_tmp;
-    /* gather keys in visible order into depth_tmp; depth_key is free afterwards as scratch */
-    for (int64_t k = 0; k < m; k++)
-        key[k] = ws->depth_key[val[k]];
     for (int shift = 0; shift < 32; shift += 11) {
-        int64_t hist[2048] = {0};
-        for (int64_t k = 0; k < m; k++)
-            hist[(key[k] >> shift) & 2047]++;
-        int64_t maxb = 0;
-        for (int d = 0; d < 2048; d++)
-            maxb = hist[d] > maxb ? hist[d] : maxb;
+        sort_ctx c = {ws, key, val, key2, val2, shift, shift == 0};
+        e3g_parallel_for(m, SORT_CHUNK, sort_count, &c);
+        /* depth_key is free as scratch after the first pass gathered the keys */
+        int64_t sum = 0, maxb = 0;
+        for (int d = 0; d < SORT_DIGITS; d++) {
+            int64_t before = sum;
+            for (int64_t ch = 0; ch < nch; ch++) {
+                int64_t *h = ws->sort_hist + ch * SORT_DIGITS + d, cnt = *h;
+                *h = sum;
+                sum += cnt;
+            }
+            maxb = sum - before > maxb ? sum - before : maxb;
+        }
         if (maxb == m)
             continue; /* every key has this digit: the pass would not move anything */
-        int64_t sum = 0;
-        for (int d = 0; d < 2048; d++) {
-            int64_t h = hist[d];
-            hist[d] = sum;
-            sum += h;
-        }
-        for (int64_t k = 0; k < m; k++) {
-            int64_t pos = hist[(key[k] >> shift) & 2047]++;
-            key2[pos] = key[k];
-            val2[pos] = val[k];
-        }
+        e3g_parallel_for(m, SORT_CHUNK, sort_scatter, &c);
         uint32_t *t = key; key = key2; key2 = t;
         t = val; val = val2; val2 = t;
     }
