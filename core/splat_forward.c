@@ -452,15 +452,17 @@ SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int
     }
 }
 
-static void tile_init(tile_state *s, int x0, int y0, int W, int H)
+/* stop is read only where done is set, which also sets stop; D only where depth is asked for. */
+static void tile_init(tile_state *s, int x0, int y0, int W, int H, int with_depth)
 {
     int full = x0 + TS <= W && y0 + TS <= H;
     for (int q = 0; q < NGRP; q++)
         for (int y = 0; y < TS; y++) {
             int g = TS * q + y;
             s->px[g].T = vf_set1(1.0f);
-            s->D[g] = s->px[g].C[0] = s->px[g].C[1] = s->px[g].C[2] = vf_set1(0.0f);
-            s->stop[g] = vi_set1(INT32_MAX);
+            s->px[g].C[0] = s->px[g].C[1] = s->px[g].C[2] = vf_set1(0.0f);
+            if (with_depth)
+                s->D[g] = vf_set1(0.0f);
             s->done[g] = vi_set1(0);
             if (!full) /* pixels outside the image start done */
                 for (int l = 0; l < SPLAT_VL; l++)
@@ -489,7 +491,7 @@ static void tile_store(const fwd_ctx *c, const tile_state *s, int x0, int y0, in
                 if (c->depth)
                     memcpy(c->depth + pix, &s->D[TS * q + y], sizeof(vf));
                 memcpy(ws->t_final + pix, &T, sizeof T);
-                vi st = s->stop[TS * q + y], nc = vi_sel(st < cnt, st, cnt);
+                vi nc = vi_sel(s->done[TS * q + y], s->stop[TS * q + y], cnt);
                 memcpy(ws->n_contrib + pix, &nc, sizeof nc);
             }
         return;
@@ -506,7 +508,7 @@ static void tile_store(const fwd_ctx *c, const tile_state *s, int x0, int y0, in
             if (c->depth)
                 c->depth[pix] = s->D[g][l];
             ws->t_final[pix] = T;
-            ws->n_contrib[pix] = s->stop[g][l] < count ? s->stop[g][l] : count;
+            ws->n_contrib[pix] = s->done[g][l] ? s->stop[g][l] : count;
         }
 }
 
@@ -518,7 +520,7 @@ SPLAT_CLONES static void raster_range(void *vctx, int64_t b, int64_t e, int64_t 
     tile_state s;
     for (int64_t t = b; t < e; t++) {
         int x0 = (int)(t % ws->tiles_x) * TS, y0 = (int)(t / ws->tiles_x) * TS;
-        tile_init(&s, x0, y0, ws->cam.width, ws->cam.height);
+        tile_init(&s, x0, y0, ws->cam.width, ws->cam.height, c->depth != NULL);
         uint32_t start = ws->tile_start[t], end = ws->tile_start[t + 1];
         for (uint32_t j = start; j < end; j++) {
             if (((j - start) & 15) == 0 && tile_all_done(&s))
