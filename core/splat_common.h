@@ -314,7 +314,8 @@ SPLAT_INLINE vf splat_power(const splat_key *k, int q, int y)
 
 /* The fast way's factors, where the key allows it (see splat_key): 2^(LB dx) for group 0 and the
  * group offsets 2^(-4 q LB), whose products give every group's column factors; the row factors
- * 2^(LC (dy - 1/2)) likewise from rows 0..3 and the offsets 2^(-4 b LC) (LB, LC: log2(e) B, C).
+ * 2^(LC (dy - 1/2)) likewise from rows 0..3 and the offsets 2^(-4 b LC) (LB, LC: log2(e) B, C);
+ * three exponentials in all.
  * The record's step bound keeps every argument within +-60 (splat_forward.c). */
 SPLAT_INLINE void splat_key_fast(const float *rec, splat_key *k)
 {
@@ -328,11 +329,14 @@ SPLAT_INLINE void splat_key_fast(const float *rec, splat_key *k)
     if (!k->fast)
         return;
     const vf LB = vf_set1(SPLAT_LOG2E * rec[SPLAT_CB]), LC = vf_set1(SPLAT_LOG2E * rec[SPLAT_CC]);
-    const vf m4 = {-4.0f, -8.0f, -12.0f, 0.0f};
     vf dy0;
     memcpy(&dy0, k->dy, sizeof dy0);
-    vf ec0 = splat_exp2_fine(LB * k->dx[0]), ecq = splat_exp2_fine(LB * m4);
-    vf er0 = splat_exp2_fine(LC * (dy0 - vf_set1(0.5f))), erb = splat_exp2_fine(LC * m4);
+    vf ec0 = splat_exp2_fine(LB * k->dx[0]), er0 = splat_exp2_fine(LC * (dy0 - vf_set1(0.5f)));
+    /* the offsets 2^(-4 LB), 2^(-8 LB), 2^(-4 LC), 2^(-8 LC); the 12-step ones are products */
+    vf off = splat_exp2_fine(__builtin_shufflevector(LB, LC, 0, 1, 4, 5) *
+                             (vf){-4.0f, -8.0f, -4.0f, -8.0f});
+    const float ecq[3] = {off[0], off[1], off[0] * off[1]};
+    const float erb[3] = {off[2], off[3], off[2] * off[3]};
     k->ec[0] = ec0;
     memcpy(k->er, &er0, sizeof er0);
     for (int q = 1; q < SPLAT_NGRP; q++) {
