@@ -376,6 +376,7 @@ typedef struct tile_state {
     tile_px px[NLG];
     vf D[NLG];
     vi stop[NLG], done[NLG];
+    float min_t; /* a lower bound of every T of the tile (see SAFE_T) */
 } tile_state;
 
 static int tile_all_done(const tile_state *s)
@@ -393,21 +394,30 @@ typedef struct blend_src {
 } blend_src;
 
 /* Blends alpha a (where ok) into lane group g, front to back. Lanes that do not take it add +0
- * and multiply T by 1, which leaves them bit-unchanged. */
-SPLAT_INLINE void blend_px(tile_state *s, int g, vf a, vi ok, const blend_src *b, int with_depth)
+ * and multiply T by 1, which leaves them bit-unchanged. Checked: the done / stop bookkeeping;
+ * unchecked (the tile's T is >= SAFE_T everywhere, so no pixel is done and none can stop now):
+ * none, but the new T joins *mn, the tile's running minimum. */
+SPLAT_INLINE void blend_px(tile_state *s, int g, vf a, vi ok, const blend_src *b, int with_depth,
+                           int checked, vf *mn)
 {
     const vf one = vf_set1(1.0f);
     tile_px *p = &s->px[g];
     vf T = p->T;
-    vi take = ~s->done[g] & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN)) & ok;
+    vi take = (a >= vf_set1(E3G_SPLAT_ALPHA_MIN)) & ok;
+    if (checked)
+        take &= ~s->done[g];
     vf at = vf_and(take, a);
     vf Tn = T * (one - at);
-    vi stop = take & (Tn < vf_set1(E3G_SPLAT_T_MIN)); /* on taken lanes Tn = T (1 - a) */
-    if (__builtin_expect(vi_any(stop), 0)) { /* rare: the bookkeeping only here */
-        s->done[g] |= stop;
-        s->stop[g] = vi_sel(stop, vi_set1(b->jj), s->stop[g]);
-        at = vf_andnot(stop, at);
-        Tn = vf_sel(stop, T, Tn);
+    if (checked) {
+        vi stop = take & (Tn < vf_set1(E3G_SPLAT_T_MIN)); /* on taken lanes Tn = T (1 - a) */
+        if (__builtin_expect(vi_any(stop), 0)) { /* rare: the bookkeeping only here */
+            s->done[g] |= stop;
+            s->stop[g] = vi_sel(stop, vi_set1(b->jj), s->stop[g]);
+            at = vf_andnot(stop, at);
+            Tn = vf_sel(stop, T, Tn);
+        }
+    } else {
+        *mn = vf_min(*mn, Tn);
     }
     vf w = at * T;
     for (int ch = 0; ch < 3; ch++)
@@ -415,6 +425,41 @@ SPLAT_INLINE void blend_px(tile_state *s, int g, vf a, vi ok, const blend_src *b
     if (with_depth)
         s->D[g] += b->z * w;
     p->T = Tn;
+}
+
+/* A pixel stops where T (1 - alpha) < 1e-4 with alpha <= 0.99, so only below T = 0.01 (0.011
+ * covers the rounding of 1 - 0.99f and of the product): while every T of a tile is above it, no
+ * pixel of it is done (tile_init marks the pixels outside the image done, and sets min_t 0 there)
+ * and the next splat cannot stop one. */
+#define SAFE_T 0.011f
+
+SPLAT_INLINE void blend_groups(tile_state *s, const splat_key *k, const blend_src *b,
+                               int with_depth, int checked)
+{
+    const vf amax = vf_set1(E3G_SPLAT_ALPHA_MAX), zero = vf_set1(0.0f);
+    const vi all = vi_set1(-1);
+    vf mn = vf_set1(1.0f);
+    for (int q = 0; q < NGRP; q++) {
+        int y = k->j0[q], end = y + k->len[q];
+        vf G;
+        if (y >= end)
+            continue;
+        if (splat_group_fast(k, q, b->op, &G)) {
+            for (; y < end; y++) {
+                vf a = vf_min(amax, G);
+                G = splat_step(G, k->ec[q], k->er[y]);
+                blend_px(s, TS * q + y, a, all, b, with_depth, checked, &mn);
+            }
+        } else {
+            for (; y < end; y++) {
+                vf power = splat_power(k, q, y); /* > 0 is skipped, as alpha 0 is */
+                vf a = vf_min(amax, b->op * splat_exp2(power));
+                blend_px(s, TS * q + y, a, power <= zero, b, with_depth, checked, &mn);
+            }
+        }
+    }
+    if (!checked)
+        s->min_t = splat_minf(s->min_t, vf_hmin(mn));
 }
 
 /* Blends one Gaussian (record rec, list index jj within the tile) into the tile state over the
@@ -429,33 +474,17 @@ SPLAT_INLINE void blend_one(tile_state *s, const float *rec, int jj, int x0, int
     const blend_src b = {.col = {vf_set1(rec[SPLAT_R]), vf_set1(rec[SPLAT_G]),
                                  vf_set1(rec[SPLAT_B])},
                          .z = vf_set1(rec[SPLAT_Z]), .op = vf_set1(rec[SPLAT_OP]), .jj = jj};
-    const vf amax = vf_set1(E3G_SPLAT_ALPHA_MAX), zero = vf_set1(0.0f);
-    const vi all = vi_set1(-1);
-    for (int q = 0; q < NGRP; q++) {
-        int y = k.j0[q], end = y + k.len[q];
-        vf G;
-        if (y >= end)
-            continue;
-        if (splat_group_fast(&k, q, b.op, &G)) {
-            for (; y < end; y++) {
-                vf a = vf_min(amax, G);
-                G = splat_step(G, k.ec[q], k.er[y]);
-                blend_px(s, TS * q + y, a, all, &b, with_depth);
-            }
-        } else {
-            for (; y < end; y++) {
-                vf power = splat_power(&k, q, y); /* > 0 is skipped, as alpha 0 is */
-                vf a = vf_min(amax, b.op * splat_exp2(power));
-                blend_px(s, TS * q + y, a, power <= zero, &b, with_depth);
-            }
-        }
-    }
+    if (s->min_t >= SAFE_T)
+        blend_groups(s, &k, &b, with_depth, 0);
+    else
+        blend_groups(s, &k, &b, with_depth, 1);
 }
 
 /* stop is read only where done is set, which also sets stop; D only where depth is asked for. */
 static void tile_init(tile_state *s, int x0, int y0, int W, int H, int with_depth)
 {
     int full = x0 + TS <= W && y0 + TS <= H;
+    s->min_t = full ? 1.0f : 0.0f; /* pixels outside start done: keep the bookkeeping */
     for (int q = 0; q < NGRP; q++)
         for (int y = 0; y < TS; y++) {
             int g = TS * q + y;
