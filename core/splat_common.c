@@ -16,6 +16,8 @@ void e3g_splat_ws_free(e3g_splat_ws *ws)
     free(ws->rec);
     free(ws->srec);
     free(ws->rect);
+    free(ws->srect);
+    free(ws->soff);
     free(ws->offset);
     free(ws->depth_key);
     free(ws->depth_tmp);

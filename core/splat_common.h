@@ -48,6 +48,8 @@ struct e3g_splat_ws {
     float *srec;         /* the visible records again, in depth order (rank), which is the
                           * order a tile reads them in: nearly sequential memory access */
     int32_t *rect;       /* n x 4: tile x0, y0, x1, y1 (exclusive ends) */
+    int32_t *srect;      /* the visible ones' rects again, in depth order (binning reads them) */
+    uint32_t *soff;      /* and their first key index in Gaussian order, offset[g] */
     int64_t *offset;     /* n + 1: prefix of tiles touched, in Gaussian order */
     uint32_t *depth_key, *depth_tmp, *order, *order_tmp; /* depth sort */
     int64_t cap_sh;

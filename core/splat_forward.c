@@ -25,6 +25,8 @@ static void ensure_gaussians(e3g_splat_ws *ws, int64_t n)
     c = 0, e3g_splat_grow((void **)&ws->rec, &c, n, sizeof(float) * SPLAT_REC);
     c = 0, e3g_splat_grow((void **)&ws->srec, &c, n, sizeof(float) * SPLAT_REC);
     c = 0, e3g_splat_grow((void **)&ws->rect, &c, n, sizeof(int32_t) * 4);
+    c = 0, e3g_splat_grow((void **)&ws->srect, &c, n, sizeof(int32_t) * 4);
+    c = 0, e3g_splat_grow((void **)&ws->soff, &c, n, sizeof(uint32_t));
     c = 0, e3g_splat_grow((void **)&ws->offset, &c, n + 1, sizeof(int64_t));
     c = 0, e3g_splat_grow((void **)&ws->depth_key, &c, n, sizeof(uint32_t));
     c = 0, e3g_splat_grow((void **)&ws->depth_tmp, &c, n, sizeof(uint32_t));
@@ -212,9 +214,13 @@ static void gather_range(void *vctx, int64_t b, int64_t e, int64_t ci)
 {
     (void)ci;
     e3g_splat_ws *ws = vctx;
-    for (int64_t k = b; k < e; k++)
-        memcpy(ws->srec + (size_t)SPLAT_REC * k, ws->rec + (size_t)SPLAT_REC * ws->order[k],
+    for (int64_t k = b; k < e; k++) {
+        uint32_t gi = ws->order[k];
+        memcpy(ws->srec + (size_t)SPLAT_REC * k, ws->rec + (size_t)SPLAT_REC * gi,
                sizeof(float) * SPLAT_REC);
+        memcpy(ws->srect + 4 * k, ws->rect + 4 * gi, sizeof(int32_t) * 4);
+        ws->soff[k] = (uint32_t)ws->offset[gi];
+    }
 }
 
 static void preprocess_range(void *vctx, int64_t b, int64_t e, int64_t ci)
@@ -312,7 +318,7 @@ static void bin_count(void *vctx, int64_t b, int64_t e, int64_t ci)
     uint32_t *cnt = ws->chunk_cnt + ci * c->ntiles;
     memset(cnt, 0, sizeof(uint32_t) * (size_t)c->ntiles);
     for (int64_t k = b; k < e; k++) {
-        const int32_t *r = ws->rect + 4 * ws->order[k];
+        const int32_t *r = ws->srect + 4 * k;
         for (int y = r[1]; y < r[3]; y++)
             for (int x = r[0]; x < r[2]; x++)
                 cnt[(int64_t)y * ws->tiles_x + x]++;
@@ -325,13 +331,12 @@ static void bin_write(void *vctx, int64_t b, int64_t e, int64_t ci)
     e3g_splat_ws *ws = c->ws;
     uint32_t *pos = ws->chunk_cnt + ci * c->ntiles; /* now this chunk's next slot per tile */
     for (int64_t k = b; k < e; k++) {
-        uint32_t gi = ws->order[k];
-        const int32_t *r = ws->rect + 4 * gi;
-        int64_t slot = ws->offset[gi];
+        const int32_t *r = ws->srect + 4 * k;
+        uint32_t slot = ws->soff[k];
         for (int y = r[1]; y < r[3]; y++)
             for (int x = r[0]; x < r[2]; x++) {
                 uint32_t p = pos[(int64_t)y * ws->tiles_x + x]++;
-                ws->list[p] = (splat_keyref){(uint32_t)k, (uint32_t)slot++};
+                ws->list[p] = (splat_keyref){(uint32_t)k, slot++};
             }
     }
 }
