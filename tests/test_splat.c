@@ -491,6 +491,151 @@ static void test_against_bruteforce(void **state)
     e3g_splat_ws_free(ws);
 }
 
+/* Extreme shapes in a random scene against the brute force: needles and pancakes (axis ratios
+ * up to 1000), sub-pixel to image-sized splats, opacities from below 1/255 to 1 (the 0.99 cap),
+ * splats behind and beside the camera. Exercises the row intervals, the row recurrence and its
+ * general-way fallback. */
+static void test_extreme_shapes(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 96, 80);
+    scene s;
+    int n = 160;
+    scene_alloc(&s, n);
+    for (int i = 0; i < n; i++) {
+        double q[4] = {t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1),
+                       t_urange(&g_rng, -1, 1)};
+        double z = t_urange(&g_rng, 0.3, 6), sc[3];
+        for (int k = 0; k < 3; k++)
+            sc[k] = exp(t_urange(&g_rng, log(1e-4), log(0.4)));
+        double o = i % 9 == 0 ? 1.0 : t_urange(&g_rng, 0.002, 1.0);
+        set_gaussian(&s, i, t_urange(&g_rng, -0.8, 0.8) * z, t_urange(&g_rng, -0.7, 0.7) * z, z,
+                     sc[0], sc[1], sc[2], q, o, t_urand(&g_rng), t_urand(&g_rng), t_urand(&g_rng));
+    }
+    scene_sync(&s);
+    float bg[3] = {0.2f, 0.1f, 0.4f};
+    double bgd[3] = {0.2f, 0.1f, 0.4f};
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    render_out o;
+    render(ws, &cam, &s, bg, &o);
+    size_t np = (size_t)cam.width * cam.height;
+    double *rgb = malloc(sizeof(double) * np * 3), *al = malloc(sizeof(double) * np);
+    ref_render(&cam, s.n, s.p, bgd, rgb, al, NULL);
+    double worst = 0;
+    int bad = 0;
+    for (size_t k = 0; k < np; k++) {
+        double e = fabs(o.alpha[k] - al[k]);
+        for (int ch = 0; ch < 3; ch++)
+            e = fmax(e, fabs(o.rgb[3 * k + ch] - rgb[3 * k + ch]));
+        if (e > 1e-4)
+            bad++; /* a float/double disagreement at a 1/255 or T threshold */
+        else
+            worst = fmax(worst, e);
+    }
+    printf("extreme shapes: %zu pixels, worst %.3g, %d beyond 1e-4\n", np, worst, bad);
+    assert_true(bad <= 8);
+    assert_true(worst < 2e-5);
+    free(rgb), free(al);
+    render_free(&o);
+    scene_free(&s);
+    e3g_splat_ws_free(ws);
+}
+
+/* The size of the exponent's terms (A dx^2 + C dy^2) / 2 + |B dx dy| of a record at (dx, dy). */
+static double term_size(const float *rec, double dx, double dy)
+{
+    return 0.5 * (fabs(rec[SPLAT_CA]) * dx * dx + fabs(rec[SPLAT_CC]) * dy * dy) +
+           fabs(rec[SPLAT_CB] * dx * dy);
+}
+
+/* splat_key_setup directly, on the records the forward makes for single extreme splats: every
+ * pixel whose alpha (in double, from the record's numbers) reaches 1/255 is among the rows the
+ * setup names; where a column group goes the fast way, the recurrence's o G matches the double
+ * value wherever alpha >= 1/255 to 2e-6 relative, plus 4 ulp of the exponent's terms (here and
+ * on the group's first row: the accuracy a float exponent has at all), plus 6 ulp per step down
+ * the column (the factors' rounding, repeated by the recurrence). */
+static void test_key_setup(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 128, 128);
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    long checked = 0, fast_px = 0, general_px = 0;
+    double worst = 0, worst_abs = 0;
+    for (int trial = 0; trial < 300; trial++) {
+        scene s;
+        scene_alloc(&s, 1);
+        double q[4] = {t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1), t_urange(&g_rng, -1, 1),
+                       t_urange(&g_rng, -1, 1)};
+        double z = t_urange(&g_rng, 0.5, 5), sc[3];
+        for (int k = 0; k < 3; k++)
+            sc[k] = exp(t_urange(&g_rng, log(3e-4), log(0.3)));
+        set_gaussian(&s, 0, t_urange(&g_rng, -0.5, 0.5) * z, t_urange(&g_rng, -0.5, 0.5) * z, z,
+                     sc[0], sc[1], sc[2], q, t_urange(&g_rng, 0.01, 1.0), 0.5, 0.5, 0.5);
+        scene_sync(&s);
+        render_out o;
+        float bg[3] = {0, 0, 0};
+        render(ws, &cam, &s, bg, &o);
+        render_free(&o);
+        if (ws->n_visible == 0) {
+            scene_free(&s);
+            continue;
+        }
+        const float *rec = ws->srec;
+        const int32_t *r = ws->rect;
+        for (int ty = r[1]; ty < r[3]; ty++)
+            for (int tx = r[0]; tx < r[2]; tx++) {
+                int x0 = 16 * tx, y0 = 16 * ty;
+                splat_key k;
+                int any = splat_key_setup(rec, x0, y0, &k);
+                for (int q4 = 0; q4 < SPLAT_NGRP; q4++) {
+                    vf G = vf_set1(0.0f);
+                    int fast = any && k.len[q4] > 0 &&
+                               splat_group_fast(&k, q4, vf_set1(rec[SPLAT_OP]), &G);
+                    for (int y = 0; y < 16; y++) {
+                        int in = any && y >= k.j0[q4] && y < k.j0[q4] + k.len[q4];
+                        for (int l = 0; l < SPLAT_VL; l++) {
+                            double dx = (double)rec[SPLAT_U] - (x0 + SPLAT_VL * q4 + l + 0.5);
+                            double dy = (double)rec[SPLAT_V] - (y0 + y + 0.5);
+                            double pw = -0.5 * (rec[SPLAT_CA] * dx * dx + rec[SPLAT_CC] * dy * dy) -
+                                        rec[SPLAT_CB] * dx * dy;
+                            double a = rec[SPLAT_OP] * exp(pw);
+                            checked++;
+                            if (a >= (1.0 / 255) * (1 - 1e-6)) {
+                                if (!in)
+                                    fprintf(stderr, "trial %d tile %d,%d px %d,%d: alpha %.9g "
+                                            "outside rows\n", trial, tx, ty, SPLAT_VL * q4 + l, y, a);
+                                assert_true(in);
+                                if (fast) {
+                                    /* float exponents are good to a few ulp of their terms'
+                                     * size (either way): S, here and on the group's first row */
+                                    double dy0 = (double)rec[SPLAT_V] - (y0 + k.j0[q4] + 0.5);
+                                    double S = term_size(rec, dx, dy) + term_size(rec, dx, dy0);
+                                    double bound = 2e-6 + 0x1p-24 * (4 * S + 6 * (y - k.j0[q4]));
+                                    double err = fabs(G[l] - a) / a;
+                                    worst = fmax(worst, err / bound);
+                                    worst_abs = fmax(worst_abs, err);
+                                    fast_px++;
+                                } else {
+                                    general_px++;
+                                }
+                            }
+                        }
+                        if (fast && in)
+                            G = splat_step(G, k.ec[q4], k.er[y]);
+                    }
+                }
+            }
+        scene_free(&s);
+    }
+    printf("key setup: %ld pixels checked; alpha >= 1/255: %ld fast (worst relative error %.3g, "
+           "%.2f of its bound), %ld general\n", checked, fast_px, worst_abs, worst, general_px);
+    assert_true(fast_px > 1000 && general_px > 0);
+    assert_true(worst <= 1.0);
+    e3g_splat_ws_free(ws);
+}
+
 typedef struct grads {
     float *pos, *scale, *rot, *op, *rgb, *m2d;
 } grads;
@@ -811,6 +956,8 @@ int main(void)
         cmocka_unit_test(test_two_splats),
         cmocka_unit_test(test_early_stop_and_skip),
         cmocka_unit_test(test_against_bruteforce),
+        cmocka_unit_test(test_extreme_shapes),
+        cmocka_unit_test(test_key_setup),
         cmocka_unit_test(test_threads),
         cmocka_unit_test(test_gradients),
         cmocka_unit_test(test_mean2d),
