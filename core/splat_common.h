@@ -285,25 +285,17 @@ typedef struct splat_key {
     float cl[E3G_SPLAT_TILE], bl[E3G_SPLAT_TILE], dy[E3G_SPLAT_TILE], er[E3G_SPLAT_TILE];
 } splat_key;
 
-/* Lane q of the result: the smallest (largest) lane of v[q]. A 4 x 4 transpose folded into the
- * reduction: 9 operations for the four column groups at once. */
-SPLAT_INLINE vf splat_min_each(const vf v[4])
+/* Lane q of the result: the smallest (largest, for max) lane of v[q]. A 4 x 4 transpose folded
+ * into the reduction: 9 operations for the four column groups at once. */
+SPLAT_INLINE vf splat_pick(vf a, vf b, int max) { return max ? vf_max(a, b) : vf_min(a, b); }
+SPLAT_INLINE vf splat_reduce_each(const vf v[4], int max)
 {
-    vf ab = vf_min(__builtin_shufflevector(v[0], v[1], 0, 4, 1, 5),
-                   __builtin_shufflevector(v[0], v[1], 2, 6, 3, 7));
-    vf cd = vf_min(__builtin_shufflevector(v[2], v[3], 0, 4, 1, 5),
-                   __builtin_shufflevector(v[2], v[3], 2, 6, 3, 7));
-    return vf_min(__builtin_shufflevector(ab, cd, 0, 1, 4, 5),
-                  __builtin_shufflevector(ab, cd, 2, 3, 6, 7));
-}
-SPLAT_INLINE vf splat_max_each(const vf v[4])
-{
-    vf ab = vf_max(__builtin_shufflevector(v[0], v[1], 0, 4, 1, 5),
-                   __builtin_shufflevector(v[0], v[1], 2, 6, 3, 7));
-    vf cd = vf_max(__builtin_shufflevector(v[2], v[3], 0, 4, 1, 5),
-                   __builtin_shufflevector(v[2], v[3], 2, 6, 3, 7));
-    return vf_max(__builtin_shufflevector(ab, cd, 0, 1, 4, 5),
-                  __builtin_shufflevector(ab, cd, 2, 3, 6, 7));
+    vf ab = splat_pick(__builtin_shufflevector(v[0], v[1], 0, 4, 1, 5),
+                       __builtin_shufflevector(v[0], v[1], 2, 6, 3, 7), max);
+    vf cd = splat_pick(__builtin_shufflevector(v[2], v[3], 0, 4, 1, 5),
+                       __builtin_shufflevector(v[2], v[3], 2, 6, 3, 7), max);
+    return splat_pick(__builtin_shufflevector(ab, cd, 0, 1, 4, 5),
+                      __builtin_shufflevector(ab, cd, 2, 3, 6, 7), max);
 }
 
 SPLAT_INLINE vf vf_abs(vf a) { return (vf)((vi)a & vi_set1(0x7FFFFFFF)); }
@@ -369,7 +361,7 @@ SPLAT_INLINE vf splat_step(vf G, vf ec, float er) { return G * (ec * vf_set1(er)
  * the tile can reach alpha 1/255. The rows of the four column groups are found branch-free. */
 SPLAT_INLINE int splat_key_setup(const float *rec, int x0, int y0, splat_key *k)
 {
-    _Static_assert(SPLAT_NGRP == 4, "splat_min_each reduces four column groups");
+    _Static_assert(SPLAT_NGRP == 4, "splat_reduce_each reduces four column groups");
     const float u = rec[SPLAT_U], v = rec[SPLAT_V], ex = rec[SPLAT_EXTX], ey = rec[SPLAT_EXTY];
     if (rec[SPLAT_K] < 0 || u + ex < (float)x0 + 0.5f ||
         u - ex > (float)x0 + ((float)E3G_SPLAT_TILE - 0.5f) || v + ey < (float)y0 + 0.5f ||
@@ -395,8 +387,8 @@ SPLAT_INLINE int splat_key_setup(const float *rec, int x0, int y0, splat_key *k)
     }
     /* rows [ceil(top), floor(bot)] per group, clamped to the tile; the conversions round up at
      * worst (x + 32 may round to the next integer): one row more, never one less */
-    vf t = vf_min(vf_max(splat_min_each(top), zero), vf_set1(16.0f));
-    vf b = vf_min(vf_max(splat_max_each(bot), vf_set1(-1.0f)), vf_set1(15.5f));
+    vf t = vf_min(vf_max(splat_reduce_each(top, 0), zero), vf_set1(16.0f));
+    vf b = vf_min(vf_max(splat_reduce_each(bot, 1), vf_set1(-1.0f)), vf_set1(15.5f));
     vi j0 = vi_set1(32) - __builtin_convertvector(vf_set1(32.0f) - t, vi);
     vi j1 = __builtin_convertvector(b + vf_set1(32.0f), vi) - vi_set1(32);
     if (rec[SPLAT_IC] < 0) /* not an ellipse (see preprocess_one): every row of every group */

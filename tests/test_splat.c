@@ -455,6 +455,35 @@ static void random_scene(scene *s, int n, double xy, double z0, double z1, doubl
     scene_sync(s);
 }
 
+/* Renders s with the rasterizer and the brute force; returns the pixels differing by more than
+ * 1e-4 (a float/double disagreement at a 1/255 or T threshold) and the worst difference of the
+ * others. */
+static int compare_to_ref(const e3g_camera *cam, const scene *s, const float bg[3], double *worst)
+{
+    double bgd[3] = {bg[0], bg[1], bg[2]};
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    render_out o;
+    render(ws, cam, s, bg, &o);
+    size_t np = (size_t)cam->width * cam->height;
+    double *rgb = malloc(sizeof(double) * np * 3), *al = malloc(sizeof(double) * np);
+    ref_render(cam, s->n, s->p, bgd, rgb, al, NULL);
+    int bad = 0;
+    *worst = 0;
+    for (size_t k = 0; k < np; k++) {
+        double e = fabs(o.alpha[k] - al[k]);
+        for (int ch = 0; ch < 3; ch++)
+            e = fmax(e, fabs(o.rgb[3 * k + ch] - rgb[3 * k + ch]));
+        if (e > 1e-4)
+            bad++;
+        else
+            *worst = fmax(*worst, e);
+    }
+    free(rgb), free(al);
+    render_free(&o);
+    e3g_splat_ws_free(ws);
+    return bad;
+}
+
 /* A random scene against the brute-force double renderer, pixel for pixel. */
 static void test_against_bruteforce(void **state)
 {
@@ -467,28 +496,12 @@ static void test_against_bruteforce(void **state)
     scene s;
     random_scene(&s, 200, 0.6, 2, 4, 0.01, 0.12, 0.05, 0.95);
     float bg[3] = {0.3f, 0.6f, 0.9f};
-    double bgd[3] = {0.3f, 0.6f, 0.9f};
-    e3g_splat_ws *ws = e3g_splat_ws_new();
-    render_out o;
-    render(ws, &cam, &s, bg, &o);
-    size_t np = (size_t)cam.width * cam.height;
-    double *rgb = malloc(sizeof(double) * np * 3), *al = malloc(sizeof(double) * np);
-    ref_render(&cam, s.n, s.p, bgd, rgb, al, NULL);
-    double worst = 0;
-    int bad = 0;
-    for (size_t k = 0; k < np; k++) {
-        double e = fabs(o.alpha[k] - al[k]);
-        for (int ch = 0; ch < 3; ch++)
-            e = fmax(e, fabs(o.rgb[3 * k + ch] - rgb[3 * k + ch]));
-        worst = fmax(worst, e);
-        bad += e > 1e-4; /* a float/double disagreement at a 1/255 or T threshold */
-    }
-    printf("brute force: %zu pixels, worst %.3g, %d beyond 1e-4\n", np, worst, bad);
+    double worst;
+    int bad = compare_to_ref(&cam, &s, bg, &worst);
+    printf("brute force: %d pixels, worst %.3g, %d beyond 1e-4\n", cam.width * cam.height, worst,
+           bad);
     assert_true(bad <= 3);
-    free(rgb), free(al);
-    render_free(&o);
     scene_free(&s);
-    e3g_splat_ws_free(ws);
 }
 
 /* Extreme shapes in a random scene against the brute force: needles and pancakes (axis ratios
@@ -515,31 +528,13 @@ static void test_extreme_shapes(void **state)
     }
     scene_sync(&s);
     float bg[3] = {0.2f, 0.1f, 0.4f};
-    double bgd[3] = {0.2f, 0.1f, 0.4f};
-    e3g_splat_ws *ws = e3g_splat_ws_new();
-    render_out o;
-    render(ws, &cam, &s, bg, &o);
-    size_t np = (size_t)cam.width * cam.height;
-    double *rgb = malloc(sizeof(double) * np * 3), *al = malloc(sizeof(double) * np);
-    ref_render(&cam, s.n, s.p, bgd, rgb, al, NULL);
-    double worst = 0;
-    int bad = 0;
-    for (size_t k = 0; k < np; k++) {
-        double e = fabs(o.alpha[k] - al[k]);
-        for (int ch = 0; ch < 3; ch++)
-            e = fmax(e, fabs(o.rgb[3 * k + ch] - rgb[3 * k + ch]));
-        if (e > 1e-4)
-            bad++; /* a float/double disagreement at a 1/255 or T threshold */
-        else
-            worst = fmax(worst, e);
-    }
-    printf("extreme shapes: %zu pixels, worst %.3g, %d beyond 1e-4\n", np, worst, bad);
+    double worst;
+    int bad = compare_to_ref(&cam, &s, bg, &worst);
+    printf("extreme shapes: %d pixels, worst %.3g, %d beyond 1e-4\n", cam.width * cam.height,
+           worst, bad);
     assert_true(bad <= 8);
     assert_true(worst < 2e-5);
-    free(rgb), free(al);
-    render_free(&o);
     scene_free(&s);
-    e3g_splat_ws_free(ws);
 }
 
 /* The size of the exponent's terms (A dx^2 + C dy^2) / 2 + |B dx dy| of a record at (dx, dy). */
