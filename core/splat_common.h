@@ -1,6 +1,7 @@
 /* splat_common.h — internals shared by splat_forward.c and splat_backward.c (not a public header):
- * the workspace layout, the per-Gaussian record the tile loops read, the 4-lane vector type and
- * the exp() both passes must evaluate bit-identically, and the projection helpers. */
+ * the workspace layout, the per-Gaussian record the tile loops read, the 4-lane vector type, the
+ * exponentials both passes must evaluate bit-identically, the per-(tile, Gaussian) setup (rows to
+ * visit, row recurrence) and the projection. */
 #ifndef E3G_SPLAT_COMMON_H
 #define E3G_SPLAT_COMMON_H
 
@@ -391,7 +392,7 @@ SPLAT_INLINE int splat_key_setup(const float *rec, int x0, int y0, splat_key *k)
     vf b = vf_min(vf_max(splat_reduce_each(bot, 1), vf_set1(-1.0f)), vf_set1(15.5f));
     vi j0 = vi_set1(32) - __builtin_convertvector(vf_set1(32.0f) - t, vi);
     vi j1 = __builtin_convertvector(b + vf_set1(32.0f), vi) - vi_set1(32);
-    if (rec[SPLAT_IC] < 0) /* not an ellipse (see preprocess_one): every row of every group */
+    if (rec[SPLAT_IC] < 0) /* not an ellipse (see preprocess4): every row of every group */
         j0 = vi_set1(0), j1 = vi_set1(E3G_SPLAT_TILE - 1);
     vi len = j1 - j0 + vi_set1(1);
     len &= len > vi_set1(0);
