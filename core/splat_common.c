@@ -20,9 +20,9 @@ void e3g_splat_ws_free(e3g_splat_ws *ws)
     free(ws->soff);
     free(ws->offset);
     free(ws->depth_key);
-    free(ws->depth_tmp);
     free(ws->order);
-    free(ws->order_tmp);
+    free(ws->sort_a);
+    free(ws->sort_b);
     free(ws->sort_hist);
     free(ws->list);
     free(ws->slots);

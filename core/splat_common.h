@@ -52,7 +52,8 @@ struct e3g_splat_ws {
     int32_t *srect;      /* the visible ones' rects again, in depth order (binning reads them) */
     uint32_t *soff;      /* and their first key index in Gaussian order, offset[g] */
     int64_t *offset;     /* n + 1: prefix of tiles touched, in Gaussian order */
-    uint32_t *depth_key, *depth_tmp, *order, *order_tmp; /* depth sort */
+    uint32_t *depth_key, *order; /* depth sort: keys by Gaussian, visible Gaussians in order */
+    uint64_t *sort_a, *sort_b;   /* depth sort: (depth << 32 | index) items */
     int64_t cap_sh;
     int64_t *sort_hist;  /* depth sort: per (chunk, digit) counts, then places */
 

@@ -29,9 +29,9 @@ static void ensure_gaussians(e3g_splat_ws *ws, int64_t n)
     c = 0, e3g_splat_grow((void **)&ws->soff, &c, n, sizeof(uint32_t));
     c = 0, e3g_splat_grow((void **)&ws->offset, &c, n + 1, sizeof(int64_t));
     c = 0, e3g_splat_grow((void **)&ws->depth_key, &c, n, sizeof(uint32_t));
-    c = 0, e3g_splat_grow((void **)&ws->depth_tmp, &c, n, sizeof(uint32_t));
     c = 0, e3g_splat_grow((void **)&ws->order, &c, n, sizeof(uint32_t));
-    c = 0, e3g_splat_grow((void **)&ws->order_tmp, &c, n, sizeof(uint32_t));
+    c = 0, e3g_splat_grow((void **)&ws->sort_a, &c, n, sizeof(uint64_t));
+    c = 0, e3g_splat_grow((void **)&ws->sort_b, &c, n, sizeof(uint64_t));
     ws->cap_g = n;
 }
 
@@ -215,6 +215,11 @@ static void gather_range(void *vctx, int64_t b, int64_t e, int64_t ci)
     (void)ci;
     e3g_splat_ws *ws = vctx;
     for (int64_t k = b; k < e; k++) {
+        if (k + 16 < e) { /* random reads: keep several in flight */
+            __builtin_prefetch(ws->rec + (size_t)SPLAT_REC * ws->order[k + 16]);
+            __builtin_prefetch(ws->rect + 4 * ws->order[k + 16]);
+            __builtin_prefetch(ws->offset + ws->order[k + 16]);
+        }
         uint32_t gi = ws->order[k];
         memcpy(ws->srec + (size_t)SPLAT_REC * k, ws->rec + (size_t)SPLAT_REC * gi,
                sizeof(float) * SPLAT_REC);
@@ -232,30 +237,35 @@ static void preprocess_range(void *vctx, int64_t b, int64_t e, int64_t ci)
 
 /* ---- ordering: depth sort of the visible Gaussians, then a stable bucket pass by tile ------ */
 
-/* Stable LSD radix sort of ws->order[0..m) by ws->depth_key[order[k]], 11-bit digits, in
+/* Stable LSD radix sort of ws->order[0..m) by ws->depth_key[order[k]], 8-bit digits (256
+ * buckets: the scatter's write streams stay in L1; a digit every key shares is skipped, as the
+ * exponent byte of depths within a factor of two usually is), in
  * parallel over fixed chunks: each chunk counts its digits, a serial prefix (digit-major, then
  * chunk) places every chunk's run of each digit, and each chunk scatters its keys in its own
  * order: the same order as one serial pass, for any thread count. */
 #define SORT_CHUNK 16384
-#define SORT_DIGITS 2048
+#define SORT_DIGITS 256
+#define SORT_BITS 8
 
 typedef struct sort_ctx {
     e3g_splat_ws *ws;
-    const uint32_t *key, *val;
-    uint32_t *key2, *val2;
+    const uint64_t *src;
+    uint64_t *dst;
     int shift, first;
 } sort_ctx;
 
+/* The items are depth bits << 32 | Gaussian index: one array, so one write stream per digit. */
 static void sort_count(void *vctx, int64_t b, int64_t e, int64_t ci)
 {
     const sort_ctx *c = vctx;
-    int64_t *h = c->ws->sort_hist + ci * SORT_DIGITS;
+    e3g_splat_ws *ws = c->ws;
+    int64_t *h = ws->sort_hist + ci * SORT_DIGITS;
     memset(h, 0, sizeof(int64_t) * SORT_DIGITS);
-    uint32_t *key = (uint32_t *)c->key;
+    uint64_t *src = (uint64_t *)c->src;
     for (int64_t k = b; k < e; k++) {
-        if (c->first) /* the keys in visible order, gathered on the first pass */
-            key[k] = c->ws->depth_key[c->val[k]];
-        h[(key[k] >> c->shift) & (SORT_DIGITS - 1)]++;
+        if (c->first) /* the items in visible order, made on the first pass */
+            src[k] = (uint64_t)ws->depth_key[ws->order[k]] << 32 | ws->order[k];
+        h[(src[k] >> (32 + c->shift)) & (SORT_DIGITS - 1)]++;
     }
 }
 
@@ -263,22 +273,18 @@ static void sort_scatter(void *vctx, int64_t b, int64_t e, int64_t ci)
 {
     const sort_ctx *c = vctx;
     int64_t *pos = c->ws->sort_hist + ci * SORT_DIGITS; /* now this chunk's next place */
-    for (int64_t k = b; k < e; k++) {
-        int64_t p = pos[(c->key[k] >> c->shift) & (SORT_DIGITS - 1)]++;
-        c->key2[p] = c->key[k];
-        c->val2[p] = c->val[k];
-    }
+    for (int64_t k = b; k < e; k++)
+        c->dst[pos[(c->src[k] >> (32 + c->shift)) & (SORT_DIGITS - 1)]++] = c->src[k];
 }
 
 static void sort_by_depth(e3g_splat_ws *ws, int64_t m)
 {
     int64_t nch = e3g_parallel_chunks(m, SORT_CHUNK);
     e3g_splat_grow((void **)&ws->sort_hist, &ws->cap_sh, nch * SORT_DIGITS, sizeof(int64_t));
-    uint32_t *key = ws->depth_tmp, *val = ws->order, *key2 = ws->depth_key, *val2 = ws->order_tmp;
-    for (int shift = 0; shift < 32; shift += 11) {
-        sort_ctx c = {ws, key, val, key2, val2, shift, shift == 0};
+    uint64_t *src = ws->sort_a, *dst = ws->sort_b;
+    for (int shift = 0; shift < 32; shift += SORT_BITS) {
+        sort_ctx c = {ws, src, dst, shift, shift == 0};
         e3g_parallel_for(m, SORT_CHUNK, sort_count, &c);
-        /* depth_key is free as scratch after the first pass gathered the keys */
         int64_t sum = 0, maxb = 0;
         for (int d = 0; d < SORT_DIGITS; d++) {
             int64_t before = sum;
@@ -292,11 +298,10 @@ static void sort_by_depth(e3g_splat_ws *ws, int64_t m)
         if (maxb == m)
             continue; /* every key has this digit: the pass would not move anything */
         e3g_parallel_for(m, SORT_CHUNK, sort_scatter, &c);
-        uint32_t *t = key; key = key2; key2 = t;
-        t = val; val = val2; val2 = t;
+        uint64_t *t = src; src = dst; dst = t;
     }
-    if (val != ws->order)
-        memcpy(ws->order, val, sizeof(uint32_t) * (size_t)m);
+    for (int64_t k = 0; k < m; k++)
+        ws->order[k] = (uint32_t)src[k];
 }
 
 /* Fills tile_start and list: for each tile, the depth ranks of its Gaussians in order (ties by
