@@ -152,14 +152,14 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
             if (splat_group_fast(&k, q, r.op, &G)) {
                 for (; y < end; y++) {
                     vf Gy = G;
-                    G = splat_step(G, k.ec[q], k.er[y]);
-                    replay_px(s, TS * q + y, Gy, all, k.dx[q], vf_set1(k.dy[y]), &r);
+                    G = splat_step(G, k.ec[q], k.er + y);
+                    replay_px(s, TS * q + y, Gy, all, k.dx[q], vf_load1(k.dy + y), &r);
                 }
             } else {
                 for (; y < end; y++) {
                     vf power = splat_power(&k, q, y); /* > 0 is skipped, as alpha 0 is */
                     replay_px(s, TS * q + y, r.op * splat_exp2(power), power <= zero, k.dx[q],
-                              vf_set1(k.dy[y]), &r);
+                              vf_load1(k.dy + y), &r);
                 }
             }
         }

@@ -152,6 +152,13 @@ SPLAT_INLINE vf vf_set1(float x)
 SPLAT_INLINE vf vf_set1(float x) { return (vf){x, x, x, x}; }
 #endif
 SPLAT_INLINE vi vi_set1(int32_t x) { return (vi){x, x, x, x}; }
+/* *p in every lane: one broadcast load where the target has one. */
+SPLAT_INLINE vf vf_load1(const float *p)
+{
+    vf v;
+    memcpy(&v, p, sizeof(float));
+    return __builtin_shufflevector(v, v, 0, 0, 0, 0);
+}
 SPLAT_INLINE vf vf_sel(vi m, vf a, vf b) { return (vf)(((vi)a & m) | ((vi)b & ~m)); }
 SPLAT_INLINE vi vi_sel(vi m, vi a, vi b) { return (a & m) | (b & ~m); }
 SPLAT_INLINE vf vf_and(vi m, vf a) { return (vf)((vi)a & m); }     /* a where m, else +0 */
@@ -305,7 +312,7 @@ SPLAT_INLINE vf vf_abs(vf a) { return (vf)((vi)a & vi_set1(0x7FFFFFFF)); }
 /* The general exponent of column group q's lanes on row y. */
 SPLAT_INLINE vf splat_power(const splat_key *k, int q, int y)
 {
-    return (k->adx[q] + vf_set1(k->cl[y])) - vf_set1(k->bl[y]) * k->dx[q];
+    return (k->adx[q] + vf_load1(k->cl + y)) - vf_load1(k->bl + y) * k->dx[q];
 }
 
 /* The fast way's factors, where the key allows it (see splat_key): 2^(LB dx) for group 0 and the
@@ -357,7 +364,7 @@ SPLAT_INLINE int splat_group_fast(const splat_key *k, int q, vf op, vf *oG)
 }
 
 /* One step of the fast way: G on the next row. */
-SPLAT_INLINE vf splat_step(vf G, vf ec, float er) { return G * (ec * vf_set1(er)); }
+SPLAT_INLINE vf splat_step(vf G, vf ec, const float *er) { return G * (ec * vf_load1(er)); }
 
 /* Fills k for the record at the tile whose top-left pixel is (x0, y0); returns 0 when no pixel of
  * the tile can reach alpha 1/255. The rows of the four column groups are found branch-free. */

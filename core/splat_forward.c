@@ -457,7 +457,7 @@ SPLAT_INLINE void blend_groups(tile_state *s, const splat_key *k, const blend_sr
         if (splat_group_fast(k, q, b->op, &G)) {
             for (; y < end; y++) {
                 vf a = vf_min(amax, G);
-                G = splat_step(G, k->ec[q], k->er[y]);
+                G = splat_step(G, k->ec[q], k->er + y);
                 blend_px(s, TS * q + y, a, all, b, with_depth, checked, &mn);
             }
         } else {

@@ -618,7 +618,7 @@ static void test_key_setup(void **state)
                             }
                         }
                         if (fast && in)
-                            G = splat_step(G, k.ec[q4], k.er[y]);
+                            G = splat_step(G, k.ec[q4], k.er + y);
                     }
                 }
             }
