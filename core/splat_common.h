@@ -211,6 +211,24 @@ SPLAT_INLINE void splat_load_rgb4(const float *src, vf *r, vf *g, vf *b)
                                  v2, 0, 1, 4, 7);
 }
 
+/* A 16-byte store that bypasses the caches where the CPU has it (dst 16-byte aligned), for data
+ * written once and read only by a later loop; splat_stream_fence orders them before the loop's
+ * end. */
+SPLAT_INLINE void splat_stream4(float *dst, vf v)
+{
+#ifdef SPLAT_X86
+    _mm_stream_ps(dst, (__m128)v);
+#else
+    memcpy(dst, &v, sizeof v);
+#endif
+}
+SPLAT_INLINE void splat_stream_fence(void)
+{
+#ifdef SPLAT_X86
+    _mm_sfence();
+#endif
+}
+
 /* Pixel centres x + 0.5 ... x + 3.5 (exact in float). */
 SPLAT_INLINE vf splat_lane_centres(int x)
 {

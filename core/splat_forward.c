@@ -201,9 +201,9 @@ static void preprocess4(pre_ctx *c, int64_t i, int count)
     transpose4(rect);
     for (int l = 0; l < count; l++) {
         int64_t j = i + l;
-        for (int b = 0; b < 4; b++)
-            memcpy(ws->rec + SPLAT_REC * j + 4 * b, &rows[b][l], sizeof(vf));
-        memcpy(ws->rect + 4 * j, &rect[l], sizeof(vf));
+        for (int b = 0; b < 4; b++) /* 64-byte aligned, read back only after the sort */
+            splat_stream4(ws->rec + SPLAT_REC * j + 4 * b, rows[b][l]);
+        splat_stream4((float *)(ws->rect + 4 * j), rect[l]);
         float zl = tz[l];
         memcpy(&ws->depth_key[j], &zl, sizeof zl); /* positive floats order like their bits */
         ws->offset[j + 1] = live[l] ? (int64_t)(r2[l] - r0[l]) * (r3[l] - r1[l]) : 0;
@@ -233,6 +233,7 @@ static void preprocess_range(void *vctx, int64_t b, int64_t e, int64_t ci)
     (void)ci;
     for (int64_t i = b; i < e; i += SPLAT_VL)
         preprocess4(vctx, i, e - i < SPLAT_VL ? (int)(e - i) : SPLAT_VL);
+    splat_stream_fence(); /* the streamed records are visible before the loop reports done */
 }
 
 /* ---- ordering: depth sort of the visible Gaussians, then a stable bucket pass by tile ------ */
