@@ -41,14 +41,15 @@ typedef struct bwd_state {
 } bwd_state;
 
 /* Loads the pixel gradients and forward results of one tile; returns the largest contributor
- * count, where the replay starts. */
-static int bwd_init(const bwd_ctx *c, bwd_state *s, int x0, int y0)
+ * count, where the replay starts, and the smallest in *jmin. */
+static int bwd_init(const bwd_ctx *c, bwd_state *s, int x0, int y0, int *jmin)
 {
     const e3g_splat_ws *ws = c->ws;
     int W = ws->cam.width, H = ws->cam.height, jmax = 0;
+    *jmin = 0; /* a tile at the image edge: its outside pixels replay nothing */
     if (x0 + TS <= W && y0 + TS <= H) { /* a whole tile: four pixels at a time */
         const vf bg0 = vf_set1(c->bg[0]), bg1 = vf_set1(c->bg[1]), bg2 = vf_set1(c->bg[2]);
-        vi mx = vi_set1(0);
+        vi mx = vi_set1(0), mn = vi_set1(INT32_MAX);
         for (int y = 0; y < TS; y++)
             for (int q = 0; q < NGRP; q++) {
                 bwd_px *p = &s->px[TS * q + y];
@@ -65,9 +66,13 @@ static int bwd_init(const bwd_ctx *c, bwd_state *s, int x0, int y0)
                 p->tfx = tf * (da - bgdot);
                 memcpy(&p->last, ws->n_contrib + pix, sizeof p->last);
                 mx = vi_sel(p->last > mx, p->last, mx);
+                mn = vi_sel(p->last < mn, p->last, mn);
             }
-        for (int l = 0; l < SPLAT_VL; l++)
+        *jmin = INT32_MAX;
+        for (int l = 0; l < SPLAT_VL; l++) {
             jmax = mx[l] > jmax ? mx[l] : jmax;
+            *jmin = mn[l] < *jmin ? mn[l] : *jmin;
+        }
         return jmax;
     }
     memset(s, 0, sizeof *s);
@@ -99,13 +104,16 @@ typedef struct replay_src {
 
 /* Replays lane group gi of the splat, with oG = o G its opacity times Gaussian values there
  * (where ok), back to front. Lanes it does not touch keep their state (T / 1) and add +0 to the
- * sums. */
-SPLAT_INLINE void replay_px(bwd_state *s, int gi, vf oG, vi ok, vf dx, vf dy, replay_src *r)
+ * sums. Unchecked: every pixel of the tile considered the whole list. */
+SPLAT_INLINE void replay_px(bwd_state *s, int gi, vf oG, vi ok, vf dx, vf dy, replay_src *r,
+                           int checked)
 {
     const vf one = vf_set1(1.0f);
     bwd_px *p = &s->px[gi];
     vf a = vf_min(vf_set1(E3G_SPLAT_ALPHA_MAX), oG); /* the forward's alpha, bit for bit */
-    ok &= ((vi)r->idx < p->last) & (a >= vf_set1(E3G_SPLAT_ALPHA_MIN));
+    ok &= a >= vf_set1(E3G_SPLAT_ALPHA_MIN);
+    if (checked) /* some pixel of the tile stopped early: only the splats in front of it */
+        ok &= (vi)r->idx < p->last;
     vf at = vf_and(ok, a);
     vf inv = one / (one - at); /* exactly 1 where the splat is not replayed */
     vf T = p->T * inv;         /* transmittance in front of this splat */
@@ -134,7 +142,8 @@ SPLAT_INLINE void replay_px(bwd_state *s, int gi, vf oG, vi ok, vf dx, vf dy, re
 
 /* Replays Gaussian record rec at tile list index jj over the tile on the pixels splat_key_setup
  * names (the forward blended it nowhere else), with the forward's G; writes its slot. */
-SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int y0, float *slot)
+SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int y0, float *slot,
+                            int checked)
 {
     replay_src r = {.col = {vf_set1(rec[SPLAT_R]), vf_set1(rec[SPLAT_G]), vf_set1(rec[SPLAT_B])},
                     .op = vf_set1(rec[SPLAT_OP]), .idx = (vf)vi_set1(jj)};
@@ -153,13 +162,13 @@ SPLAT_INLINE void replay_one(bwd_state *s, const float *rec, int jj, int x0, int
                 for (; y < end; y++) {
                     vf Gy = G;
                     G = splat_step(G, k.ec[q], k.er + y);
-                    replay_px(s, TS * q + y, Gy, all, k.dx[q], vf_load1(k.dy + y), &r);
+                    replay_px(s, TS * q + y, Gy, all, k.dx[q], vf_load1(k.dy + y), &r, checked);
                 }
             } else {
                 for (; y < end; y++) {
                     vf power = splat_power(&k, q, y); /* > 0 is skipped, as alpha 0 is */
                     replay_px(s, TS * q + y, r.op * splat_exp2(power), power <= zero, k.dx[q],
-                              vf_load1(k.dy + y), &r);
+                              vf_load1(k.dy + y), &r, checked);
                 }
             }
         }
@@ -185,7 +194,8 @@ SPLAT_CLONES static void replay_range(void *vctx, int64_t b, int64_t e, int64_t 
     for (int64_t t = b; t < e; t++) {
         int x0 = (int)(t % ws->tiles_x) * TS, y0 = (int)(t / ws->tiles_x) * TS;
         uint32_t start = ws->tile_start[t], end = ws->tile_start[t + 1];
-        int jmax = bwd_init(c, s, x0, y0);
+        int jmin, jmax = bwd_init(c, s, x0, y0, &jmin);
+        const int checked = jmin < (int)(end - start);
         for (uint32_t j = start + (uint32_t)jmax; j < end; j++) /* never reached: zero */
             memset(ws->slots + (size_t)SG_COUNT * ws->list[j].slot, 0, sizeof(float) * SG_COUNT);
         for (int jj = jmax - 1; jj >= 0; jj--) {
@@ -194,8 +204,12 @@ SPLAT_CLONES static void replay_range(void *vctx, int64_t b, int64_t e, int64_t 
                 __builtin_prefetch(ws->srec + (size_t)SPLAT_REC * ws->list[j - 8].rank);
                 __builtin_prefetch(ws->slots + (size_t)SG_COUNT * ws->list[j - 8].slot, 1);
             }
-            replay_one(s, ws->srec + (size_t)SPLAT_REC * ws->list[j].rank, jj, x0, y0,
-                       ws->slots + (size_t)SG_COUNT * ws->list[j].slot);
+            const float *rec = ws->srec + (size_t)SPLAT_REC * ws->list[j].rank;
+            float *slot = ws->slots + (size_t)SG_COUNT * ws->list[j].slot;
+            if (checked) /* two instances: no per-pixel stop test where no pixel stopped */
+                replay_one(s, rec, jj, x0, y0, slot, 1);
+            else
+                replay_one(s, rec, jj, x0, y0, slot, 0);
         }
     }
 }
