@@ -298,7 +298,8 @@ static void cov3d_back(const float dS[9], const splat_proj *p, const float s[3],
         dq[k] = (dn[k] - p->qn[k] * dot) / norm;
 }
 
-static void chain_one(const chain_ctx *c, int64_t i)
+/* Gaussian i, whose projection p (lane of a 4-wide projection) is valid where valid is set. */
+static void chain_one(const chain_ctx *c, int64_t i, const splat_proj4 *p4, int lane, int valid)
 {
     const e3g_splat_ws *ws = c->ws;
     e3g_splat_grads *o = c->out;
@@ -314,9 +315,10 @@ static void chain_one(const chain_ctx *c, int64_t i)
         o->rgb[3 * i + k] = s[SG_R + k];
     if (o->mean2d)
         o->mean2d[2 * i] = s[SG_U], o->mean2d[2 * i + 1] = s[SG_V];
-    splat_proj p;
-    if (ws->offset[i + 1] == ws->offset[i] || !splat_project(&c->sc, c->g, i, &p))
+    if (ws->offset[i + 1] == ws->offset[i] || !valid)
         return;
+    splat_proj p;
+    splat_proj_lane(p4, lane, &p);
     float d2[3], dS[9], dt[3];
     conic_to_cov2d(&p, s, d2);
     cov2d_back(c, &p, d2, dS, dt);
@@ -334,8 +336,14 @@ static void chain_one(const chain_ctx *c, int64_t i)
 static void chain_range(void *vctx, int64_t b, int64_t e, int64_t ci)
 {
     (void)ci;
-    for (int64_t i = b; i < e; i++)
-        chain_one(vctx, i);
+    const chain_ctx *c = vctx;
+    for (int64_t i = b; i < e; i += SPLAT_VL) { /* projections four at a time */
+        int count = e - i < SPLAT_VL ? (int)(e - i) : SPLAT_VL;
+        splat_proj4 p4;
+        vi valid = splat_project4(&c->sc, c->g, i, count, &p4);
+        for (int l = 0; l < count; l++)
+            chain_one(c, i + l, &p4, l, valid[l] != 0);
+    }
 }
 
 /* ---- the pass ---------------------------------------------------------------------------- */

@@ -191,23 +191,28 @@ vi splat_project4(const splat_cam *sc, const e3g_gaussians *g, int64_t i, int co
     return valid;
 }
 
+void splat_proj_lane(const splat_proj4 *p4, int l, splat_proj *p)
+{
+    for (int k = 0; k < 3; k++)
+        p->t[k] = p4->t[k][l];
+    for (int k = 0; k < 2; k++)
+        p->tc[k] = p4->tc[k][l];
+    p->clamp_x = p4->clamp_x[l] != 0, p->clamp_y = p4->clamp_y[l] != 0;
+    for (int k = 0; k < 4; k++)
+        p->J[k] = p4->J[k][l], p->qn[k] = p4->qn[k][l];
+    for (int k = 0; k < 6; k++)
+        p->M[k] = p4->M[k][l], p->cov3[k] = p4->cov3[k][l];
+    for (int k = 0; k < 9; k++)
+        p->Rq[k] = p4->Rq[k][l];
+    p->a = p4->a[l], p->b = p4->b[l], p->c = p4->c[l];
+}
+
 int splat_project(const splat_cam *sc, const e3g_gaussians *g, int64_t i, splat_proj *p)
 {
     splat_proj4 p4;
     vi valid = splat_project4(sc, g, i, 1, &p4);
     if (!valid[0])
         return 0;
-    for (int k = 0; k < 3; k++)
-        p->t[k] = p4.t[k][0];
-    for (int k = 0; k < 2; k++)
-        p->tc[k] = p4.tc[k][0];
-    p->clamp_x = p4.clamp_x[0] != 0, p->clamp_y = p4.clamp_y[0] != 0;
-    for (int k = 0; k < 4; k++)
-        p->J[k] = p4.J[k][0], p->qn[k] = p4.qn[k][0];
-    for (int k = 0; k < 6; k++)
-        p->M[k] = p4.M[k][0], p->cov3[k] = p4.cov3[k][0];
-    for (int k = 0; k < 9; k++)
-        p->Rq[k] = p4.Rq[k][0];
-    p->a = p4.a[0], p->b = p4.b[0], p->c = p4.c[0];
+    splat_proj_lane(&p4, 0, p);
     return 1;
 }

@@ -450,6 +450,9 @@ typedef struct splat_proj4 {
 vi splat_project4(const splat_cam *sc, const e3g_gaussians *g, int64_t i, int count,
                   splat_proj4 *p);
 
+/* Lane l of p4 as a splat_proj. */
+void splat_proj_lane(const splat_proj4 *p4, int l, splat_proj *p);
+
 /* Multiversioned tile loops: an AVX2 clone where the CPU has it (same bits, see above). */
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
 #define SPLAT_CLONES __attribute__((target_clones("avx2", "default")))
