@@ -189,7 +189,8 @@ SPLAT_INLINE float vf_hmax(vf a)
 /* Four rgb pixels between planar vectors (r, g, b) and their interleaved layout r0 g0 b0 r1 ... */
 SPLAT_INLINE void splat_store_rgb4(float *dst, vf r, vf g, vf b)
 {
-    vf rg01 = __builtin_shufflevector(r, g, 0, 4, 1, 5), rg23 = __builtin_shufflevector(r, g, 2, 6, 3, 7);
+    vf rg01 = __builtin_shufflevector(r, g, 0, 4, 1, 5);
+    vf rg23 = __builtin_shufflevector(r, g, 2, 6, 3, 7);
     vf v0 = __builtin_shufflevector(rg01, b, 0, 1, 4, 2);
     vf v1 = __builtin_shufflevector(__builtin_shufflevector(rg01, b, 3, 5, 3, 5), rg23, 0, 1, 4, 5);
     vf v2 = __builtin_shufflevector(b, rg23, 2, 6, 7, 3);
@@ -300,11 +301,14 @@ SPLAT_INLINE vf splat_exp2_fine(vf t)
  * dx = u - (x + 0.5), dy = v - (y + 0.5), and G = 2^t (splat_exp2). The fast way: down a column
  * t changes by log2(e) (B dx + C (dy - 1/2)) from row y to y + 1, a column term plus a row term,
  * so G(y + 1) = G(y) ec[q] er[y] from G(j0) = 2^t (carried as o G): two multiplications per
- * pixel group instead of an exponential. The factors come from splat_exp2_fine. A group goes the fast way only where
- * that keeps G within a few ulp of the general way (splat_group_fast): a true ellipse whose step
- * terms sum to at most 40 in magnitude over the group's rows (each step's rounding is relative to
- * them), and t >= -24 at both ends of every column (no underflow on the way: t is concave along
- * a column). */
+ * pixel group instead of an exponential. The factors come from splat_exp2_fine. A group goes the
+ * fast way only where that keeps G about as accurate as the general way (splat_group_fast): a
+ * true ellipse whose step terms sum to at most SPLAT_STEP_MAX in magnitude over the rows (each
+ * step's rounding is relative to them), and t >= SPLAT_T_START at both ends of every column (no
+ * underflow on the way: t is concave along a column). test_splat's test_key_setup measures the
+ * error against double precision. */
+#define SPLAT_STEP_MAX 64.0f
+#define SPLAT_T_START -24.0f
 typedef struct splat_key {
     int fast; /* the key's step terms allow the fast way (each group still checks its ends) */
     int j0[SPLAT_NGRP], len[SPLAT_NGRP];
@@ -346,7 +350,7 @@ SPLAT_INLINE void splat_key_fast(const float *rec, splat_key *k)
                   __builtin_shufflevector(l4, l4, 2, 3, 0, 1));
     m = vi_sel(m > __builtin_shufflevector(m, m, 1, 0, 3, 2), m,
                __builtin_shufflevector(m, m, 1, 0, 3, 2));
-    k->fast = rec[SPLAT_STEP] >= 0 && (float)(m[0] - 1) * rec[SPLAT_STEP] <= 64.0f;
+    k->fast = rec[SPLAT_STEP] >= 0 && (float)(m[0] - 1) * rec[SPLAT_STEP] <= SPLAT_STEP_MAX;
     if (!k->fast)
         return;
     const vf LB = vf_set1(SPLAT_LOG2E * rec[SPLAT_CB]), LC = vf_set1(SPLAT_LOG2E * rec[SPLAT_CC]);
@@ -375,7 +379,7 @@ SPLAT_INLINE int splat_group_fast(const splat_key *k, int q, vf op, vf *oG)
         return 0;
     int ya = k->j0[q], yb = ya + k->len[q] - 1;
     vf ta = splat_power(k, q, ya), tb = splat_power(k, q, yb);
-    if (vi_any((ta < vf_set1(-24.0f)) | (tb < vf_set1(-24.0f))))
+    if (vi_any((ta < vf_set1(SPLAT_T_START)) | (tb < vf_set1(SPLAT_T_START))))
         return 0;
     *oG = op * splat_exp2_core(ta);
     return 1;
@@ -428,7 +432,8 @@ SPLAT_INLINE int splat_key_setup(const float *rec, int x0, int y0, splat_key *k)
     memcpy(k->len, &len, sizeof len);
     for (int r = 0; r < E3G_SPLAT_TILE / SPLAT_VL; r++) { /* row terms, 4 rows at a time */
         vf dy = vf_set1(v) - splat_lane_centres(y0 + SPLAT_VL * r);
-        vf bl = (B * dy) * vf_set1(SPLAT_LOG2E), cl = ((C * dy) * dy) * vf_set1(-0.5f * SPLAT_LOG2E);
+        vf bl = (B * dy) * vf_set1(SPLAT_LOG2E);
+        vf cl = ((C * dy) * dy) * vf_set1(-0.5f * SPLAT_LOG2E);
         memcpy(k->bl + SPLAT_VL * r, &bl, sizeof bl);
         memcpy(k->cl + SPLAT_VL * r, &cl, sizeof cl);
         memcpy(k->dy + SPLAT_VL * r, &dy, sizeof dy);

@@ -600,7 +600,8 @@ static void test_key_setup(void **state)
                             if (a >= (1.0 / 255) * (1 - 1e-6)) {
                                 if (!in)
                                     fprintf(stderr, "trial %d tile %d,%d px %d,%d: alpha %.9g "
-                                            "outside rows\n", trial, tx, ty, SPLAT_VL * q4 + l, y, a);
+                                            "outside rows\n", trial, tx, ty, SPLAT_VL * q4 + l, y,
+                                            a);
                                 assert_true(in);
                                 if (fast) {
                                     /* float exponents are good to a few ulp of their terms'
