@@ -65,8 +65,8 @@ static int bwd_init(const bwd_ctx *c, bwd_state *s, int x0, int y0, int *jmin)
                 p->Sd = vf_set1(0.0f);
                 p->tfx = tf * (da - bgdot);
                 memcpy(&p->last, ws->n_contrib + pix, sizeof p->last);
-                mx = vi_sel(p->last > mx, p->last, mx);
-                mn = vi_sel(p->last < mn, p->last, mn);
+                mx = vi_max(mx, p->last);
+                mn = vi_min(mn, p->last);
             }
         *jmin = INT32_MAX;
         for (int l = 0; l < SPLAT_VL; l++) {

@@ -147,7 +147,7 @@ static vf clamp4(vf x, vf lo, vf hi) { return vf_sel(x < lo, lo, vf_sel(x > hi, 
 vi splat_project4(const splat_cam *sc, const e3g_gaussians *g, int64_t i, int count,
                   splat_proj4 *p)
 {
-    vf m[3], s[3], q[4];
+    vf *m = p->pos, *s = p->scale, *q = p->rot;
     for (int l = 0; l < SPLAT_VL; l++) {
         int64_t j = i + (l < count ? l : count - 1);
         for (int k = 0; k < 3; k++)

@@ -52,8 +52,9 @@ struct e3g_splat_ws {
     int32_t *srect;      /* the visible ones' rects again, in depth order (binning reads them) */
     uint32_t *soff;      /* and their first key index in Gaussian order, offset[g] */
     int64_t *offset;     /* n + 1: prefix of tiles touched, in Gaussian order */
-    uint32_t *depth_key, *order; /* depth sort: keys by Gaussian, visible Gaussians in order */
+    uint32_t *depth_key, *order; /* depth sort: keys by Gaussian, visible Gaussians by index */
     uint64_t *sort_a, *sort_b;   /* depth sort: (depth << 32 | index) items */
+    const uint64_t *sorted;      /* the one of them holding the result */
     int64_t cap_sh;
     int64_t *sort_hist;  /* depth sort: per (chunk, digit) counts, then places */
 
@@ -90,9 +91,8 @@ int e3g_splat_validate_args(const e3g_camera *cam, const e3g_gaussians *g, const
  * the error. */
 int e3g_splat_validate_gaussians(const e3g_gaussians *g, e3g_err *err);
 
-/* max / min of two finite floats: one instruction (libm's fmaxf / fminf, which must treat NaN
- * specially, are calls here). */
-static inline float splat_maxf(float a, float b) { return a > b ? a : b; }
+/* min of two finite floats: one instruction (libm's fminf, which must treat NaN specially, is a
+ * call here). */
 static inline float splat_minf(float a, float b) { return a < b ? a : b; }
 
 /* The camera as floats, as the per-Gaussian code uses it. */
@@ -161,6 +161,8 @@ SPLAT_INLINE vf vf_load1(const float *p)
 }
 SPLAT_INLINE vf vf_sel(vi m, vf a, vf b) { return (vf)(((vi)a & m) | ((vi)b & ~m)); }
 SPLAT_INLINE vi vi_sel(vi m, vi a, vi b) { return (a & m) | (b & ~m); }
+SPLAT_INLINE vi vi_min(vi a, vi b) { return vi_sel(a < b, a, b); }
+SPLAT_INLINE vi vi_max(vi a, vi b) { return vi_sel(a > b, a, b); }
 SPLAT_INLINE vf vf_and(vi m, vf a) { return (vf)((vi)a & m); }     /* a where m, else +0 */
 SPLAT_INLINE vf vf_andnot(vi m, vf a) { return (vf)((vi)a & ~m); } /* a where not m, else +0 */
 #ifdef SPLAT_X86
@@ -180,11 +182,6 @@ SPLAT_INLINE float vf_hmin(vf a)
 {
     vf b = vf_min(a, __builtin_shufflevector(a, a, 2, 3, 0, 1));
     return vf_min(b, __builtin_shufflevector(b, b, 1, 0, 3, 2))[0];
-}
-SPLAT_INLINE float vf_hmax(vf a)
-{
-    vf b = vf_max(a, __builtin_shufflevector(a, a, 2, 3, 0, 1));
-    return vf_max(b, __builtin_shufflevector(b, b, 1, 0, 3, 2))[0];
 }
 /* Four rgb pixels between planar vectors (r, g, b) and their interleaved layout r0 g0 b0 r1 ... */
 SPLAT_INLINE void splat_store_rgb4(float *dst, vf r, vf g, vf b)
@@ -346,10 +343,8 @@ SPLAT_INLINE void splat_key_fast(const float *rec, splat_key *k)
 {
     vi l4;
     memcpy(&l4, k->len, sizeof l4);
-    vi m = vi_sel(l4 > __builtin_shufflevector(l4, l4, 2, 3, 0, 1), l4,
-                  __builtin_shufflevector(l4, l4, 2, 3, 0, 1));
-    m = vi_sel(m > __builtin_shufflevector(m, m, 1, 0, 3, 2), m,
-               __builtin_shufflevector(m, m, 1, 0, 3, 2));
+    vi m = vi_max(l4, __builtin_shufflevector(l4, l4, 2, 3, 0, 1));
+    m = vi_max(m, __builtin_shufflevector(m, m, 1, 0, 3, 2));
     k->fast = rec[SPLAT_STEP] >= 0 && (float)(m[0] - 1) * rec[SPLAT_STEP] <= SPLAT_STEP_MAX;
     if (!k->fast)
         return;
@@ -446,6 +441,7 @@ SPLAT_INLINE int splat_key_setup(const float *rec, int x0, int y0, splat_key *k)
  * >= count). The one projection: splat_project is lane 0 of it, so forward and backward see the
  * same bits. Returns the lanes in front of the near plane (-1) and the others (0). */
 typedef struct splat_proj4 {
+    vf pos[3], scale[3], rot[4]; /* the inputs, as loaded */
     vf t[3], tc[2];
     vi clamp_x, clamp_y;
     vf J[4], M[6], cov3[6], Rq[9], qn[4];

@@ -69,8 +69,6 @@ typedef struct pre_ctx {
     atomic_int bad; /* some Gaussian failed the parameter checks */
 } pre_ctx;
 
-SPLAT_INLINE vi vi_min(vi a, vi b) { return vi_sel(a < b, a, b); }
-SPLAT_INLINE vi vi_max(vi a, vi b) { return vi_sel(a > b, a, b); }
 SPLAT_INLINE vi vi_trunc(vf x) { return __builtin_convertvector(x, vi); } /* as C's (int) */
 /* floor / ceil of x in [-2^30, 2^30] */
 SPLAT_INLINE vi vi_floor(vf x)
@@ -129,15 +127,13 @@ static void preprocess4(pre_ctx *c, int64_t i, int count)
     vi r3 = vi_min(vi_max(vi_trunc(vf_min(vf_max((pv + rr + vf_set1(TS - 1)) / ts, -big), big)),
                           z0), ty);
     live &= (radius > z0) & (r2 > r0) & (r3 > r1);
-    vf op, col[3], pos[3], sca[3], rot[4];
+    vf op, col[3];
+    const vf *pos = p.pos, *sca = p.scale, *rot = p.rot; /* as the projection loaded them */
     for (int l = 0; l < SPLAT_VL; l++) {
         int64_t j = i + (l < count ? l : count - 1);
         op[l] = g->opacity[j];
         for (int k = 0; k < 3; k++)
-            col[k][l] = g->rgb[3 * j + k], pos[k][l] = g->pos[3 * j + k],
-            sca[k][l] = g->scale[3 * j + k];
-        for (int k = 0; k < 4; k++)
-            rot[k][l] = g->rot[4 * j + k];
+            col[k][l] = g->rgb[3 * j + k];
     }
     /* e3g_splat_validate_gaussians' tests: finite (x - x is 0 only for finite x), scale >= 0,
      * |q|^2 >= 1e-20 (the same sum), 0 <= o <= 1 */
@@ -216,11 +212,12 @@ static void gather_range(void *vctx, int64_t b, int64_t e, int64_t ci)
     e3g_splat_ws *ws = vctx;
     for (int64_t k = b; k < e; k++) {
         if (k + 16 < e) { /* random reads: keep several in flight */
-            __builtin_prefetch(ws->rec + (size_t)SPLAT_REC * ws->order[k + 16]);
-            __builtin_prefetch(ws->rect + 4 * ws->order[k + 16]);
-            __builtin_prefetch(ws->offset + ws->order[k + 16]);
+            uint32_t gp = (uint32_t)ws->sorted[k + 16];
+            __builtin_prefetch(ws->rec + (size_t)SPLAT_REC * gp);
+            __builtin_prefetch(ws->rect + 4 * gp);
+            __builtin_prefetch(ws->offset + gp);
         }
-        uint32_t gi = ws->order[k];
+        uint32_t gi = (uint32_t)ws->sorted[k]; /* the Gaussian of depth rank k */
         memcpy(ws->srec + (size_t)SPLAT_REC * k, ws->rec + (size_t)SPLAT_REC * gi,
                sizeof(float) * SPLAT_REC);
         memcpy(ws->srect + 4 * k, ws->rect + 4 * gi, sizeof(int32_t) * 4);
@@ -238,7 +235,8 @@ static void preprocess_range(void *vctx, int64_t b, int64_t e, int64_t ci)
 
 /* ---- ordering: depth sort of the visible Gaussians, then a stable bucket pass by tile ------ */
 
-/* Stable LSD radix sort of ws->order[0..m) by ws->depth_key[order[k]], 8-bit digits (256
+/* Stable LSD radix sort of the visible Gaussians ws->order[0..m) by ws->depth_key[order[k]] into
+ * ws->sorted (depth << 32 | index, by depth, then index), 8-bit digits (256
  * buckets: the scatter's write streams stay in L1; a digit every key shares is skipped, as the
  * exponent byte of depths within a factor of two usually is), in
  * parallel over fixed chunks: each chunk counts its digits, a serial prefix (digit-major, then
@@ -301,8 +299,7 @@ static void sort_by_depth(e3g_splat_ws *ws, int64_t m)
         e3g_parallel_for(m, SORT_CHUNK, sort_scatter, &c);
         uint64_t *t = src; src = dst; dst = t;
     }
-    for (int64_t k = 0; k < m; k++)
-        ws->order[k] = (uint32_t)src[k];
+    ws->sorted = src; /* the gather reads the Gaussian of each rank from the low bits */
 }
 
 /* Fills tile_start and list: for each tile, the depth ranks of its Gaussians in order (ties by
