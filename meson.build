@@ -17,6 +17,8 @@ if get_option('sanitize')
   add_project_link_arguments(san, language : ['c', 'cpp'])
 endif
 
+# External dependencies, found once here; each library below declares only the ones it uses
+# (docs/design.md, "Libraries").
 m_dep = cc.find_library('m')
 threads_dep = dependency('threads')
 zlib_dep = dependency('zlib')
@@ -25,19 +27,23 @@ jansson_dep = dependency('jansson')
 xxhash_dep = dependency('libxxhash')
 oiio_dep = dependency('OpenImageIO')
 embree_dep = cc.find_library('embree3', has_headers : ['embree3/rtcore.h'])
+# Debian's openmesh.pc has a wrong libdir; find the library itself.
+openmesh_dep = cxx.find_library('OpenMeshCore', has_headers : ['OpenMesh/Core/IO/MeshIO.hh'])
 osd_dep = declare_dependency(dependencies : cxx.find_library('osdCPU'),
                              include_directories : include_directories('/usr/include/opensubdiv', is_system : true))
+openblas_dep = dependency('openblas')
 cmocka_dep = dependency('cmocka', required : false)
 
-inc = include_directories('.', 'core')
+# Stage programs register themselves here (name -> executable); the driver's program table is
+# generated from it (pipeline/meson.build), so the stage graph names programs, never folders.
+stage_programs = {}
 
-# Embedding the default config into the driver: a tiny generator, built for this machine.
-embed = executable('e3g-embed', 'tools/embed.c', native : true)
-
-subdir('core')
-subdir('subdiv')
-subdir('bake')
-subdir('pipeline')
-subdir('export')
-subdir('train')
+subdir('core')     # the shared libraries: base, io, image, mesh, camera, geom, body, splat
+subdir('body')     # e3g-body and the synthetic body
+subdir('subdiv')   # e3g-subdiv (OpenSubdiv)
+subdir('bake')     # e3g-bake (Embree)
+subdir('dataset')  # e3g-scans, e3g-views
+subdir('train')    # train/nn (the neural-network library)
+subdir('tools')    # e3g-render; build tools
+subdir('pipeline') # the e3gen driver
 subdir('tests')

@@ -11,7 +11,7 @@
 #include "log.h"
 #include "scales.h"
 #include "skinning.h"
-#include "subdiv/dense.h"
+#include "dense.h"
 #include "uvmap.h"
 #include "volume.h"
 

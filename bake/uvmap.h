@@ -13,7 +13,7 @@
 
 #include "embree_device.h"
 #include "npy.h"
-#include "subdiv/dense.h"
+#include "dense.h"
 
 typedef struct e3g_uvmap {
     int h, w;

@@ -1,20 +1,11 @@
-core_sources = files(
-  'e3g.c', 'fsutil.c', 'log.c', 'hash.c', 'threads.c',
-  'npy.c', 'config.c', 'config_schema.c',
-  'body.c', 'body_params.c', 'json_util.c',
-  'camera.c', 'meshrender.c',
-  'oiio_bridge.cpp',
-  'gaussians.c', 'gaussians_ply.c', 'camera_json.c',
-  'mesh.c', 'openmesh_bridge.cpp',
-  'unpickle.c',
-  'embree_device.c', 'knn.c', 'skinning.c', 'scales.c',
-  'splat_common.c', 'splat_forward.c', 'splat_backward.c',
-  'cli.c',
-)
-core_deps = [m_dep, threads_dep, zlib_dep, inih_dep, jansson_dep, xxhash_dep, oiio_dep, embree_dep]
-# OpenMesh (core/openmesh_bridge.cpp): Debian's openmesh.pc has a wrong libdir; find the library.
-core_deps += cxx.find_library('OpenMeshCore', has_headers : ['OpenMesh/Core/IO/MeshIO.hh'])
-e3g_core = static_library('e3g_core', core_sources,
-  include_directories : inc, dependencies : core_deps)
-core_dep = declare_dependency(link_with : e3g_core, include_directories : inc,
-  dependencies : core_deps)
+# core/: the libraries two or more stages share, one folder and one static library each. A
+# library's dependency object exports its folder's headers, so a file can include only the
+# headers of the libraries its target declares. Order: each library after the ones it uses.
+subdir('base')    # errors, logging + progress, files, hashing, threads, config, options, JSON
+subdir('io')      # npy/npz, the restricted unpickler (zlib)
+subdir('image')   # PNG/EXR/JPEG through OpenImageIO
+subdir('mesh')    # textured OBJ through OpenMesh
+subdir('camera')  # OpenCV pinhole cameras and their JSON
+subdir('geom')    # Embree device, KNN / closest point, mesh ray casting
+subdir('body')    # SMPL-X model and LBS, the dense template and bake artifacts, skinning, scales
+subdir('splat')   # Gaussians, Inria PLY, the rasterizer

@@ -14,7 +14,7 @@
  * also depends on [pipeline] seed: seeds decide artifacts. */
 const e3g_stage e3g_stages[] = {
     {
-        .name = "body", .program = "e3g-body", .build_dir = "subdiv", .section = "body",
+        .name = "body", .program = "e3g-body", .section = "body",
         .shared_keys = {"pipeline.seed"},
         .external = {"model"},
         .outputs = {
@@ -24,7 +24,7 @@ const e3g_stage e3g_stages[] = {
         .build_argv = e3g_argv_standard,
     },
     {
-        .name = "subdiv", .program = "e3g-subdiv", .build_dir = "subdiv", .section = "subdiv",
+        .name = "subdiv", .program = "e3g-subdiv", .section = "subdiv",
         .shared_keys = {"pipeline.seed"},
         .inputs = {
             {.path = "body/model.npz", .flag = "--model", .from = "body"},
@@ -35,7 +35,7 @@ const e3g_stage e3g_stages[] = {
         .build_argv = e3g_argv_standard,
     },
     {
-        .name = "bake", .program = "e3g-bake", .build_dir = "bake", .section = "bake",
+        .name = "bake", .program = "e3g-bake", .section = "bake",
         .shared_keys = {"pipeline.seed"},
         .inputs = {
             {.path = "subdiv/dense.npz", .flag = "--dense", .from = "subdiv"},
@@ -48,7 +48,7 @@ const e3g_stage e3g_stages[] = {
         .build_argv = e3g_argv_standard,
     },
     {
-        .name = "scans", .program = "e3g-scans", .build_dir = "bake", .section = "scans",
+        .name = "scans", .program = "e3g-scans", .section = "scans",
         .shared_keys = {"pipeline.seed"},
         .inputs = {
             {.path = "body/model.npz", .flag = "--model", .from = "body"},
@@ -62,7 +62,7 @@ const e3g_stage e3g_stages[] = {
     {
         /* No seed: the renders are a pure function of the scans and [views]. One job per
          * identity: with -j N the driver runs N shards (--shard K/N), then the contact sheet. */
-        .name = "views", .program = "e3g-views", .build_dir = "bake", .section = "views",
+        .name = "views", .program = "e3g-views", .section = "views",
         .inputs = {
             {.path = "scans", .is_dir = 1, .flag = "--scans", .from = "scans"},
         },
@@ -223,7 +223,15 @@ int e3g_stage_program(const e3g_stage *s, const e3g_pipeline *p, char *out, size
     }
     char side[4400], tree[4400];
     snprintf(side, sizeof side, "%s/%s", p->exe_dir, s->program);
-    snprintf(tree, sizeof tree, "%s/../%s/%s", p->exe_dir, s->build_dir, s->program);
+    const char *rel = NULL;
+    for (const e3g_program_path *pp = e3g_program_paths; pp->program; pp++)
+        if (strcmp(pp->program, s->program) == 0)
+            rel = pp->path;
+    if (rel)
+        snprintf(tree, sizeof tree, "%s/../%s", p->exe_dir, rel);
+    else
+        snprintf(tree, sizeof tree, "(no build of %s registered in meson's stage_programs)",
+                 s->program);
     const char *found = is_executable(side) ? side : is_executable(tree) ? tree : NULL;
     if (!found)
         return e3g_fail(err, "stage %s: program %s not found: looked for %s and %s (build it, "

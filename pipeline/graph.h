@@ -42,7 +42,6 @@ typedef struct e3g_stage e3g_stage;
 struct e3g_stage {
     const char *name;
     const char *program;    /* "e3g-body" */
-    const char *build_dir;  /* folder of the build tree holding the program ("subdiv") */
     const char *section;    /* its config section */
     const char *shared_keys[4];                 /* "section.key" of other sections it reads */
     e3g_artifact inputs[E3G_STAGE_MAX_IO];      /* from upstream stages; path NULL ends */
@@ -83,8 +82,16 @@ int e3g_output_enabled(const e3g_stage *s, const e3g_artifact *o, const e3g_conf
 /* "<work_dir>/<rel>", malloc'd. */
 char *e3g_work_path(const e3g_pipeline *p, const char *rel);
 
-/* Path of the stage's program: $E3G_BIN_DIR/prog, else <exe_dir>/prog, else
- * <exe_dir>/../<build_dir>/prog (the build tree). Fails naming the places looked at. */
+/* Where the build put each stage program, relative to the build root (generated from
+ * pipeline/meson.build into stage_programs.c; ends with a NULL name). */
+typedef struct e3g_program_path {
+    const char *program; /* "e3g-body" */
+    const char *path;    /* "body/e3g-body" */
+} e3g_program_path;
+extern const e3g_program_path e3g_program_paths[];
+
+/* Path of the stage's program: $E3G_BIN_DIR/prog, else <exe_dir>/prog, else the build tree's
+ * <exe_dir>/../<path of e3g_program_paths>. Fails naming the places looked at. */
 int e3g_stage_program(const e3g_stage *s, const e3g_pipeline *p, char *out, size_t cap,
                       e3g_err *err);
 

@@ -6,7 +6,7 @@
 #include "body.h"
 #include "cli.h"
 #include "config.h"
-#include "dense.h"
+#include "dense_build.h"
 #include "log.h"
 
 #include <stdio.h>

@@ -8,11 +8,11 @@
 #include "knn.h"
 #include "log.h"
 #include "scales.h"
-#include "subdiv/dense.h"
-#include "subdiv/synth_body.h"
+#include "dense_build.h"
+#include "synth_body.h"
 #include "threads.h"
-#include "bake/uvmap.h"
-#include "bake/volume.h"
+#include "uvmap.h"
+#include "volume.h"
 
 #include <math.h>
 #include <stdio.h>

@@ -5,9 +5,9 @@
  * sorting) in the same process.
  * Prints one `name: value unit` line per figure. E3G_BENCH_REPS overrides the repetitions. */
 #include "log.h"
-#include "subdiv/dense.h"
-#include "subdiv/osd_bridge.h"
-#include "subdiv/synth_body.h"
+#include "dense_build.h"
+#include "osd_bridge.h"
+#include "synth_body.h"
 
 #include <stdio.h>
 #include <stdlib.h>

@@ -6,11 +6,11 @@
  * load, renders, PNG + cameras.json writes) through e3g_views_identity, with its loading and
  * PNG-writing parts timed on their own.
  * Prints `name: value unit` lines. E3G_BENCH_VIEWS overrides the number of views timed. */
-#include "bake/views.h"
+#include "views.h"
 #include "image.h"
 #include "log.h"
-#include "subdiv/dense.h"
-#include "subdiv/synth_body.h"
+#include "dense_build.h"
+#include "synth_body.h"
 #include "threads.h"
 
 #include <ftw.h>

@@ -1,10 +1,10 @@
 # Benchmarks: `./e3gen bench [NAME]` runs bench_NAME (all when no name). Each prints
 # `name: value unit` lines. Not part of the test suite.
 benchmarks = {
-  'subdiv' : [subdiv_dep],
-  'bake' : [bake_dep],
-  'views' : [views_dep, subdiv_dep],
-  'raster' : [core_dep],
+  'subdiv' : [subdiv_dep, synth_dep],
+  'bake' : [bake_dep, subdiv_dep, synth_dep],
+  'views' : [views_dep, subdiv_dep, synth_dep],
+  'raster' : [splat_dep, image_dep],
   'nn' : [nn_dep],
 }
 foreach name, deps : benchmarks

@@ -14,8 +14,8 @@ out=${E3G_BUILD_ROOT:?E3G_BUILD_ROOT must be set}/fuzz
 runs=${FUZZ_RUNS:-20000}
 mkdir -p "$out"
 
-files="$src/core/npy.c $src/core/e3g.c $src/core/fsutil.c"
-flags="-std=c17 -g -O1 -D_GNU_SOURCE -D_FILE_OFFSET_BITS=64 -I$src/core"
+files="$src/core/io/npy.c $src/core/base/e3g.c $src/core/base/fsutil.c"
+flags="-std=c17 -g -O1 -D_GNU_SOURCE -D_FILE_OFFSET_BITS=64 -I$src/core/base -I$src/core/io"
 
 # shellcheck disable=SC2086 # $files and $flags are word lists on purpose
 clang $flags -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined \

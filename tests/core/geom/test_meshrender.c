@@ -11,8 +11,8 @@
 #include "camera.h"
 #include "image.h"
 #include "meshrender.h"
-#include "subdiv/preview.h"
-#include "subdiv/synth_body.h"
+#include "preview.h"
+#include "synth_body.h"
 #include "testutil.h"
 #include "threads.h"
 

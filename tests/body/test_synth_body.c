@@ -11,8 +11,8 @@
 #include <cmocka.h>
 
 #include "body.h"
-#include "subdiv/synth_body.h"
-#include "subdiv/synth_skeleton.h"
+#include "synth_body.h"
+#include "synth_skeleton.h"
 
 #include <math.h>
 #include <stdio.h>

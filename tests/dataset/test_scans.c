@@ -16,7 +16,7 @@
 #include "mesh.h"
 #include "npy.h"
 #include "testutil.h"
-#include "bake/scans.h"
+#include "scans.h"
 
 #include <math.h>
 #include <stdio.h>

@@ -1,6 +1,7 @@
-/* dense.h — the dense template and its anchors: the body model subdivided (osd_bridge.h), every
- * per-vertex quantity refined with the same stencils, plus one anchor per dense triangle.
- * Built by e3g-subdiv, written to subdiv/dense.npz, read by bake (and later stages).
+/* dense.h — the dense template and its anchors: the body model subdivided (by e3g-subdiv,
+ * subdiv/dense_build.h), every per-vertex quantity refined with the same stencils, plus one anchor
+ * per dense triangle. Written to subdiv/dense.npz, read by bake (and later stages). This header
+ * is the one place the layout is written; loading it needs no OpenSubdiv.
  *
  * subdiv/dense.npz (deflated), N dense vertices, M dense triangles (= anchors), T dense UVs,
  * K = num_betas + num_expression kept blendshape columns (shape first, then expression):
@@ -35,24 +36,16 @@
 #define E3G_DENSE_H
 
 #include "body.h"
-#include "osd_bridge.h"
 
 #define E3G_NPARTS 4
 
-typedef struct e3g_dense_opts {
-    int level;              /* refinement levels, 0..E3G_OSD_MAX_LEVEL (default 1) */
-    e3g_osd_scheme scheme;  /* default linear */
-    int num_betas;          /* shape columns kept (default 10), clamped to the model's */
-    int num_expression;     /* expression columns kept (default 10), clamped to the model's */
-    int posedirs;           /* 1 (default): refine and keep posedirs */
-    int progress;           /* 1: progress lines on the long loops (default 0) */
-} e3g_dense_opts;
-
-void e3g_dense_opts_default(e3g_dense_opts *o);
+/* Refinement schemes (the values of the "scheme" key) and the deepest level a file may hold. */
+enum { E3G_DENSE_LINEAR = 0, E3G_DENSE_LOOP = 1 };
+#define E3G_DENSE_MAX_LEVEL 6
 
 typedef struct e3g_dense {
     int level;
-    e3g_osd_scheme scheme;
+    int scheme;              /* E3G_DENSE_LINEAR or E3G_DENSE_LOOP */
     int nv, nf, nuv;         /* N, M, T */
     int num_betas, num_expression; /* K = their sum */
     int has_posedirs;
@@ -76,18 +69,7 @@ typedef struct e3g_dense {
     float *anchor_posedirs;  /* M x 3 x 486, or NULL */
 } e3g_dense;
 
-/* Refines body b. Errors (bad options, topology Far rejects) name the field. */
-int e3g_dense_build(const e3g_body *b, const e3g_dense_opts *o, e3g_dense **out, e3g_err *err);
 void e3g_dense_free(e3g_dense *d);
-
-/* Refines one per-vertex array with the stencils: output row i (k values) is
- * sum_j weight_ij * (columns cols[0..k) of base row index_ij, at src + index_ij * stride), or
- * columns 0..k-1 when cols is NULL; accumulated in double, written to exactly one of dst_d /
- * dst_f (N x k). Parallel over rows in fixed chunks: the result ignores the thread count.
- * `what` names a progress line when progress is set. */
-void e3g_dense_apply_stencils(const e3g_osd_stencils *st, const double *src, int64_t stride,
-                              const int32_t *cols, int k, double *dst_d, float *dst_f,
-                              const char *what, int progress);
 
 /* The anchors (anchor_* arrays) from vertices/faces/uv/uv_faces/weights/parts/shapedirs/
  * posedirs already in d; (re)allocates the anchor arrays. Exposed for tests and the benchmark. */

@@ -8,7 +8,7 @@
 
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin views-stage
-VIEWS="${E3G_BUILD_ROOT}/bake/e3g-views"
+VIEWS="${E3G_BUILD_ROOT}/dataset/e3g-views"
 
 config() { # config WORK_DIR RESOLUTION
     cat <<EOC

@@ -15,11 +15,11 @@
 #include "scales.h"
 #include "skinning.h"
 #include "testutil.h"
-#include "subdiv/dense.h"
-#include "subdiv/synth_body.h"
+#include "dense_build.h"
+#include "synth_body.h"
 #include "threads.h"
-#include "bake/uvmap.h"
-#include "bake/volume.h"
+#include "uvmap.h"
+#include "volume.h"
 
 #include <math.h>
 #include <stdio.h>

@@ -8,7 +8,7 @@
 
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin render-cli
-RENDER="${E3G_BUILD_ROOT:?}/export/e3g-render"
+RENDER="${E3G_BUILD_ROOT:?}/tools/e3g-render"
 GEN="$SRC/tests/fixtures/gen_gaussians_ply.py"
 
 # A 64x48 camera at the origin looking down +z, principal point at the image centre.

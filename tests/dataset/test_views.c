@@ -9,8 +9,8 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
-#include "bake/contact_sheet.h"
-#include "bake/views.h"
+#include "contact_sheet.h"
+#include "views.h"
 #include "camera.h"
 #include "camera_json.h"
 #include "gaussians.h"

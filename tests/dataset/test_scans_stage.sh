@@ -10,8 +10,8 @@
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin scans
 B="$E3G_BUILD_ROOT"
-SCANS="$B/bake/e3g-scans"
-BODY="$B/subdiv/e3g-body"
+SCANS="$B/dataset/e3g-scans"
+BODY="$B/body/e3g-body"
 
 "$BODY" --out model.npz >body.log 2>&1 || { echo "not ok - e3g-body"; show body.log; exit 1; }
 

@@ -537,7 +537,7 @@ static int run_cmd(const char *args)
     const char *build = getenv("E3G_BUILD_ROOT");
     assert_non_null(build);
     char cmd[4096];
-    snprintf(cmd, sizeof cmd, "'%s/subdiv/e3g-body' %s 2>'%s'", build, args, fx("stderr.txt"));
+    snprintf(cmd, sizeof cmd, "'%s/body/e3g-body' %s 2>'%s'", build, args, fx("stderr.txt"));
     int st = system(cmd);
     return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
 }
@@ -601,7 +601,7 @@ static void test_program_version(void **state)
 {
     (void)state;
     char line[256] = {0};
-    assert_int_equal(t_program_line("subdiv/e3g-body", "--version", line, sizeof line), 0);
+    assert_int_equal(t_program_line("body/e3g-body", "--version", line, sizeof line), 0);
     assert_string_equal(line, "e3g-body " E3G_VERSION " (body-1)\n");
 }
 

@@ -12,10 +12,10 @@
 #include <cmocka.h>
 
 #include "log.h"
-#include "subdiv/dense.h"
+#include "dense_build.h"
 #include "npy.h"
-#include "subdiv/osd_bridge.h"
-#include "subdiv/synth_body.h"
+#include "osd_bridge.h"
+#include "synth_body.h"
 #include "testutil.h"
 #include "threads.h"
 

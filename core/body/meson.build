@@ -1,0 +1,7 @@
+# core/body: the SMPL-X body model and LBS, the dense template and the bake's artifacts,
+# per-Gaussian skinning weights and initial scales (KNN through core/geom).
+body_lib = static_library('e3g_body',
+  files('body.c', 'body_params.c', 'dense.c', 'skinning.c', 'scales.c'),
+  dependencies : [base_dep, io_dep, geom_dep])
+body_dep = declare_dependency(link_with : body_lib, include_directories : include_directories('.'),
+  dependencies : [base_dep, io_dep, geom_dep])
