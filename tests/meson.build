@@ -56,3 +56,7 @@ test('fuzz_npy', find_program('fuzz/run_fuzz.sh'), suite : 'fuzz', env : test_en
      is_parallel : false)
 
 subdir('bench')
+
+# The library layout of docs/design.md, checked against build.ninja and compile_commands.json.
+test('layout', find_program('layout/test_layout.py'), suite : 'stage', env : test_env,
+     timeout : 60, is_parallel : false)
