@@ -7,7 +7,11 @@ test_env.set('E3G_PYTHON', '/usr/bin/python3')
 # tests/bake/test_bake.c tests bake/; each is linked with the libraries it tests. The test's
 # name is the file's name without test_. Suite 'unit' also runs under -Dsanitize=true.
 unit_tests = {
-  'core/base/test_core' : [base_dep],
+  'core/base/test_config' : [base_dep],
+  'core/base/test_fsutil' : [base_dep],
+  'core/base/test_hash' : [base_dep],
+  'core/base/test_log' : [base_dep],
+  'core/base/test_threads' : [base_dep],
   'core/base/test_cli' : [base_dep],
   'core/io/test_npy' : [io_dep],
   'core/io/test_unpickle' : [io_dep],
