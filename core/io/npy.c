@@ -7,6 +7,7 @@
 #define ZLIB_CONST
 #include "npy.h"
 #include "fsutil.h"
+#include "npy_internal.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -1252,9 +1253,8 @@ int e3g_npz_load(const char *path, e3g_npz **out, e3g_err *err)
 
 /* Values at or above this use zip64 fields. 0xFFFFFFFF itself is the "see zip64" marker, so a
  * value equal to it must go to zip64 too. Tests lower it to exercise the zip64 path on small
- * files (declared here because it is deliberately not part of npy.h). */
+ * files (the hook is declared in npy_internal.h, deliberately not in npy.h). */
 static uint64_t zip64_limit = 0xFFFFFFFFu;
-void e3g_npz_set_zip64_limit_for_tests(uint64_t limit);
 void e3g_npz_set_zip64_limit_for_tests(uint64_t limit)
 {
     zip64_limit = limit ? limit : 0xFFFFFFFFu;

@@ -8,6 +8,7 @@
 #include <string.h>
 
 #include "npy.h"
+#include "npy_internal.h"
 
 #ifndef E3G_FUZZ_SEEDS
 
@@ -67,8 +68,6 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 }
 
 #else /* seed writer */
-
-void e3g_npz_set_zip64_limit_for_tests(uint64_t limit);
 
 static void fill(e3g_array *a)
 {

@@ -1,5 +1,6 @@
 /* nn_impl.h — what the op files share and users never see: the tape node, the graph struct, and
- * small helpers (recording a node, allocating a gradient, failing a step). Not installed. */
+ * small helpers (recording a node, allocating a gradient, failing a step), and the test-only hook
+ * of the conv band size. Not installed. */
 #ifndef E3G_NN_IMPL_H
 #define E3G_NN_IMPL_H
 
@@ -59,5 +60,9 @@ float *nn_workspace(int slot, size_t floats);
 
 /* Fixed chunk for elementwise loops: boundaries depend on the size only. */
 #define NN_ELEM_CHUNK 16384
+
+/* Test-only hook (ops_conv.c): target output pixels per conv work item, so the tests can force
+ * many small bands; cols <= 0 restores the default 2048. */
+void e3g_nn_set_conv_band_cols_for_tests(int cols);
 
 #endif

@@ -10,10 +10,9 @@
 #include <string.h>
 
 /* Target output pixels per work item. A variable only so tests can force many small bands
- * (e3g_nn_set_conv_band_cols_for_tests, declared in the test, not in nn.h). */
+ * (e3g_nn_set_conv_band_cols_for_tests, declared in nn_impl.h, not in nn.h). */
 static int conv_band_cols = 2048;
 
-void e3g_nn_set_conv_band_cols_for_tests(int cols);
 void e3g_nn_set_conv_band_cols_for_tests(int cols) { conv_band_cols = cols > 0 ? cols : 2048; }
 
 typedef struct {

@@ -16,10 +16,8 @@
 
 #include "fsutil.h"
 #include "npy.h"
+#include "npy_internal.h"
 #include "testutil.h"
-
-/* Test-only hook in npy.c (not in npy.h): lowers the size from which zip64 fields are used. */
-void e3g_npz_set_zip64_limit_for_tests(uint64_t limit);
 
 static char tmpdir[256];
 static char fixdir[300];

@@ -16,12 +16,11 @@
 #include <unistd.h>
 
 #include "nn.h"
+#include "nn_impl.h"
 #include "nn_optim.h"
 #include "nn_unet.h"
 #include "npy.h"
 #include "threads.h"
-
-void e3g_nn_set_conv_band_cols_for_tests(int cols);
 
 /* ------------------------------------------------------------------ helpers */
 
