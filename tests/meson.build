@@ -3,9 +3,28 @@ test_env.set('E3G_SOURCE_ROOT', meson.project_source_root())
 test_env.set('E3G_BUILD_ROOT', meson.project_build_root())
 test_env.set('E3G_PYTHON', '/usr/bin/python3')
 
+# Helpers shared by the unit tests (test code only, built only for them):
+# testutil.c: temp folders, fixture scripts and a seeded RNG (every unit test links it);
+# testgeom.c: brute-force k nearest / closest triangle and random point sets with ties;
+# testsynth.c: the synthetic body and its level-0 dense template, built once per program.
+testutil_dep = declare_dependency(
+  link_with : static_library('e3g_testutil', 'testutil.c', dependencies : base_dep,
+                             build_by_default : false),
+  include_directories : include_directories('.'))
+testgeom_dep = declare_dependency(
+  link_with : static_library('e3g_testgeom', 'testgeom.c', dependencies : [geom_dep, testutil_dep],
+                             build_by_default : false),
+  dependencies : geom_dep)
+testsynth_dep = declare_dependency(
+  link_with : static_library('e3g_testsynth', 'testsynth.c',
+                             dependencies : [synth_dep, subdiv_dep, testutil_dep],
+                             build_by_default : false),
+  dependencies : [synth_dep, subdiv_dep])
+
 # Unit tests (cmocka). The folders mirror the code: tests/core/io/test_npy.c tests core/io/npy.c,
-# tests/bake/test_bake.c tests bake/; each is linked with the libraries it tests. The test's
-# name is the file's name without test_. Suite 'unit' also runs under -Dsanitize=true.
+# tests/bake/test_volume_bake.c tests bake/volume.c: one file per module, linked with the
+# libraries it tests (value: the minimal deps). The test's name is the file's name without test_.
+# Suite 'unit' also runs under -Dsanitize=true.
 unit_tests = {
   'core/base/test_config' : [base_dep],
   'core/base/test_fsutil' : [base_dep],
@@ -16,21 +35,21 @@ unit_tests = {
   'core/io/test_npy' : [io_dep],
   'core/io/test_unpickle' : [io_dep],
   'core/body/test_body' : [body_dep],
+  'core/body/test_scales' : [body_dep, testgeom_dep],
+  'core/body/test_skinning' : [body_dep, bake_dep, testsynth_dep],
+  'core/geom/test_knn' : [geom_dep, testgeom_dep, testsynth_dep],
   'core/geom/test_meshrender' : [geom_dep, preview_dep, synth_dep],
   'core/splat/test_splat' : [splat_dep],
   'core/splat/test_gaussians' : [splat_dep, body_dep],
   'body/test_synth_body' : [synth_dep],
   'subdiv/test_subdiv' : [subdiv_dep, synth_dep],
-  'bake/test_bake' : [bake_dep, subdiv_dep, synth_dep],
+  'bake/test_uvmap_bake' : [bake_dep, testsynth_dep, testgeom_dep],
+  'bake/test_volume_bake' : [bake_dep, testsynth_dep, testgeom_dep],
   'dataset/test_scans' : [scans_dep],
   'dataset/test_views' : [views_dep, splat_dep, subdiv_dep, synth_dep],
   'train/nn/test_nn' : [nn_dep],
 }
 if cmocka_dep.found()
-  # tests/testutil.c: temp folders, fixture scripts and a seeded RNG shared by the unit tests.
-  testutil_dep = declare_dependency(
-    link_with : static_library('e3g_testutil', 'testutil.c', dependencies : base_dep),
-    include_directories : include_directories('.'))
   foreach path, deps : unit_tests
     name = path.split('/')[-1].substring(5)
     exe = executable('test_' + name, path + '.c',
