@@ -41,6 +41,8 @@ unit_tests = {
   'core/geom/test_meshrender' : [geom_dep, preview_dep, synth_dep],
   'core/splat/test_splat' : [splat_dep],
   'core/splat/test_gaussians' : [splat_dep, body_dep],
+  'core/splat/test_gaussians_ply' : [splat_dep, io_dep],
+  'core/camera/test_camera_json' : [camera_dep],
   'body/test_synth_body' : [synth_dep],
   'subdiv/test_subdiv' : [subdiv_dep, synth_dep],
   'bake/test_uvmap_bake' : [bake_dep, testsynth_dep, testgeom_dep],

@@ -5,6 +5,7 @@
 #include "testutil.h"
 
 #include <ftw.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -116,3 +117,15 @@ double t_urand(t_rng *r)
 }
 
 double t_urange(t_rng *r, double a, double b) { return a + (b - a) * t_urand(r); }
+
+void t_random_quat(t_rng *r, float q[4])
+{
+    for (int k = 0; k < 4; k++)
+        q[k] = (float)t_urange(r, -1, 1);
+}
+
+double t_qnorm(const float q[4])
+{
+    return sqrt((double)q[0] * q[0] + (double)q[1] * q[1] + (double)q[2] * q[2] +
+                (double)q[3] * q[3]);
+}

@@ -1,6 +1,6 @@
 /* testutil.h — helpers shared by the cmocka unit tests only (never linked into the programs):
  * scratch folders under /tmp, path joining, running a Python fixture script and a seeded
- * splitmix64 generator whose state each test owns. */
+ * splitmix64 generator whose state each test owns (with random quaternions drawn from it). */
 #ifndef E3G_TESTUTIL_H
 #define E3G_TESTUTIL_H
 
@@ -39,5 +39,10 @@ typedef struct {
 void t_rng_seed(t_rng *r, uint64_t seed);
 double t_urand(t_rng *r);                       /* [0, 1), 53 bits */
 double t_urange(t_rng *r, double a, double b); /* a + (b - a) * t_urand */
+
+/* A quaternion with each component uniform in [-1, 1) (not normalised), and a quaternion's norm
+ * in double. */
+void t_random_quat(t_rng *r, float q[4]);
+double t_qnorm(const float q[4]);
 
 #endif
