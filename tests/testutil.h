@@ -30,6 +30,13 @@ int t_run_fixture_args(const char *script_rel, const char *args);
  * status 0, else -1 with a message on stderr. */
 int t_program_line(const char *prog_rel, const char *args, char *line, size_t n);
 
+/* Entries of dir other than . and .., or -1 when it cannot be opened. */
+int t_count_entries(const char *dir);
+
+/* 3-vectors: dot product, and c = a x b. */
+double t_dot3(const double a[3], const double b[3]);
+void t_cross3(const double a[3], const double b[3], double c[3]);
+
 /* splitmix64. Initialise with {seed} or t_rng_seed; the first draw advances the state first,
  * so a given seed yields the same sequence as the generators the tests carried before. */
 typedef struct {
