@@ -50,8 +50,10 @@ unit_tests = {
   'subdiv/test_subdiv' : [subdiv_dep, synth_dep],
   'bake/test_uvmap_bake' : [bake_dep, testsynth_dep, testgeom_dep],
   'bake/test_volume_bake' : [bake_dep, testsynth_dep, testgeom_dep],
-  'dataset/test_scans' : [scans_dep],
+  'core/mesh/test_mesh' : [mesh_dep],
+  'dataset/test_thuman' : [scans_dep],
   'dataset/test_views' : [views_dep, splat_dep, subdiv_dep, synth_dep],
+  'dataset/test_views_shard' : [views_dep],
   'train/nn/test_nn' : [nn_dep],
 }
 if cmocka_dep.found()
