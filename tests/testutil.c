@@ -4,7 +4,9 @@
  * it reports failures on stderr and leaves the assertion to the caller. */
 #include "testutil.h"
 
+#include <dirent.h>
 #include <ftw.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -116,3 +118,40 @@ double t_urand(t_rng *r)
 }
 
 double t_urange(t_rng *r, double a, double b) { return a + (b - a) * t_urand(r); }
+
+void t_random_quat(t_rng *r, float q[4])
+{
+    for (int k = 0; k < 4; k++)
+        q[k] = (float)t_urange(r, -1, 1);
+}
+
+double t_qnorm(const float q[4])
+{
+    return sqrt((double)q[0] * q[0] + (double)q[1] * q[1] + (double)q[2] * q[2] +
+                (double)q[3] * q[3]);
+}
+
+int t_count_entries(const char *dir)
+{
+    DIR *d = opendir(dir);
+    if (!d)
+        return -1;
+    int n = 0;
+    for (struct dirent *e; (e = readdir(d));)
+        if (strcmp(e->d_name, ".") && strcmp(e->d_name, ".."))
+            n++;
+    closedir(d);
+    return n;
+}
+
+double t_dot3(const double a[3], const double b[3])
+{
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+void t_cross3(const double a[3], const double b[3], double c[3])
+{
+    c[0] = a[1] * b[2] - a[2] * b[1];
+    c[1] = a[2] * b[0] - a[0] * b[2];
+    c[2] = a[0] * b[1] - a[1] * b[0];
+}

@@ -1,6 +1,6 @@
 /* testutil.h — helpers shared by the cmocka unit tests only (never linked into the programs):
  * scratch folders under /tmp, path joining, running a Python fixture script and a seeded
- * splitmix64 generator whose state each test owns. */
+ * splitmix64 generator whose state each test owns (with random quaternions drawn from it). */
 #ifndef E3G_TESTUTIL_H
 #define E3G_TESTUTIL_H
 
@@ -30,6 +30,13 @@ int t_run_fixture_args(const char *script_rel, const char *args);
  * status 0, else -1 with a message on stderr. */
 int t_program_line(const char *prog_rel, const char *args, char *line, size_t n);
 
+/* Entries of dir other than . and .., or -1 when it cannot be opened. */
+int t_count_entries(const char *dir);
+
+/* 3-vectors: dot product, and c = a x b. */
+double t_dot3(const double a[3], const double b[3]);
+void t_cross3(const double a[3], const double b[3], double c[3]);
+
 /* splitmix64. Initialise with {seed} or t_rng_seed; the first draw advances the state first,
  * so a given seed yields the same sequence as the generators the tests carried before. */
 typedef struct {
@@ -39,5 +46,10 @@ typedef struct {
 void t_rng_seed(t_rng *r, uint64_t seed);
 double t_urand(t_rng *r);                       /* [0, 1), 53 bits */
 double t_urange(t_rng *r, double a, double b); /* a + (b - a) * t_urand */
+
+/* A quaternion with each component uniform in [-1, 1) (not normalised), and a quaternion's norm
+ * in double. */
+void t_random_quat(t_rng *r, float q[4]);
+double t_qnorm(const float q[4]);
 
 #endif
