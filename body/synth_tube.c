@@ -6,13 +6,6 @@
 
 #include <math.h>
 
-double e3g_smoothstep(double a, double b, double x)
-{
-    double t = (x - a) / (b - a);
-    t = t < 0.0 ? 0.0 : t > 1.0 ? 1.0 : t;
-    return t * t * (3.0 - 2.0 * t);
-}
-
 double e3g_gauss(double x, double sigma)
 {
     double u = x / sigma;

@@ -5,6 +5,8 @@
 #ifndef E3G_SYNTH_TUBE_H
 #define E3G_SYNTH_TUBE_H
 
+#include "e3g_math.h" /* e3g_smoothstep, used by every synth_*.c */
+
 /* One cross-section key: arc length s, radii toward +N, -N, +B, -B, centre offset along N and
  * B, superellipse exponent (2 = ellipse, larger = boxier). Lengths in metres for a 1.70 m body. */
 enum { E3G_KEY_S, E3G_KEY_RNP, E3G_KEY_RNN, E3G_KEY_RBP, E3G_KEY_RBN, E3G_KEY_ON, E3G_KEY_OB,
@@ -41,8 +43,6 @@ int e3g_tube_rings(const e3g_tube *t);
 /* e3g_shell_fn over a const e3g_tube. */
 void e3g_tube_eval(const void *ctx, int k, int i, double pos[3], double axis[3]);
 
-/* Smooth step from 0 (x <= a) to 1 (x >= b); a > b gives the falling step. */
-double e3g_smoothstep(double a, double b, double x);
 /* exp(-0.5 (x / sigma)^2) */
 double e3g_gauss(double x, double sigma);
 

@@ -6,6 +6,8 @@
  * per-corner UVs (chart space) and rest positions for painting. No texturing here. */
 #include "scans_internal.h"
 
+#include "e3g_math.h"
+
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -30,13 +32,6 @@ void e3g_layer_free(e3g_layer *l)
 static const double *rj(const e3g_subject_geom *g, int j)
 {
     return g->rest_joints + 3 * j;
-}
-
-static double smoothstep(double a, double b, double x)
-{
-    double t = (x - a) / (b - a);
-    t = t < 0 ? 0 : t > 1 ? 1 : t;
-    return t * t * (3 - 2 * t);
 }
 
 /* ---- a layer from a face mask of the body ---- */
@@ -173,8 +168,8 @@ static double hairline(const e3g_look *look, double theta, double eye_y, double 
                   : look->hairstyle == HAIR_BOB ? head_y - 0.05 : head_y - 0.08;
     double side = look->hairstyle == HAIR_SHORT ? eye_y + 0.01 : eye_y - 0.035;
     double t = fabs(theta) / M_PI;
-    return t < 0.5 ? front + (side - front) * smoothstep(0.2, 0.5, t)
-                   : side + (back - side) * smoothstep(0.5, 0.85, t);
+    return t < 0.5 ? front + (side - front) * e3g_smoothstep(0.2, 0.5, t)
+                   : side + (back - side) * e3g_smoothstep(0.5, 0.85, t);
 }
 
 /* Hair: the scalp above the hairline, thicker towards the crown; bobs and long hair hang
@@ -201,9 +196,9 @@ static void select_hair(const e3g_subject_geom *g, const e3g_look *look, uint8_t
         if (p[1] < line || (p[1] < eye_y - 0.01 && fabs(theta) < 0.45 * M_PI))
             continue; /* the face stays clear */
         sel[v] = 1;
-        double up = smoothstep(line, line + 0.03, p[1]);
+        double up = e3g_smoothstep(line, line + 0.03, p[1]);
         double lift = look->hair_thickness * (0.35 + 0.65 * up);
-        lift += 0.012 * smoothstep(eye_y, crown, p[1]); /* volume on top */
+        lift += 0.012 * e3g_smoothstep(eye_y, crown, p[1]); /* volume on top */
         if (look->hairstyle != HAIR_SHORT) { /* hangs out below the ears, without a kink */
             double below = fmax(0.0, eye_y + 0.01 - p[1]);
             lift += 0.5 * below * below / (below + 0.02);

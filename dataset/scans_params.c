@@ -5,7 +5,8 @@
  * smplx.json writer. Does not pose or paint anything. */
 #include "scans_internal.h"
 
-#include "fsutil.h"
+#include "e3g_math.h"
+#include "json_util.h"
 
 #include <jansson.h>
 #include <math.h>
@@ -14,19 +15,11 @@
 
 /* ---- random numbers ---- */
 
-static uint64_t splitmix64(uint64_t *x)
-{
-    uint64_t z = (*x += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-}
-
 void e3g_rng_seed(e3g_rng *r, uint64_t seed, uint64_t stream)
 {
     uint64_t x = seed * 0xD1B54A32D192ED03ull ^ (stream + 0x8CB92BA72F3D8DD7ull);
     for (int i = 0; i < 4; i++)
-        r->s[i] = splitmix64(&x);
+        r->s[i] = e3g_splitmix64(&x);
 }
 
 static uint64_t rotl(uint64_t x, int k)
@@ -290,16 +283,8 @@ int e3g_scan_params_write_json(const char *path, const char *id, const char *sou
     json_object_set_new(root, "flat_hand_mean", json_false());
     json_object_set_new(root, "source_scale", json_real(p->source_scale));
     json_object_set_new(root, "source_transl", numbers(p->source_transl, 3));
-    char *text = json_dumps(root, JSON_INDENT(1) | JSON_PRESERVE_ORDER | JSON_REAL_PRECISION(17));
+    int rc = e3g_json_write_atomic(path, root, JSON_INDENT(1) | JSON_PRESERVE_ORDER |
+                                   JSON_REAL_PRECISION(17), err);
     json_decref(root);
-    if (!text)
-        return e3g_fail(err, "%s: cannot format JSON", path);
-    size_t n = strlen(text);
-    char *withnl = e3g_malloc(n + 2);
-    memcpy(withnl, text, n);
-    withnl[n] = '\n';
-    free(text);
-    int rc = e3g_write_file_atomic(path, withnl, n + 1, err);
-    free(withnl);
     return rc;
 }

@@ -6,6 +6,7 @@
 
 #include "fsutil.h"
 #include "image.h"
+#include "normals.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -17,27 +18,6 @@ void e3g_scan_clear(e3g_scan *s)
     e3g_mesh_free(s->mesh);
     free(s->rgb);
     memset(s, 0, sizeof *s);
-}
-
-/* Area-weighted vertex normals. */
-static void vertex_normals(const double *v, int nv, const int32_t *f, int nf, double *n)
-{
-    memset(n, 0, (size_t)nv * 3 * sizeof *n);
-    for (int t = 0; t < nf; t++) {
-        const double *a = v + 3 * f[3 * t], *b = v + 3 * f[3 * t + 1], *c = v + 3 * f[3 * t + 2];
-        double e1[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
-        double e2[3] = {c[0] - a[0], c[1] - a[1], c[2] - a[2]};
-        double x[3] = {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
-                       e1[0] * e2[1] - e1[1] * e2[0]};
-        for (int k = 0; k < 3; k++)
-            for (int m = 0; m < 3; m++)
-                n[3 * f[3 * t + k] + m] += x[m];
-    }
-    for (int i = 0; i < nv; i++) {
-        double *p = n + 3 * i, l = sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
-        for (int m = 0; m < 3; m++)
-            p[m] = l > 0 ? p[m] / l : 0.0;
-    }
 }
 
 static void dominant_joints(const e3g_body *b, int32_t *dom)
@@ -68,7 +48,7 @@ static int geom_build(const e3g_body *b, const e3g_scan_params *params, e3g_subj
     e3g_body_regress_joints(b, g->rest, g->rest_joints);
     if (e3g_body_lbs(b, &pose, g->posed, g->posed_joints, g->A, err) != 0)
         return -1;
-    vertex_normals(g->posed, b->nv, b->faces, b->nf, g->normals);
+    e3g_vertex_normals(g->posed, b->nv, b->faces, b->nf, g->normals);
     dominant_joints(b, g->dominant);
     return 0;
 }

@@ -8,7 +8,9 @@
 
 #include "fsutil.h"
 #include "image.h"
+#include "json_util.h"
 #include "meshrender.h"
+#include "normals.h"
 #include "threads.h"
 
 #include <errno.h>
@@ -200,32 +202,6 @@ void e3g_views_renderer_free(e3g_views_renderer *r)
     free(r);
 }
 
-/* Area-weighted vertex normals, summed serially in face order (deterministic). */
-static float *smooth_normals(const e3g_mesh *m)
-{
-    double *acc = e3g_calloc((size_t)m->nv * 3, sizeof *acc);
-    for (int f = 0; f < m->nf; f++) {
-        const int32_t *c = m->faces + 3 * (size_t)f;
-        const double *a = m->verts + 3 * c[0], *b = m->verts + 3 * c[1], *d = m->verts + 3 * c[2];
-        double e1[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
-        double e2[3] = {d[0] - a[0], d[1] - a[1], d[2] - a[2]};
-        double n[3] = {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
-                       e1[0] * e2[1] - e1[1] * e2[0]};
-        for (int k = 0; k < 3; k++)
-            for (int q = 0; q < 3; q++)
-                acc[3 * c[k] + q] += n[q];
-    }
-    float *out = e3g_malloc((size_t)m->nv * 3 * sizeof *out);
-    for (int v = 0; v < m->nv; v++) {
-        const double *a = acc + 3 * v;
-        double len = sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
-        for (int q = 0; q < 3; q++)
-            out[3 * v + q] = len > 0 ? (float)(a[q] / len) : 0.0f;
-    }
-    free(acc);
-    return out;
-}
-
 int e3g_views_renderer_set(e3g_views_renderer *r, const e3g_mesh *m, const e3g_views_texture *t,
                            e3g_err *err)
 {
@@ -243,7 +219,8 @@ int e3g_views_renderer_set(e3g_views_renderer *r, const e3g_mesh *m, const e3g_v
         return e3g_failwrap(err, "views: mesh");
     r->mesh = m;
     r->tex = t;
-    r->vnormals = smooth_normals(m);
+    r->vnormals = e3g_malloc((size_t)m->nv * 3 * sizeof *r->vnormals);
+    e3g_vertex_normals_f(m->verts, m->nv, m->faces, m->nf, r->vnormals);
     return 0;
 }
 
@@ -434,36 +411,6 @@ static json_t *camera_json(const e3g_views_opts *o, const e3g_camera *cam, int a
     return v;
 }
 
-static int write_json(const char *path, json_t *root, e3g_err *err)
-{
-    char *text = json_dumps(root, JSON_INDENT(1) | JSON_PRESERVE_ORDER | JSON_REAL_PRECISION(17));
-    if (!text)
-        return e3g_fail(err, "%s: cannot format JSON", path);
-    /* Written with a final newline: the terminator's byte becomes '\n' (n + 1 bytes in all). */
-    size_t n = strlen(text);
-    text[n] = '\n';
-    int rc = e3g_write_file_atomic(path, text, n + 1, err);
-    free(text);
-    return rc;
-}
-
-static int rm_entry(const char *path, const struct stat *sb, int flag, struct FTW *ftw)
-{
-    (void)sb;
-    (void)flag;
-    (void)ftw;
-    return remove(path) != 0 && errno != ENOENT ? -1 : 0;
-}
-
-static int remove_tree(const char *path, e3g_err *err)
-{
-    if (access(path, F_OK) != 0)
-        return 0;
-    if (nftw(path, rm_entry, 16, FTW_DEPTH | FTW_PHYS) != 0)
-        return e3g_fail(err, "%s: cannot remove: %s", path, strerror(errno));
-    return 0;
-}
-
 /* All views of the loaded scan into dir, then cameras.json. */
 static int render_all(e3g_views_renderer *r, const e3g_views_opts *o, const char *id,
                       const char *dir, json_t *smplx, int64_t *rays, e3g_err *err)
@@ -492,7 +439,8 @@ static int render_all(e3g_views_renderer *r, const e3g_views_opts *o, const char
     if (rc == 0) {
         char path[4400];
         snprintf(path, sizeof path, "%s/cameras.json", dir);
-        rc = write_json(path, root, err);
+        rc = e3g_json_write_atomic(path, root, JSON_INDENT(1) | JSON_PRESERVE_ORDER |
+                                   JSON_REAL_PRECISION(17), err);
     }
     json_decref(root);
     free(rgba);
@@ -544,7 +492,7 @@ int e3g_views_identity(e3g_views_renderer *r, const char *scan_dir, const char *
     char final[4200], tmp[4300];
     snprintf(final, sizeof final, "%s/%s", out_dir, id);
     snprintf(tmp, sizeof tmp, "%s.tmp.%ld", final, (long)getpid());
-    int rc = remove_tree(tmp, err);
+    int rc = e3g_rmtree(tmp, err) < 0 ? -1 : 0;
     if (rc == 0)
         rc = e3g_mkdirs(tmp, err);
     if (rc == 0)
@@ -552,12 +500,12 @@ int e3g_views_identity(e3g_views_renderer *r, const char *scan_dir, const char *
     if (rc == 0)
         rc = render_all(r, o, id, tmp, smplx, rays, err);
     if (rc == 0)
-        rc = remove_tree(final, err);
+        rc = e3g_rmtree(final, err) < 0 ? -1 : 0;
     if (rc == 0 && rename(tmp, final) != 0)
         rc = e3g_fail(err, "%s: cannot rename to %s: %s", tmp, final, strerror(errno));
     if (rc != 0) {
         e3g_err ignored;
-        remove_tree(tmp, &ignored);
+        e3g_rmtree(tmp, &ignored);
         e3g_failwrap(err, "identity %s", id);
     }
     r->mesh = NULL; /* the borrowed mesh dies here */

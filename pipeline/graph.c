@@ -3,6 +3,8 @@
  * e3g_stages[] below and nowhere else. Also: finding a stage by name and its program on disk. */
 #include "graph.h"
 
+#include "suggest.h"
+
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -159,23 +161,20 @@ int e3g_stage_find(const char *name, e3g_err *err)
     int i = stage_index(name);
     if (i >= 0)
         return i;
-    const char *best = NULL;
-    int best_d = 1 << 30;
+    const char **names = e3g_malloc((size_t)e3g_num_stages * sizeof *names + 1);
     char list[1024] = "";
     for (int k = 0; k < e3g_num_stages; k++) {
-        int d = e3g_edit_distance(name, e3g_stages[k].name);
-        if (d < best_d) {
-            best_d = d;
-            best = e3g_stages[k].name;
-        }
+        names[k] = e3g_stages[k].name;
         size_t len = strlen(list);
         snprintf(list + len, sizeof list - len, "%s%s", k ? ", " : "", e3g_stages[k].name);
     }
     /* Suggest only what is plausibly a typo, not any name at all. */
-    if (best && best_d <= 1 + (int)strlen(best) / 3)
+    const char *best = e3g_suggest(name, names, (size_t)e3g_num_stages);
+    if (best)
         e3g_fail(err, "unknown stage '%s' (did you mean '%s'?); stages are: %s", name, best, list);
     else
         e3g_fail(err, "unknown stage '%s'; stages are: %s", name, list);
+    free(names);
     return -1;
 }
 

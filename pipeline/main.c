@@ -8,11 +8,11 @@
 #include "graph.h"
 #include "log.h"
 #include "stamp.h"
+#include "suggest.h"
 
 #include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
-#include <ftw.h>
 #include <libgen.h>
 #include <signal.h>
 #include <spawn.h>
@@ -125,12 +125,12 @@ static int suggest_command(const char *cmd)
                 "source tree (run `./e3gen %s` there), not of this program\n", cmd, cmd);
         return 2;
     }
-    const char *cmds[] = {"run", "status", "clean"};
-    for (int k = 0; k < 3; k++)
-        if (e3g_edit_distance(cmd, cmds[k]) <= 2) {
-            fprintf(stderr, "e3gen: unknown command '%s' (did you mean '%s'?)\n", cmd, cmds[k]);
-            return 2;
-        }
+    const char *const cmds[] = {"run", "status", "clean"};
+    const char *near = e3g_suggest(cmd, cmds, 3);
+    if (near) {
+        fprintf(stderr, "e3gen: unknown command '%s' (did you mean '%s'?)\n", cmd, near);
+        return 2;
+    }
     return usage_error("unknown command '%s'; commands are run, status, clean", cmd);
 }
 
@@ -234,25 +234,6 @@ static int lock_work_dir(const char *work_dir, int *fd_out, e3g_err *err)
 }
 
 /* ---- removing files ---- */
-
-static int remove_entry(const char *path, const struct stat *sb, int flag, struct FTW *ftw)
-{
-    (void)sb;
-    (void)flag;
-    (void)ftw;
-    return remove(path) != 0 && errno != ENOENT ? -1 : 0;
-}
-
-/* rm -rf path; 1 when it did not exist. */
-static int remove_tree(const char *path, e3g_err *err)
-{
-    struct stat st;
-    if (lstat(path, &st) != 0)
-        return 1;
-    if (nftw(path, remove_entry, 16, FTW_DEPTH | FTW_PHYS) != 0)
-        return e3g_fail(err, "%s: cannot remove: %s", path, strerror(errno));
-    return 0;
-}
 
 /* Removes "<name>.tmp.*" files beside path: what a killed writer left. */
 static void remove_tmp_leftovers(const char *path)
@@ -413,7 +394,7 @@ static int prepare_outputs(const e3g_stage *s, const e3g_pipeline *p, e3g_err *e
         char *path = e3g_work_path(p, o->path);
         int rc = 0;
         if (o->is_dir)
-            rc = remove_tree(path, err) < 0 ? -1 : 0;
+            rc = e3g_rmtree(path, err) < 0 ? -1 : 0;
         else
             remove_tmp_leftovers(path);
         if (rc == 0)
@@ -727,7 +708,7 @@ static int cmd_clean(const e3g_pipeline *p)
     for (int k = 0; k < n; k++) {
         char *path = e3g_work_path(p, roots[k]);
         e3g_err err;
-        int r = remove_tree(path, &err);
+        int r = e3g_rmtree(path, &err);
         if (r == 0) {
             printf("e3gen: removed %s\n", path);
             removed++;

@@ -5,6 +5,7 @@
 #include "stamp.h"
 
 #include "fsutil.h"
+#include "json_util.h"
 
 #include <dirent.h>
 #include <errno.h>
@@ -463,15 +464,8 @@ int e3g_stamp_write(const e3g_stamp *st, const char *path, e3g_err *err)
     json_object_set_new(root, "external", items_to_json(&st->external, "key", "path", 1));
     json_object_set_new(root, "inputs", items_to_json(&st->inputs, "path", "from", 1));
     json_object_set_new(root, "outputs", items_to_json(&st->outputs, "path", NULL, 1));
-    char *text = json_dumps(root, JSON_INDENT(2) | JSON_PRESERVE_ORDER);
+    int rc = e3g_json_write_atomic(path, root, JSON_INDENT(2) | JSON_PRESERVE_ORDER, err);
     json_decref(root);
-    if (!text)
-        return e3g_fail(err, "%s: cannot encode stamp", path);
-    size_t n = strlen(text);
-    text = e3g_realloc(text, n + 2);
-    text[n] = '\n';
-    int rc = e3g_write_file_atomic(path, text, n + 1, err);
-    free(text);
     return rc;
 }
 

@@ -4,7 +4,8 @@
  * what the values mean, and which options are required, is left to each program. */
 #include "cli.h"
 
-#include "config.h"
+#include "e3g.h"
+#include "suggest.h"
 
 #include <errno.h>
 #include <math.h>
@@ -41,18 +42,17 @@ static const e3g_cli_opt *find_opt(const e3g_cli_opt *opts, const char *arg, siz
     return NULL;
 }
 
-/* Nearest option name to `typed`, when a few edits fix it (as the config's suggestions: up to
- * 2, or a third of the length); first wins on ties. */
+/* Nearest option name to `typed` (suggest.h's rule), or NULL. */
 static const char *suggest(const e3g_cli_opt *opts, const char *typed)
 {
-    int len = (int)strlen(typed), limit = len / 3 > 2 ? len / 3 : 2;
-    const char *best = NULL;
-    int best_d = limit + 1;
-    for (const e3g_cli_opt *o = opts; o->name; o++) {
-        int d = e3g_edit_distance(typed, o->name);
-        if (d < best_d)
-            best = o->name, best_d = d;
-    }
+    size_t n = 0;
+    while (opts[n].name)
+        n++;
+    const char **names = e3g_malloc((n ? n : 1) * sizeof *names);
+    for (size_t i = 0; i < n; i++)
+        names[i] = opts[i].name;
+    const char *best = e3g_suggest(typed, names, n);
+    free(names);
     return best;
 }
 

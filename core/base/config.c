@@ -5,6 +5,7 @@
  * the nearest known name), wrong types, out-of-range values, repeated keys. Getters cannot fail. */
 #include "config.h"
 #include "fsutil.h"
+#include "suggest.h"
 
 #include <ini.h>
 #include <math.h>
@@ -68,67 +69,20 @@ static int first_of_section(size_t i)
     return 1;
 }
 
-/* ---- edit distance and suggestions ---- */
+/* ---- suggestions ---- */
 
-int e3g_edit_distance(const char *a, const char *b)
-{
-    size_t na = strlen(a), nb = strlen(b);
-    int *row = e3g_malloc((nb + 1) * sizeof *row);
-    for (size_t j = 0; j <= nb; j++)
-        row[j] = (int)j;
-    for (size_t i = 1; i <= na; i++) {
-        int diag = row[0]; /* row[i-1][j-1] */
-        row[0] = (int)i;
-        for (size_t j = 1; j <= nb; j++) {
-            int up = row[j];
-            int best = diag + (a[i - 1] != b[j - 1]);
-            if (up + 1 < best)
-                best = up + 1;
-            if (row[j - 1] + 1 < best)
-                best = row[j - 1] + 1;
-            row[j] = best;
-            diag = up;
-        }
-    }
-    int d = row[nb];
-    free(row);
-    return d;
-}
-
-/* A typo is "close" when a few edits fix it: up to 2 (1 for very short names) or a third of
- * its length, whichever is more, so "levle" -> "level" but "x" -> nothing. */
-static int close_enough(const char *typed, int d)
-{
-    int len = (int)strlen(typed);
-    int limit = len / 3;
-    if (limit < 2)
-        limit = len > 3 ? 2 : 1;
-    return d <= limit;
-}
-
-/* Nearest section name (section == NULL) or key of `section` to `typed`; first wins on ties. */
+/* Nearest section name (section == NULL) or key of `section` to `typed` (suggest.h's rule). */
 static const char *suggest(const char *section, const char *typed)
 {
-    const char *best = NULL;
-    int best_d = 0;
-    for (size_t i = 0; e3g_config_schema[i].section; i++) {
+    size_t n = schema_len(), m = 0;
+    const char **cand = e3g_malloc(n * sizeof *cand);
+    for (size_t i = 0; i < n; i++) {
         const e3g_cfg_key *k = &e3g_config_schema[i];
-        const char *cand;
-        if (section) {
-            if (strcmp(k->section, section))
-                continue;
-            cand = k->key;
-        } else {
-            if (!first_of_section(i))
-                continue;
-            cand = k->section;
-        }
-        int d = e3g_edit_distance(typed, cand);
-        if (close_enough(typed, d) && (!best || d < best_d)) {
-            best = cand;
-            best_d = d;
-        }
+        if (section ? !strcmp(k->section, section) : first_of_section(i))
+            cand[m++] = section ? k->key : k->section;
     }
+    const char *best = e3g_suggest(typed, cand, m);
+    free(cand);
     return best;
 }
 

@@ -47,7 +47,7 @@ int e3g_config_line(const e3g_config *c, const char *section, const char *key);
  * included, so writing a default explicitly changes nothing. malloc'd. */
 char *e3g_config_section_canonical(const e3g_config *c, const char *section);
 
-/* Levenshtein distance, exposed for the driver's own suggestions (stage names). */
-int e3g_edit_distance(const char *a, const char *b);
+/* e3g_edit_distance moved to suggest.h; included here for its older users. */
+#include "suggest.h"
 
 #endif

@@ -1,9 +1,11 @@
 /* fsutil.c — atomic output files (temp name beside the target, fsync, rename), mkdir -p and
- * whole-file reads. Every artifact in the project is written through e3g_out_* so that a killed
+ * whole-file reads, rm -rf. Every artifact in the project is written through e3g_out_* so that a killed
  * program leaves at most a "<name>.tmp.<pid>" file, never a half-written artifact. */
 #include "fsutil.h"
 
 #include <errno.h>
+#include <ftw.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
@@ -147,4 +149,23 @@ int e3g_file_exists(const char *path)
 {
     struct stat st;
     return stat(path, &st) == 0;
+}
+
+static int remove_entry(const char *path, const struct stat *sb, int flag, struct FTW *ftw)
+{
+    (void)sb;
+    (void)flag;
+    (void)ftw;
+    return remove(path) != 0 && errno != ENOENT ? -1 : 0;
+}
+
+int e3g_rmtree(const char *path, e3g_err *err)
+{
+    struct stat st;
+    if (lstat(path, &st) != 0)
+        return 1;
+    /* Depth first, never following links: a link is removed, not what it points to. */
+    if (nftw(path, remove_entry, 16, FTW_DEPTH | FTW_PHYS) != 0)
+        return e3g_fail(err, "%s: cannot remove: %s", path, strerror(errno));
+    return 0;
 }

@@ -1,6 +1,6 @@
 /* fsutil.h — files written the way every stage must write them: to a temporary name beside the
  * target, flushed, then renamed into place, so a killed program never leaves a half-written file
- * under the real name. Also mkdir -p and whole-file reads. */
+ * under the real name. Also mkdir -p, rm -rf and whole-file reads. */
 #ifndef E3G_FSUTIL_H
 #define E3G_FSUTIL_H
 
@@ -31,5 +31,9 @@ int e3g_mkdirs(const char *dir, e3g_err *err);
 int e3g_mkdirs_for(const char *path, e3g_err *err);
 
 int e3g_file_exists(const char *path);
+
+/* rm -rf path (a file, or a directory and everything under it; links are removed, never
+ * followed): 0 when removed, 1 when path did not exist, -1 on failure. */
+int e3g_rmtree(const char *path, e3g_err *err);
 
 #endif

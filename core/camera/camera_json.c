@@ -270,32 +270,9 @@ int e3g_camera_save_json(const char *path, const e3g_camera *cam, e3g_camera_for
                          e3g_err *err)
 {
     json_t *o = e3g_camera_to_json(cam, form);
-    char *text = json_dumps(o, JSON_INDENT(2) | JSON_PRESERVE_ORDER | JSON_REAL_PRECISION(17));
+    /* Indented, but each matrix on one line. */
+    int rc = e3g_json_write_atomic(path, o, JSON_INDENT(2) | JSON_PRESERVE_ORDER |
+                                   JSON_REAL_PRECISION(17) | E3G_JSON_FLAT_ARRAYS, err);
     json_decref(o);
-    if (!text)
-        return e3g_fail(err, "%s: could not format the camera as JSON", path);
-    /* Indented, but each matrix on one line: inside brackets, a newline and its indentation
-     * become one space (the object holds no strings that could contain either). */
-    size_t len = strlen(text), n = 0;
-    char *buf = e3g_malloc(len + 2);
-    int depth = 0;
-    for (size_t i = 0; i < len; i++) {
-        char ch = text[i];
-        depth += (ch == '[') - (ch == ']');
-        if (depth > 0 && ch == '\n') {
-            while (text[i + 1] == ' ')
-                i++;
-            if (text[i + 1] != ']' && buf[n - 1] != '[')
-                buf[n++] = ' ';
-            continue;
-        }
-        if (ch == ']' && n > 0 && buf[n - 1] == ' ')
-            n--;
-        buf[n++] = ch;
-    }
-    buf[n++] = '\n';
-    free(text);
-    int rc = e3g_write_file_atomic(path, buf, n, err);
-    free(buf);
     return rc;
 }

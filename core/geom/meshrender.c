@@ -5,6 +5,8 @@
  * own pixel, so output is identical for any thread count. */
 #include "meshrender.h"
 
+#include "normals.h"
+
 #include "embree_device.h"
 
 #include "threads.h"
@@ -130,29 +132,6 @@ static void face_cross(const double *verts, const int32_t *f, double n[3])
     n[2] = e1[0] * e2[1] - e1[1] * e2[0];
 }
 
-/* Area-weighted vertex normals (the unnormalised face cross product is twice the area times the
- * unit normal). Serial, so the sums are in a fixed order. */
-static float *vertex_normals(const double *verts, int nv, const int32_t *faces, int nf)
-{
-    double *acc = e3g_calloc((size_t)nv * 3, sizeof *acc);
-    for (int f = 0; f < nf; f++) {
-        double n[3];
-        face_cross(verts, faces + 3 * f, n);
-        for (int k = 0; k < 3; k++)
-            for (int d = 0; d < 3; d++)
-                acc[3 * faces[3 * f + k] + d] += n[d];
-    }
-    float *out = e3g_malloc((size_t)nv * 3 * sizeof *out);
-    for (int v = 0; v < nv; v++) {
-        double *a = acc + 3 * v;
-        double len = sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
-        for (int d = 0; d < 3; d++)
-            out[3 * v + d] = len > 0 ? (float)(a[d] / len) : 0.0f;
-    }
-    free(acc);
-    return out;
-}
-
 static RTCScene build_scene(e3g_meshrender *r, e3g_err *err)
 {
     RTCScene scene = rtcNewScene(r->device);
@@ -200,7 +179,8 @@ int e3g_meshrender_set_mesh(e3g_meshrender *r, const double *verts, int nv, cons
     memcpy(r->verts, verts, (size_t)nv * 3 * sizeof *r->verts);
     r->faces = e3g_malloc((size_t)nf * 3 * sizeof *r->faces);
     memcpy(r->faces, faces, (size_t)nf * 3 * sizeof *r->faces);
-    r->vnormals = vertex_normals(r->verts, nv, r->faces, nf);
+    r->vnormals = e3g_malloc((size_t)nv * 3 * sizeof *r->vnormals);
+    e3g_vertex_normals_f(r->verts, nv, r->faces, nf, r->vnormals);
     clear_rtc_error(r);
     r->scene = build_scene(r, err);
     if (!r->scene) {

@@ -4,6 +4,8 @@
  * optimiser are in optim.c. */
 #include "nn_impl.h"
 
+#include "e3g_math.h"
+
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -41,18 +43,9 @@ void e3g_nn_params_free(e3g_nn_params *P)
     free(P);
 }
 
-/* splitmix64: small, well mixed, and the same on every platform. */
-static uint64_t mix64(uint64_t *s)
-{
-    uint64_t z = (*s += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-}
-
 static double uniform01(uint64_t *s)
 {
-    return (double)(mix64(s) >> 11) * (1.0 / 9007199254740992.0);
+    return (double)(e3g_splitmix64(s) >> 11) * (1.0 / 9007199254740992.0);
 }
 
 static uint64_t name_seed(uint64_t seed, const char *name)
