@@ -86,20 +86,33 @@ static int parse_args(int argc, char **argv, bake_args *a)
     return e3g_cli_parse(argc, argv, opts, &cli);
 }
 
-/* "D,H,W", each 2..1024. */
+/* "D,H,W", each in its schema range (volume_d, volume_h, volume_w). */
 static int parse_grid(const char *s, e3g_volume_opts *o)
 {
+    static const char *const keys[3] = {"volume_d", "volume_h", "volume_w"};
     int v[3];
     char buf[64];
     snprintf(buf, sizeof buf, "%s", s);
     char *save = NULL, *tok = strtok_r(buf, ",", &save);
-    for (int i = 0; i < 3; i++, tok = strtok_r(NULL, ",", &save))
-        if (!tok || e3g_cli_int(tok, 2, 1024, &v[i])) return -1;
+    for (int i = 0; i < 3; i++, tok = strtok_r(NULL, ",", &save)) {
+        const e3g_cfg_key *k = e3g_schema_key("bake", keys[i]);
+        if (!tok || e3g_cli_int(tok, (long)k->min, (long)k->max, &v[i])) return -1;
+    }
     if (tok) return -1;
     o->d = v[0];
     o->h = v[1];
     o->w = v[2];
     return 0;
+}
+
+/* The usage error of a bad --volume, with the schema's ranges. */
+static int grid_error(const char *s)
+{
+    const e3g_cfg_key *d = e3g_schema_key("bake", "volume_d"), *h = e3g_schema_key("bake", "volume_h"),
+                      *w = e3g_schema_key("bake", "volume_w");
+    return e3g_cli_usage_error(&cli, "--volume '%s': expected D,H,W with D %ld..%ld, H %ld..%ld, "
+                               "W %ld..%ld", s, (long)d->min, (long)d->max, (long)h->min,
+                               (long)h->max, (long)w->min, (long)w->max);
 }
 
 static void opts_from_config(const e3g_config *c, bake_opts *o)
@@ -114,28 +127,27 @@ static void opts_from_config(const e3g_config *c, bake_opts *o)
     o->vol.bbox_scale = e3g_config_float(c, "bake", "bbox_scale");
 }
 
-/* Options from the config (or the schema's defaults, which the volume defaults mirror), then the
- * command line over them. Returns -1 to go on, else an exit code. */
+/* Options from the config (or, without one, the schema's defaults), then the command line over
+ * them, in the schema's ranges. Returns -1 to go on, else an exit code. */
 static int resolve_options(const bake_args *a, bake_opts *o)
 {
-    e3g_volume_opts_default(&o->vol);
-    o->vol.progress = 1;
-    o->uv_size = 128;
+    e3g_config *c = NULL;
     if (a->config) {
         e3g_err err = {{0}};
-        e3g_config *c = NULL;
         if (e3g_config_load(a->config, &c, &err)) return runtime_error(&err);
-        opts_from_config(c, o);
-        e3g_config_free(c);
     }
-    if (a->uv_size && e3g_cli_int(a->uv_size, 1, 8192, &o->uv_size))
-        return e3g_cli_usage_error(&cli, "--uv-size '%s': expected an integer 1..8192",
-                                   a->uv_size);
+    e3g_volume_opts_default(&o->vol);
+    o->vol.progress = 1;
+    opts_from_config(c, o); /* c == NULL: the defaults */
+    e3g_config_free(c);
+    int rc;
+    if (a->uv_size &&
+        (rc = e3g_cli_key_int(&cli, "--uv-size", a->uv_size, "bake", "uv_size", &o->uv_size)))
+        return rc;
     if (a->volume && parse_grid(a->volume, &o->vol))
-        return e3g_cli_usage_error(&cli, "--volume '%s': expected D,H,W with each 2..1024",
-                                   a->volume);
-    if (a->knn && e3g_cli_int(a->knn, 1, 63, &o->vol.k))
-        return e3g_cli_usage_error(&cli, "--knn '%s': expected an integer 1..63", a->knn);
+        return grid_error(a->volume);
+    if (a->knn && (rc = e3g_cli_key_int(&cli, "--knn", a->knn, "bake", "knn", &o->vol.k)))
+        return rc;
     return -1;
 }
 

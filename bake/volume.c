@@ -2,6 +2,7 @@
  * by core/knn.h, clamped inverse-distance weights. Sampling the volume is core/skinning.c's job;
  * writing it is bake_main.c's. */
 #include "volume.h"
+#include "config.h"
 #include "knn.h"
 #include "log.h"
 #include "threads.h"
@@ -14,13 +15,14 @@
 
 void e3g_volume_opts_default(e3g_volume_opts *o)
 {
-    o->d = 16;
-    o->h = 64;
-    o->w = 64;
-    o->k = 10;
-    o->dist_min = 3e-5;
-    o->dist_max = 0.1;
-    o->bbox_scale = 1.2;
+    /* The [bake] section's schema defaults (config_schema.c). */
+    o->d = (int)e3g_config_int(NULL, "bake", "volume_d");
+    o->h = (int)e3g_config_int(NULL, "bake", "volume_h");
+    o->w = (int)e3g_config_int(NULL, "bake", "volume_w");
+    o->k = (int)e3g_config_int(NULL, "bake", "knn");
+    o->dist_min = e3g_config_float(NULL, "bake", "dist_min");
+    o->dist_max = e3g_config_float(NULL, "bake", "dist_max");
+    o->bbox_scale = e3g_config_float(NULL, "bake", "bbox_scale");
     o->progress = 0;
 }
 

@@ -19,6 +19,7 @@ typedef struct e3g_volume_opts {
     int progress;        /* progress lines (default 0) */
 } e3g_volume_opts;
 
+/* The [bake] keys' schema defaults (config_schema.c); progress off. */
 void e3g_volume_opts_default(e3g_volume_opts *o);
 
 /* The canonical box of nv vertices: centre +- half-extent * scale per axis. */

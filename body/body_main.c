@@ -130,33 +130,22 @@ typedef struct body_plan {
     int preview_size;
 } body_plan;
 
-static int parse_number(const char *s, const char *opt, double lo, double hi, double *out)
-{
-    if (e3g_cli_float(s, lo, hi, out) == 0)
-        return 0;
-    fprintf(stderr, "e3g-body: option '%s': expected a number in [%g, %g], got '%s'\n", opt, lo,
-            hi, s);
-    return -1;
-}
-
+/* Returns 0, or the exit code of a usage error (printed). cfg == NULL: the schema's defaults. */
 static int make_plan(const body_args *a, const e3g_config *cfg, body_plan *plan)
 {
-    e3g_synth_opts so;
-    e3g_synth_opts_default(&so);
     memset(plan, 0, sizeof *plan);
     plan->model = a->model;
     if (!plan->model && cfg && e3g_config_str(cfg, "body", "model")[0])
         plan->model = e3g_config_str(cfg, "body", "model");
-    plan->height = cfg ? e3g_config_float(cfg, "body", "height") : so.height;
-    if (a->height && parse_number(a->height, "--height", 1.0, 2.5, &plan->height) != 0)
-        return -1;
-    plan->preview_size = cfg ? (int)e3g_config_int(cfg, "body", "preview_size") : 0;
-    double size;
-    if (a->preview_size) {
-        if (parse_number(a->preview_size, "--preview-size", 64, 4096, &size) != 0)
-            return -1;
-        plan->preview_size = (int)size;
-    }
+    plan->height = e3g_config_float(cfg, "body", "height");
+    plan->preview_size = (int)e3g_config_int(cfg, "body", "preview_size");
+    int rc;
+    if (a->height &&
+        (rc = e3g_cli_key_float(&cli, "--height", a->height, "body", "height", &plan->height)))
+        return rc;
+    if (a->preview_size && (rc = e3g_cli_key_int(&cli, "--preview-size", a->preview_size, "body",
+                                                 "preview_size", &plan->preview_size)))
+        return rc;
     if (a->preview) {
         snprintf(plan->preview, sizeof plan->preview, "%s", a->preview);
     } else if (cfg && e3g_config_bool(cfg, "body", "preview") && a->out) {
@@ -198,7 +187,7 @@ static int run_stage(const body_args *a)
     if (rc != 0) {
         if (cfg)
             e3g_config_free(cfg);
-        return E3G_CLI_EXIT_USAGE;
+        return rc;
     }
     rc = build_body(&plan, &b, &err);
     if (rc == 0)

@@ -6,6 +6,7 @@
  * no learned pose correctives. Everything is deterministic arithmetic: no randomness at all. */
 #include "synth_body.h"
 
+#include "config.h"
 #include "synth_atlas.h"
 #include "synth_blend.h"
 #include "synth_rig.h"
@@ -15,7 +16,7 @@
 
 void e3g_synth_opts_default(e3g_synth_opts *o)
 {
-    o->height = 1.70;
+    o->height = e3g_config_float(NULL, "body", "height"); /* the schema's default */
 }
 
 /* Face = the front half of the head (in front of the head centre), hands = palms and fingers

@@ -12,6 +12,7 @@ typedef struct e3g_synth_opts {
     double height;   /* stature in metres (default 1.70) */
 } e3g_synth_opts;
 
+/* The [body] keys' schema defaults (config_schema.c): height. */
 void e3g_synth_opts_default(e3g_synth_opts *o);
 /* Deterministic: same options give a bit-identical body. */
 int e3g_synth_body_build(const e3g_synth_opts *o, e3g_body **out, e3g_err *err);

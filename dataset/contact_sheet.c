@@ -4,6 +4,7 @@
  * here. Renders nothing itself, so it is cheap to run after all shards of a views run. */
 #include "contact_sheet.h"
 
+#include "config.h"
 #include "image.h"
 
 #include <stdio.h>
@@ -15,8 +16,8 @@ static const float GUTTER_GREY = 0.75f;
 
 void e3g_sheet_opts_default(e3g_sheet_opts *o)
 {
-    o->max_identities = 6;
-    o->columns = 6;
+    o->max_identities = (int)e3g_config_int(NULL, "views", "sheet_identities"); /* schema's */
+    o->columns = (int)e3g_config_int(NULL, "views", "sheet_views");
     o->tile = 128;
 }
 

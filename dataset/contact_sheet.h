@@ -13,6 +13,7 @@ typedef struct e3g_sheet_opts {
                            whole factor to fit */
 } e3g_sheet_opts;
 
+/* The [views] sheet keys' schema defaults (config_schema.c); tile 128. */
 void e3g_sheet_opts_default(e3g_sheet_opts *o);
 
 /* Writes out_path from views_dir/<ids[r]>/... for the first rows of ids. Errors name the view

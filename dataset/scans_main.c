@@ -75,45 +75,35 @@ typedef struct scans_plan {
     const char *thuman_dir, *smplx_dir, *model, *out_dir;
 } scans_plan;
 
-static int parse_int(const char *s, const char *opt, long lo, long hi, int *out)
-{
-    if (e3g_cli_int(s, lo, hi, out) == 0)
-        return 0;
-    fprintf(stderr, "e3g-scans: option '%s': expected an integer in [%ld, %ld], got '%s'\n", opt,
-            lo, hi, s);
-    return -1;
-}
-
 static int make_plan(const scans_args *a, const e3g_config *cfg, scans_plan *p)
 {
     memset(p, 0, sizeof *p);
-    const char *source = a->source ? a->source : cfg ? e3g_config_str(cfg, "scans", "source")
-                                                     : "synthetic";
+    const char *source = a->source ? a->source : e3g_config_str(cfg, "scans", "source");
     if (strcmp(source, "synthetic") != 0 && strcmp(source, "thuman2") != 0) {
         fprintf(stderr, "e3g-scans: option '--source': expected synthetic or thuman2, got '%s'\n",
                 source);
         return -1;
     }
     p->thuman = strcmp(source, "thuman2") == 0;
-    p->subjects = cfg ? (int)e3g_config_int(cfg, "scans", "subjects") : 24;
-    p->texture_size = cfg ? (int)e3g_config_int(cfg, "scans", "texture_size") : 512;
-    p->max_scans = cfg ? (int)e3g_config_int(cfg, "scans", "max_scans") : 0;
-    p->allow_failures = a->allow_failures || (cfg && e3g_config_bool(cfg, "scans", "allow_failures"));
-    p->seed = cfg ? (uint64_t)e3g_config_int(cfg, "pipeline", "seed") : 0;
-    p->thuman_dir = a->thuman_dir ? a->thuman_dir : cfg ? e3g_config_str(cfg, "scans", "thuman_dir")
-                                                        : "";
-    p->smplx_dir = a->smplx_dir ? a->smplx_dir : cfg ? e3g_config_str(cfg, "scans", "smplx_dir")
-                                                     : "";
+    /* cfg == NULL: the schema's defaults. */
+    p->subjects = (int)e3g_config_int(cfg, "scans", "subjects");
+    p->texture_size = (int)e3g_config_int(cfg, "scans", "texture_size");
+    p->max_scans = (int)e3g_config_int(cfg, "scans", "max_scans");
+    p->allow_failures = a->allow_failures || e3g_config_bool(cfg, "scans", "allow_failures");
+    p->seed = (uint64_t)e3g_config_int(cfg, "pipeline", "seed");
+    p->thuman_dir = a->thuman_dir ? a->thuman_dir : e3g_config_str(cfg, "scans", "thuman_dir");
+    p->smplx_dir = a->smplx_dir ? a->smplx_dir : e3g_config_str(cfg, "scans", "smplx_dir");
     p->model = a->model;
     p->out_dir = a->out_dir;
     int seed;
-    if (a->subjects && parse_int(a->subjects, "--subjects", 1, 100000, &p->subjects) != 0)
+    if (a->subjects &&
+        e3g_cli_key_int(&cli, "--subjects", a->subjects, "scans", "subjects", &p->subjects))
         return -1;
-    if (a->texture_size &&
-        parse_int(a->texture_size, "--texture-size", 64, 8192, &p->texture_size) != 0)
+    if (a->texture_size && e3g_cli_key_int(&cli, "--texture-size", a->texture_size, "scans",
+                                           "texture_size", &p->texture_size))
         return -1;
     if (a->seed) {
-        if (parse_int(a->seed, "--seed", 0, 2147483647L, &seed) != 0)
+        if (e3g_cli_key_int(&cli, "--seed", a->seed, "pipeline", "seed", &seed))
             return -1;
         p->seed = (uint64_t)seed;
     }

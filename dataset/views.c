@@ -35,11 +35,7 @@ enum { ROW_CHUNK = 4, AA = 2 };
 
 void e3g_views_opts_default(e3g_views_opts *o)
 {
-    o->azimuths = 18;
-    o->elevations = 3;
-    o->resolution = 256;
-    o->shading = E3G_VIEWS_UNLIT;
-    o->antialias = 1;
+    e3g_views_opts_from_config(NULL, o); /* the schema's defaults */
 }
 
 void e3g_views_opts_from_config(const e3g_config *cfg, e3g_views_opts *o)

@@ -40,8 +40,9 @@ typedef struct e3g_views_opts {
     int antialias;  /* 1: 2x2 samples per pixel (default) */
 } e3g_views_opts;
 
+/* The [views] keys' schema defaults (config_schema.c). */
 void e3g_views_opts_default(e3g_views_opts *o);
-/* From the [views] section (the schema has validated the ranges). */
+/* From the [views] section (the schema has validated the ranges); cfg == NULL: the defaults. */
 void e3g_views_opts_from_config(const e3g_config *cfg, e3g_views_opts *o);
 int e3g_views_opts_check(const e3g_views_opts *o, e3g_err *err);
 

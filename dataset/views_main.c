@@ -100,13 +100,15 @@ static int resolve_opts(const views_args *a, e3g_views_opts *o, e3g_sheet_opts *
     so->max_identities = (int)e3g_config_int(cfg, "views", "sheet_identities");
     so->columns = (int)e3g_config_int(cfg, "views", "sheet_views");
     e3g_config_free(cfg);
-    if (a->azimuths && e3g_cli_int(a->azimuths, 1, E3G_VIEWS_MAX_AZIMUTHS, &o->azimuths))
-        return e3g_cli_usage_error(&cli, "--azimuths: expected 1..99, got '%s'", a->azimuths);
-    if (a->elevations && e3g_cli_int(a->elevations, 1, E3G_VIEWS_MAX_ELEVATIONS, &o->elevations))
-        return e3g_cli_usage_error(&cli, "--elevations: expected 1..9, got '%s'", a->elevations);
-    if (a->resolution && e3g_cli_int(a->resolution, 16, 4096, &o->resolution))
-        return e3g_cli_usage_error(&cli, "--resolution: expected 16..4096, got '%s'",
-                                   a->resolution);
+    if (a->azimuths && (rc = e3g_cli_key_int(&cli, "--azimuths", a->azimuths, "views",
+                                             "azimuths", &o->azimuths)))
+        return rc;
+    if (a->elevations && (rc = e3g_cli_key_int(&cli, "--elevations", a->elevations, "views",
+                                               "elevations", &o->elevations)))
+        return rc;
+    if (a->resolution && (rc = e3g_cli_key_int(&cli, "--resolution", a->resolution, "views",
+                                               "resolution", &o->resolution)))
+        return rc;
     if (a->shading) {
         if (strcmp(a->shading, "unlit") && strcmp(a->shading, "lambert"))
             return e3g_cli_usage_error(&cli, "--shading: expected unlit or lambert, got '%s'",

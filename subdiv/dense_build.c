@@ -6,6 +6,7 @@
  * here (core/body/dense.c needs no OpenSubdiv). */
 #include "dense_build.h"
 
+#include "config.h"
 #include "log.h"
 #include "threads.h"
 
@@ -18,11 +19,13 @@
 
 void e3g_dense_opts_default(e3g_dense_opts *o)
 {
-    o->level = 1;
-    o->scheme = E3G_OSD_LINEAR;
-    o->num_betas = 10;
-    o->num_expression = 10;
-    o->posedirs = 1;
+    /* The [subdiv] section's schema defaults (config_schema.c). */
+    o->level = (int)e3g_config_int(NULL, "subdiv", "level");
+    if (e3g_osd_scheme_parse(e3g_config_str(NULL, "subdiv", "scheme"), &o->scheme) != 0)
+        o->scheme = E3G_OSD_LINEAR; /* unreachable: the schema's choices are the parser's */
+    o->num_betas = (int)e3g_config_int(NULL, "subdiv", "num_betas");
+    o->num_expression = (int)e3g_config_int(NULL, "subdiv", "num_expression");
+    o->posedirs = e3g_config_bool(NULL, "subdiv", "posedirs");
     o->progress = 0;
 }
 

@@ -16,6 +16,7 @@ typedef struct e3g_dense_opts {
     int progress;           /* 1: progress lines on the long loops (default 0) */
 } e3g_dense_opts;
 
+/* The [subdiv] keys' schema defaults (config_schema.c); progress off. */
 void e3g_dense_opts_default(e3g_dense_opts *o);
 
 /* Refines body b. Errors (bad options, topology Far rejects) name the field. */

@@ -17,7 +17,6 @@
  * string into the stage stamp. */
 #define SUBDIV_VERSION "e3g-subdiv " E3G_VERSION " (subdiv-1)"
 
-#define LEVEL_MAX 4 /* as the [subdiv] level key of the config schema */
 
 typedef struct subdiv_args {
     const char *config, *model, *out;
@@ -92,16 +91,18 @@ static int resolve_options(const subdiv_args *a, e3g_dense_opts *o)
             return runtime_error(&err);
         }
     }
-    if (a->level && e3g_cli_int(a->level, 0, LEVEL_MAX, &o->level))
-        return e3g_cli_usage_error(&cli, "--level '%s': expected an integer 0..4", a->level);
+    int rc;
+    if (a->level && (rc = e3g_cli_key_int(&cli, "--level", a->level, "subdiv", "level", &o->level)))
+        return rc;
     if (a->scheme && e3g_osd_scheme_parse(a->scheme, &o->scheme))
         return e3g_cli_usage_error(&cli, "--scheme '%s': expected linear or loop", a->scheme);
-    if (a->num_betas && e3g_cli_int(a->num_betas, 0, 300, &o->num_betas))
-        return e3g_cli_usage_error(&cli, "--num-betas '%s': expected an integer 0..300",
-                                   a->num_betas);
-    if (a->num_expression && e3g_cli_int(a->num_expression, 0, 100, &o->num_expression))
-        return e3g_cli_usage_error(&cli, "--num-expression '%s': expected an integer 0..100",
-                                   a->num_expression);
+    if (a->num_betas && (rc = e3g_cli_key_int(&cli, "--num-betas", a->num_betas, "subdiv",
+                                              "num_betas", &o->num_betas)))
+        return rc;
+    if (a->num_expression && (rc = e3g_cli_key_int(&cli, "--num-expression", a->num_expression,
+                                                   "subdiv", "num_expression",
+                                                   &o->num_expression)))
+        return rc;
     if (a->posedirs >= 0) o->posedirs = a->posedirs;
     return -1;
 }

@@ -1,10 +1,11 @@
 /* cli.c — the shared command-line parser (cli.h): matches `--name`, `--name value` and
  * `--name=value` against a program's option table, answers --help and --version, and reports
- * usage errors as "PROG: message" with a near-miss suggestion. It never exits and keeps no state:
- * what the values mean, and which options are required, is left to each program. */
+ * usage errors as "PROG: message" with a near-miss suggestion; checks the values of options that
+ * mirror config keys against the schema's ranges. It never exits and keeps no state: what the
+ * values mean, and which options are required, is left to each program. */
 #include "cli.h"
 
-#include "e3g.h"
+#include "config.h"
 #include "suggest.h"
 
 #include <errno.h>
@@ -118,4 +119,37 @@ int e3g_cli_float(const char *s, double lo, double hi, double *out)
         return -1;
     *out = v;
     return 0;
+}
+
+/* The schema entry of [section] key, which must be of type t (else a programming error). */
+static const e3g_cfg_key *key_of_type(const char *section, const char *key, e3g_cfg_type t,
+                                      const char *fn)
+{
+    const e3g_cfg_key *k = e3g_schema_key(section, key);
+    if (k->type != t) {
+        fprintf(stderr, "%s: [%s] %s has another type in the config schema (programming "
+                "error)\n", fn, section, key);
+        abort();
+    }
+    return k;
+}
+
+int e3g_cli_key_int(const e3g_cli_info *info, const char *opt, const char *text,
+                    const char *section, const char *key, int *out)
+{
+    const e3g_cfg_key *k = key_of_type(section, key, E3G_CFG_INT, "e3g_cli_key_int");
+    if (e3g_cli_int(text, (long)k->min, (long)k->max, out) == 0)
+        return 0;
+    return e3g_cli_usage_error(info, "%s '%s': expected an integer %ld..%ld", opt, text,
+                               (long)k->min, (long)k->max);
+}
+
+int e3g_cli_key_float(const e3g_cli_info *info, const char *opt, const char *text,
+                      const char *section, const char *key, double *out)
+{
+    const e3g_cfg_key *k = key_of_type(section, key, E3G_CFG_FLOAT, "e3g_cli_key_float");
+    if (e3g_cli_float(text, k->min, k->max, out) == 0)
+        return 0;
+    return e3g_cli_usage_error(info, "%s '%s': expected a number %.15g..%.15g", opt, text, k->min,
+                               k->max);
 }

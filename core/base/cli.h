@@ -1,7 +1,9 @@
 /* cli.h — the one command-line parser of the stage and viewer programs: a table of long options
  * (`--name value`, `--name=value`, or a flag), --help / -h and --version, and usage errors that
  * name the program and exit 2. Values are kept as text (pointers into argv) and checked later by
- * the program with e3g_cli_int / e3g_cli_float, so each keeps its own range and message. */
+ * the program: an option that mirrors a config key with e3g_cli_key_int / e3g_cli_key_float,
+ * which take the range from the config schema (config_schema.c) and word the message alike in
+ * every program; any other with e3g_cli_int / e3g_cli_float and the program's own range. */
 #ifndef E3G_CLI_H
 #define E3G_CLI_H
 
@@ -47,5 +49,16 @@ int e3g_cli_int(const char *s, long lo, long hi, int *out);
 
 /* A finite decimal number in [lo, hi] into *out; 0, or -1 leaving *out as it was. */
 int e3g_cli_float(const char *s, double lo, double hi, double *out);
+
+/* The value of option opt ("--uv-size"), given as text, of a command-line option that mirrors the
+ * INT key [section] key: a whole number in the schema's range into *out. 0, or
+ * E3G_CLI_EXIT_USAGE after "PROG: OPT 'TEXT': expected an integer MIN..MAX" (as
+ * e3g_cli_usage_error), leaving *out as it was. */
+int e3g_cli_key_int(const e3g_cli_info *info, const char *opt, const char *text,
+                    const char *section, const char *key, int *out);
+
+/* The same for a FLOAT key: "PROG: OPT 'TEXT': expected a number MIN..MAX". */
+int e3g_cli_key_float(const e3g_cli_info *info, const char *opt, const char *text,
+                      const char *section, const char *key, double *out);
 
 #endif

@@ -9,6 +9,7 @@
 
 #include <ini.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -467,9 +468,8 @@ static const char *type_name(e3g_cfg_type t)
     return (unsigned)t < E3G_ARRAY_LEN(names) ? names[t] : "?";
 }
 
-/* The one abort allowed here: a getter asked for a key or type the schema does not declare. */
-static const cfg_val *lookup(const e3g_config *c, const char *section, const char *key,
-                             const char *getter, int t1, int t2)
+/* Index of [section] key; the one abort allowed here: a key the schema does not declare. */
+static long must_find_key(const char *section, const char *key, const char *getter)
 {
     long i = find_key(section, key);
     if (i < 0) {
@@ -477,6 +477,41 @@ static const cfg_val *lookup(const e3g_config *c, const char *section, const cha
                 section, key);
         abort();
     }
+    return i;
+}
+
+const e3g_cfg_key *e3g_schema_key(const char *section, const char *key)
+{
+    return &e3g_config_schema[must_find_key(section, key, "e3g_schema_key")];
+}
+
+/* The defaults, parsed once (the empty file) for getters given c == NULL. */
+static e3g_config *g_defaults;
+static pthread_once_t g_defaults_once = PTHREAD_ONCE_INIT;
+
+static void parse_defaults(void)
+{
+    e3g_err err;
+    if (e3g_config_parse("", "(defaults)", &g_defaults, &err) != 0) {
+        fprintf(stderr, "%s (programming error)\n", err.msg);
+        abort();
+    }
+}
+
+static const e3g_config *or_defaults(const e3g_config *c)
+{
+    if (c)
+        return c;
+    pthread_once(&g_defaults_once, parse_defaults);
+    return g_defaults;
+}
+
+/* A getter asked for a key or type the schema does not declare aborts. */
+static const cfg_val *lookup(const e3g_config *c, const char *section, const char *key,
+                             const char *getter, int t1, int t2)
+{
+    long i = must_find_key(section, key, getter);
+    c = or_defaults(c);
     e3g_cfg_type t = e3g_config_schema[i].type;
     if ((int)t != t1 && (int)t != t2) {
         fprintf(stderr, "%s: [%s] %s is of type %s (programming error)\n", getter, section, key,
@@ -508,13 +543,8 @@ const char *e3g_config_str(const e3g_config *c, const char *section, const char 
 
 int e3g_config_line(const e3g_config *c, const char *section, const char *key)
 {
-    long i = find_key(section, key);
-    if (i < 0) {
-        fprintf(stderr, "e3g_config_line: [%s] %s is not in the config schema (programming error)\n",
-                section, key);
-        abort();
-    }
-    return c->v[i].line;
+    long i = must_find_key(section, key, "e3g_config_line");
+    return or_defaults(c)->v[i].line;
 }
 
 static void format_value(const e3g_cfg_key *k, const cfg_val *v, char *buf, size_t cap)

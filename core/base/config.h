@@ -26,6 +26,11 @@ typedef struct e3g_cfg_key {
 /* The schema, terminated by an entry with section == NULL. */
 extern const e3g_cfg_key e3g_config_schema[];
 
+/* The schema's entry for [section] key: type, default (as text), range, choices, help. The one
+ * source of every default and range: programs and libraries read theirs from here (or from the
+ * getters below with c == NULL). A key the schema lacks is a programming error and aborts. */
+const e3g_cfg_key *e3g_schema_key(const char *section, const char *key);
+
 typedef struct e3g_config e3g_config;
 
 /* Parses and validates. `name` is the file name used in messages. */
@@ -34,11 +39,12 @@ int e3g_config_load(const char *path, e3g_config **out, e3g_err *err);
 void e3g_config_free(e3g_config *c);
 const char *e3g_config_path(const e3g_config *c);
 
+/* Values of a loaded config; c == NULL gives the schema's default (parsed as a file would be). */
 int64_t e3g_config_int(const e3g_config *c, const char *section, const char *key);
 double e3g_config_float(const e3g_config *c, const char *section, const char *key);
 int e3g_config_bool(const e3g_config *c, const char *section, const char *key);
 const char *e3g_config_str(const e3g_config *c, const char *section, const char *key);
-/* Line of the key in the file, or 0 when the default is in force. */
+/* Line of the key in the file, or 0 when the default is in force (always 0 for c == NULL). */
 int e3g_config_line(const e3g_config *c, const char *section, const char *key);
 
 /* Canonical text of one section for stamps: every schema key of the section, in schema order,
