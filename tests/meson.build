@@ -9,6 +9,8 @@ test_env.set('E3G_PYTHON', '/usr/bin/python3')
 unit_tests = {
   'core/base/test_core' : [base_dep],
   'core/base/test_cli' : [base_dep],
+  'core/base/test_helpers' : [base_dep],
+  'core/base/test_config_schema' : [base_dep],
   'core/io/test_npy' : [io_dep],
   'core/io/test_unpickle' : [io_dep],
   'core/body/test_body' : [body_dep],
