@@ -32,6 +32,8 @@ unit_tests = {
   'core/base/test_log' : [base_dep],
   'core/base/test_threads' : [base_dep],
   'core/base/test_cli' : [base_dep],
+  'core/base/test_helpers' : [base_dep],
+  'core/base/test_config_schema' : [base_dep],
   'core/io/test_npy' : [io_dep],
   'core/io/test_unpickle' : [io_dep],
   'core/body/test_body' : [body_dep],

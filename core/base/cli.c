@@ -1,10 +1,12 @@
 /* cli.c — the shared command-line parser (cli.h): matches `--name`, `--name value` and
  * `--name=value` against a program's option table, answers --help and --version, and reports
- * usage errors as "PROG: message" with a near-miss suggestion. It never exits and keeps no state:
- * what the values mean, and which options are required, is left to each program. */
+ * usage errors as "PROG: message" with a near-miss suggestion; checks the values of options that
+ * mirror config keys against the schema's ranges. It never exits and keeps no state: what the
+ * values mean, and which options are required, is left to each program. */
 #include "cli.h"
 
 #include "config.h"
+#include "suggest.h"
 
 #include <errno.h>
 #include <math.h>
@@ -41,18 +43,17 @@ static const e3g_cli_opt *find_opt(const e3g_cli_opt *opts, const char *arg, siz
     return NULL;
 }
 
-/* Nearest option name to `typed`, when a few edits fix it (as the config's suggestions: up to
- * 2, or a third of the length); first wins on ties. */
+/* Nearest option name to `typed` (suggest.h's rule), or NULL. */
 static const char *suggest(const e3g_cli_opt *opts, const char *typed)
 {
-    int len = (int)strlen(typed), limit = len / 3 > 2 ? len / 3 : 2;
-    const char *best = NULL;
-    int best_d = limit + 1;
-    for (const e3g_cli_opt *o = opts; o->name; o++) {
-        int d = e3g_edit_distance(typed, o->name);
-        if (d < best_d)
-            best = o->name, best_d = d;
-    }
+    size_t n = 0;
+    while (opts[n].name)
+        n++;
+    const char **names = e3g_malloc((n ? n : 1) * sizeof *names);
+    for (size_t i = 0; i < n; i++)
+        names[i] = opts[i].name;
+    const char *best = e3g_suggest(typed, names, n);
+    free(names);
     return best;
 }
 
@@ -118,4 +119,37 @@ int e3g_cli_float(const char *s, double lo, double hi, double *out)
         return -1;
     *out = v;
     return 0;
+}
+
+/* The schema entry of [section] key, which must be of type t (else a programming error). */
+static const e3g_cfg_key *key_of_type(const char *section, const char *key, e3g_cfg_type t,
+                                      const char *fn)
+{
+    const e3g_cfg_key *k = e3g_schema_key(section, key);
+    if (k->type != t) {
+        fprintf(stderr, "%s: [%s] %s has another type in the config schema (programming "
+                "error)\n", fn, section, key);
+        abort();
+    }
+    return k;
+}
+
+int e3g_cli_key_int(const e3g_cli_info *info, const char *opt, const char *text,
+                    const char *section, const char *key, int *out)
+{
+    const e3g_cfg_key *k = key_of_type(section, key, E3G_CFG_INT, "e3g_cli_key_int");
+    if (e3g_cli_int(text, (long)k->min, (long)k->max, out) == 0)
+        return 0;
+    return e3g_cli_usage_error(info, "%s '%s': expected an integer %ld..%ld", opt, text,
+                               (long)k->min, (long)k->max);
+}
+
+int e3g_cli_key_float(const e3g_cli_info *info, const char *opt, const char *text,
+                      const char *section, const char *key, double *out)
+{
+    const e3g_cfg_key *k = key_of_type(section, key, E3G_CFG_FLOAT, "e3g_cli_key_float");
+    if (e3g_cli_float(text, k->min, k->max, out) == 0)
+        return 0;
+    return e3g_cli_usage_error(info, "%s '%s': expected a number %.15g..%.15g", opt, text, k->min,
+                               k->max);
 }

@@ -5,9 +5,11 @@
  * the nearest known name), wrong types, out-of-range values, repeated keys. Getters cannot fail. */
 #include "config.h"
 #include "fsutil.h"
+#include "suggest.h"
 
 #include <ini.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -68,67 +70,20 @@ static int first_of_section(size_t i)
     return 1;
 }
 
-/* ---- edit distance and suggestions ---- */
+/* ---- suggestions ---- */
 
-int e3g_edit_distance(const char *a, const char *b)
-{
-    size_t na = strlen(a), nb = strlen(b);
-    int *row = e3g_malloc((nb + 1) * sizeof *row);
-    for (size_t j = 0; j <= nb; j++)
-        row[j] = (int)j;
-    for (size_t i = 1; i <= na; i++) {
-        int diag = row[0]; /* row[i-1][j-1] */
-        row[0] = (int)i;
-        for (size_t j = 1; j <= nb; j++) {
-            int up = row[j];
-            int best = diag + (a[i - 1] != b[j - 1]);
-            if (up + 1 < best)
-                best = up + 1;
-            if (row[j - 1] + 1 < best)
-                best = row[j - 1] + 1;
-            row[j] = best;
-            diag = up;
-        }
-    }
-    int d = row[nb];
-    free(row);
-    return d;
-}
-
-/* A typo is "close" when a few edits fix it: up to 2 (1 for very short names) or a third of
- * its length, whichever is more, so "levle" -> "level" but "x" -> nothing. */
-static int close_enough(const char *typed, int d)
-{
-    int len = (int)strlen(typed);
-    int limit = len / 3;
-    if (limit < 2)
-        limit = len > 3 ? 2 : 1;
-    return d <= limit;
-}
-
-/* Nearest section name (section == NULL) or key of `section` to `typed`; first wins on ties. */
+/* Nearest section name (section == NULL) or key of `section` to `typed` (suggest.h's rule). */
 static const char *suggest(const char *section, const char *typed)
 {
-    const char *best = NULL;
-    int best_d = 0;
-    for (size_t i = 0; e3g_config_schema[i].section; i++) {
+    size_t n = schema_len(), m = 0;
+    const char **cand = e3g_malloc(n * sizeof *cand);
+    for (size_t i = 0; i < n; i++) {
         const e3g_cfg_key *k = &e3g_config_schema[i];
-        const char *cand;
-        if (section) {
-            if (strcmp(k->section, section))
-                continue;
-            cand = k->key;
-        } else {
-            if (!first_of_section(i))
-                continue;
-            cand = k->section;
-        }
-        int d = e3g_edit_distance(typed, cand);
-        if (close_enough(typed, d) && (!best || d < best_d)) {
-            best = cand;
-            best_d = d;
-        }
+        if (section ? !strcmp(k->section, section) : first_of_section(i))
+            cand[m++] = section ? k->key : k->section;
     }
+    const char *best = e3g_suggest(typed, cand, m);
+    free(cand);
     return best;
 }
 
@@ -513,9 +468,8 @@ static const char *type_name(e3g_cfg_type t)
     return (unsigned)t < E3G_ARRAY_LEN(names) ? names[t] : "?";
 }
 
-/* The one abort allowed here: a getter asked for a key or type the schema does not declare. */
-static const cfg_val *lookup(const e3g_config *c, const char *section, const char *key,
-                             const char *getter, int t1, int t2)
+/* Index of [section] key; the one abort allowed here: a key the schema does not declare. */
+static long must_find_key(const char *section, const char *key, const char *getter)
 {
     long i = find_key(section, key);
     if (i < 0) {
@@ -523,6 +477,41 @@ static const cfg_val *lookup(const e3g_config *c, const char *section, const cha
                 section, key);
         abort();
     }
+    return i;
+}
+
+const e3g_cfg_key *e3g_schema_key(const char *section, const char *key)
+{
+    return &e3g_config_schema[must_find_key(section, key, "e3g_schema_key")];
+}
+
+/* The defaults, parsed once (the empty file) for getters given c == NULL. */
+static e3g_config *g_defaults;
+static pthread_once_t g_defaults_once = PTHREAD_ONCE_INIT;
+
+static void parse_defaults(void)
+{
+    e3g_err err;
+    if (e3g_config_parse("", "(defaults)", &g_defaults, &err) != 0) {
+        fprintf(stderr, "%s (programming error)\n", err.msg);
+        abort();
+    }
+}
+
+static const e3g_config *or_defaults(const e3g_config *c)
+{
+    if (c)
+        return c;
+    pthread_once(&g_defaults_once, parse_defaults);
+    return g_defaults;
+}
+
+/* A getter asked for a key or type the schema does not declare aborts. */
+static const cfg_val *lookup(const e3g_config *c, const char *section, const char *key,
+                             const char *getter, int t1, int t2)
+{
+    long i = must_find_key(section, key, getter);
+    c = or_defaults(c);
     e3g_cfg_type t = e3g_config_schema[i].type;
     if ((int)t != t1 && (int)t != t2) {
         fprintf(stderr, "%s: [%s] %s is of type %s (programming error)\n", getter, section, key,
@@ -554,13 +543,8 @@ const char *e3g_config_str(const e3g_config *c, const char *section, const char 
 
 int e3g_config_line(const e3g_config *c, const char *section, const char *key)
 {
-    long i = find_key(section, key);
-    if (i < 0) {
-        fprintf(stderr, "e3g_config_line: [%s] %s is not in the config schema (programming error)\n",
-                section, key);
-        abort();
-    }
-    return c->v[i].line;
+    long i = must_find_key(section, key, "e3g_config_line");
+    return or_defaults(c)->v[i].line;
 }
 
 static void format_value(const e3g_cfg_key *k, const cfg_val *v, char *buf, size_t cap)
