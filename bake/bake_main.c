@@ -1,6 +1,6 @@
 /* bake_main.c — the `e3g-bake` program (stage "bake"): reads subdiv/dense.npz and writes
- * bake/anchors.npz (per Gaussian: position, uv, frame, part, face, skinning weights, initial
- * scale), bake/skin_volume.npz (core/skinning.h) and bake/uvmap.npz (uvmap.h). Thin: options
+ * bake/anchors.npz (core/body/anchors.h), bake/skin_volume.npz (core/body/skin_volume.h) and
+ * bake/uvmap.npz (core/body/uvmap.h); the layouts live in those headers. Thin: options
  * (command line over the [bake] section of --config), library calls, artifacts out. The three
  * files are all written under temporary names first and renamed into place only when all
  * succeeded. Usage errors exit 2, runtime errors exit 1 with "e3g-bake: <message>". */
@@ -10,10 +10,11 @@
 #include "fsutil.h"
 #include "log.h"
 #include "scales.h"
-#include "skinning.h"
+#include "anchors.h"
 #include "dense.h"
-#include "uvmap.h"
-#include "volume.h"
+#include "skinning.h"
+#include "uvmap_bake.h"
+#include "volume_bake.h"
 
 #include <errno.h>
 #include <stdio.h>
@@ -139,75 +140,82 @@ static int resolve_options(const bake_args *a, bake_opts *o)
     return -1;
 }
 
-/* anchors.npz: the anchors of d with their skinning weights and initial scales. */
-static int anchors_npz(const e3g_dense *d, const e3g_skin_volume *vol, e3g_embree *dev,
-                       e3g_npz **out, e3g_err *err)
+/* The anchors of d with their skinning weights and initial scales. */
+static int bake_anchors(const e3g_dense *d, const e3g_skin_volume *vol, e3g_embree *dev,
+                        e3g_anchors **out, e3g_err *err)
 {
     int64_t m = d->nf;
-    double *w = e3g_malloc((size_t)m * 55 * sizeof *w), *scale = e3g_malloc((size_t)m * 8);
-    if (e3g_skin_weights(vol, d->anchor_position, d->anchor_part, d->anchor_weights, m, w, err) ||
-        e3g_initial_scales(dev, d->anchor_position, m, scale, err)) {
-        free(w);
-        free(scale);
+    e3g_anchors *a = e3g_anchors_alloc(d->nf);
+    memcpy(a->position, d->anchor_position, (size_t)m * 3 * sizeof *a->position);
+    memcpy(a->uv, d->anchor_uv, (size_t)m * 2 * sizeof *a->uv);
+    memcpy(a->frame, d->anchor_frame, (size_t)m * 9 * sizeof *a->frame);
+    memcpy(a->part, d->anchor_part, (size_t)m * sizeof *a->part);
+    memcpy(a->face, d->anchor_face, (size_t)m * sizeof *a->face);
+    if (e3g_skin_weights(vol, d->anchor_position, d->anchor_part, d->anchor_weights, m,
+                         a->weights, err) ||
+        e3g_initial_scales(dev, d->anchor_position, m, a->scale, err)) {
+        e3g_anchors_free(a);
         return -1;
     }
-    e3g_npz *z = e3g_npz_new();
-    int64_t s3[2] = {m, 3}, s2[2] = {m, 2}, s9[3] = {m, 3, 3}, s55[2] = {m, 55};
-    e3g_npz_add_f64(z, "position", E3G_F8, d->anchor_position, 2, s3);
-    e3g_npz_add_f64(z, "uv", E3G_F8, d->anchor_uv, 2, s2);
-    e3g_npz_add_f64(z, "frame", E3G_F8, d->anchor_frame, 3, s9);
-    e3g_npz_add_i32(z, "part", d->anchor_part, 1, &m);
-    e3g_npz_add_i32(z, "face", d->anchor_face, 1, &m);
-    e3g_npz_add_f64(z, "weights", E3G_F8, w, 2, s55);
-    e3g_npz_add_f64(z, "scale", E3G_F8, scale, 1, &m);
-    free(w);
-    free(scale);
-    *out = z;
+    *out = a;
     return 0;
 }
 
 /* The three artifacts, in memory. */
-static int bake_all(const e3g_dense *d, const bake_opts *o, e3g_npz *z[NOUT], e3g_err *err)
+typedef struct bake_out {
+    e3g_anchors *anchors;
+    e3g_skin_volume *volume;
+    e3g_uvmap *uvmap;
+} bake_out;
+
+static void bake_out_free(bake_out *b)
+{
+    e3g_anchors_free(b->anchors);
+    e3g_skin_volume_free(b->volume);
+    e3g_uvmap_free(b->uvmap);
+}
+
+static int bake_all(const e3g_dense *d, const bake_opts *o, bake_out *b, e3g_err *err)
 {
     e3g_embree *dev = e3g_embree_new(err);
     if (!dev) return -1;
-    e3g_skin_volume *vol = NULL;
-    e3g_uvmap *uv = NULL;
     double t = e3g_now();
-    int rc = e3g_volume_bake(dev, d->vertices, d->weights, d->nv, &o->vol, &vol, err);
+    int rc = e3g_volume_bake(dev, d->vertices, d->weights, d->nv, &o->vol, &b->volume, err);
     if (rc == 0) {
         e3g_info("skinning volume %dx%dx%d, K = %d: %.2f s", o->vol.d, o->vol.h, o->vol.w,
                  o->vol.k, e3g_now() - t);
         t = e3g_now();
-        rc = anchors_npz(d, vol, dev, &z[0], err);
+        rc = bake_anchors(d, b->volume, dev, &b->anchors, err);
     }
     if (rc == 0) {
         e3g_info("anchors: %d skinning weights and initial scales: %.2f s", d->nf,
                  e3g_now() - t);
         t = e3g_now();
-        rc = e3g_skin_volume_to_npz(vol, &z[1], err);
+        rc = e3g_uvmap_bake(dev, d, o->uv_size, o->uv_size, 1, &b->uvmap, err);
     }
     if (rc == 0)
-        rc = e3g_uvmap_bake(dev, d, o->uv_size, o->uv_size, 1, &uv, err);
-    if (rc == 0) {
         e3g_info("uv map %dx%d: %.2f s", o->uv_size, o->uv_size, e3g_now() - t);
-        rc = e3g_uvmap_to_npz(uv, &z[2], err);
-    }
-    e3g_uvmap_free(uv);
-    e3g_skin_volume_free(vol);
     e3g_embree_free(dev);
     return rc;
 }
 
+/* Output i of b saved (atomically) at path. */
+static int save_one(const bake_out *b, int i, const char *path, e3g_err *err)
+{
+    if (i == 0) return e3g_anchors_save(b->anchors, path, err);
+    if (i == 1) return e3g_skin_volume_save(b->volume, path, err);
+    return e3g_uvmap_save(b->uvmap, path, err);
+}
+
 /* Saves every file under "<path>.new.<pid>" (each atomically), then renames all into place; on
  * any failure removes what it wrote, so no partial set is left. */
-static int save_all(e3g_npz *z[NOUT], char path[NOUT][4096], e3g_err *err)
+static int save_all(const bake_out *b, char path[NOUT][4096], e3g_err *err)
 {
     char tmp[NOUT][4200];
     int done = 0, rc = 0;
     for (; done < NOUT; done++) {
         snprintf(tmp[done], sizeof tmp[done], "%s.new.%ld", path[done], (long)getpid());
-        if (e3g_npz_save(z[done], tmp[done], 1, err)) {
+        if (save_one(b, done, tmp[done], err)) {
             rc = -1;
             break;
         }
@@ -255,16 +263,15 @@ int main(int argc, char **argv)
     double t0 = e3g_now();
     if (e3g_dense_load(a.dense, &d, &err)) return runtime_error(&err);
     e3g_info("%s: %d vertices, %d anchors", a.dense, d->nv, d->nf);
-    e3g_npz *z[NOUT] = {NULL, NULL, NULL};
-    rc = bake_all(d, &o, z, &err);
+    bake_out b = {NULL, NULL, NULL};
+    rc = bake_all(d, &o, &b, &err);
     for (int i = 0; rc == 0 && i < NOUT; i++)
         rc = e3g_mkdirs_for(path[i], &err);
     if (rc == 0)
-        rc = save_all(z, path, &err);
+        rc = save_all(&b, path, &err);
     if (rc == 0)
         e3g_info("wrote %s, %s, %s (%.2f s)", path[0], path[1], path[2], e3g_now() - t0);
-    for (int i = 0; i < NOUT; i++)
-        e3g_npz_free(z[i]);
+    bake_out_free(&b);
     e3g_dense_free(d);
     return rc ? runtime_error(&err) : 0;
 }

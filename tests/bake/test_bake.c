@@ -18,8 +18,8 @@
 #include "dense_build.h"
 #include "synth_body.h"
 #include "threads.h"
-#include "uvmap.h"
-#include "volume.h"
+#include "uvmap_bake.h"
+#include "volume_bake.h"
 
 #include <math.h>
 #include <stdio.h>

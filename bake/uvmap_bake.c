@@ -1,8 +1,8 @@
-/* uvmap.c — texel centres to dense triangles (uvmap.h): Embree rays against the flat UV layout
- * with an intersection filter that keeps the lowest triangle index among all hits, barycentrics
- * recomputed in double; padding of uncovered texels by the closest-point query of core/knn.h.
- * Not here: how train uses the map, writing the file (bake_main.c). */
-#include "uvmap.h"
+/* uvmap_bake.c — texel centres to dense triangles (uvmap_bake.h): Embree rays against the flat UV
+ * layout with an intersection filter that keeps the lowest triangle index among all hits,
+ * barycentrics recomputed in double; padding of uncovered texels by the closest-point query of
+ * core/knn.h. Not here: the struct and its file (core/body/uvmap.c), how train uses the map. */
+#include "uvmap_bake.h"
 #include "knn.h"
 #include "log.h"
 #include "threads.h"
@@ -12,23 +12,6 @@
 #include <string.h>
 
 #define ROW_CHUNK 4
-
-void e3g_uvmap_texel_uv(int h, int w, int j, int i, double uv[2])
-{
-    uv[0] = (i + 0.5) / w;
-    uv[1] = (j + 0.5) / h;
-}
-
-void e3g_uvmap_free(e3g_uvmap *m)
-{
-    if (!m)
-        return;
-    free(m->face);
-    free(m->bary);
-    free(m->position);
-    free(m->covered);
-    free(m);
-}
 
 /* The ray's context with room for the answer: Embree hands the filter the context pointer. */
 typedef struct hit_ctx {
@@ -203,14 +186,8 @@ int e3g_uvmap_bake(e3g_embree *dev, const e3g_dense *d, int h, int w, int progre
         e3g_embree_free(own);
         return e3g_failwrap(err, "uv map");
     }
-    e3g_uvmap *m = e3g_calloc(1, sizeof *m);
-    m->h = h;
-    m->w = w;
+    e3g_uvmap *m = e3g_uvmap_alloc(h, w);
     size_t n = (size_t)h * w;
-    m->face = e3g_malloc(n * sizeof *m->face);
-    m->bary = e3g_malloc(n * 3 * sizeof *m->bary);
-    m->position = e3g_malloc(n * 3 * sizeof *m->position);
-    m->covered = e3g_malloc(n);
     uv_job J = {d, scene, flat, m, progress ? e3g_progress_begin("texels", (int64_t)n) : NULL};
     e3g_parallel_for(h, ROW_CHUNK, rows_chunk, &J);
     if (J.prog)
@@ -224,18 +201,5 @@ int e3g_uvmap_bake(e3g_embree *dev, const e3g_dense *d, int h, int w, int progre
         return -1;
     }
     *out = m;
-    return 0;
-}
-
-int e3g_uvmap_to_npz(const e3g_uvmap *m, e3g_npz **out, e3g_err *err)
-{
-    (void)err;
-    e3g_npz *z = e3g_npz_new();
-    int64_t s2[2] = {m->h, m->w}, s3[3] = {m->h, m->w, 3};
-    e3g_npz_add_i32(z, "face", m->face, 2, s2);
-    e3g_npz_add_f64(z, "bary", E3G_F8, m->bary, 3, s3);
-    e3g_npz_add_f64(z, "position", E3G_F8, m->position, 3, s3);
-    e3g_npz_add_u8(z, "covered", m->covered, 2, s2);
-    *out = z;
     return 0;
 }

@@ -1,7 +1,7 @@
-/* volume.c — the skinning volume bake (volume.h): voxel positions, exact K nearest dense vertices
- * by core/knn.h, clamped inverse-distance weights. Sampling the volume is core/skinning.c's job;
- * writing it is bake_main.c's. */
-#include "volume.h"
+/* volume_bake.c — the skinning volume bake (volume_bake.h): voxel positions, exact K nearest
+ * dense vertices by core/knn.h, clamped inverse-distance weights. Sampling the volume and its
+ * file are core/body/skinning.c's job. */
+#include "volume_bake.h"
 #include "knn.h"
 #include "log.h"
 #include "threads.h"

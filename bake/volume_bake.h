@@ -1,15 +1,15 @@
-/* volume.h — baking the skinning volume (layout and sampling in core/skinning.h) from the dense
- * template: over the canonical bounding box of the dense vertices (centred, half-extent x
- * bbox_scale, 1.2 as the paper), each voxel the inverse-distance-weighted average of the K
+/* volume_bake.h — baking the skinning volume (layout and sampling in core/body/skin_volume.h)
+ * from the dense template: over the canonical bounding box of the dense vertices (centred,
+ * half-extent x bbox_scale, 1.2 as the paper), each voxel the inverse-distance-weighted average of the K
  * nearest dense vertices' weights, w_n = 1 / clamp(|p - v_n|, dist_min, dist_max) with the
  * Euclidean distance (not its square), normalised to sum 1. Neighbours are the exact K nearest
  * under (distance, vertex index), accumulated in that order, so the volume is bit-identical for
  * any thread count. */
-#ifndef E3G_BAKE_VOLUME_H
-#define E3G_BAKE_VOLUME_H
+#ifndef E3G_VOLUME_BAKE_H
+#define E3G_VOLUME_BAKE_H
 
 #include "embree_device.h"
-#include "skinning.h"
+#include "skin_volume.h"
 
 typedef struct e3g_volume_opts {
     int d, h, w;         /* grid extents along z, y, x (default 16, 64, 64), each 2..1024 */
