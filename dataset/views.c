@@ -1,7 +1,8 @@
 /* views.c — multi-view rendering of one textured scan: the fixed camera rig, bilinear texture
  * lookup, unlit or Lambert shading of Embree hits (core/meshrender.h e3g_meshrender_trace; the
  * shading is ours because meshrender's clay look is not the dataset's), 2x2 antialiasing, and
- * one identity's PNGs + cameras.json written through a temporary folder. Does not load meshes
+ * one identity's PNGs + cameras.json (through core/image/viewset.h, which owns that file's
+ * layout) written through a temporary folder. Does not load meshes
  * (core/mesh.h) or split identities across processes (views_shard.c). Output is identical for any
  * thread count: every pixel depends only on its own samples, summed in a fixed order. */
 #include "views.h"
@@ -10,6 +11,7 @@
 #include "image.h"
 #include "meshrender.h"
 #include "threads.h"
+#include "viewset.h"
 
 #include <errno.h>
 #include <ftw.h>
@@ -408,43 +410,15 @@ static int load_smplx(const char *path, json_t **out, e3g_err *err)
     return 0;
 }
 
-static json_t *camera_json(const e3g_views_opts *o, const e3g_camera *cam, int a, int e)
+/* The set's entry for view (a, e) of the rig. */
+static void rig_view(const e3g_views_opts *o, const e3g_camera *cam, int a, int e, e3g_view *v)
 {
-    char name[32];
-    e3g_views_file_name(a, e, name, sizeof name);
-    double az, polar, c2w[16];
-    e3g_views_angles(o, a, e, &az, &polar);
-    e3g_camera_c2w(cam, c2w);
-    json_t *m = json_array();
-    for (int k = 0; k < 16; k++) /* + 0.0: no "-0.0" entries in the file */
-        json_array_append_new(m, json_real(c2w[k] + 0.0));
-    json_t *v = json_object();
-    json_object_set_new(v, "file", json_string(name));
-    json_object_set_new(v, "azimuth_index", json_integer(a));
-    json_object_set_new(v, "elevation_index", json_integer(e));
-    json_object_set_new(v, "azimuth", json_real(az));
-    json_object_set_new(v, "polar", json_real(polar));
-    json_object_set_new(v, "width", json_integer(cam->width));
-    json_object_set_new(v, "height", json_integer(cam->height));
-    json_object_set_new(v, "fx", json_real(cam->fx));
-    json_object_set_new(v, "fy", json_real(cam->fy));
-    json_object_set_new(v, "cx", json_real(cam->cx));
-    json_object_set_new(v, "cy", json_real(cam->cy));
-    json_object_set_new(v, "camera_to_world", m);
-    return v;
-}
-
-static int write_json(const char *path, json_t *root, e3g_err *err)
-{
-    char *text = json_dumps(root, JSON_INDENT(1) | JSON_PRESERVE_ORDER | JSON_REAL_PRECISION(17));
-    if (!text)
-        return e3g_fail(err, "%s: cannot format JSON", path);
-    /* Written with a final newline: the terminator's byte becomes '\n' (n + 1 bytes in all). */
-    size_t n = strlen(text);
-    text[n] = '\n';
-    int rc = e3g_write_file_atomic(path, text, n + 1, err);
-    free(text);
-    return rc;
+    memset(v, 0, sizeof *v);
+    e3g_views_file_name(a, e, v->file, sizeof v->file);
+    v->azimuth_index = a;
+    v->elevation_index = e;
+    e3g_views_angles(o, a, e, &v->azimuth, &v->polar);
+    v->camera = *cam;
 }
 
 static int rm_entry(const char *path, const struct stat *sb, int flag, struct FTW *ftw)
@@ -470,10 +444,7 @@ static int render_all(e3g_views_renderer *r, const e3g_views_opts *o, const char
 {
     int res = o->resolution;
     float *rgba = e3g_malloc((size_t)res * res * 4 * sizeof *rgba);
-    json_t *root = json_object(), *list = json_array();
-    json_object_set_new(root, "identity", json_string(id));
-    json_object_set_new(root, "views", list);
-    json_object_set(root, "smplx", smplx);
+    e3g_viewset *vs = e3g_viewset_new(id, smplx);
     int rc = 0;
     for (int e = 0; e < o->elevations && rc == 0; e++)
         for (int a = 0; a < o->azimuths && rc == 0; a++) {
@@ -486,15 +457,15 @@ static int render_all(e3g_views_renderer *r, const e3g_views_opts *o, const char
                 rc = e3g_views_render(r, &cam, o->shading, o->antialias, rgba, rays, err);
             if (rc == 0)
                 rc = e3g_image_write(path, rgba, res, res, 4, err);
-            if (rc == 0)
-                json_array_append_new(list, camera_json(o, &cam, a, e));
+            if (rc == 0) {
+                e3g_view v;
+                rig_view(o, &cam, a, e, &v);
+                e3g_viewset_add(vs, &v);
+            }
         }
-    if (rc == 0) {
-        char path[4400];
-        snprintf(path, sizeof path, "%s/cameras.json", dir);
-        rc = write_json(path, root, err);
-    }
-    json_decref(root);
+    if (rc == 0)
+        rc = e3g_viewset_save(vs, dir, err);
+    e3g_viewset_free(vs);
     free(rgba);
     return rc;
 }

@@ -15,7 +15,8 @@
  *   pixels: RGB composited over white, A = coverage; with antialias, 2x2 samples at the fixed
  *     offsets (0.25, 0.75) of each pixel, box-averaged.
  *   files: views/<id>/<aa>_<e>.png (aa = azimuth index, 2 digits; e = elevation index, so
- *     "00_1.png" is the front view of the middle ring) and views/<id>/cameras.json. */
+ *     "00_1.png" is the front view of the middle ring) and views/<id>/cameras.json (layout in
+ *     core/image/viewset.h). */
 #ifndef E3G_VIEWS_H
 #define E3G_VIEWS_H
 

@@ -1,7 +1,8 @@
 /* camera_json.c — reads and writes one pinhole camera as JSON (see camera_json.h) with jansson:
  * intrinsics, and the extrinsics as a world-to-camera or camera-to-world 4x4 matrix checked for
- * rigidity and re-orthonormalised. Only one camera per call; files of many views are the caller's
- * business (they can use the json_t functions on each entry). */
+ * rigidity and re-orthonormalised; and the list of cameras of a file of several views, with one
+ * picked by index or file name. The rest of a views file (identity, per-view metadata, images) is
+ * core/image/viewset.c's. */
 #include "camera_json.h"
 
 #include "config.h"
@@ -243,17 +244,27 @@ static const json_t *find_view(const json_t *list, const char *view)
     return NULL;
 }
 
+const json_t *e3g_camera_json_list(const json_t *root, const char *path, e3g_err *err)
+{
+    const json_t *list = json_is_array(root) ? root : json_object_get(root, "views");
+    if (!json_is_array(list)) {
+        e3g_fail(err, "%s: expected a JSON array of cameras or an object with a 'views' array",
+                 path);
+        return NULL;
+    }
+    return list;
+}
+
 int e3g_camera_load_json_view(const char *path, const char *view, e3g_camera *cam, e3g_err *err)
 {
     json_error_t je;
     json_t *root = json_load_file(path, JSON_REJECT_DUPLICATES, &je);
     if (!root)
         return e3g_fail(err, "%s:%d: invalid JSON: %s", path, je.line, je.text);
-    const json_t *list = json_is_array(root) ? root : json_object_get(root, "views");
+    const json_t *list = e3g_camera_json_list(root, path, err);
     int rc;
-    if (!json_is_array(list)) {
-        rc = e3g_fail(err, "%s: expected a JSON array of cameras or an object with a 'views' "
-                           "array", path);
+    if (!list) {
+        rc = -1;
     } else {
         const json_t *v = find_view(list, view);
         char what[4200];

@@ -26,6 +26,11 @@ json_t *e3g_camera_to_json(const e3g_camera *cam, e3g_camera_form form);
 
 /* A file holding one such object; unknown keys are errors. */
 int e3g_camera_load_json(const char *path, e3g_camera *cam, e3g_err *err);
+/* The camera objects of a file of several views: root itself when it is an array, else root's
+ * "views" array (the views stage's cameras.json, core/image/viewset.h); NULL with
+ * "PATH: expected a JSON array of cameras or an object with a 'views' array" otherwise. The one
+ * reader of that structure, shared by the function below and the view set loader. */
+const json_t *e3g_camera_json_list(const json_t *root, const char *path, e3g_err *err);
 /* One camera of a file of several views: the views stage's cameras.json ({"views": [{..., "file":
  * "00_1.png", ...}, ...]}) or a bare JSON array of camera objects. `view` picks the entry by its
  * index ("3") or by its "file" name ("00_1.png"); keys other than the camera's are ignored. */
