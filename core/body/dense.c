@@ -4,6 +4,7 @@
  * (OpenSubdiv); nothing here needs it. Deterministic: each output row is written by one task. */
 #include "dense.h"
 
+#include "array_checks.h"
 #include "log.h"
 #include "threads.h"
 
@@ -414,12 +415,69 @@ static int load_anchors(e3g_npz *zm, const e3g_npz *z, e3g_dense *d, e3g_err *er
     return 0;
 }
 
+static const e3g_npz_key layout[] = {
+    {"vertices", E3G_F8, 0}, {"faces", E3G_I4, 0}, {"uv", E3G_F8, 0}, {"uv_faces", E3G_I4, 0},
+    {"weights", E3G_F8, 0}, {"parts", E3G_I4, 0}, {"shapedirs", E3G_F4, 0},
+    {"posedirs", E3G_F4, 1}, {"joints_template", E3G_F8, 0}, {"kintree_parents", E3G_I4, 0},
+    {"num_betas", E3G_I4, 0}, {"num_expression", E3G_I4, 0}, {"level", E3G_I4, 0},
+    {"scheme", E3G_I4, 0}, {"anchor_position", E3G_F8, 0}, {"anchor_uv", E3G_F8, 0},
+    {"anchor_frame", E3G_F8, 0}, {"anchor_part", E3G_I4, 0}, {"anchor_face", E3G_I4, 0},
+    {"anchor_weights", E3G_F8, 0}, {"anchor_shapedirs", E3G_F4, 0},
+    {"anchor_posedirs", E3G_F4, 1},
+};
+
+#define FRAME_TOL 1e-6
+#define WEIGHT_SUM_TOL 1e-6
+
+/* Values and cross-array consistency, once every array is in (shapes and indices are checked
+ * while loading). */
+static int check_values(const char *path, const e3g_dense *d, e3g_err *err)
+{
+    int64_t N = d->nv, M = d->nf, K = dense_k(d), J = E3G_NJOINTS, P = 3 * E3G_NPOSE_FEAT;
+    if (e3g_check_f64(path, "vertices", d->vertices, 3 * N, -INFINITY, INFINITY, err) ||
+        e3g_check_f64(path, "uv", d->uv, 2 * (int64_t)d->nuv, -INFINITY, INFINITY, err) ||
+        e3g_check_f64(path, "weights", d->weights, J * N, 0, INFINITY, err) ||
+        e3g_check_rows_sum1(path, "weights", d->weights, N, E3G_NJOINTS, WEIGHT_SUM_TOL, err) ||
+        e3g_check_f32(path, "shapedirs", d->shapedirs, 3 * K * N, -INFINITY, INFINITY, err) ||
+        (d->posedirs &&
+         e3g_check_f32(path, "posedirs", d->posedirs, P * N, -INFINITY, INFINITY, err)) ||
+        e3g_check_f64(path, "joints_template", d->joints_template, 3 * J, -INFINITY, INFINITY,
+                      err) ||
+        e3g_check_f64(path, "anchor_position", d->anchor_position, 3 * M, -INFINITY, INFINITY,
+                      err) ||
+        e3g_check_f64(path, "anchor_uv", d->anchor_uv, 2 * M, -INFINITY, INFINITY, err) ||
+        e3g_check_f64(path, "anchor_frame", d->anchor_frame, 9 * M, -INFINITY, INFINITY, err) ||
+        e3g_check_frames(path, "anchor_frame", d->anchor_frame, M, FRAME_TOL, err) ||
+        e3g_check_f64(path, "anchor_weights", d->anchor_weights, J * M, 0, INFINITY, err) ||
+        e3g_check_rows_sum1(path, "anchor_weights", d->anchor_weights, M, E3G_NJOINTS,
+                            WEIGHT_SUM_TOL, err) ||
+        e3g_check_f32(path, "anchor_shapedirs", d->anchor_shapedirs, 3 * K * M, -INFINITY,
+                      INFINITY, err) ||
+        (d->anchor_posedirs && e3g_check_f32(path, "anchor_posedirs", d->anchor_posedirs, P * M,
+                                             -INFINITY, INFINITY, err)))
+        return -1;
+    for (int64_t m = 0; m < M; m++) {
+        int32_t want = triangle_part(d->parts, d->faces + 3 * m);
+        if (d->anchor_part[m] != want)
+            return e3g_fail(err, "%s: array 'anchor_part': entry %lld = %d: expected %d, the "
+                                 "majority label of its triangle's vertices (arrays 'faces', "
+                                 "'parts')", path, (long long)m, d->anchor_part[m], want);
+    }
+    return 0;
+}
+
 static int dense_from_npz(e3g_npz *zm, const e3g_npz *z, e3g_dense **out, e3g_err *err)
 {
     *out = NULL;
+    const char *path = z->path[0] ? z->path : "dense template";
+    if (e3g_npz_check_layout(z, path, layout, (int)E3G_ARRAY_LEN(layout), err)) return -1;
+    if (e3g_npz_has(z, "posedirs") != e3g_npz_has(z, "anchor_posedirs"))
+        return e3g_fail(err, "%s: array '%s' without '%s': expected both or neither", path,
+                        e3g_npz_has(z, "posedirs") ? "posedirs" : "anchor_posedirs",
+                        e3g_npz_has(z, "posedirs") ? "anchor_posedirs" : "posedirs");
     e3g_dense *d = e3g_calloc(1, sizeof *d);
     if (load_vertex_arrays(zm, z, d, err) || load_topology(z, d, err) ||
-        load_base(z, d, err) || load_anchors(zm, z, d, err)) {
+        load_base(z, d, err) || load_anchors(zm, z, d, err) || check_values(path, d, err)) {
         e3g_dense_free(d);
         return -1;
     }

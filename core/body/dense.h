@@ -85,7 +85,12 @@ int e3g_dense_triangle_frame(const double p0[3], const double p1[3], const doubl
 /* The npz layout above; save writes atomically and deflated. */
 int e3g_dense_to_npz(const e3g_dense *d, e3g_npz **out, e3g_err *err);
 int e3g_dense_save(const e3g_dense *d, const char *path, e3g_err *err);
-/* Loads and validates shapes, index ranges and the K split. */
+/* Loads and validates: exactly the keys above with exactly their dtypes (posedirs and
+ * anchor_posedirs both or neither), one N, M, T and K across the arrays, index ranges (faces < N,
+ * uv_faces < T, parts and anchor_part 0..3, anchor_face < M, parents before their joint), the K
+ * split and level/scheme ranges, finite values, weights >= 0 with rows summing to 1 within 1e-6,
+ * orthonormal right-handed anchor frames within 1e-6, and anchor_part agreeing with the parts of
+ * its triangle's vertices. Errors name the file and the key. */
 int e3g_dense_load(const char *path, e3g_dense **out, e3g_err *err);
 int e3g_dense_from_npz(const e3g_npz *z, e3g_dense **out, e3g_err *err);
 
