@@ -1,5 +1,5 @@
 /* embree_device.c — Embree device lifetime and its error callback, for the bake library
- * (knn.c, bake/uvmap.c) and the mesh renderer (meshrender.c). Keeps the first message Embree
+ * (knn.c, bake/uvmap_bake.c) and the mesh renderer (meshrender.c). Keeps the first message Embree
  * reports; e3g_embree_check turns it into an e3g_err. Does not build scenes: each user does. */
 #include "embree_device.h"
 

@@ -18,7 +18,8 @@
  * No other keys are allowed (the nearest known key is suggested). Written with one-space
  * indentation, each key on its own line, reals with 17 significant digits (exact round trip),
  * "-0.0" written as 0.0 in the matrix, and a final newline: the same set gives byte-identical
- * files. The images are RGBA PNGs of width x height (views.h says what they show). */
+ * files (a loaded set's rotations are re-orthonormalised, so saving it again may change the last
+ * digits). The images are RGBA PNGs of width x height (views.h says what they show). */
 #ifndef E3G_VIEWSET_H
 #define E3G_VIEWSET_H
 
