@@ -1,7 +1,7 @@
 /* volume_bake.h — baking the skinning volume (layout and sampling in core/body/skin_volume.h)
  * from the dense template: over the canonical bounding box of the dense vertices (centred,
- * half-extent x bbox_scale, 1.2 as the paper), each voxel the inverse-distance-weighted average of the K
- * nearest dense vertices' weights, w_n = 1 / clamp(|p - v_n|, dist_min, dist_max) with the
+ * half-extent x bbox_scale, 1.2 as the paper), each voxel the inverse-distance-weighted average
+ * of the K nearest dense vertices' weights, w_n = 1 / clamp(|p - v_n|, dist_min, dist_max) with the
  * Euclidean distance (not its square), normalised to sum 1. Neighbours are the exact K nearest
  * under (distance, vertex index), accumulated in that order, so the volume is bit-identical for
  * any thread count. */

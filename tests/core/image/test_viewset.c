@@ -110,8 +110,9 @@ static void test_round_trip(void **state)
     if (e3g_viewset_save(b, d2, &err)) fail_msg("%s", err.msg);
     char *t1 = read_text(t_path(d1, "cameras.json")), *t2 = read_text(t_path(d2, "cameras.json"));
     assert_string_equal(t1, t2);
-    assert_true(strncmp(t1, "{\n \"identity\": \"s0\",\n \"views\": [\n  {\n   \"file\": \"00_0.png\","
-                        "\n   \"azimuth_index\": 0,", 80) == 0);
+    const char *head = "{\n \"identity\": \"s0\",\n \"views\": [\n  {\n"
+                       "   \"file\": \"00_0.png\",\n   \"azimuth_index\": 0,";
+    assert_true(strncmp(t1, head, strlen(head)) == 0);
     assert_null(strstr(t1, "-0.0"));
     assert_int_equal(t1[strlen(t1) - 1], '\n');
     free(t1);
