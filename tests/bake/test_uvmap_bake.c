@@ -10,7 +10,7 @@
 #include "testgeom.h"
 #include "testsynth.h"
 #include "threads.h"
-#include "uvmap.h"
+#include "uvmap_bake.h"
 
 #include <math.h>
 #include <stdio.h>

@@ -11,7 +11,7 @@
 #include "testgeom.h"
 #include "testsynth.h"
 #include "threads.h"
-#include "volume.h"
+#include "volume_bake.h"
 
 #include <math.h>
 #include <stdio.h>
