@@ -1,7 +1,7 @@
 /* uvmap_bake.c — texel centres to dense triangles (uvmap_bake.h): Embree rays against the flat UV
  * layout with an intersection filter that keeps the lowest triangle index among all hits,
  * barycentrics recomputed in double; padding of uncovered texels by the closest-point query of
- * core/knn.h. Not here: the struct and its file (core/body/uvmap.c), how train uses the map. */
+ * core/geom/knn.h. Not here: the struct and its file (core/body/uvmap.c), how train uses the map. */
 #include "uvmap_bake.h"
 #include "knn.h"
 #include "log.h"

@@ -1,5 +1,5 @@
 /* volume_bake.c — the skinning volume bake (volume_bake.h): voxel positions, exact K nearest
- * dense vertices by core/knn.h, clamped inverse-distance weights. Sampling the volume and its
+ * dense vertices by core/geom/knn.h, clamped inverse-distance weights. Sampling the volume and its
  * file are core/body/skinning.c's job. */
 #include "volume_bake.h"
 #include "config.h"

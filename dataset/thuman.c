@@ -1,6 +1,6 @@
 /* thuman.c — THuman2.0-layout scans: DIR/<id>/<id>.obj with its texture (the .mtl's map_Kd, else
  * material0.jpeg / .jpg / .png beside the OBJ) and the SMPL-X fit pickle (read by the restricted
- * unpickler, core/unpickle.h), normalised as the paper's code: v' = (v - transl) / scale +
+ * unpickler, core/io/unpickle.h), normalised as the paper's code: v' = (v - transl) / scale +
  * (0, 0.35, 0). Errors name the scan's file; the batch driver (scans_main.c) decides what a
  * failure means. Does not repair meshes or resample textures. */
 #include "scans.h"

@@ -1,9 +1,9 @@
 /* views.c — multi-view rendering of one textured scan: the fixed camera rig, bilinear texture
- * lookup, unlit or Lambert shading of Embree hits (core/meshrender.h e3g_meshrender_trace; the
+ * lookup, unlit or Lambert shading of Embree hits (core/geom/meshrender.h e3g_meshrender_trace; the
  * shading is ours because meshrender's clay look is not the dataset's), 2x2 antialiasing, and
  * one identity's PNGs + cameras.json (through core/image/viewset.h, which owns that file's
  * layout) written through a temporary folder. Does not load meshes
- * (core/mesh.h) or split identities across processes (views_shard.c). Output is identical for any
+ * (core/mesh/mesh.h) or split identities across processes (views_shard.c). Output is identical for any
  * thread count: every pixel depends only on its own samples, summed in a fixed order. */
 #include "views.h"
 

@@ -1,10 +1,10 @@
 /* views.h — the views stage's library: multi-view renders of one textured scan by Embree ray
- * casting (core/meshrender.h traces, this module shades), the fixed camera rig of DESIGN.md
- * (azimuth rings at polar angles pi/2 -+ 0.4, distance 10, focal 5000 px at 1024^2), one
+ * casting (core/geom/meshrender.h traces, this module shades), the fixed camera rig of the
+ * paper's renders (azimuth rings at polar angles pi/2 -+ 0.4, distance 10, focal 5000 px at 1024^2), one
  * identity's folder of PNGs + cameras.json, and the identity list split into shards.
  *
  * Conventions, in one place:
- *   camera: core/camera.h (OpenCV: x right, y down, z forward). View (a, e) sits at
+ *   camera: core/camera/camera.h (OpenCV: x right, y down, z forward). View (a, e) sits at
  *     10 * (sin(polar) sin(az), cos(polar), sin(polar) cos(az)), looking at the origin with +y up,
  *     az = 2 pi a / azimuths (a = 0 in front of a body facing +z, increasing counter-clockwise
  *     seen from above), polar from +y: pi/2 for one ring, else evenly from pi/2 - 0.4 (e = 0,

@@ -11,7 +11,7 @@
  *   weights (M,55) <f8     skinning weights (skinning.h: the volume for body anchors, the
  *                          triangle's weights for face and hands): finite, >= 0, rows sum to 1
  *                          within 1e-4 (the volume is float)
- *   scale (M) <f8          initial scale (core/scales.h): finite, > 0
+ *   scale (M) <f8          initial scale (core/body/scales.h): finite, > 0
  * Loading checks that exactly these keys are present with exactly these dtypes, the shapes (one
  * M across the arrays) and the value ranges above; errors name the file and the key. */
 #ifndef E3G_ANCHORS_H

@@ -3,7 +3,7 @@
  *   {"width": 512, "height": 512, "fx": 600, "fy": 600, "cx": 256, "cy": 256,
  *    "world_to_camera": [16 numbers, row-major 4x4]}
  * or, instead of "world_to_camera", "camera_to_world" (the dataset's convention; converted).
- * A matrix may also be given as 4 rows of 4 numbers. Conventions are core/camera.h's (OpenCV:
+ * A matrix may also be given as 4 rows of 4 numbers. Conventions are core/camera/camera.h's (OpenCV:
  * x right, y down, z forward; u = fx x / z + cx). The rotation part must be orthonormal within
  * 1e-4 with determinant +1 (it is then re-orthonormalised to double precision, so values printed
  * with 6 digits load), the bottom row (0 0 0 1). Errors name the file and the key. */

@@ -1,7 +1,7 @@
 /* meshrender.c — triangle-mesh ray casting through Embree 3's C API, and simple clay shading.
  * Owns one Embree device and at most one scene (rebuilt by set_mesh); Embree errors arrive in a
  * callback that records the message, so every call returns an e3g_err instead of crashing.
- * Rows are traced and shaded in parallel chunks (core/threads.h); each sample depends only on its
+ * Rows are traced and shaded in parallel chunks (core/base/threads.h); each sample depends only on its
  * own pixel, so output is identical for any thread count. */
 #include "meshrender.h"
 
@@ -28,7 +28,7 @@ static const float GAMMA = 2.2f;
 enum { ROW_CHUNK = 4 };
 
 struct e3g_meshrender {
-    e3g_embree *embree; /* the device and its error record (core/embree_device.h) */
+    e3g_embree *embree; /* the device and its error record (core/geom/embree_device.h) */
     RTCDevice device;   /* e3g_embree_device(embree) */
     RTCScene scene; /* NULL while no mesh is set */
     int nv, nf;
@@ -37,7 +37,7 @@ struct e3g_meshrender {
     float *vnormals;  /* nv x 3, unit (or zero where undefined) */
 };
 
-/* ---- Embree errors: core/embree_device.c keeps the first message; these name our step ---- */
+/* ---- Embree errors: core/geom/embree_device.c keeps the first message; these name our step ---- */
 
 static void clear_rtc_error(e3g_meshrender *r)
 {

@@ -1,4 +1,4 @@
-/* image.h — image files through OpenImageIO (core/oiio_bridge.cpp): PNG and EXR, read and write.
+/* image.h — image files through OpenImageIO (core/image/oiio_bridge.cpp): PNG and EXR, read and write.
  * Pixels are float, interleaved, row-major, top row first, `channels` per pixel (1, 3 or 4).
  * PNG is written as 8-bit sRGB-encoded values clamped to [0,1] (no colour conversion: values are
  * taken as already display-encoded); EXR as 32-bit float. Writes are atomic (temp + rename). */

@@ -1,4 +1,4 @@
-/* oiio_bridge.cpp — core/image.h through OpenImageIO 2.4: float pixels in, PNG (8-bit, values
+/* oiio_bridge.cpp — core/image/image.h through OpenImageIO 2.4: float pixels in, PNG (8-bit, values
  * rounded from [0,1], no colour conversion) or EXR (32-bit float) out, chosen by extension; reads
  * anything OIIO reads, as floats. Writes go to "<stem>.tmp.<pid>.<ext>" beside the target (OIIO
  * picks the format from the extension, so it must survive), are fsynced, then renamed. Alpha is

@@ -1,4 +1,4 @@
-/* mesh.c — e3g_mesh: alloc/free, and OBJ load/save through OpenMesh (core/openmesh_bridge.cpp).
+/* mesh.c — e3g_mesh: alloc/free, and OBJ load/save through OpenMesh (core/mesh/openmesh_bridge.cpp).
  * Loading first checks the OBJ text here, line by line (numbers, index ranges, face sizes), so an
  * error names file:line — OpenMesh's reader reports no line numbers — and fan-triangulates polygons
  * into a clean triangle-only text that OpenMesh then parses. The .mtl's map_Kd gives the texture.

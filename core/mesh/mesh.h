@@ -1,6 +1,6 @@
 /* mesh.h — a textured triangle mesh as plain arrays, as scans, views and export exchange it:
  * positions, triangles, per-corner UVs (uv_faces index uv, so seams are explicit) and the path of
- * one texture image. Loaded and saved through OpenMesh (core/openmesh_bridge.cpp: OBJ with
+ * one texture image. Loaded and saved through OpenMesh (core/mesh/openmesh_bridge.cpp: OBJ with
  * per-corner texture coordinates; polygons are triangulated on load). */
 #ifndef E3G_MESH_H
 #define E3G_MESH_H

@@ -1,6 +1,6 @@
 // openmesh_bridge.cpp — OBJ text <-> plain triangle arrays through OpenMesh 9, behind the extern "C"
 // header openmesh_bridge.h. Per-corner UVs ride on halfedge texcoords (Options::FaceTexCoord).
-// Does not touch files, materials or textures (core/mesh.c does), and never throws across the
+// Does not touch files, materials or textures (core/mesh/mesh.c does), and never throws across the
 // bridge: OpenMesh's own messages are silenced and failures come back as text.
 #include "openmesh_bridge.h"
 

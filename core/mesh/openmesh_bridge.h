@@ -1,6 +1,6 @@
-/* openmesh_bridge.h — the C face of core/openmesh_bridge.cpp: OBJ text <-> triangle arrays through
+/* openmesh_bridge.h — the C face of core/mesh/openmesh_bridge.cpp: OBJ text <-> triangle arrays through
  * OpenMesh 9 (TriMesh with per-halfedge texture coordinates, Options::FaceTexCoord). The bridge
- * sees only pre-validated text (core/mesh.c checks indices and numbers and names file:line, and
+ * sees only pre-validated text (core/mesh/mesh.c checks indices and numbers and names file:line, and
  * triangulates polygons, before OpenMesh parses it); it knows nothing of files or materials.
  * No C++ type crosses this header; every array it returns is malloc'd and owned by the caller. */
 #ifndef E3G_OPENMESH_BRIDGE_H

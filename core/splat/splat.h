@@ -1,9 +1,9 @@
-/* splat.h — the project's 3D Gaussian splat rasterizer (DESIGN.md §4): tile-based forward and
+/* splat.h — the project's 3D Gaussian splat rasterizer: tile-based forward and
  * backward passes with the semantics and constants of the graphdeco-inria reference rasterizer
  * (constants in splat_config.h), on the CPU, multithreaded across tiles and deterministic for any
  * thread count. Images are row-major H x W, rgb interleaved (H x W x 3), float32.
  *
- * Pixel convention (core/camera.h): a camera point projects to u = fx x/z + cx, v = fy y/z + cy;
+ * Pixel convention (core/camera/camera.h): a camera point projects to u = fx x/z + cx, v = fy y/z + cy;
  * pixel (i, j) covers [i, i+1) x [j, j+1) and is evaluated at its centre (i + 0.5, j + 0.5).
  * With cx = W/2, cy = H/2 this is exactly what the reference computes.
  *

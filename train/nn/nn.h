@@ -15,7 +15,7 @@
  * a step of the same shapes allocates nothing (e3g_nn_graph_grew tells). Tensors made from a graph
  * die at the next reset. Parameters live in an e3g_nn_params store, outside the arena.
  *
- * Threads: loops run on core/threads.h with chunk boundaries fixed by the shapes, and OpenBLAS is
+ * Threads: loops run on core/base/threads.h with chunk boundaries fixed by the shapes, and OpenBLAS is
  * pinned to one thread (its sgemm may split K differently for other thread counts), so results
  * are bit-identical for any E3G_THREADS. What this does not do: GPUs, dtypes other than float32,
  * broadcasting beyond the (N,C,1,1) case of add/mul, higher-order gradients. */

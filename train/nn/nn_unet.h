@@ -1,5 +1,5 @@
-/* nn_unet.h — the two UV-feature decoders of DESIGN.md §3 train and a diffusion UNet in the
- * guided-diffusion / SSDNeRF form (ResBlocks with timestep embedding and scale-shift GroupNorm,
+/* nn_unet.h — the two UV-feature decoders of E3Gen (geometry, appearance) and a diffusion UNet
+ * in the guided-diffusion / SSDNeRF form (ResBlocks with timestep embedding and scale-shift GroupNorm,
  * self-attention at chosen resolutions, strided-conv downsampling, nearest + conv upsampling,
  * concatenated skips, zero-initialised output convolutions), built from nn.h ops.
  * Parameter names read like "unet.down.0.res.1.conv1.weight" (see unet.c for the scheme). */
