@@ -293,33 +293,6 @@ static void shade_rows(void *vjob, int64_t begin, int64_t end, int64_t chunk_ind
         }
 }
 
-typedef struct resolve_job {
-    const float *big;
-    float *out;
-    int w;
-} resolve_job;
-
-/* Box filter of the AA x AA samples of each pixel, in a fixed order. */
-static void resolve_rows(void *vjob, int64_t begin, int64_t end, int64_t chunk_index)
-{
-    (void)chunk_index;
-    const resolve_job *job = vjob;
-    int bw = job->w * AA;
-    for (int64_t j = begin; j < end; j++)
-        for (int i = 0; i < job->w; i++) {
-            float acc[4] = {0, 0, 0, 0};
-            for (int dy = 0; dy < AA; dy++)
-                for (int dx = 0; dx < AA; dx++) {
-                    const float *p = job->big + 4 * ((size_t)(j * AA + dy) * bw + (size_t)i * AA + dx);
-                    for (int c = 0; c < 4; c++)
-                        acc[c] += p[c];
-                }
-            float *o = job->out + 4 * ((size_t)j * job->w + i);
-            for (int c = 0; c < 4; c++)
-                o[c] = acc[c] * (1.0f / (AA * AA));
-        }
-}
-
 int e3g_views_render(e3g_views_renderer *r, const e3g_camera *cam, e3g_views_shading shading,
                      int antialias, float *rgba, int64_t *rays, e3g_err *err)
 {
@@ -350,10 +323,8 @@ int e3g_views_render(e3g_views_renderer *r, const e3g_camera *cam, e3g_views_sha
     for (int q = 0; q < 3; q++)
         job.light[q] = (float)(LIGHT_DIR[q] / ln);
     e3g_parallel_for(big.height, ROW_CHUNK, shade_rows, &job);
-    if (antialias) {
-        resolve_job rj = {r->big, rgba, cam->width};
-        e3g_parallel_for(cam->height, ROW_CHUNK, resolve_rows, &rj);
-    }
+    if (antialias)
+        e3g_meshrender_downsample(r->big, cam->width, cam->height, AA, rgba);
     return 0;
 }
 

@@ -471,6 +471,12 @@ static void resolve_rows(void *vjob, int64_t begin, int64_t end, int64_t chunk_i
         }
 }
 
+void e3g_meshrender_downsample(const float *big, int w, int h, int s, float *out)
+{
+    resolve_job job = {big, out, w, s};
+    e3g_parallel_for(h, ROW_CHUNK, resolve_rows, &job);
+}
+
 int e3g_meshrender_render_with(e3g_meshrender *r, const e3g_camera *cam, int supersample,
                                e3g_albedo_fn albedo, void *ctx, const float bg[3], float *rgba,
                                e3g_err *err)
@@ -487,10 +493,8 @@ int e3g_meshrender_render_with(e3g_meshrender *r, const e3g_camera *cam, int sup
     int rc = e3g_meshrender_trace(r, &big, &hb, err);
     if (rc == 0)
         rc = e3g_meshrender_shade_with(r, &big, &hb, albedo, ctx, bg, buf, err);
-    if (rc == 0 && supersample > 1) {
-        resolve_job job = {buf, rgba, cam->width, supersample};
-        e3g_parallel_for(cam->height, ROW_CHUNK, resolve_rows, &job);
-    }
+    if (rc == 0 && supersample > 1)
+        e3g_meshrender_downsample(buf, cam->width, cam->height, supersample, rgba);
     if (buf != rgba)
         free(buf);
     e3g_hitbuf_free(&hb);

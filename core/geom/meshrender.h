@@ -70,6 +70,10 @@ int e3g_meshrender_render_with(e3g_meshrender *r, const e3g_camera *cam, int sup
                                e3g_err *err);
 
 /* Vertex and face counts of the current mesh (0 when none is set). */
+/* Box filter of s x s samples: big is (w s) x (h s) x 4 floats, out w x h x 4; each pixel the
+ * mean of its samples summed in a fixed order (deterministic, parallel over rows). */
+void e3g_meshrender_downsample(const float *big, int w, int h, int s, float *out);
+
 int e3g_meshrender_nv(const e3g_meshrender *r);
 int e3g_meshrender_nf(const e3g_meshrender *r);
 
