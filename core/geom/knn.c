@@ -35,9 +35,32 @@ static float prune_radius(double best_d2, const double q[3])
     return (double)f < r ? nextafterf(f, INFINITY) : f;
 }
 
-static RTCScene user_scene(e3g_embree *dev, int64_t nprim, RTCBoundsFunction bounds, void *ptr,
-                           e3g_err *err)
+/* The Embree side of a query structure: its device (borrowed, or owned when the caller gave
+ * none) and a scene of one user geometry whose primitives are the structure's points or
+ * triangles. */
+typedef struct query_scene {
+    e3g_embree *dev;
+    int own_dev;
+    RTCScene scene;
+} query_scene;
+
+static int qs_open(query_scene *qs, e3g_embree *dev, e3g_err *err)
 {
+    qs->own_dev = dev == NULL;
+    qs->dev = dev ? dev : e3g_embree_new(err);
+    return qs->dev ? 0 : -1;
+}
+
+static void qs_close(query_scene *qs)
+{
+    if (qs->scene) rtcReleaseScene(qs->scene);
+    if (qs->own_dev) e3g_embree_free(qs->dev);
+}
+
+static int qs_build(query_scene *qs, int64_t nprim, RTCBoundsFunction bounds, void *ptr,
+                    e3g_err *err)
+{
+    e3g_embree *dev = qs->dev;
     RTCDevice d = e3g_embree_device(dev);
     e3g_embree_clear(dev);
     RTCScene scene = rtcNewScene(d);
@@ -45,7 +68,7 @@ static RTCScene user_scene(e3g_embree *dev, int64_t nprim, RTCBoundsFunction bou
     if (e3g_embree_check(dev, "creating the point-query scene", err)) {
         if (g) rtcReleaseGeometry(g);
         if (scene) rtcReleaseScene(scene);
-        return NULL;
+        return -1;
     }
     rtcSetGeometryUserPrimitiveCount(g, (unsigned)nprim);
     rtcSetGeometryUserData(g, ptr);
@@ -57,9 +80,10 @@ static RTCScene user_scene(e3g_embree *dev, int64_t nprim, RTCBoundsFunction bou
     rtcCommitScene(scene);
     if (e3g_embree_check(dev, "building the point-query BVH", err)) {
         rtcReleaseScene(scene);
-        return NULL;
+        return -1;
     }
-    return scene;
+    qs->scene = scene;
+    return 0;
 }
 
 static int check_finite(const double *v, int64_t n, const char *what, e3g_err *err)
@@ -74,9 +98,7 @@ static int check_finite(const double *v, int64_t n, const char *what, e3g_err *e
 /* ---- k nearest points ---------------------------------------------------------------------- */
 
 struct e3g_knn {
-    e3g_embree *dev;
-    int own_dev;
-    RTCScene scene;
+    query_scene qs;
     int64_t n;
     double *p; /* n x 3 */
 };
@@ -136,17 +158,14 @@ e3g_knn *e3g_knn_new(e3g_embree *dev, const double *points, int64_t n, e3g_err *
     if (check_finite(points, n, "knn: point", err))
         return NULL;
     e3g_knn *t = e3g_calloc(1, sizeof *t);
-    t->own_dev = dev == NULL;
-    t->dev = dev ? dev : e3g_embree_new(err);
-    if (!t->dev) {
+    if (qs_open(&t->qs, dev, err) != 0) {
         free(t);
         return NULL;
     }
     t->n = n;
     t->p = e3g_malloc((size_t)n * 3 * sizeof *t->p);
     memcpy(t->p, points, (size_t)n * 3 * sizeof *t->p);
-    t->scene = user_scene(t->dev, n, point_bounds, t, err);
-    if (!t->scene) {
+    if (qs_build(&t->qs, n, point_bounds, t, err) != 0) {
         e3g_knn_free(t);
         return NULL;
     }
@@ -157,8 +176,7 @@ void e3g_knn_free(e3g_knn *t)
 {
     if (!t)
         return;
-    if (t->scene) rtcReleaseScene(t->scene);
-    if (t->own_dev) e3g_embree_free(t->dev);
+    qs_close(&t->qs);
     free(t->p);
     free(t);
 }
@@ -216,7 +234,7 @@ int e3g_knn_query_from(const e3g_knn *t, e3g_knn_cursor *cur, const double q[3],
     pq.radius = r;
     struct RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
-    rtcPointQuery(t->scene, &pq, &ctx, point_query_cb, &s);
+    rtcPointQuery(t->qs.scene, &pq, &ctx, point_query_cb, &s);
     for (int j = 0; j < s.count; j++) {
         idx[j] = s.idx[j];
         if (d2) d2[j] = s.d2[j];
@@ -401,9 +419,7 @@ double e3g_closest_on_triangle(const double p[3], const double a[3], const doubl
 }
 
 struct e3g_closest {
-    e3g_embree *dev;
-    int own_dev;
-    RTCScene scene;
+    query_scene qs;
     int64_t nv, nf;
     double *v;     /* nv x 3 */
     int32_t *f;    /* nf x 3 */
@@ -466,9 +482,7 @@ e3g_closest *e3g_closest_new(e3g_embree *dev, const double *verts, int64_t nv,
             return e3g_fail(err, "closest point: triangle %lld: vertex index %d outside 0..%lld",
                             (long long)(i / 3), faces[i], (long long)nv - 1), NULL;
     e3g_closest *c = e3g_calloc(1, sizeof *c);
-    c->own_dev = dev == NULL;
-    c->dev = dev ? dev : e3g_embree_new(err);
-    if (!c->dev) {
+    if (qs_open(&c->qs, dev, err) != 0) {
         free(c);
         return NULL;
     }
@@ -478,8 +492,7 @@ e3g_closest *e3g_closest_new(e3g_embree *dev, const double *verts, int64_t nv,
     c->f = e3g_malloc((size_t)nf * 3 * sizeof *c->f);
     memcpy(c->v, verts, (size_t)nv * 3 * sizeof *c->v);
     memcpy(c->f, faces, (size_t)nf * 3 * sizeof *c->f);
-    c->scene = user_scene(c->dev, nf, tri_bounds, c, err);
-    if (!c->scene) {
+    if (qs_build(&c->qs, nf, tri_bounds, c, err) != 0) {
         e3g_closest_free(c);
         return NULL;
     }
@@ -490,8 +503,7 @@ void e3g_closest_free(e3g_closest *c)
 {
     if (!c)
         return;
-    if (c->scene) rtcReleaseScene(c->scene);
-    if (c->own_dev) e3g_embree_free(c->dev);
+    qs_close(&c->qs);
     free(c->v);
     free(c->f);
     free(c);
@@ -522,7 +534,7 @@ static void closest_from(const e3g_closest *c, int32_t seed, const double p[3],
     pq.radius = r;
     struct RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
-    rtcPointQuery(c->scene, &pq, &ctx, tri_query_cb, &s);
+    rtcPointQuery(c->qs.scene, &pq, &ctx, tri_query_cb, &s);
 }
 
 void e3g_closest_query(const e3g_closest *c, const double p[3], e3g_closest_hit *hit)

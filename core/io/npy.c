@@ -1664,16 +1664,24 @@ static int int_error(const e3g_npz *z, const e3g_array *a, int64_t i, const char
                     dtype_info[a->dtype].name);
 }
 
+/* fetch() plus the whole-number check of the integer getters: the array, or -1 naming the first
+ * element that does not fit [lo, hi]. */
+static int fetch_int(const e3g_npz *z, const char *name, int ndim, int64_t *shape, int64_t lo,
+                     int64_t hi, const char *type, const e3g_array **a, e3g_err *err)
+{
+    if (fetch(z, name, ndim, shape, a, err) != 0)
+        return -1;
+    int64_t bad = first_non_int(*a, lo, hi);
+    return bad >= 0 ? int_error(z, *a, bad, type, err) : 0;
+}
+
 int e3g_npz_get_i32(const e3g_npz *z, const char *name, int ndim, int64_t *shape, int32_t **out,
                     e3g_err *err)
 {
     const e3g_array *a;
     *out = NULL;
-    if (fetch(z, name, ndim, shape, &a, err) != 0)
+    if (fetch_int(z, name, ndim, shape, INT32_MIN, INT32_MAX, "int32", &a, err) != 0)
         return -1;
-    int64_t bad = first_non_int(a, INT32_MIN, INT32_MAX);
-    if (bad >= 0)
-        return int_error(z, a, bad, "int32", err);
     int32_t *o = e3g_malloc((size_t)a->count * sizeof *o);
     CONVERT_ALL(int32_t, o, a);
     *out = o;
@@ -1685,11 +1693,8 @@ int e3g_npz_get_i64(const e3g_npz *z, const char *name, int ndim, int64_t *shape
 {
     const e3g_array *a;
     *out = NULL;
-    if (fetch(z, name, ndim, shape, &a, err) != 0)
+    if (fetch_int(z, name, ndim, shape, INT64_MIN, INT64_MAX, "int64", &a, err) != 0)
         return -1;
-    int64_t bad = first_non_int(a, INT64_MIN, INT64_MAX);
-    if (bad >= 0)
-        return int_error(z, a, bad, "int64", err);
     int64_t *o = e3g_malloc((size_t)a->count * sizeof *o);
     CONVERT_ALL(int64_t, o, a);
     *out = o;
