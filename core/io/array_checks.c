@@ -1,4 +1,4 @@
-/* array_checks.c — the shared value checks of the core/body artifact loaders (array_checks.h).
+/* array_checks.c — the value checks the artifact loaders share (array_checks.h).
  * Pure loops over plain arrays; no file access, no npz knowledge beyond the names in messages. */
 #include "array_checks.h"
 

@@ -1,6 +1,6 @@
-/* array_checks.h — the value checks the artifact loaders of core/body share (anchors.h, uvmap.h,
- * skinning.h, dense.h): finite values within a range, whole-number indices within a range, rows
- * that sum to 1, orthonormal right-handed 3x3 frames. Each names the file, the array (npz key)
+/* array_checks.h — the value checks every artifact loader shares (core/body's anchors.h,
+ * uvmap.h, skin_volume.h, dense.h): finite values within a range, whole-number indices within a
+ * range, rows that sum to 1, orthonormal right-handed 3x3 frames. Each names the file, the array (npz key)
  * and the first offending entry: "bake/anchors.npz: array 'part': entry 7 = 9: expected 0..3".
  * e3g_npz_check_layout checks an npz's key set and dtypes; shapes are checked by the typed
  * fetches of npy.h. */
