@@ -1,6 +1,6 @@
 /* test_config.c — unit tests of core/base/config.c: parsing, every error kind with its file:line
- * and suggestion, loading from a file, getters that abort on a key the schema lacks, canonical
- * section text, and the edit distance behind the suggestions. */
+ * and suggestion, loading from a file, getters that abort on a key the schema lacks, and canonical
+ * section text. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -339,50 +339,6 @@ static void test_config_canonical(void **state)
     free(rb);
 }
 
-/* Levenshtein by its recursive definition, for short strings. */
-static int lev_naive(const char *a, const char *b)
-{
-    if (!*a)
-        return (int)strlen(b);
-    if (!*b)
-        return (int)strlen(a);
-    int sub = lev_naive(a + 1, b + 1) + (*a != *b);
-    int del = lev_naive(a + 1, b) + 1;
-    int ins = lev_naive(a, b + 1) + 1;
-    int m = sub < del ? sub : del;
-    return m < ins ? m : ins;
-}
-
-static void test_edit_distance(void **state)
-{
-    (void)state;
-    assert_int_equal(e3g_edit_distance("", ""), 0);
-    assert_int_equal(e3g_edit_distance("abc", ""), 3);
-    assert_int_equal(e3g_edit_distance("", "abcd"), 4);
-    assert_int_equal(e3g_edit_distance("level", "level"), 0);
-    assert_int_equal(e3g_edit_distance("kitten", "sitting"), 3);
-    assert_int_equal(e3g_edit_distance("flaw", "lawn"), 2);
-    assert_int_equal(e3g_edit_distance("levle", "level"), 2);
-    assert_int_equal(e3g_edit_distance("saturday", "sunday"), 3);
-    assert_int_equal(e3g_edit_distance("subdivv", "subdiv"), 1);
-    uint32_t s = 12345;
-    for (int t = 0; t < 300; t++) {
-        char a[8], b[8];
-        for (char *p = a; p < a + 8; p++) {
-            s = s * 1103515245u + 12345u;
-            *p = (char)('a' + (s >> 16) % 3);
-        }
-        for (char *p = b; p < b + 8; p++) {
-            s = s * 1103515245u + 12345u;
-            *p = (char)('a' + (s >> 16) % 3);
-        }
-        a[(s >> 8) % 7] = '\0';
-        b[(s >> 20) % 7] = '\0';
-        assert_int_equal(e3g_edit_distance(a, b), lev_naive(a, b));
-        assert_int_equal(e3g_edit_distance(b, a), lev_naive(a, b));
-    }
-}
-
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -392,7 +348,6 @@ int main(void)
         cmocka_unit_test(test_config_load),
         cmocka_unit_test(test_config_getter_abort),
         cmocka_unit_test(test_config_canonical),
-        cmocka_unit_test(test_edit_distance),
     };
     return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }

@@ -1,5 +1,6 @@
 /* test_fsutil.c — unit tests of core/base/fsutil.c: atomic writes leave no temp file, aborted
- * outputs vanish, binary round trips across the reader's growth steps, mkdirs and its errors. */
+ * outputs vanish, binary round trips across the reader's growth steps, mkdirs and its errors,
+ * e3g_rmtree (links not followed). */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -14,6 +15,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 static char tmpdir[256];
 
@@ -106,10 +108,32 @@ static void test_fsutil(void **state)
     assert_non_null(strstr(err.msg, dir));
 }
 
+/* ======================= rmtree ======================= */
+
+static void test_rmtree(void **state)
+{
+    (void)state;
+    char dir[256];
+    assert_int_equal(t_tmpdir(dir, sizeof dir, "helpers"), 0);
+    e3g_err err;
+    const char *tree = t_path(dir, "tree");
+    assert_int_equal(e3g_mkdirs(t_path(tree, "a/b"), &err), 0);
+    assert_int_equal(e3g_write_file_atomic(t_path(tree, "a/b/f"), "x", 1, &err), 0);
+    assert_int_equal(e3g_write_file_atomic(t_path(dir, "keep"), "k", 1, &err), 0);
+    assert_int_equal(symlink(t_path(dir, "keep"), t_path(tree, "link")), 0);
+    assert_int_equal(e3g_rmtree(tree, &err), 0);
+    assert_int_equal(access(tree, F_OK), -1);
+    assert_int_equal(access(t_path(dir, "keep"), F_OK), 0); /* the link's target stays */
+    assert_int_equal(e3g_rmtree(tree, &err), 1);             /* nothing there */
+    assert_int_equal(e3g_rmtree(t_path(dir, "keep"), &err), 0); /* a plain file */
+    assert_int_equal(t_rmtree(dir), 0);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_fsutil),
+        cmocka_unit_test(test_rmtree),
     };
     return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }
