@@ -7,6 +7,7 @@ test_env.set('E3G_PYTHON', '/usr/bin/python3')
 # testutil.c: temp folders, fixture scripts and a seeded RNG (every unit test links it);
 # testgeom.c: brute-force k nearest / closest triangle and random point sets with ties;
 # testsynth.c: the synthetic body and its level-0 dense template, built once per program.
+# (Fixtures of one folder's tests live in that folder, below.)
 testutil_dep = declare_dependency(
   link_with : static_library('e3g_testutil', 'testutil.c', dependencies : base_dep,
                              build_by_default : false),
@@ -20,6 +21,14 @@ testsynth_dep = declare_dependency(
                              dependencies : [synth_dep, subdiv_dep, testutil_dep],
                              build_by_default : false),
   dependencies : [synth_dep, subdiv_dep])
+# subdiv/subdiv_fixture.c: the hand-built cube body (UV seams, open variant) and a checked
+# refinement, shared by the osd_bridge, dense_build and e3g-subdiv tests.
+subdiv_fixture_dep = declare_dependency(
+  link_with : static_library('e3g_testsubdiv', 'subdiv/subdiv_fixture.c',
+                             dependencies : [subdiv_dep, cmocka_dep, testutil_dep],
+                             build_by_default : false),
+  include_directories : include_directories('subdiv'),
+  dependencies : subdiv_dep)
 
 # Unit tests (cmocka). The folders mirror the code: tests/core/io/test_npy.c tests core/io/npy.c,
 # tests/bake/test_volume_bake.c tests bake/volume.c: one file per module, linked with the
@@ -55,7 +64,10 @@ unit_tests = {
   'core/splat/test_gaussians_ply' : [splat_dep, io_dep],
   'core/camera/test_camera_json' : [camera_dep],
   'body/test_synth_body' : [synth_dep],
-  'subdiv/test_subdiv' : [subdiv_dep, synth_dep],
+  'subdiv/test_osd_bridge' : [subdiv_dep, subdiv_fixture_dep],
+  'subdiv/test_dense_build' : [subdiv_dep, synth_dep, subdiv_fixture_dep],
+  'subdiv/test_subdiv_main' : [body_dep, subdiv_fixture_dep],
+  'core/body/test_dense' : [body_dep],
   'bake/test_uvmap_bake' : [bake_dep, testsynth_dep, testgeom_dep],
   'bake/test_volume_bake' : [bake_dep, testsynth_dep, testgeom_dep],
   'core/mesh/test_mesh' : [mesh_dep],

@@ -1,10 +1,8 @@
-/* test_subdiv.c — the subdiv stage against independent expectations on small hand-built bodies
- * (a cube-sphere with one UV chart per cube face, so every cube edge is a UV seam, and the same
- * cube with one face removed, an open surface): exact midpoints for `linear`, blendshapes and
- * rotations commuting with subdivision, affine weights, anchors inside their UV triangles with
- * orthonormal right-handed frames, no hole faces, Loop smoother than linear, thread-count
- * independence, dense.npz round trip, the `e3g-subdiv` program end to end, and the synthetic
- * body. */
+/* test_dense_build.c — subdiv/dense_build.c against independent expectations on the hand-built
+ * cube bodies of subdiv_fixture.h: exact midpoints for `linear`, blendshapes and rotations
+ * commuting with subdivision, affine weights, anchors inside their UV triangles with orthonormal
+ * right-handed frames, Loop smoother than linear, thread-count independence, dense.npz round
+ * trip of a refined body, and the synthetic body. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -14,139 +12,14 @@
 #include "log.h"
 #include "dense_build.h"
 #include "npy.h"
-#include "osd_bridge.h"
+#include "subdiv_fixture.h"
 #include "synth_body.h"
-#include "testutil.h"
 #include "threads.h"
 
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
-#define NSD 20 /* shapedirs columns of the test body: 10 shape + 10 expression (v1.0 layout) */
-
-static char g_dir[64];
-
-/* ---- a deterministic generator ---- */
-
-static uint64_t g_rng = 88172645463325252ull;
-static double urand(void) /* [0, 1) */
-{
-    g_rng ^= g_rng << 13;
-    g_rng ^= g_rng >> 7;
-    g_rng ^= g_rng << 17;
-    return (double)(g_rng >> 11) / 9007199254740992.0;
-}
-
-/* ---- the test body: a cube with n x n cells per face, projected to the unit sphere ---- */
-
-/* Cube face c (0..5): axis c/2, sign +/-; (u, v) axes chosen so u x v is the outward normal. */
-static void face_axes(int c, int *axis, int *sign, int *ua, int *va)
-{
-    *axis = c / 2;
-    *sign = c % 2 ? -1 : 1;
-    *ua = (*axis + (*sign > 0 ? 1 : 2)) % 3;
-    *va = (*axis + (*sign > 0 ? 2 : 1)) % 3;
-}
-
-/* Builds the body; skip_face >= 0 leaves that cube face out (an open surface). Random shapedirs,
- * posedirs, skinning weights (rows summing to 1), part labels and joint regressor. */
-static e3g_body *cube_body(int n, int skip_face, int sphere)
-{
-    int side = 2 * n + 1, nchart = skip_face >= 0 ? 5 : 6;
-    int *id = malloc(sizeof(int) * side * side * side);
-    for (int i = 0; i < side * side * side; i++) id[i] = -1;
-    int nf = nchart * 2 * n * n, nvt = nchart * (n + 1) * (n + 1);
-    double *pos = malloc(sizeof(double) * 3 * side * side * side);
-    int32_t *faces = malloc(sizeof(int32_t) * 3 * nf), *ft = malloc(sizeof(int32_t) * 3 * nf);
-    double *vt = malloc(sizeof(double) * 2 * nvt);
-    int nv = 0, f = 0, t0 = 0, chart = 0;
-    for (int c = 0; c < 6; c++) {
-        if (c == skip_face) continue;
-        int axis, sign, ua, va;
-        face_axes(c, &axis, &sign, &ua, &va);
-        int grid[64][64];
-        for (int i = 0; i <= n; i++)
-            for (int j = 0; j <= n; j++) {
-                int p[3];
-                p[axis] = sign * n;
-                p[ua] = 2 * i - n;
-                p[va] = 2 * j - n;
-                int key = ((p[0] + n) * side + (p[1] + n)) * side + (p[2] + n);
-                if (id[key] < 0) {
-                    id[key] = nv;
-                    for (int q = 0; q < 3; q++) pos[3 * nv + q] = p[q] / (double)n;
-                    nv++;
-                }
-                grid[i][j] = id[key];
-                int t = t0 + i * (n + 1) + j;
-                vt[2 * t] = ((chart % 3) + 0.05 + 0.9 * i / n) / 3.0;
-                vt[2 * t + 1] = ((chart / 3) + 0.05 + 0.9 * j / n) / 2.0;
-            }
-        for (int i = 0; i < n; i++)
-            for (int j = 0; j < n; j++) {
-                int a[4][2] = {{i, j}, {i + 1, j}, {i + 1, j + 1}, {i, j + 1}};
-                int tri[2][3] = {{0, 1, 2}, {0, 2, 3}};
-                for (int h = 0; h < 2; h++, f++)
-                    for (int k = 0; k < 3; k++) {
-                        int *g = a[tri[h][k]];
-                        faces[3 * f + k] = grid[g[0]][g[1]];
-                        ft[3 * f + k] = t0 + g[0] * (n + 1) + g[1];
-                    }
-            }
-        t0 += (n + 1) * (n + 1);
-        chart++;
-    }
-    e3g_body *b = e3g_body_alloc(nv, nf, nvt, NSD, 10);
-    for (int v = 0; v < nv; v++) {
-        double r = sphere ? sqrt(pos[3 * v] * pos[3 * v] + pos[3 * v + 1] * pos[3 * v + 1] +
-                                 pos[3 * v + 2] * pos[3 * v + 2])
-                          : 1.0;
-        for (int q = 0; q < 3; q++) b->v_template[3 * v + q] = pos[3 * v + q] / r;
-    }
-    memcpy(b->faces, faces, sizeof(int32_t) * 3 * nf);
-    memcpy(b->ft, ft, sizeof(int32_t) * 3 * nf);
-    memcpy(b->vt, vt, sizeof(double) * 2 * nvt);
-    for (size_t i = 0; i < (size_t)nv * 3 * NSD; i++) b->shapedirs[i] = urand() - 0.5;
-    for (size_t i = 0; i < (size_t)nv * 3 * E3G_NPOSE_FEAT; i++)
-        b->posedirs[i] = 0.1 * (urand() - 0.5);
-    for (int v = 0; v < nv; v++) {
-        double s = 0;
-        for (int j = 0; j < 4; j++) { /* a few joints per vertex, like real skinning */
-            int jj = (int)(urand() * E3G_NJOINTS);
-            double w = urand() + 0.01;
-            b->weights[v * E3G_NJOINTS + jj] += w;
-            s += w;
-        }
-        for (int j = 0; j < E3G_NJOINTS; j++) b->weights[v * E3G_NJOINTS + j] /= s;
-        b->parts[v] = (int32_t)(urand() * 4);
-    }
-    for (int j = 0; j < E3G_NJOINTS; j++) b->J_regressor[j * nv + (j * 7) % nv] = 1.0;
-    free(id);
-    free(pos);
-    free(faces);
-    free(ft);
-    free(vt);
-    return b;
-}
-
-static e3g_dense *build(const e3g_body *b, e3g_osd_scheme s, int level, int posedirs)
-{
-    e3g_dense_opts o;
-    e3g_dense_opts_default(&o);
-    o.scheme = s;
-    o.level = level;
-    o.posedirs = posedirs;
-    e3g_err err = {{0}};
-    e3g_dense *d = NULL;
-    int rc = e3g_dense_build(b, &o, &d, &err);
-    if (rc) fprintf(stderr, "build: %s\n", err.msg);
-    assert_int_equal(rc, 0);
-    return d;
-}
 
 /* Unique undirected base edges (a < b), from the face list. */
 static int base_edges(const e3g_body *b, int32_t (*e)[2])
@@ -163,25 +36,13 @@ static int base_edges(const e3g_body *b, int32_t (*e)[2])
     return ne;
 }
 
-static int setup(void **state)
-{
-    (void)state;
-    return t_tmpdir(g_dir, sizeof g_dir, "subdiv");
-}
-
-static int teardown(void **state)
-{
-    (void)state;
-    return t_rmtree(g_dir);
-}
-
 /* ---- linear: exact midpoints, seams stay seams ---- */
 
 static void test_linear_exact_midpoints(void **state)
 {
     (void)state;
-    e3g_body *b = cube_body(2, -1, 1);
-    e3g_dense *d = build(b, E3G_OSD_LINEAR, 1, 0);
+    e3g_body *b = t_cube_body(2, -1, 1);
+    e3g_dense *d = t_dense_build(b, E3G_OSD_LINEAR, 1, 0);
     int32_t(*e)[2] = malloc(sizeof *e * 3 * b->nf);
     int ne = base_edges(b, e);
     assert_int_equal(d->nv, b->nv + ne);
@@ -257,8 +118,8 @@ static int has_uv(const e3g_dense *d, double u, double v)
 static void test_loop_uv_boundaries(void **state)
 {
     (void)state;
-    e3g_body *b = cube_body(2, -1, 1);
-    e3g_dense *d = build(b, E3G_OSD_LOOP, 1, 0);
+    e3g_body *b = t_cube_body(2, -1, 1);
+    e3g_dense *d = t_dense_build(b, E3G_OSD_LOOP, 1, 0);
     int boundary_edges = 0;
     for (int f = 0; f < b->nf; f++)
         for (int k = 0; k < 3; k++) {
@@ -279,7 +140,7 @@ static void test_loop_uv_boundaries(void **state)
      * delta; Loop's beta for valence 6 is 1/16, so it lands at centre + (1 - 6/16) delta */
     double c0 = b->vt[2 * 4], delta = 0.01;
     b->vt[2 * 4] += delta;
-    d = build(b, E3G_OSD_LOOP, 1, 0);
+    d = t_dense_build(b, E3G_OSD_LOOP, 1, 0);
     int found = 0;
     for (int t = 0; t < d->nuv; t++)
         found += fabs(d->uv[2 * t] - (c0 + 0.625 * delta)) < 1e-12 &&
@@ -294,8 +155,8 @@ static void test_loop_uv_boundaries(void **state)
 static void test_linear_parts_and_weights(void **state)
 {
     (void)state;
-    e3g_body *b = cube_body(2, -1, 1);
-    e3g_dense *d = build(b, E3G_OSD_LINEAR, 1, 0);
+    e3g_body *b = t_cube_body(2, -1, 1);
+    e3g_dense *d = t_dense_build(b, E3G_OSD_LINEAR, 1, 0);
     int32_t(*e)[2] = malloc(sizeof *e * 3 * b->nf);
     int ne = base_edges(b, e);
     for (int v = 0; v < d->nv; v++) {
@@ -333,7 +194,7 @@ static void test_linear_parts_and_weights(void **state)
 /* Shaping the base then subdividing == subdividing then shaping with the refined shapedirs. */
 static void check_blendshapes(e3g_osd_scheme s, int level, int nb, int ne)
 {
-    e3g_body *b = cube_body(2, -1, 1);
+    e3g_body *b = t_cube_body(2, -1, 1);
     e3g_dense_opts o;
     e3g_dense_opts_default(&o);
     o.scheme = s, o.level = level, o.posedirs = 0, o.num_betas = nb, o.num_expression = ne;
@@ -346,13 +207,13 @@ static void check_blendshapes(e3g_osd_scheme s, int level, int nb, int ne)
     e3g_pose_params p;
     e3g_pose_params_zero(&p);
     p.n_betas = kb, p.n_expression = ke;
-    for (int i = 0; i < kb; i++) p.betas[i] = 2 * urand() - 1;
-    for (int i = 0; i < ke; i++) p.expression[i] = 2 * urand() - 1;
+    for (int i = 0; i < kb; i++) p.betas[i] = 2 * t_cube_urand() - 1;
+    for (int i = 0; i < ke; i++) p.expression[i] = 2 * t_cube_urand() - 1;
     double *shaped = malloc(sizeof(double) * 3 * b->nv);
     e3g_body_shape(b, &p, shaped); /* the body module's own blendshape code */
-    e3g_body *bs = cube_body(2, -1, 1);
+    e3g_body *bs = t_cube_body(2, -1, 1);
     memcpy(bs->v_template, shaped, sizeof(double) * 3 * b->nv);
-    e3g_dense *ds = build(bs, s, level, 0);
+    e3g_dense *ds = t_dense_build(bs, s, level, 0);
     double worst = 0;
     for (int v = 0; v < d->nv; v++)
         for (int q = 0; q < 3; q++) {
@@ -414,11 +275,11 @@ static void test_rotation_commutes(void **state)
     rotation(R);
     for (int s = 0; s < 2; s++)
         for (int level = 1; level <= 2; level++) {
-            e3g_body *b = cube_body(2, -1, 1), *br = cube_body(2, -1, 1);
+            e3g_body *b = t_cube_body(2, -1, 1), *br = t_cube_body(2, -1, 1);
             for (int v = 0; v < b->nv; v++)
                 rotate(R, b->v_template + 3 * v, br->v_template + 3 * v);
-            e3g_dense *d = build(b, (e3g_osd_scheme)s, level, 0);
-            e3g_dense *dr = build(br, (e3g_osd_scheme)s, level, 0);
+            e3g_dense *d = t_dense_build(b, (e3g_osd_scheme)s, level, 0);
+            e3g_dense *dr = t_dense_build(br, (e3g_osd_scheme)s, level, 0);
             for (int v = 0; v < d->nv; v++) {
                 double x[3];
                 rotate(R, d->vertices + 3 * v, x);
@@ -440,15 +301,15 @@ static void test_rotation_commutes(void **state)
         }
 }
 
-/* ---- weights, anchors, holes ---- */
+/* ---- weights, anchors ---- */
 
 static void test_weights_affine(void **state)
 {
     (void)state;
-    e3g_body *b = cube_body(2, 0, 1);
+    e3g_body *b = t_cube_body(2, 0, 1);
     for (int s = 0; s < 2; s++)
         for (int level = 1; level <= 3; level += 2) {
-            e3g_dense *d = build(b, (e3g_osd_scheme)s, level, 0);
+            e3g_dense *d = t_dense_build(b, (e3g_osd_scheme)s, level, 0);
             for (int v = 0; v < d->nv; v++) {
                 double sum = 0;
                 for (int j = 0; j < E3G_NJOINTS; j++) {
@@ -522,10 +383,10 @@ static void check_anchors(const e3g_dense *d)
 static void test_anchors(void **state)
 {
     (void)state;
-    e3g_body *b = cube_body(2, -1, 1);
+    e3g_body *b = t_cube_body(2, -1, 1);
     for (int s = 0; s < 2; s++)
         for (int level = 0; level <= 2; level++) {
-            e3g_dense *d = build(b, (e3g_osd_scheme)s, level, 1);
+            e3g_dense *d = t_dense_build(b, (e3g_osd_scheme)s, level, 1);
             check_anchors(d);
             /* triangle-averaged posedirs: the mean of the three (f4) vertex rows */
             for (int m = 0; m < d->nf; m += 7)
@@ -538,68 +399,6 @@ static void test_anchors(void **state)
             e3g_dense_free(d);
         }
     e3g_body_free(b);
-}
-
-static void test_frame_fallbacks(void **state)
-{
-    (void)state;
-    double p0[3] = {0, 0, 0}, p1[3] = {1, 0, 0}, p2[3] = {0, 1, 0}, fr[9];
-    double t0[2] = {0, 0}, t1[2] = {1, 0}, t2[2] = {0, 1}, tz[2] = {0.5, 0.5};
-    assert_int_equal(e3g_dense_triangle_frame(p0, p1, p2, t0, t1, t2, fr), 0);
-    double want[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-    for (int i = 0; i < 9; i++) assert_true(fabs(fr[i] - want[i]) < 1e-15);
-    /* mirrored UVs: tangent follows u (now along -x), the frame stays right-handed */
-    double m1[2] = {-1, 0};
-    assert_int_equal(e3g_dense_triangle_frame(p0, p1, p2, t0, m1, t2, fr), 0);
-    assert_true(fabs(fr[0] + 1) < 1e-15 && fabs(fr[8] - 1) < 1e-15 && fabs(fr[4] + 1) < 1e-15);
-    /* all UVs equal: tangent along the first edge */
-    assert_int_equal(e3g_dense_triangle_frame(p0, p1, p2, tz, tz, tz, fr), 1);
-    for (int i = 0; i < 9; i++) assert_true(fabs(fr[i] - want[i]) < 1e-15);
-    /* zero-area triangle: identity */
-    assert_int_equal(e3g_dense_triangle_frame(p0, p1, p1, t0, t1, t2, fr), 2);
-}
-
-static void test_no_holes(void **state)
-{
-    (void)state;
-    e3g_body *open = cube_body(2, 3, 0), *closed = cube_body(1, -1, 0);
-    e3g_body *bodies[2] = {open, closed};
-    for (int i = 0; i < 2; i++)
-        for (int s = 0; s < 2; s++)
-            for (int level = 0; level <= 3; level++) {
-                e3g_body *b = bodies[i];
-                e3g_err err = {{0}};
-                e3g_osd *h = NULL;
-                assert_int_equal(e3g_osd_create(b->nv, b->nf, b->faces, b->nvt, b->ft,
-                                                (e3g_osd_scheme)s, level, &h, &err), 0);
-                int M = e3g_osd_num_faces(h), N = e3g_osd_num_vertices(h);
-                assert_int_equal(M, b->nf << (2 * level));
-                int32_t *f = malloc(sizeof(int32_t) * 3 * M), *ft = malloc(sizeof(int32_t) * 3 * M);
-                assert_int_equal(e3g_osd_faces(h, f, &err), 0);
-                assert_int_equal(e3g_osd_fvar_faces(h, ft, &err), 0);
-                for (int m = 0; m < M; m++) {
-                    for (int c = 0; c < 3; c++) {
-                        assert_true(f[3 * m + c] >= 0 && f[3 * m + c] < N);
-                        assert_true(ft[3 * m + c] >= 0 &&
-                                    ft[3 * m + c] < e3g_osd_num_fvar_values(h));
-                    }
-                    assert_true(f[3 * m] != f[3 * m + 1] && f[3 * m + 1] != f[3 * m + 2] &&
-                                f[3 * m] != f[3 * m + 2]);
-                }
-                free(f);
-                free(ft);
-                e3g_osd_free(h);
-            }
-    /* the open surface: the boundary ring (the 4 x 2 edges around the missing face) stays, and
-     * `loop` keeps boundary vertices on the boundary curve's plane (the missing face's plane) */
-    e3g_dense *d = build(open, E3G_OSD_LOOP, 2, 0);
-    assert_int_equal(d->nf, open->nf * 16);
-    int on_plane = 0;
-    for (int v = 0; v < d->nv; v++) on_plane += fabs(d->vertices[3 * v + 1] + 1) < 1e-12;
-    assert_int_equal(on_plane, 8 * 4); /* 8 base boundary edges, 4 segments each */
-    e3g_dense_free(d);
-    e3g_body_free(open);
-    e3g_body_free(closed);
 }
 
 /* Loop rounds a sphere-like mesh: the spread of radii (relative to their mean) is smaller than
@@ -623,9 +422,9 @@ static double radius_spread(const e3g_dense *d)
 static void test_loop_smoother(void **state)
 {
     (void)state;
-    e3g_body *b = cube_body(2, -1, 1);
+    e3g_body *b = t_cube_body(2, -1, 1);
     for (int level = 1; level <= 2; level++) {
-        e3g_dense *dl = build(b, E3G_OSD_LINEAR, level, 0), *dp = build(b, E3G_OSD_LOOP, level, 0);
+        e3g_dense *dl = t_dense_build(b, E3G_OSD_LINEAR, level, 0), *dp = t_dense_build(b, E3G_OSD_LOOP, level, 0);
         double sl = radius_spread(dl), sp = radius_spread(dp);
         assert_true(sp < 0.5 * sl);
         e3g_dense_free(dl);
@@ -634,92 +433,16 @@ static void test_loop_smoother(void **state)
     e3g_body_free(b);
 }
 
-/* ---- the bridge itself ---- */
-
-/* Stencils (used for all per-vertex data) agree with Far's level-by-level Interpolate, and the
- * face-varying refinement of a per-vertex-continuous field agrees with the vertex refinement
- * for `linear` (both linear). */
-static void test_stencils_match_interpolate(void **state)
-{
-    (void)state;
-    e3g_body *b = cube_body(2, 1, 1);
-    for (int s = 0; s < 2; s++) {
-        e3g_err err = {{0}};
-        e3g_osd *h = NULL;
-        assert_int_equal(e3g_osd_create(b->nv, b->nf, b->faces, b->nvt, b->ft, (e3g_osd_scheme)s,
-                                        3, &h, &err), 0);
-        int N = e3g_osd_num_vertices(h), k = 7;
-        double *src = malloc(sizeof(double) * b->nv * k), *a = malloc(sizeof(double) * N * k);
-        for (int i = 0; i < b->nv * k; i++) src[i] = urand();
-        assert_int_equal(e3g_osd_refine_vertex(h, src, k, a, &err), 0);
-        e3g_osd_stencils st;
-        assert_int_equal(e3g_osd_get_stencils(h, &st, &err), 0);
-        assert_int_equal(st.count, N);
-        for (int i = 0; i < N; i++) {
-            double wsum = 0;
-            for (int j = 0; j < st.size[i]; j++) wsum += st.weight[st.offset[i] + j];
-            assert_true(fabs(wsum - 1) < 1e-12);
-            for (int q = 0; q < k; q++) {
-                double x = 0;
-                for (int j = 0; j < st.size[i]; j++)
-                    x += st.weight[st.offset[i] + j] * src[st.index[st.offset[i] + j] * k + q];
-                assert_true(fabs(x - a[i * k + q]) < 1e-12);
-            }
-        }
-        assert_int_equal(e3g_osd_refine_vertex(h, src, 0, a, &err), E3G_OSD_EINVAL);
-        free(src);
-        free(a);
-        e3g_osd_free(h);
-    }
-    e3g_body_free(b);
-}
-
-static void test_bad_topology(void **state)
-{
-    (void)state;
-    int32_t f[6] = {0, 1, 2, 0, 2, 3}, ft[6] = {0, 1, 2, 0, 2, 3};
-    e3g_err err = {{0}};
-    e3g_osd *h = NULL;
-    assert_int_equal(e3g_osd_create(4, 2, f, 4, ft, E3G_OSD_LOOP, 1, &h, &err), 0);
-    assert_int_equal(e3g_osd_num_faces(h), 8);
-    e3g_osd_free(h);
-    int32_t bad[6] = {0, 1, 2, 0, 2, 2};
-    assert_int_equal(e3g_osd_create(4, 2, bad, 4, ft, E3G_OSD_LOOP, 1, &h, &err), E3G_OSD_EINVAL);
-    assert_null(h);
-    assert_non_null(strstr(err.msg, "face 1"));
-    int32_t range[6] = {0, 1, 2, 0, 2, 4};
-    assert_int_equal(e3g_osd_create(4, 2, range, 4, ft, E3G_OSD_LOOP, 1, &h, &err), E3G_OSD_EINVAL);
-    assert_non_null(strstr(err.msg, "vertex index 4"));
-    int32_t uvrange[6] = {0, 1, 2, 0, 2, -1};
-    assert_int_equal(e3g_osd_create(4, 2, f, 4, uvrange, E3G_OSD_LOOP, 1, &h, &err),
-                     E3G_OSD_EINVAL);
-    assert_non_null(strstr(err.msg, "UV index -1"));
-    assert_int_equal(e3g_osd_create(4, 2, f, 4, ft, E3G_OSD_LOOP, E3G_OSD_MAX_LEVEL + 1, &h, &err),
-                     E3G_OSD_EINVAL);
-    /* a UV index shared by two different vertices is split per vertex, not rejected */
-    int32_t shared[6] = {0, 1, 2, 0, 2, 1};
-    assert_int_equal(e3g_osd_create(4, 2, f, 3, shared, E3G_OSD_LINEAR, 1, &h, &err), 0);
-    assert_int_equal(e3g_osd_base_fvar_values(h), 3);
-    double uv[6] = {0, 0, 1, 0, 0, 1}, out[64];
-    assert_true(e3g_osd_num_fvar_values(h) <= 32);
-    assert_int_equal(e3g_osd_refine_fvar(h, uv, 2, out, &err), 0);
-    e3g_osd_free(h);
-    e3g_osd_scheme sc;
-    assert_int_equal(e3g_osd_scheme_parse("loop", &sc), 0);
-    assert_int_equal(sc, E3G_OSD_LOOP);
-    assert_int_equal(e3g_osd_scheme_parse("bilinear", &sc), -1);
-}
-
-/* ---- determinism, files, the program ---- */
+/* ---- determinism, files ---- */
 
 static void test_thread_count_independent(void **state)
 {
     (void)state;
-    e3g_body *b = cube_body(3, -1, 1);
+    e3g_body *b = t_cube_body(3, -1, 1);
     e3g_threads_set(1);
-    e3g_dense *d1 = build(b, E3G_OSD_LOOP, 2, 1);
+    e3g_dense *d1 = t_dense_build(b, E3G_OSD_LOOP, 2, 1);
     e3g_threads_set(3);
-    e3g_dense *d3 = build(b, E3G_OSD_LOOP, 2, 1);
+    e3g_dense *d3 = t_dense_build(b, E3G_OSD_LOOP, 2, 1);
     e3g_threads_set(0);
     size_t N = (size_t)d1->nv, M = (size_t)d1->nf;
     assert_memory_equal(d1->vertices, d3->vertices, N * 3 * sizeof(double));
@@ -735,10 +458,10 @@ static void test_thread_count_independent(void **state)
 static void test_npz_roundtrip(void **state)
 {
     (void)state;
-    e3g_body *b = cube_body(2, -1, 1);
-    e3g_dense *d = build(b, E3G_OSD_LOOP, 1, 1), *l = NULL;
+    e3g_body *b = t_cube_body(2, -1, 1);
+    e3g_dense *d = t_dense_build(b, E3G_OSD_LOOP, 1, 1), *l = NULL;
     char path[128];
-    snprintf(path, sizeof path, "%s/dense.npz", g_dir);
+    snprintf(path, sizeof path, "%s/dense.npz", t_subdiv_dir);
     e3g_err err = {{0}};
     assert_int_equal(e3g_dense_save(d, path, &err), 0);
     assert_int_equal(e3g_dense_load(path, &l, &err), 0);
@@ -777,100 +500,6 @@ static void test_npz_roundtrip(void **state)
     e3g_body_free(b);
 }
 
-static int run_cmd(const char *args)
-{
-    char cmd[2048];
-    snprintf(cmd, sizeof cmd, "'%s/subdiv/e3g-subdiv' %s 2>'%s/stderr.txt' >/dev/null",
-             getenv("E3G_BUILD_ROOT"), args, g_dir);
-    int st = system(cmd);
-    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-}
-
-static void test_program(void **state)
-{
-    (void)state;
-    assert_non_null(getenv("E3G_BUILD_ROOT"));
-    e3g_body *b = cube_body(2, -1, 1);
-    char model[128], out[128], args[1024], cfg[128];
-    snprintf(model, sizeof model, "%s/model.npz", g_dir);
-    snprintf(out, sizeof out, "%s/out/dense.npz", g_dir);
-    snprintf(cfg, sizeof cfg, "%s/c.ini", g_dir);
-    e3g_err err = {{0}};
-    assert_int_equal(e3g_body_save(b, model, 1, &err), 0);
-    FILE *fp = fopen(cfg, "w");
-    assert_non_null(fp);
-    fputs("[subdiv]\nlevel = 2\nscheme = loop\nnum_betas = 4\nposedirs = false\n", fp);
-    fclose(fp);
-    /* the config, with --level overriding its level */
-    snprintf(args, sizeof args, "--config '%s' --model '%s' --out '%s' --level 1", cfg, model, out);
-    assert_int_equal(run_cmd(args), 0);
-    e3g_npz *z = NULL;
-    assert_int_equal(e3g_npz_load(out, &z, &err), 0);
-    const e3g_array *v = e3g_npz_get(z, "vertices"), *f = e3g_npz_get(z, "faces");
-    assert_non_null(v);
-    assert_non_null(f);
-    assert_int_equal(f->shape[0], 4 * b->nf);
-    assert_int_equal(v->dtype, E3G_F8);
-    assert_int_equal(f->dtype, E3G_I4);
-    int64_t N = v->shape[0], M = f->shape[0];
-    struct { const char *name; int ndim; int64_t s0, s1, s2; } keys[] = {
-        {"uv", 2, -1, 2, 0}, {"uv_faces", 2, M, 3, 0}, {"weights", 2, N, 55, 0},
-        {"parts", 1, N, 0, 0}, {"shapedirs", 3, N, 3, 14}, {"anchor_position", 2, M, 3, 0},
-        {"anchor_uv", 2, M, 2, 0}, {"anchor_frame", 3, M, 3, 3}, {"anchor_part", 1, M, 0, 0},
-        {"anchor_face", 1, M, 0, 0}, {"anchor_weights", 2, M, 55, 0},
-        {"anchor_shapedirs", 3, M, 3, 14}, {"joints_template", 2, 55, 3, 0},
-        {"kintree_parents", 1, 55, 0, 0}, {"num_betas", 0, 0, 0, 0}};
-    for (size_t i = 0; i < sizeof keys / sizeof keys[0]; i++) {
-        const e3g_array *a = e3g_npz_get(z, keys[i].name);
-        assert_non_null(a);
-        assert_int_equal(a->ndim, keys[i].ndim);
-        int64_t s[3] = {keys[i].s0, keys[i].s1, keys[i].s2};
-        for (int q = 0; q < a->ndim; q++)
-            if (s[q] >= 0) assert_int_equal(a->shape[q], s[q]);
-    }
-    assert_null(e3g_npz_get(z, "posedirs")); /* posedirs = false in the config */
-    assert_int_equal(*(int32_t *)e3g_npz_get(z, "scheme")->data, 1);
-    assert_int_equal(*(int32_t *)e3g_npz_get(z, "num_betas")->data, 4);
-    e3g_npz_free(z);
-    remove(out);
-
-    /* errors: nothing written */
-    snprintf(args, sizeof args, "--model '%s/missing.npz' --out '%s'", g_dir, out);
-    assert_int_equal(run_cmd(args), 1);
-    assert_int_equal(access(out, F_OK), -1);
-    snprintf(args, sizeof args, "--model '%s' --out '%s' --level 9", model, out);
-    assert_int_equal(run_cmd(args), 2);
-    snprintf(args, sizeof args, "--model '%s' --out '%s' --level 1x", model, out);
-    assert_int_equal(run_cmd(args), 2);
-    snprintf(args, sizeof args, "--model '%s' --out '%s' --scheme cubic", model, out);
-    assert_int_equal(run_cmd(args), 2);
-    assert_int_equal(run_cmd("--bogus"), 2);
-    assert_int_equal(access(out, F_OK), -1);
-    b->faces[4] = b->faces[3]; /* face 1 now repeats a vertex */
-    assert_int_equal(e3g_body_save(b, model, 1, &err), 0);
-    snprintf(args, sizeof args, "--model '%s' --out '%s'", model, out);
-    assert_int_equal(run_cmd(args), 1);
-    assert_int_equal(access(out, F_OK), -1);
-    char msg[4096] = {0}, path[128];
-    snprintf(path, sizeof path, "%s/stderr.txt", g_dir);
-    fp = fopen(path, "r");
-    assert_non_null(fp);
-    size_t n = fread(msg, 1, sizeof msg - 1, fp);
-    msg[n] = 0;
-    fclose(fp);
-    assert_non_null(strstr(msg, "e3g-subdiv: "));
-    assert_non_null(strstr(msg, "face 1"));
-    e3g_body_free(b);
-}
-
-static void test_version(void **state)
-{
-    (void)state;
-    char line[256] = {0};
-    assert_int_equal(t_program_line("subdiv/e3g-subdiv", "--version", line, sizeof line), 0);
-    assert_string_equal(line, "e3g-subdiv " E3G_VERSION " (subdiv-1)\n");
-}
-
 /* The project's synthetic body: level 1 linear (no posedirs: they are zero and large). */
 static void test_synthetic_body(void **state)
 {
@@ -880,7 +509,7 @@ static void test_synthetic_body(void **state)
     e3g_body *b = NULL;
     e3g_err err = {{0}};
     assert_int_equal(e3g_synth_body_build(&so, &b, &err), 0);
-    e3g_dense *d = build(b, E3G_OSD_LINEAR, 1, 0);
+    e3g_dense *d = t_dense_build(b, E3G_OSD_LINEAR, 1, 0);
     assert_int_equal(d->nf, 4 * b->nf);
     for (int v = 0; v < b->nv; v++)
         for (int q = 0; q < 3; q++) assert_true(d->vertices[3 * v + q] == b->v_template[3 * v + q]);
@@ -930,16 +559,10 @@ int main(void)
         cmocka_unit_test(test_rotation_commutes),
         cmocka_unit_test(test_weights_affine),
         cmocka_unit_test(test_anchors),
-        cmocka_unit_test(test_frame_fallbacks),
-        cmocka_unit_test(test_no_holes),
         cmocka_unit_test(test_loop_smoother),
-        cmocka_unit_test(test_stencils_match_interpolate),
-        cmocka_unit_test(test_bad_topology),
         cmocka_unit_test(test_thread_count_independent),
         cmocka_unit_test(test_npz_roundtrip),
-        cmocka_unit_test(test_program),
-        cmocka_unit_test(test_version),
         cmocka_unit_test(test_synthetic_body),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return cmocka_run_group_tests(tests, t_subdiv_setup, t_subdiv_teardown);
 }
