@@ -21,6 +21,14 @@ testsynth_dep = declare_dependency(
                              dependencies : [synth_dep, subdiv_dep, testutil_dep],
                              build_by_default : false),
   dependencies : [synth_dep, subdiv_dep])
+# core/body/body_fixture.c: make_body_fixture.py's models, parameter sets and numpy LBS answers in a
+# scratch folder, with the helpers that read them, shared by the body, body_params and e3g-body tests.
+body_fixture_dep = declare_dependency(
+  link_with : static_library('e3g_testbody', 'core/body/body_fixture.c',
+                             dependencies : [body_dep, cmocka_dep, testutil_dep],
+                             build_by_default : false),
+  include_directories : include_directories('core/body'),
+  dependencies : body_dep)
 # subdiv/subdiv_fixture.c: the hand-built cube body (UV seams, open variant) and a checked
 # refinement, shared by the osd_bridge, dense_build and e3g-subdiv tests.
 subdiv_fixture_dep = declare_dependency(
@@ -47,7 +55,9 @@ unit_tests = {
   'core/base/test_config_schema' : [base_dep],
   'core/io/test_npy' : [io_dep],
   'core/io/test_unpickle' : [io_dep],
-  'core/body/test_body' : [body_dep],
+  'core/body/test_body' : [body_dep, body_fixture_dep],
+  'core/body/test_body_params' : [body_dep, body_fixture_dep],
+  'body/test_body_main' : [body_dep, body_fixture_dep],
   'core/body/test_scales' : [body_dep, testgeom_dep],
   'core/body/test_skinning' : [body_dep, bake_dep, testsynth_dep],
   'core/geom/test_knn' : [geom_dep, testgeom_dep, testsynth_dep],

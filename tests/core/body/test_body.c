@@ -1,8 +1,7 @@
-/* test_body.c — the body model and LBS against independent answers: a random SMPL-X-layout
- * fixture (tests/fixtures/make_body_fixture.py) whose LBS outputs numpy computes on its own,
- * analytic cases (zero pose = shaped template, one joint rotated = the blend of known rigid
- * motions, Rodrigues closed form), loader validation, the JSON parameter reader's messages, and
- * the `e3g-body` program end to end. */
+/* test_body.c — core/body/body.c, the body model and LBS against independent answers: a random
+ * SMPL-X-layout fixture (tests/fixtures/make_body_fixture.py, through body_fixture.h) whose LBS
+ * outputs numpy computes on its own, analytic cases (zero pose = shaped template, one joint
+ * rotated = the blend of known rigid motions, Rodrigues closed form), and loader validation. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -10,108 +9,32 @@
 #include <cmocka.h>
 
 #include "body.h"
+#include "body_fixture.h"
 #include "npy.h"
-#include "testutil.h"
 
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
-#define TOL 1e-9
-
-static char g_dir[64];
-static e3g_npz *g_expected;
-static e3g_body *g_model; /* model.npz */
-
-static const char *fx(const char *name) { return t_path(g_dir, name); }
-
-static int setup(void **state)
-{
-    (void)state;
-    if (t_tmpdir(g_dir, sizeof g_dir, "body") != 0 ||
-        t_run_fixture("tests/fixtures/make_body_fixture.py", g_dir) != 0)
-        return -1;
-    e3g_err err;
-    if (e3g_npz_load(fx("expected.npz"), &g_expected, &err) != 0 ||
-        e3g_body_load(fx("model.npz"), &g_model, &err) != 0) {
-        fprintf(stderr, "%s\n", err.msg);
-        return -1;
-    }
-    return 0;
-}
-
-static int teardown(void **state)
-{
-    (void)state;
-    e3g_npz_free(g_expected);
-    e3g_body_free(g_model);
-    t_rmtree(g_dir);
-    return 0;
-}
 
 /* ------------------------------------------------------------------ helpers */
-
-static double *expected(const char *key, int64_t rows)
-{
-    int64_t sh[2] = {rows, 3};
-    double *out = NULL;
-    e3g_err err;
-    if (e3g_npz_get_f64(g_expected, key, 2, sh, &out, &err) != 0)
-        fail_msg("%s", err.msg);
-    return out;
-}
-
-static void assert_close(const double *a, const double *b, size_t n, double tol, const char *what)
-{
-    double worst = 0;
-    size_t at = 0;
-    for (size_t i = 0; i < n; i++) {
-        double d = fabs(a[i] - b[i]);
-        if (!(d <= worst))
-            worst = d, at = i;
-    }
-    if (!(worst <= tol))
-        fail_msg("%s: max |diff| %.3g at %zu (%.17g vs %.17g), tolerance %.1g", what, worst, at,
-                 a[at], b[at], tol);
-}
-
-static void load_params(const char *name, e3g_pose_params *p)
-{
-    char file[128];
-    snprintf(file, sizeof file, "%s.json", name);
-    e3g_err err;
-    if (e3g_pose_params_load_json(fx(file), p, &err) != 0)
-        fail_msg("%s", err.msg);
-}
-
-static e3g_body *load_model(const char *name)
-{
-    e3g_body *b = NULL;
-    e3g_err err;
-    if (e3g_body_load(fx(name), &b, &err) != 0)
-        fail_msg("%s", err.msg);
-    return b;
-}
 
 /* Runs LBS for parameter set `name` on b and compares with numpy's answer. */
 static void check_case(const e3g_body *b, const char *name)
 {
     e3g_pose_params p;
-    load_params(name, &p);
+    t_body_load_params(name, &p);
     double *v = e3g_malloc((size_t)b->nv * 3 * sizeof(double)), J[E3G_NJOINTS * 3];
     e3g_err err;
     if (e3g_body_lbs(b, &p, v, J, NULL, &err) != 0)
         fail_msg("%s: %s", name, err.msg);
     char key[128];
     snprintf(key, sizeof key, "%s_vertices", name);
-    double *ev = expected(key, b->nv);
-    assert_close(v, ev, (size_t)b->nv * 3, TOL, key);
+    double *ev = t_body_expected(key, b->nv);
+    t_assert_close(v, ev, (size_t)b->nv * 3, T_BODY_TOL, key);
     snprintf(key, sizeof key, "%s_joints", name);
-    double *ej = expected(key, E3G_NJOINTS);
-    assert_close(J, ej, E3G_NJOINTS * 3, TOL, key);
+    double *ej = t_body_expected(key, E3G_NJOINTS);
+    t_assert_close(J, ej, E3G_NJOINTS * 3, T_BODY_TOL, key);
     free(ev);
     free(ej);
     free(v);
@@ -142,17 +65,17 @@ static void test_rodrigues(void **state)
             for (int i = 0; i < 9; i++)
                 C[i] = (i % 4 == 0 ? cos(th) : 0) + sin(th) * ux[i] +
                        (1 - cos(th)) * u[i / 3] * u[i % 3];
-            assert_close(R, C, 9, 1e-7, "rodrigues vs closed form");
+            t_assert_close(R, C, 9, 1e-7, "rodrigues vs closed form");
             double RRt[9], I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
             for (int i = 0; i < 3; i++)
                 for (int j = 0; j < 3; j++)
                     RRt[i * 3 + j] = R[i * 3] * R[j * 3] + R[i * 3 + 1] * R[j * 3 + 1] +
                                      R[i * 3 + 2] * R[j * 3 + 2];
-            assert_close(RRt, I, 9, 1e-7, "R R^T = I");
+            t_assert_close(RRt, I, 9, 1e-7, "R R^T = I");
             /* The axis is fixed by R. */
             double Ru[3];
             mat3_vec(R, u, Ru);
-            assert_close(Ru, u, 3, 1e-7, "R u = u");
+            t_assert_close(Ru, u, 3, 1e-7, "R u = u");
         }
     double zero[3] = {0, 0, 0}, R[9], I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
     e3g_rodrigues(zero, R);
@@ -164,7 +87,7 @@ static void test_rodrigues(void **state)
 static void test_load(void **state)
 {
     (void)state;
-    const e3g_body *b = g_model;
+    const e3g_body *b = t_body_model;
     assert_int_equal(b->nv, 60);
     assert_int_equal(b->nf, 90);
     assert_int_equal(b->nvt, 70);
@@ -187,12 +110,12 @@ static void test_load(void **state)
                                                                 : E3G_PART_BODY;
         assert_int_equal(b->parts[v], want);
     }
-    e3g_body *v10 = load_model("model_v10.npz");
+    e3g_body *v10 = t_body_load_model("model_v10.npz");
     assert_int_equal(v10->n_shapedirs, 20);
     assert_int_equal(v10->shape_space, 10);
     e3g_body_free(v10);
     /* float32 arrays, int64 faces and kintree (root -1), stored entries, C order. */
-    e3g_body *f32 = load_model("model_f32.npz");
+    e3g_body *f32 = t_body_load_model("model_f32.npz");
     for (int i = 0; i < b->nv * 3; i++)
         assert_true(f32->v_template[i] == (double)(float)b->v_template[i]);
     assert_memory_equal(f32->faces, b->faces, (size_t)b->nf * 3 * sizeof(int32_t));
@@ -212,7 +135,7 @@ static void test_broken_models(void **state)
     for (size_t i = 0; i < E3G_ARRAY_LEN(cases); i++) {
         e3g_body *b = (e3g_body *)1;
         e3g_err err = {{0}};
-        assert_int_equal(e3g_body_load(fx(cases[i].file), &b, &err), -1);
+        assert_int_equal(e3g_body_load(t_body_file(cases[i].file), &b, &err), -1);
         assert_null(b);
         if (!strstr(err.msg, cases[i].key) || !strstr(err.msg, cases[i].file))
             fail_msg("%s: message should name the file and %s: %s", cases[i].file, cases[i].key,
@@ -223,11 +146,11 @@ static void test_broken_models(void **state)
 static void test_save_roundtrip(void **state)
 {
     (void)state;
-    const e3g_body *b = g_model;
+    const e3g_body *b = t_body_model;
     e3g_err err;
-    if (e3g_body_save(b, fx("saved64.npz"), 1, &err) != 0)
+    if (e3g_body_save(b, t_body_file("saved64.npz"), 1, &err) != 0)
         fail_msg("%s", err.msg);
-    e3g_body *c = load_model("saved64.npz");
+    e3g_body *c = t_body_load_model("saved64.npz");
     size_t v3 = (size_t)b->nv * 3;
     assert_int_equal(c->nv, b->nv);
     assert_int_equal(c->n_shapedirs, b->n_shapedirs);
@@ -244,10 +167,10 @@ static void test_save_roundtrip(void **state)
     e3g_body_free(c);
 
     /* f32: <f4 arrays, kintree int32 with -1, part_labels present. */
-    if (e3g_body_save(b, fx("saved32.npz"), 0, &err) != 0)
+    if (e3g_body_save(b, t_body_file("saved32.npz"), 0, &err) != 0)
         fail_msg("%s", err.msg);
     e3g_npz *z = NULL;
-    if (e3g_npz_load(fx("saved32.npz"), &z, &err) != 0)
+    if (e3g_npz_load(t_body_file("saved32.npz"), &z, &err) != 0)
         fail_msg("%s", err.msg);
     assert_int_equal(e3g_npz_get(z, "posedirs")->dtype, E3G_F4);
     const e3g_array *kt = e3g_npz_get(z, "kintree_table");
@@ -256,7 +179,7 @@ static void test_save_roundtrip(void **state)
     assert_int_equal(((const int32_t *)kt->data)[E3G_NJOINTS + 54], 54);
     assert_true(e3g_npz_has(z, "part_labels"));
     e3g_npz_free(z);
-    c = load_model("saved32.npz");
+    c = t_body_load_model("saved32.npz");
     for (size_t i = 0; i < v3; i++)
         assert_true(c->v_template[i] == (double)(float)b->v_template[i]);
     e3g_body_free(c);
@@ -267,13 +190,13 @@ static void test_save_roundtrip(void **state)
 static void test_zero_pose(void **state)
 {
     (void)state;
-    const e3g_body *b = g_model;
+    const e3g_body *b = t_body_model;
     check_case(b, "zero");
     /* Directly: with no pose (and flat hands) every R = I, A = identity, so the output is the
      * shaped template v_template + shapedirs . [betas | expression], and the joints regress from
      * it. */
     e3g_pose_params p;
-    load_params("zero", &p);
+    t_body_load_params("zero", &p);
     assert_int_equal(p.n_betas, 12);
     assert_int_equal(p.n_expression, 8);
     double *v = e3g_malloc((size_t)b->nv * 3 * sizeof(double));
@@ -294,8 +217,8 @@ static void test_zero_pose(void **state)
         for (int u = 0; u < b->nv; u++)
             for (int c = 0; c < 3; c++)
                 wantJ[j * 3 + c] += b->J_regressor[j * b->nv + u] * want[u * 3 + c];
-    assert_close(v, want, (size_t)b->nv * 3, 1e-12, "zero pose = shaped template");
-    assert_close(J, wantJ, E3G_NJOINTS * 3, 1e-12, "zero pose joints");
+    t_assert_close(v, want, (size_t)b->nv * 3, 1e-12, "zero pose = shaped template");
+    t_assert_close(J, wantJ, E3G_NJOINTS * 3, 1e-12, "zero pose joints");
     free(v);
     free(want);
 }
@@ -334,18 +257,18 @@ static void check_elbow(const e3g_body *b, const e3g_pose_params *p)
         mat3_vec(R, d, Rd);
         for (int k = 0; k < 3; k++)
             want[k] = vp[k] + s * (Rd[k] + c[k] - vp[k]);
-        assert_close(v + u * 3, want, 3, 1e-12, "elbow: vertex blend of rigid motions");
+        t_assert_close(v + u * 3, want, 3, 1e-12, "elbow: vertex blend of rigid motions");
         if (u < 10) /* bound to the elbow set only: a pure rotation about the elbow */
-            assert_close(v + u * 3, (double[]){Rd[0] + c[0], Rd[1] + c[1], Rd[2] + c[2]}, 3,
+            t_assert_close(v + u * 3, (double[]){Rd[0] + c[0], Rd[1] + c[1], Rd[2] + c[2]}, 3,
                          1e-12, "elbow: rigid vertex");
         if (u >= 10 && u < 20) /* bound elsewhere only: only the pose corrective moves it */
-            assert_close(v + u * 3, vp, 3, 1e-12, "elbow: unaffected vertex");
+            t_assert_close(v + u * 3, vp, 3, 1e-12, "elbow: unaffected vertex");
     }
     for (int j = 0; j < E3G_NJOINTS; j++) {
         double d[3] = {J[j * 3] - c[0], J[j * 3 + 1] - c[1], J[j * 3 + 2] - c[2]}, Rd[3];
         mat3_vec(R, d, Rd);
         double want[3] = {Rd[0] + c[0], Rd[1] + c[1], Rd[2] + c[2]};
-        assert_close(PJ + j * 3, in_elbow_set(j) ? want : J + j * 3, 3, 1e-12, "elbow: joint");
+        t_assert_close(PJ + j * 3, in_elbow_set(j) ? want : J + j * 3, 3, 1e-12, "elbow: joint");
     }
     free(vs);
     free(v);
@@ -354,27 +277,27 @@ static void check_elbow(const e3g_body *b, const e3g_pose_params *p)
 static void test_single_joint(void **state)
 {
     (void)state;
-    check_case(g_model, "elbow");
+    check_case(t_body_model, "elbow");
     e3g_pose_params p;
-    load_params("elbow", &p);
-    check_elbow(g_model, &p);
+    t_body_load_params("elbow", &p);
+    check_elbow(t_body_model, &p);
     /* Again without pose correctives, where the motion is purely rigid per joint. */
-    double *saved = g_model->posedirs;
-    g_model->posedirs = e3g_calloc((size_t)g_model->nv * 3 * E3G_NPOSE_FEAT, sizeof(double));
-    check_elbow(g_model, &p);
-    free(g_model->posedirs);
-    g_model->posedirs = saved;
+    double *saved = t_body_model->posedirs;
+    t_body_model->posedirs = e3g_calloc((size_t)t_body_model->nv * 3 * E3G_NPOSE_FEAT, sizeof(double));
+    check_elbow(t_body_model, &p);
+    free(t_body_model->posedirs);
+    t_body_model->posedirs = saved;
 }
 
 static void test_full_poses(void **state)
 {
     (void)state;
-    check_case(g_model, "full");
-    check_case(g_model, "hands_default"); /* zeros: hands still take hands_mean */
-    e3g_body *v10 = load_model("model_v10.npz");
+    check_case(t_body_model, "full");
+    check_case(t_body_model, "hands_default"); /* zeros: hands still take hands_mean */
+    e3g_body *v10 = t_body_load_model("model_v10.npz");
     check_case(v10, "v10");
     e3g_body_free(v10);
-    e3g_body *f32 = load_model("model_f32.npz");
+    e3g_body *f32 = t_body_load_model("model_f32.npz");
     check_case(f32, "f32");
     e3g_body_free(f32);
 }
@@ -382,20 +305,20 @@ static void test_full_poses(void **state)
 static void test_hands(void **state)
 {
     (void)state;
-    check_case(g_model, "pca6");
-    check_case(g_model, "pca6flat");
-    check_case(g_model, "flat");
+    check_case(t_body_model, "pca6");
+    check_case(t_body_model, "pca6flat");
+    check_case(t_body_model, "flat");
     e3g_pose_params p;
-    load_params("pca6", &p);
+    t_body_load_params("pca6", &p);
     assert_int_equal(p.hand_pca, 6);
     /* PCA: the expanded hand pose is coeffs . components[:6] + hands_mean. */
     double full[165];
     e3g_err err;
-    assert_int_equal(e3g_body_full_pose(g_model, &p, full, &err), 0);
+    assert_int_equal(e3g_body_full_pose(t_body_model, &p, full, &err), 0);
     for (int k = 0; k < 45; k++) {
-        double x = g_model->hands_mean_r[k];
+        double x = t_body_model->hands_mean_r[k];
         for (int i = 0; i < 6; i++)
-            x += p.right_hand_pose[i] * g_model->hands_components_r[i * 45 + k];
+            x += p.right_hand_pose[i] * t_body_model->hands_components_r[i * 45 + k];
         assert_true(fabs(full[120 + k] - x) < 1e-13);
     }
     assert_memory_equal(full + 3, p.body_pose, sizeof p.body_pose);
@@ -404,28 +327,28 @@ static void test_hands(void **state)
 static void test_transl(void **state)
 {
     (void)state;
-    check_case(g_model, "transl");
+    check_case(t_body_model, "transl");
     /* transl is a pure translation added last. */
     e3g_pose_params p;
-    load_params("transl", &p);
-    size_t n3 = (size_t)g_model->nv * 3;
+    t_body_load_params("transl", &p);
+    size_t n3 = (size_t)t_body_model->nv * 3;
     double *a = e3g_malloc(n3 * sizeof(double)), *b = e3g_malloc(n3 * sizeof(double));
     double Ja[165], Jb[165], A[E3G_NJOINTS * 12];
     e3g_err err;
-    assert_int_equal(e3g_body_lbs(g_model, &p, a, Ja, A, &err), 0);
+    assert_int_equal(e3g_body_lbs(t_body_model, &p, a, Ja, A, &err), 0);
     double t[3] = {p.transl[0], p.transl[1], p.transl[2]};
     memset(p.transl, 0, sizeof p.transl);
-    assert_int_equal(e3g_body_lbs(g_model, &p, b, Jb, NULL, &err), 0);
+    assert_int_equal(e3g_body_lbs(t_body_model, &p, b, Jb, NULL, &err), 0);
     for (size_t i = 0; i < n3; i++)
         b[i] += t[i % 3];
     for (int i = 0; i < 165; i++)
         Jb[i] += t[i % 3];
-    assert_close(a, b, n3, 1e-12, "transl vertices");
-    assert_close(Ja, Jb, 165, 1e-12, "transl joints");
+    t_assert_close(a, b, n3, 1e-12, "transl vertices");
+    t_assert_close(Ja, Jb, 165, 1e-12, "transl joints");
     /* A_j maps the rest joint J_j to the posed joint (before transl). */
     double *vs = e3g_malloc(n3 * sizeof(double)), J[165];
-    e3g_body_shape(g_model, &p, vs);
-    e3g_body_regress_joints(g_model, vs, J);
+    e3g_body_shape(t_body_model, &p, vs);
+    e3g_body_regress_joints(t_body_model, vs, J);
     for (int j = 0; j < E3G_NJOINTS; j++)
         for (int r = 0; r < 3; r++) {
             const double *row = A + j * 12 + r * 4;
@@ -440,7 +363,7 @@ static void test_transl(void **state)
 static void test_lbs_errors(void **state)
 {
     (void)state;
-    e3g_body *v10 = load_model("model_v10.npz");
+    e3g_body *v10 = t_body_load_model("model_v10.npz");
     e3g_pose_params p;
     e3g_pose_params_zero(&p);
     double J[165];
@@ -460,177 +383,6 @@ static void test_lbs_errors(void **state)
     e3g_body_free(v10);
 }
 
-/* ------------------------------------------------------------------ JSON parameters */
-
-static void write_text(const char *path, const char *text)
-{
-    FILE *fp = fopen(path, "w");
-    assert_non_null(fp);
-    fputs(text, fp);
-    fclose(fp);
-}
-
-static char *numbers(int n)
-{
-    static char buf[4096];
-    size_t k = 0;
-    buf[k++] = '[';
-    for (int i = 0; i < n; i++)
-        k += (size_t)snprintf(buf + k, sizeof buf - k, "%s0.01", i ? "," : "");
-    snprintf(buf + k, sizeof buf - k, "]");
-    return buf;
-}
-
-static void expect_param_error(const char *json, const char *want)
-{
-    const char *path = fx("bad_params.json");
-    write_text(path, json);
-    e3g_pose_params p;
-    e3g_err err = {{0}};
-    assert_int_equal(e3g_pose_params_load_json(path, &p, &err), -1);
-    if (!strstr(err.msg, want) || !strstr(err.msg, "bad_params.json"))
-        fail_msg("for %s expected a message with \"%s\", got: %s", json, want, err.msg);
-}
-
-static void test_params_json(void **state)
-{
-    (void)state;
-    char buf[8192];
-    snprintf(buf, sizeof buf, "{\"body_pose\": %s}", numbers(60));
-    expect_param_error(buf, "key 'body_pose': expected 63 numbers, got 60");
-    expect_param_error("{\"body_pos\": []}", "unknown key 'body_pos' (did you mean 'body_pose'?)");
-    expect_param_error("{\"zzzzzzzzzzzz\": 1}", "unknown key 'zzzzzzzzzzzz'");
-    expect_param_error("{\"transl\": [1, \"a\", 2]}", "key 'transl': element 1: expected a number");
-    expect_param_error("{\"transl\": 3}", "key 'transl': expected an array");
-    snprintf(buf, sizeof buf, "{\"hand_pca\": 6, \"left_hand_pose\": %s}", numbers(45));
-    expect_param_error(buf, "key 'left_hand_pose': expected 6 numbers, got 45");
-    expect_param_error("{\"hand_pca\": 46}", "key 'hand_pca'");
-    expect_param_error("{\"hand_pca\": 0}", "key 'hand_pca'");
-    snprintf(buf, sizeof buf, "{\"betas\": %s}", numbers(301));
-    expect_param_error(buf, "key 'betas': expected at most 300 numbers, got 301");
-    expect_param_error("{\"flat_hand_mean\": 1}", "key 'flat_hand_mean'");
-    expect_param_error("[1, 2]", "expected a JSON object");
-    expect_param_error("{\"betas\": [1,", "invalid JSON");
-    expect_param_error("{\"transl\": [1e999, 0, 0]}", "bad_params.json");
-
-    const char *path = fx("good_params.json");
-    snprintf(buf, sizeof buf, "{\"betas\": [1, 2.5], \"hand_pca\": 3, \"right_hand_pose\": "
-             "[0.5, -1, 2], \"flat_hand_mean\": true, \"jaw_pose\": [0.1, 0.2, 0.3]}");
-    write_text(path, buf);
-    e3g_pose_params p;
-    e3g_err err;
-    if (e3g_pose_params_load_json(path, &p, &err) != 0)
-        fail_msg("%s", err.msg);
-    assert_int_equal(p.n_betas, 2);
-    assert_true(p.betas[1] == 2.5 && p.betas[2] == 0);
-    assert_int_equal(p.n_expression, 0);
-    assert_int_equal(p.hand_pca, 3);
-    assert_true(p.right_hand_pose[1] == -1 && p.left_hand_pose[0] == 0);
-    assert_int_equal(p.flat_hand_mean, 1);
-    assert_true(p.jaw_pose[2] == 0.3 && p.body_pose[62] == 0 && p.transl[0] == 0);
-}
-
-/* ------------------------------------------------------------------ the program */
-
-static int run_cmd(const char *args)
-{
-    const char *build = getenv("E3G_BUILD_ROOT");
-    assert_non_null(build);
-    char cmd[4096];
-    snprintf(cmd, sizeof cmd, "'%s/body/e3g-body' %s 2>'%s'", build, args, fx("stderr.txt"));
-    int st = system(cmd);
-    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-}
-
-static void check_pose_output(const char *name)
-{
-    char args[2048], file[128];
-    snprintf(file, sizeof file, "out_%s.npz", name);
-    snprintf(args, sizeof args, "pose --model '%s' --params '%s/%s.json' --out '%s'",
-             fx("model.npz"), g_dir, name, fx(file));
-    assert_int_equal(run_cmd(args), 0);
-    e3g_npz *z = NULL;
-    e3g_err err;
-    if (e3g_npz_load(fx(file), &z, &err) != 0)
-        fail_msg("%s", err.msg);
-    assert_int_equal(e3g_npz_get(z, "vertices")->dtype, E3G_F8);
-    int64_t sv[2] = {60, 3}, sj[2] = {55, 3};
-    double *v = NULL, *j = NULL;
-    assert_int_equal(e3g_npz_get_f64(z, "vertices", 2, sv, &v, &err), 0);
-    assert_int_equal(e3g_npz_get_f64(z, "joints", 2, sj, &j, &err), 0);
-    char key[128];
-    snprintf(key, sizeof key, "%s_vertices", name);
-    double *ev = expected(key, 60);
-    assert_close(v, ev, 180, TOL, key);
-    snprintf(key, sizeof key, "%s_joints", name);
-    double *ej = expected(key, 55);
-    assert_close(j, ej, 165, TOL, key);
-    free(v), free(j), free(ev), free(ej);
-    e3g_npz_free(z);
-}
-
-static void test_program_pose(void **state)
-{
-    (void)state;
-    check_pose_output("full");
-    check_pose_output("pca6");
-    char args[2048];
-    /* A runtime error: exit 1, "e3g-body: " message, nothing written. */
-    write_text(fx("bad_pose.json"), "{\"body_pose\": [1, 2]}");
-    snprintf(args, sizeof args, "pose --model '%s' --params '%s' --out '%s'", fx("model.npz"),
-             fx("bad_pose.json"), fx("never.npz"));
-    assert_int_equal(run_cmd(args), 1);
-    assert_int_equal(access(fx("never.npz"), F_OK), -1);
-    char *msg = NULL;
-    size_t n = 0;
-    FILE *fp = fopen(fx("stderr.txt"), "r");
-    assert_non_null(fp);
-    assert_true(getdelim(&msg, &n, '\0', fp) > 0);
-    fclose(fp);
-    assert_non_null(strstr(msg, "e3g-body: "));
-    assert_non_null(strstr(msg, "key 'body_pose': expected 63 numbers, got 2"));
-    free(msg);
-    /* Usage errors: exit 2. */
-    assert_int_equal(run_cmd("--bogus"), 2);
-    assert_int_equal(run_cmd("pose --model x.npz"), 2);
-    assert_int_equal(run_cmd(""), 2);
-    assert_int_equal(run_cmd("--version >/dev/null"), 0);
-}
-
-static void test_program_version(void **state)
-{
-    (void)state;
-    char line[256] = {0};
-    assert_int_equal(t_program_line("body/e3g-body", "--version", line, sizeof line), 0);
-    assert_string_equal(line, "e3g-body " E3G_VERSION " (body-1)\n");
-}
-
-/* The stage with --model: validates and re-saves in our layout. */
-static void test_program_stage_model(void **state)
-{
-    (void)state;
-    char args[2048];
-    snprintf(args, sizeof args, "--model '%s' --out '%s'", fx("model.npz"), fx("stage/m.npz"));
-    assert_int_equal(run_cmd(args), 0);
-    e3g_body *c = load_model("stage/m.npz");
-    assert_memory_equal(c->posedirs, g_model->posedirs,
-                        (size_t)g_model->nv * 3 * E3G_NPOSE_FEAT * sizeof(double));
-    assert_memory_equal(c->parts, g_model->parts, (size_t)g_model->nv * sizeof(int32_t));
-    e3g_body_free(c);
-    /* A float32 source is written as <f4 (nothing lost). */
-    snprintf(args, sizeof args, "--model '%s' --out '%s'", fx("model_f32.npz"),
-             fx("stage/m32.npz"));
-    assert_int_equal(run_cmd(args), 0);
-    e3g_npz *z = NULL;
-    e3g_err err;
-    assert_int_equal(e3g_npz_load(fx("stage/m32.npz"), &z, &err), 0);
-    assert_int_equal(e3g_npz_get(z, "v_template")->dtype, E3G_F4);
-    e3g_npz_free(z);
-    snprintf(args, sizeof args, "--model '%s' --out '%s'", fx("bad_nan.npz"), fx("stage/x.npz"));
-    assert_int_equal(run_cmd(args), 1);
-    assert_int_equal(access(fx("stage/x.npz"), F_OK), -1);
-}
-
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -644,10 +396,6 @@ int main(void)
         cmocka_unit_test(test_hands),
         cmocka_unit_test(test_transl),
         cmocka_unit_test(test_lbs_errors),
-        cmocka_unit_test(test_params_json),
-        cmocka_unit_test(test_program_pose),
-        cmocka_unit_test(test_program_version),
-        cmocka_unit_test(test_program_stage_model),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return cmocka_run_group_tests(tests, t_body_setup, t_body_teardown);
 }
