@@ -1,14 +1,16 @@
 /* test_config_schema.c — the schema as the one source of defaults and ranges: e3g_schema_key and
  * the NULL-config getters, e3g_cli_key_int / _float, and every stage program's option that
  * mirrors a config key run with values just outside and at the schema's bounds (rejected with
- * exit 2 and the schema's bounds in the message; accepted). Needs the built programs
- * ($E3G_BUILD_ROOT). */
+ * exit 2 and the schema's bounds in the message; accepted); and the README's config table, which
+ * documents every key with the schema's default and range. Needs the built programs
+ * ($E3G_BUILD_ROOT) and the sources ($E3G_SOURCE_ROOT). */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <setjmp.h>
 #include <cmocka.h>
 
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -16,6 +18,7 @@
 
 #include "cli.h"
 #include "config.h"
+#include "fsutil.h"
 
 static void test_schema_api(void **state)
 {
@@ -194,6 +197,58 @@ static void test_bake_volume_ranges(void **state)
     }
 }
 
+/* The README's config table cell for a range: "a..b" (%g, whole numbers past 1e6 in full), the
+ * choices of an enum as "`a`, `b`", else an em dash. */
+static void range_cell(const e3g_cfg_key *k, char *buf, size_t cap)
+{
+    if (k->type == E3G_CFG_INT || k->type == E3G_CFG_FLOAT) {
+        char lo[64], hi[64];
+        snprintf(lo, sizeof lo, fabs(k->min) < 1e6 ? "%g" : "%.0f", k->min);
+        snprintf(hi, sizeof hi, fabs(k->max) < 1e6 ? "%g" : "%.0f", k->max);
+        snprintf(buf, cap, "%s..%s", lo, hi);
+    } else if (k->type == E3G_CFG_ENUM) {
+        size_t n = 0;
+        buf[0] = '\0';
+        for (const char *c = k->choices; *c;) {
+            size_t len = strcspn(c, "|");
+            n += (size_t)snprintf(buf + n, cap - n, "%s`%.*s`", n ? ", " : "", (int)len, c);
+            c += len + (c[len] == '|');
+        }
+    } else {
+        snprintf(buf, cap, "\u2014");
+    }
+}
+
+static void test_readme_table(void **state)
+{
+    (void)state;
+    char path[4096];
+    snprintf(path, sizeof path, "%s/README.md", getenv("E3G_SOURCE_ROOT"));
+    char *text;
+    size_t len;
+    e3g_err err = {{0}};
+    assert_int_equal(e3g_read_file(path, &text, &len, &err), 0);
+    int keys = 0;
+    for (const e3g_cfg_key *k = e3g_config_schema; k->section; k++, keys++) {
+        char def[128], range[256], row[512];
+        if (k->def[0])
+            snprintf(def, sizeof def, "`%s`", k->def);
+        else
+            snprintf(def, sizeof def, "empty");
+        range_cell(k, range, sizeof range);
+        snprintf(row, sizeof row, "\n| `[%s] %s` | %s | %s | ", k->section, k->key, def, range);
+        if (!strstr(text, row))
+            fail_msg("README.md: no config table row starting '%s' (the schema's default and "
+                     "range)", row + 1);
+    }
+    /* No row for a key the schema lacks: the table has exactly one row per key. */
+    int rows = 0;
+    for (const char *p = strstr(text, "\n| `["); p; p = strstr(p + 1, "\n| `["))
+        rows++;
+    assert_int_equal(rows, keys);
+    free(text);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -201,6 +256,7 @@ int main(void)
         cmocka_unit_test(test_cli_key),
         cmocka_unit_test(test_programs_use_schema_ranges),
         cmocka_unit_test(test_bake_volume_ranges),
+        cmocka_unit_test(test_readme_table),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
