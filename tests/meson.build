@@ -6,7 +6,9 @@ test_env.set('E3G_PYTHON', '/usr/bin/python3')
 # Helpers shared by the unit tests (test code only, built only for them):
 # testutil.c: temp folders, fixture scripts and a seeded RNG (every unit test links it);
 # testgeom.c: brute-force k nearest / closest triangle and random point sets with ties;
-# testsynth.c: the synthetic body and its level-0 dense template, built once per program.
+# testsynth.c: the synthetic body and its level-0 dense template, built once per program;
+# testmesh.c: a hand-built textured cube (core/mesh, dataset/thuman);
+# testartifact.c: npz variants, loader-error and failed-save checks of the artifact tests.
 # (Fixtures of one folder's tests live in that folder, below.)
 testutil_dep = declare_dependency(
   link_with : static_library('e3g_testutil', 'testutil.c', dependencies : base_dep,
@@ -21,6 +23,15 @@ testsynth_dep = declare_dependency(
                              dependencies : [synth_dep, subdiv_dep, testutil_dep],
                              build_by_default : false),
   dependencies : [synth_dep, subdiv_dep])
+testmesh_dep = declare_dependency(
+  link_with : static_library('e3g_testmesh', 'testmesh.c', dependencies : mesh_dep,
+                             build_by_default : false),
+  dependencies : mesh_dep)
+testartifact_dep = declare_dependency(
+  link_with : static_library('e3g_testartifact', 'testartifact.c',
+                             dependencies : [io_dep, cmocka_dep, testutil_dep],
+                             build_by_default : false),
+  dependencies : io_dep)
 # core/body/body_fixture.c: make_body_fixture.py's models, parameter sets and numpy LBS answers in a
 # scratch folder, with the helpers that read them, shared by the body, body_params and e3g-body tests.
 body_fixture_dep = declare_dependency(
@@ -65,10 +76,10 @@ unit_tests = {
   'core/camera/test_camera' : [camera_dep],
   'core/image/test_image' : [image_dep],
   'body/test_preview' : [preview_dep, synth_dep],
-  'core/body/test_anchors' : [body_dep],
-  'core/body/test_uvmap' : [body_dep],
-  'core/body/test_skin_volume' : [body_dep],
-  'core/image/test_viewset' : [image_dep],
+  'core/body/test_anchors' : [body_dep, testartifact_dep],
+  'core/body/test_uvmap' : [body_dep, testartifact_dep],
+  'core/body/test_skin_volume' : [body_dep, testartifact_dep],
+  'core/image/test_viewset' : [image_dep, testartifact_dep],
   'core/splat/test_splat' : [splat_dep],
   'core/splat/test_gaussians' : [splat_dep, body_dep],
   'core/splat/test_gaussians_ply' : [splat_dep, io_dep],
@@ -80,11 +91,12 @@ unit_tests = {
   'core/body/test_dense' : [body_dep],
   'bake/test_uvmap_bake' : [bake_dep, testsynth_dep, testgeom_dep],
   'bake/test_volume_bake' : [bake_dep, testsynth_dep, testgeom_dep],
-  'core/mesh/test_mesh' : [mesh_dep],
-  'dataset/test_thuman' : [scans_dep],
+  'core/mesh/test_mesh' : [mesh_dep, testmesh_dep],
+  'dataset/test_thuman' : [scans_dep, testmesh_dep],
   'dataset/test_views' : [views_dep, splat_dep, subdiv_dep, synth_dep],
   'dataset/test_views_shard' : [views_dep],
   'train/nn/test_nn' : [nn_dep],
+  'core/io/test_array_checks' : [io_dep],
 }
 if cmocka_dep.found()
   foreach path, deps : unit_tests

@@ -1,5 +1,6 @@
 /* testsynth.c — the synthetic body and its level-0 dense template, built once per test program
- * for the tests that need a real body surface. Test code only. */
+ * for the tests that need a real body surface, with a cmocka group setup around it. Test code
+ * only. */
 #include "testsynth.h"
 
 #include "dense_build.h"
@@ -28,3 +29,26 @@ int t_synth_dense(e3g_body **body, e3g_dense **dense)
     }
     return 0;
 }
+
+static e3g_body *g_body;
+static e3g_dense *g_dense;
+
+int t_synth_group_setup(void **state)
+{
+    (void)state;
+    return t_synth_dense(&g_body, &g_dense);
+}
+
+int t_synth_group_teardown(void **state)
+{
+    (void)state;
+    e3g_dense_free(g_dense);
+    e3g_body_free(g_body);
+    g_dense = NULL;
+    g_body = NULL;
+    return 0;
+}
+
+const e3g_body *t_synth_body(void) { return g_body; }
+
+const e3g_dense *t_synth_template(void) { return g_dense; }

@@ -11,4 +11,11 @@
  * frees both (e3g_dense_free, e3g_body_free). */
 int t_synth_dense(e3g_body **body, e3g_dense **dense);
 
+/* cmocka group setup / teardown around t_synth_dense: one body and template per test program,
+ * read through the accessors below between the two (NULL outside). */
+int t_synth_group_setup(void **state);
+int t_synth_group_teardown(void **state);
+const e3g_body *t_synth_body(void);
+const e3g_dense *t_synth_template(void);
+
 #endif

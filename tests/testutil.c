@@ -1,7 +1,7 @@
 /* testutil.c — the unit tests' shared helpers (see testutil.h): temp folders, recursive delete,
- * path joining, fixture scripts through $E3G_PYTHON, a program's first output line, and a
- * splitmix64 generator. Test code only:
- * it reports failures on stderr and leaves the assertion to the caller. */
+ * a scratch folder per test program, path joining, fixture scripts through $E3G_PYTHON, a
+ * program's first output line, and a splitmix64 generator. Test code only: it reports failures
+ * on stderr and leaves the assertion to the caller. */
 #include "testutil.h"
 
 #include <dirent.h>
@@ -37,6 +37,24 @@ int t_rmtree(const char *dir)
         return 0;
     return nftw(dir, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
 }
+
+static char g_scratch[64];
+
+int t_scratch_setup(void **state)
+{
+    (void)state;
+    return t_tmpdir(g_scratch, sizeof g_scratch, "scratch");
+}
+
+int t_scratch_teardown(void **state)
+{
+    (void)state;
+    int rc = t_rmtree(g_scratch);
+    g_scratch[0] = '\0';
+    return rc;
+}
+
+const char *t_scratch(void) { return g_scratch; }
 
 const char *t_path(const char *dir, const char *name)
 {

@@ -11,6 +11,12 @@
  * Returns 0, or -1 with a message on stderr (dir is then ""). */
 int t_tmpdir(char *dir, size_t n, const char *tag);
 
+/* cmocka group setup / teardown of one scratch folder per test program (t_tmpdir with tag
+ * "scratch", removed by the teardown), and its path ("" outside the group). */
+int t_scratch_setup(void **state);
+int t_scratch_teardown(void **state);
+const char *t_scratch(void);
+
 /* Removes dir and everything below it (no symlinks followed). Does nothing for NULL or "".
  * Returns 0, or the failing nftw/remove status. */
 int t_rmtree(const char *dir);

@@ -17,24 +17,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* The synthetic body and its level-0 dense template, built once (tests/testsynth.c). */
-static e3g_body *g_body;
-static e3g_dense *g_dense;
-
-static int setup(void **state)
-{
-    (void)state;
-    return t_synth_dense(&g_body, &g_dense);
-}
-
-static int teardown(void **state)
-{
-    (void)state;
-    e3g_dense_free(g_dense);
-    e3g_body_free(g_body);
-    return 0;
-}
-
 /* Whether uv lies in UV triangle t with every barycentric >= -eps. */
 static int inside(const e3g_dense *d, int t, const double uv[2], double eps)
 {
@@ -50,7 +32,7 @@ static int inside(const e3g_dense *d, int t, const double uv[2], double eps)
 static void test_uvmap(void **state)
 {
     (void)state;
-    const e3g_dense *d = g_dense;
+    const e3g_dense *d = t_synth_template(); /* built once: tests/testsynth.c */
     e3g_err err = {{0}};
     e3g_uvmap *m = NULL;
     int H = 48, W = 40;
@@ -110,5 +92,5 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_uvmap),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return cmocka_run_group_tests(tests, t_synth_group_setup, t_synth_group_teardown);
 }

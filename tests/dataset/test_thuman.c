@@ -13,6 +13,7 @@
 #include "mesh.h"
 #include "npy.h"
 #include "scans.h"
+#include "testmesh.h"
 #include "testutil.h"
 
 #include <math.h>
@@ -41,32 +42,6 @@ static int teardown(void **state)
     return 0;
 }
 
-/* A unit cube, 12 triangles, every face its own UV square: 24 UVs, seams on every edge. */
-static e3g_mesh *make_cube(void)
-{
-    static const int quads[6][4] = {{0, 1, 3, 2}, {4, 6, 7, 5}, {0, 4, 5, 1},
-                                    {2, 3, 7, 6}, {0, 2, 6, 4}, {1, 5, 7, 3}};
-    e3g_mesh *m = e3g_mesh_alloc(8, 12, 24);
-    for (int v = 0; v < 8; v++)
-        for (int k = 0; k < 3; k++)
-            m->verts[3 * v + k] = ((v >> k) & 1) ? 0.75 : -0.25 - 0.1 * k;
-    for (int q = 0; q < 6; q++) {
-        double u0 = (q % 3) / 3.0 + 0.01, v0 = (q / 3) / 2.0 + 0.01, s = 0.3;
-        double corner[4][2] = {{u0, v0}, {u0 + s, v0}, {u0 + s, v0 + s}, {u0, v0 + s}};
-        for (int c = 0; c < 4; c++) {
-            m->uv[2 * (4 * q + c)] = corner[c][0];
-            m->uv[2 * (4 * q + c) + 1] = corner[c][1];
-        }
-        int tri[2][3] = {{0, 1, 2}, {0, 2, 3}};
-        for (int t = 0; t < 2; t++)
-            for (int c = 0; c < 3; c++) {
-                m->faces[3 * (2 * q + t) + c] = quads[q][tri[t][c]];
-                m->uv_faces[3 * (2 * q + t) + c] = 4 * q + tri[t][c];
-            }
-    }
-    return m;
-}
-
 /* ---- one THuman2.0-layout scan ---- */
 
 static e3g_array *fit_array(e3g_npz *z, const char *name)
@@ -78,7 +53,7 @@ static void make_scan(const char *id, int with_png)
 {
     char path[600];
     e3g_err err;
-    e3g_mesh *cube = make_cube();
+    e3g_mesh *cube = t_mesh_cube();
     snprintf(path, sizeof path, "T/%s/%s.obj", id, id);
     assert_int_equal(e3g_mesh_save(fx(path), cube, NULL, &err), 0); /* no .mtl: fallback */
     e3g_mesh_free(cube);
@@ -106,7 +81,7 @@ static void test_thuman_normalise(void **state)
     const double *transl = (const double *)fit_array(z, "transl")->data;
     const double *betas = (const double *)fit_array(z, "betas")->data;
     double scale = ((const double *)fit_array(z, "scale")->data)[0];
-    e3g_mesh *cube = make_cube();
+    e3g_mesh *cube = t_mesh_cube();
     assert_int_equal(s.mesh->nv, 8);
     for (int v = 0; v < 8; v++)
         for (int k = 0; k < 3; k++) {

@@ -10,14 +10,13 @@
 #include <cmocka.h>
 
 #include "anchors.h"
-#include "artifact_test.h"
+#include "testartifact.h"
 #include "testutil.h"
 
 #include <math.h>
+#include <stdio.h>
 
 #define M 9
-
-static char g_dir[64];
 
 /* Valid anchors: random rotations as frames (Rodrigues), weights normalised. */
 static e3g_anchors *sample_anchors(void)
@@ -51,7 +50,7 @@ static void test_round_trip(void **state)
     (void)state;
     e3g_anchors *a = sample_anchors(), *b = NULL;
     e3g_err err = {{0}};
-    const char *path = t_path(g_dir, "anchors.npz");
+    const char *path = t_path(t_scratch(), "anchors.npz");
     if (e3g_anchors_save(a, path, &err)) fail_msg("%s", err.msg);
     if (e3g_anchors_load(path, &b, &err)) fail_msg("%s", err.msg);
     assert_int_equal(b->m, M);
@@ -74,26 +73,24 @@ static void test_round_trip(void **state)
     e3g_npz_add_i32(z, "face", a->face, 1, &m);
     e3g_npz_add_f64(z, "weights", E3G_F8, a->weights, 2, s55);
     e3g_npz_add_f64(z, "scale", E3G_F8, a->scale, 1, &m);
-    const char *old = t_path(g_dir, "old.npz");
-    assert_int_equal(e3g_npz_save(z, old, 1, &err), 0);
-    assert_true(same_bytes(old, t_path(g_dir, "anchors.npz")));
-    e3g_npz_free(z);
+    t_assert_npz_bytes(z, t_path(t_scratch(), "old.npz"), path);
     e3g_anchors_free(a);
+}
+
+static int load(const char *path, const void *ctx, e3g_err *err)
+{
+    (void)ctx;
+    e3g_anchors *b = NULL;
+    int rc = e3g_anchors_load(path, &b, err);
+    if (rc) assert_null(b);
+    e3g_anchors_free(b);
+    return rc;
 }
 
 /* Saves variant z as bad.npz and expects the loader to fail naming the file and `key`. */
 static void expect_bad(e3g_npz *z, const char *key, const char *also)
 {
-    char path[256];
-    snprintf(path, sizeof path, "%s", t_path(g_dir, "bad.npz"));
-    e3g_err err = {{0}};
-    assert_int_equal(e3g_npz_save(z, path, 0, &err), 0);
-    e3g_anchors *b = NULL;
-    assert_int_equal(e3g_anchors_load(path, &b, &err), -1);
-    assert_null(b);
-    assert_msg2(&err, path, key);
-    assert_msg2(&err, key, also);
-    e3g_npz_free(z);
+    t_expect_load_error(z, t_path(t_scratch(), "bad.npz"), load, NULL, key, also);
 }
 
 static void test_load_errors(void **state)
@@ -103,57 +100,44 @@ static void test_load_errors(void **state)
     e3g_err err = {{0}};
     e3g_npz *z = NULL;
     assert_int_equal(e3g_anchors_to_npz(a, &z, &err), 0);
-    expect_bad(npz_variant(z, "scale", NULL), "'scale'", "missing");
+    expect_bad(t_npz_variant(z, "scale", NULL), "'scale'", "missing");
 
     int64_t s3[2] = {M, 3}, s1[1] = {M}, s2[2] = {M - 1, 2};
-    e3g_array x = f64_array("uv", 2, s3, 0.5); /* (M,3): wrong shape */
-    expect_bad(npz_variant(z, NULL, &x), "'uv'", "shape");
+    e3g_array x = t_f64_array("uv", 2, s3, 0.5); /* (M,3): wrong shape */
+    expect_bad(t_npz_variant(z, NULL, &x), "'uv'", "shape");
     e3g_array_free(&x);
-    x = f64_array("uv", 2, s2, 0.5); /* M-1 rows: disagrees with position */
-    expect_bad(npz_variant(z, NULL, &x), "'uv'", "shape");
+    x = t_f64_array("uv", 2, s2, 0.5); /* M-1 rows: disagrees with position */
+    expect_bad(t_npz_variant(z, NULL, &x), "'uv'", "shape");
     e3g_array_free(&x);
-    x = f64_array("part", 1, s1, 1); /* <f8 instead of <i4 */
-    expect_bad(npz_variant(z, NULL, &x), "'part'", "dtype <f8, expected <i4");
+    x = t_f64_array("part", 1, s1, 1); /* <f8 instead of <i4 */
+    expect_bad(t_npz_variant(z, NULL, &x), "'part'", "dtype <f8, expected <i4");
     e3g_array_free(&x);
-    x = f64_array("extra", 1, s1, 1);
-    expect_bad(npz_variant(z, NULL, &x), "'extra'", "unexpected");
+    x = t_f64_array("extra", 1, s1, 1);
+    expect_bad(t_npz_variant(z, NULL, &x), "'extra'", "unexpected");
     e3g_array_free(&x);
 
-    x = array_copy(z, "part");
-    ((int32_t *)x.data)[3] = 4;
-    expect_bad(npz_variant(z, NULL, &x), "'part'", "entry 3 = 4: expected 0..3");
-    e3g_array_free(&x);
-    x = array_copy(z, "face");
-    ((int32_t *)x.data)[5] = M;
-    expect_bad(npz_variant(z, NULL, &x), "'face'", "expected 0..8");
-    e3g_array_free(&x);
-    x = array_copy(z, "position");
-    ((double *)x.data)[4] = NAN;
-    expect_bad(npz_variant(z, NULL, &x), "'position'", "entry 4");
-    e3g_array_free(&x);
-    x = array_copy(z, "frame");
-    ((double *)x.data)[9] *= 1.01;
-    expect_bad(npz_variant(z, NULL, &x), "'frame'", "frame 1");
-    e3g_array_free(&x);
-    x = array_copy(z, "frame"); /* a reflection: orthonormal, det -1 */
+    /* One entry changed: the key, the entry and the value it takes, and what the message says. */
+    const struct {
+        const char *key;
+        int64_t i;
+        double value;
+        const char *named, *also;
+    } one[] = {
+        {"part", 3, 4, "'part'", "entry 3 = 4: expected 0..3"},
+        {"face", 5, M, "'face'", "expected 0..8"},
+        {"position", 4, NAN, "'position'", "entry 4"},
+        {"frame", 9, 1.01 * t_npz_entry(z, "frame", 9), "'frame'", "frame 1"},
+        {"weights", 55 * 2, t_npz_entry(z, "weights", 55 * 2) + 0.5, "'weights'", "row 2"},
+        {"weights", 0, -0.1, "'weights'", "entry 0"},
+        {"scale", 6, 0, "'scale'", "> 0"},
+        {"scale", 1, INFINITY, "'scale'", "entry 1"},
+    };
+    for (size_t k = 0; k < sizeof one / sizeof one[0]; k++)
+        expect_bad(t_npz_with_entry(z, one[k].key, one[k].i, one[k].value), one[k].named,
+                   one[k].also);
+    x = t_array_copy(z, "frame"); /* a reflection: orthonormal, det -1 */
     for (int q = 0; q < 3; q++) ((double *)x.data)[q] *= -1;
-    expect_bad(npz_variant(z, NULL, &x), "'frame'", "det");
-    e3g_array_free(&x);
-    x = array_copy(z, "weights");
-    ((double *)x.data)[55 * 2] += 0.5;
-    expect_bad(npz_variant(z, NULL, &x), "'weights'", "row 2");
-    e3g_array_free(&x);
-    x = array_copy(z, "weights");
-    ((double *)x.data)[0] = -0.1;
-    expect_bad(npz_variant(z, NULL, &x), "'weights'", "entry 0");
-    e3g_array_free(&x);
-    x = array_copy(z, "scale");
-    ((double *)x.data)[6] = 0;
-    expect_bad(npz_variant(z, NULL, &x), "'scale'", "> 0");
-    e3g_array_free(&x);
-    x = array_copy(z, "scale");
-    ((double *)x.data)[1] = INFINITY;
-    expect_bad(npz_variant(z, NULL, &x), "'scale'", "entry 1");
+    expect_bad(t_npz_variant(z, NULL, &x), "'frame'", "det");
     e3g_array_free(&x);
     e3g_npz_free(z);
     e3g_anchors_free(a);
@@ -164,32 +148,16 @@ static void test_failed_save_writes_nothing(void **state)
     (void)state;
     e3g_anchors *a = sample_anchors();
     e3g_err err = {{0}};
-    const char *path = t_path(g_dir, "nosave.npz");
+    const char *path = t_path(t_scratch(), "nosave.npz");
     a->part[2] = 9;
-    assert_int_equal(e3g_anchors_save(a, path, &err), -1);
-    assert_msg2(&err, path, "'part'");
-    assert_false(file_exists(path));
+    t_expect_save_failed(e3g_anchors_save(a, path, &err), &err, path, "'part'");
     a->part[2] = 0;
     a->scale[0] = NAN;
-    assert_int_equal(e3g_anchors_save(a, path, &err), -1);
-    assert_msg2(&err, path, "'scale'");
-    assert_false(file_exists(path));
+    t_expect_save_failed(e3g_anchors_save(a, path, &err), &err, path, "'scale'");
     e3g_npz *z = NULL;
     assert_int_equal(e3g_anchors_to_npz(a, &z, &err), -1);
     assert_null(z);
     e3g_anchors_free(a);
-}
-
-static int setup(void **state)
-{
-    (void)state;
-    return t_tmpdir(g_dir, sizeof g_dir, "test_anchors");
-}
-
-static int teardown(void **state)
-{
-    (void)state;
-    return t_rmtree(g_dir);
 }
 
 int main(void)
@@ -199,5 +167,5 @@ int main(void)
         cmocka_unit_test(test_load_errors),
         cmocka_unit_test(test_failed_save_writes_nothing),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return cmocka_run_group_tests(tests, t_scratch_setup, t_scratch_teardown);
 }

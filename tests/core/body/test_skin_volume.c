@@ -8,13 +8,12 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
-#include "artifact_test.h"
+#include "testartifact.h"
 #include "skin_volume.h"
 #include "testutil.h"
 
 #include <math.h>
-
-static char g_dir[64];
+#include <stdio.h>
 
 /* A 2x3x4 volume whose rows put weight 1 - f on joint 0 and f on joint (voxel % 55). */
 static e3g_skin_volume *sample_volume(void)
@@ -38,7 +37,7 @@ static void test_round_trip(void **state)
     e3g_skin_volume *v = sample_volume(), *b = NULL;
     e3g_err err = {{0}};
     char path[256];
-    snprintf(path, sizeof path, "%s", t_path(g_dir, "skin_volume.npz"));
+    snprintf(path, sizeof path, "%s", t_path(t_scratch(), "skin_volume.npz"));
     if (e3g_skin_volume_save(v, path, &err)) fail_msg("%s", err.msg);
     if (e3g_skin_volume_load(path, &b, &err)) fail_msg("%s", err.msg);
     assert_int_equal(b->d * 100 + b->h * 10 + b->w, 234);
@@ -49,25 +48,24 @@ static void test_round_trip(void **state)
     /* Before save existed the bake wrote to_npz's result deflated: the same bytes. */
     e3g_npz *z = NULL;
     assert_int_equal(e3g_skin_volume_to_npz(v, &z, &err), 0);
-    const char *old = t_path(g_dir, "old.npz");
-    assert_int_equal(e3g_npz_save(z, old, 1, &err), 0);
-    assert_true(same_bytes(old, path));
-    e3g_npz_free(z);
+    t_assert_npz_bytes(z, t_path(t_scratch(), "old.npz"), path);
     e3g_skin_volume_free(v);
 }
 
+static int load(const char *path, const void *ctx, e3g_err *err)
+{
+    (void)ctx;
+    e3g_skin_volume *b = NULL;
+    int rc = e3g_skin_volume_load(path, &b, err);
+    if (rc) assert_null(b);
+    e3g_skin_volume_free(b);
+    return rc;
+}
+
+/* Saves z as bad.npz; the loader must fail naming the file and `key`. */
 static void expect_bad(e3g_npz *z, const char *key, const char *also)
 {
-    char path[256];
-    snprintf(path, sizeof path, "%s", t_path(g_dir, "bad.npz"));
-    e3g_err err = {{0}};
-    assert_int_equal(e3g_npz_save(z, path, 0, &err), 0);
-    e3g_skin_volume *b = NULL;
-    assert_int_equal(e3g_skin_volume_load(path, &b, &err), -1);
-    assert_null(b);
-    assert_msg2(&err, path, key);
-    assert_msg2(&err, key, also);
-    e3g_npz_free(z);
+    t_expect_load_error(z, t_path(t_scratch(), "bad.npz"), load, NULL, key, also);
 }
 
 static void test_load_errors(void **state)
@@ -77,29 +75,21 @@ static void test_load_errors(void **state)
     e3g_err err = {{0}};
     e3g_npz *z = NULL;
     assert_int_equal(e3g_skin_volume_to_npz(v, &z, &err), 0);
-    expect_bad(npz_variant(z, "bbox_min", NULL), "'bbox_min'", "missing");
+    expect_bad(t_npz_variant(z, "bbox_min", NULL), "'bbox_min'", "missing");
     int64_t s4[4] = {2, 3, 4, 55}, s1[4] = {1, 3, 4, 55}, three = 3;
-    e3g_array x = f64_array("weights", 4, s4, 1.0 / 55);
-    expect_bad(npz_variant(z, NULL, &x), "'weights'", "dtype <f8, expected <f4");
+    e3g_array x = t_f64_array("weights", 4, s4, 1.0 / 55);
+    expect_bad(t_npz_variant(z, NULL, &x), "'weights'", "dtype <f8, expected <f4");
     e3g_array_free(&x);
     e3g_array_init(&x, "weights", E3G_F4, 4, s1);
-    expect_bad(npz_variant(z, NULL, &x), "'weights'", "2..4096");
+    expect_bad(t_npz_variant(z, NULL, &x), "'weights'", "2..4096");
     e3g_array_free(&x);
-    x = f64_array("bbox_max", 1, &three, -1);
-    expect_bad(npz_variant(z, NULL, &x), "'bbox_max'", "max > min");
+    x = t_f64_array("bbox_max", 1, &three, -1);
+    expect_bad(t_npz_variant(z, NULL, &x), "'bbox_max'", "max > min");
     e3g_array_free(&x);
-    x = array_copy(z, "weights");
-    ((float *)x.data)[55 * 5 + 3] = -0.5f;
-    expect_bad(npz_variant(z, NULL, &x), "'weights'", "entry");
-    e3g_array_free(&x);
-    x = array_copy(z, "weights");
-    ((float *)x.data)[55 * 5] = NAN;
-    expect_bad(npz_variant(z, NULL, &x), "'weights'", "entry 275");
-    e3g_array_free(&x);
-    x = array_copy(z, "weights");
-    ((float *)x.data)[55 * 7] += 0.5f;
-    expect_bad(npz_variant(z, NULL, &x), "'weights'", "row 7");
-    e3g_array_free(&x);
+    expect_bad(t_npz_with_entry(z, "weights", 55 * 5 + 3, -0.5), "'weights'", "entry");
+    expect_bad(t_npz_with_entry(z, "weights", 55 * 5, NAN), "'weights'", "entry 275");
+    expect_bad(t_npz_with_entry(z, "weights", 55 * 7, t_npz_entry(z, "weights", 55 * 7) + 0.5),
+               "'weights'", "row 7");
     e3g_npz_free(z);
     e3g_skin_volume_free(v);
 }
@@ -110,23 +100,9 @@ static void test_failed_save_writes_nothing(void **state)
     e3g_skin_volume *v = e3g_skin_volume_alloc(2, 2, 2); /* zero rows: do not sum to 1 */
     v->bbox_max[0] = v->bbox_max[1] = v->bbox_max[2] = 1;
     e3g_err err = {{0}};
-    const char *path = t_path(g_dir, "nosave.npz");
-    assert_int_equal(e3g_skin_volume_save(v, path, &err), -1);
-    assert_msg2(&err, path, "'weights'");
-    assert_false(file_exists(path));
+    const char *path = t_path(t_scratch(), "nosave.npz");
+    t_expect_save_failed(e3g_skin_volume_save(v, path, &err), &err, path, "'weights'");
     e3g_skin_volume_free(v);
-}
-
-static int setup(void **state)
-{
-    (void)state;
-    return t_tmpdir(g_dir, sizeof g_dir, "test_skin_volume");
-}
-
-static int teardown(void **state)
-{
-    (void)state;
-    return t_rmtree(g_dir);
 }
 
 int main(void)
@@ -136,5 +112,5 @@ int main(void)
         cmocka_unit_test(test_load_errors),
         cmocka_unit_test(test_failed_save_writes_nothing),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return cmocka_run_group_tests(tests, t_scratch_setup, t_scratch_teardown);
 }

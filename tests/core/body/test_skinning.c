@@ -18,24 +18,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* The synthetic body and its level-0 dense template, built once (tests/testsynth.c). */
-static e3g_body *g_body;
-static e3g_dense *g_dense;
-
-static int setup(void **state)
-{
-    (void)state;
-    return t_synth_dense(&g_body, &g_dense);
-}
-
-static int teardown(void **state)
-{
-    (void)state;
-    e3g_dense_free(g_dense);
-    e3g_body_free(g_body);
-    return 0;
-}
-
 static void test_volume_sample_npz(void **state)
 {
     (void)state;
@@ -97,7 +79,7 @@ static void lbs_point(const double *A, const double *w, const double p[3], doubl
 static void test_posed_on_surface(void **state)
 {
     (void)state;
-    const e3g_dense *d = g_dense;
+    const e3g_dense *d = t_synth_template(); /* built once: tests/testsynth.c */
     e3g_err err = {{0}};
     e3g_pose_params pp;
     e3g_pose_params_zero(&pp);
@@ -108,7 +90,7 @@ static void test_posed_on_surface(void **state)
     pp.body_pose[3 * (12 - 1) + 1] = 0.4;  /* neck */
     pp.jaw_pose[0] = 0.3;
     double *A = malloc(sizeof(double) * 55 * 12);
-    assert_int_equal(e3g_body_lbs(g_body, &pp, NULL, NULL, A, &err), 0);
+    assert_int_equal(e3g_body_lbs(t_synth_body(), &pp, NULL, NULL, A, &err), 0);
     /* Reference posed surface: the dense vertices with their own weights. */
     double *pv = malloc(sizeof(double) * 3 * d->nv);
     for (int i = 0; i < d->nv; i++)
@@ -200,5 +182,5 @@ int main(void)
         cmocka_unit_test(test_posed_on_surface),
         cmocka_unit_test(test_skin_weights_errors),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return cmocka_run_group_tests(tests, t_synth_group_setup, t_synth_group_teardown);
 }

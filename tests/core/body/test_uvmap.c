@@ -9,17 +9,16 @@
 #include <setjmp.h>
 #include <cmocka.h>
 
-#include "artifact_test.h"
+#include "testartifact.h"
 #include "testutil.h"
 #include "uvmap.h"
 
 #include <math.h>
+#include <stdio.h>
 
 #define H 5
 #define W 7
 #define NFACES 40
-
-static char g_dir[64];
 
 static e3g_uvmap *sample_map(void)
 {
@@ -44,7 +43,7 @@ static void test_round_trip(void **state)
     e3g_uvmap *m = sample_map(), *b = NULL;
     e3g_err err = {{0}};
     char path[256];
-    snprintf(path, sizeof path, "%s", t_path(g_dir, "uvmap.npz"));
+    snprintf(path, sizeof path, "%s", t_path(t_scratch(), "uvmap.npz"));
     if (e3g_uvmap_save(m, path, &err)) fail_msg("%s", err.msg);
     if (e3g_uvmap_load(path, NFACES, &b, &err)) fail_msg("%s", err.msg);
     assert_int_equal(b->h, H);
@@ -61,29 +60,26 @@ static void test_round_trip(void **state)
     e3g_npz_add_f64(z, "bary", E3G_F8, m->bary, 3, s3);
     e3g_npz_add_f64(z, "position", E3G_F8, m->position, 3, s3);
     e3g_npz_add_u8(z, "covered", m->covered, 2, s2);
-    const char *old = t_path(g_dir, "old.npz");
-    assert_int_equal(e3g_npz_save(z, old, 1, &err), 0);
-    assert_true(same_bytes(old, path));
-    e3g_npz_free(z);
+    t_assert_npz_bytes(z, t_path(t_scratch(), "old.npz"), path);
     double uv[2];
     e3g_uvmap_texel_uv(H, W, 0, W - 1, uv);
     assert_true(uv[0] == (W - 0.5) / W && uv[1] == 0.5 / H);
     e3g_uvmap_free(m);
 }
 
+static int load(const char *path, const void *nfaces, e3g_err *err)
+{
+    e3g_uvmap *b = NULL;
+    int rc = e3g_uvmap_load(path, *(const int64_t *)nfaces, &b, err);
+    if (rc) assert_null(b);
+    e3g_uvmap_free(b);
+    return rc;
+}
+
 /* Saves z as bad.npz; the loader (faces bounded by nfaces) must fail naming file and key. */
 static void expect_bad(e3g_npz *z, int64_t nfaces, const char *key, const char *also)
 {
-    char path[256];
-    snprintf(path, sizeof path, "%s", t_path(g_dir, "bad.npz"));
-    e3g_err err = {{0}};
-    assert_int_equal(e3g_npz_save(z, path, 0, &err), 0);
-    e3g_uvmap *b = NULL;
-    assert_int_equal(e3g_uvmap_load(path, nfaces, &b, &err), -1);
-    assert_null(b);
-    assert_msg2(&err, path, key);
-    assert_msg2(&err, key, also);
-    e3g_npz_free(z);
+    t_expect_load_error(z, t_path(t_scratch(), "bad.npz"), load, &nfaces, key, also);
 }
 
 static void test_load_errors(void **state)
@@ -93,38 +89,23 @@ static void test_load_errors(void **state)
     e3g_err err = {{0}};
     e3g_npz *z = NULL;
     assert_int_equal(e3g_uvmap_to_npz(m, &z, &err), 0);
-    expect_bad(npz_variant(z, "covered", NULL), 0, "'covered'", "missing");
+    expect_bad(t_npz_variant(z, "covered", NULL), 0, "'covered'", "missing");
     int64_t s2[2] = {H, W}, s3[3] = {H, W + 1, 3};
-    e3g_array x = f64_array("face", 2, s2, 1);
-    expect_bad(npz_variant(z, NULL, &x), 0, "'face'", "dtype <f8, expected <i4");
+    e3g_array x = t_f64_array("face", 2, s2, 1);
+    expect_bad(t_npz_variant(z, NULL, &x), 0, "'face'", "dtype <f8, expected <i4");
     e3g_array_free(&x);
-    x = f64_array("position", 3, s3, 0); /* (H,W+1,3): disagrees with face */
-    expect_bad(npz_variant(z, NULL, &x), 0, "'position'", "shape");
+    x = t_f64_array("position", 3, s3, 0); /* (H,W+1,3): disagrees with face */
+    expect_bad(t_npz_variant(z, NULL, &x), 0, "'position'", "shape");
     e3g_array_free(&x);
-    x = array_copy(z, "face");
-    ((int32_t *)x.data)[4] = NFACES;
-    expect_bad(npz_variant(z, NULL, &x), NFACES, "'face'", "expected 0..39");
-    e3g_array_free(&x);
-    x = array_copy(z, "face");
-    ((int32_t *)x.data)[4] = -1;
-    expect_bad(npz_variant(z, NULL, &x), 0, "'face'", "entry 4");
-    e3g_array_free(&x);
-    x = array_copy(z, "bary");
+    expect_bad(t_npz_with_entry(z, "face", 4, NFACES), NFACES, "'face'", "expected 0..39");
+    expect_bad(t_npz_with_entry(z, "face", 4, -1), 0, "'face'", "entry 4");
+    x = t_array_copy(z, "bary");
     ((double *)x.data)[3 * 6] = 0.9, ((double *)x.data)[3 * 6 + 1] = 0.9;
-    expect_bad(npz_variant(z, NULL, &x), 0, "'bary'", "row 6");
+    expect_bad(t_npz_variant(z, NULL, &x), 0, "'bary'", "row 6");
     e3g_array_free(&x);
-    x = array_copy(z, "bary");
-    ((double *)x.data)[2] = NAN;
-    expect_bad(npz_variant(z, NULL, &x), 0, "'bary'", "entry 2");
-    e3g_array_free(&x);
-    x = array_copy(z, "position");
-    ((double *)x.data)[7] = -INFINITY;
-    expect_bad(npz_variant(z, NULL, &x), 0, "'position'", "entry 7");
-    e3g_array_free(&x);
-    x = array_copy(z, "covered");
-    ((uint8_t *)x.data)[8] = 2;
-    expect_bad(npz_variant(z, NULL, &x), 0, "'covered'", "0 or 1");
-    e3g_array_free(&x);
+    expect_bad(t_npz_with_entry(z, "bary", 2, NAN), 0, "'bary'", "entry 2");
+    expect_bad(t_npz_with_entry(z, "position", 7, -INFINITY), 0, "'position'", "entry 7");
+    expect_bad(t_npz_with_entry(z, "covered", 8, 2), 0, "'covered'", "0 or 1");
     e3g_npz_free(z);
     e3g_uvmap_free(m);
 }
@@ -134,29 +115,13 @@ static void test_failed_save_writes_nothing(void **state)
     (void)state;
     e3g_uvmap *m = sample_map();
     e3g_err err = {{0}};
-    const char *path = t_path(g_dir, "nosave.npz");
+    const char *path = t_path(t_scratch(), "nosave.npz");
     m->bary[0] = 2;
-    assert_int_equal(e3g_uvmap_save(m, path, &err), -1);
-    assert_msg2(&err, path, "'bary'");
-    assert_false(file_exists(path));
+    t_expect_save_failed(e3g_uvmap_save(m, path, &err), &err, path, "'bary'");
     m->bary[0] = m->bary[1] = 0.5, m->bary[2] = 0;
     m->covered[3] = 7;
-    assert_int_equal(e3g_uvmap_save(m, path, &err), -1);
-    assert_msg2(&err, path, "'covered'");
-    assert_false(file_exists(path));
+    t_expect_save_failed(e3g_uvmap_save(m, path, &err), &err, path, "'covered'");
     e3g_uvmap_free(m);
-}
-
-static int setup(void **state)
-{
-    (void)state;
-    return t_tmpdir(g_dir, sizeof g_dir, "test_uvmap");
-}
-
-static int teardown(void **state)
-{
-    (void)state;
-    return t_rmtree(g_dir);
 }
 
 int main(void)
@@ -166,5 +131,5 @@ int main(void)
         cmocka_unit_test(test_load_errors),
         cmocka_unit_test(test_failed_save_writes_nothing),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return cmocka_run_group_tests(tests, t_scratch_setup, t_scratch_teardown);
 }

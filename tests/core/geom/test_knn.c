@@ -18,24 +18,6 @@
 
 static t_rng g_rng = {0x243F6A8885A308D3ull};
 
-/* The synthetic body and its level-0 dense template, built once (tests/testsynth.c). */
-static e3g_body *g_body;
-static e3g_dense *g_dense;
-
-static int setup(void **state)
-{
-    (void)state;
-    return t_synth_dense(&g_body, &g_dense);
-}
-
-static int teardown(void **state)
-{
-    (void)state;
-    e3g_dense_free(g_dense);
-    e3g_body_free(g_body);
-    return 0;
-}
-
 /* ---- KNN ------------------------------------------------------------------------------------ */
 
 static void check_knn_against_brute(const double *p, int64_t n, const double *q, int nq, int k)
@@ -173,7 +155,7 @@ static void test_closest_random(void **state)
 static void test_body_knn_closest(void **state)
 {
     (void)state;
-    const e3g_dense *d = g_dense;
+    const e3g_dense *d = t_synth_template(); /* built once: tests/testsynth.c */
     int nq = 120;
     double *q = malloc(sizeof(double) * 3 * nq);
     for (int i = 0; i < nq; i++) {
@@ -194,5 +176,5 @@ int main(void)
         cmocka_unit_test(test_closest_random),
         cmocka_unit_test(test_body_knn_closest),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return cmocka_run_group_tests(tests, t_synth_group_setup, t_synth_group_teardown);
 }

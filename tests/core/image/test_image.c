@@ -20,6 +20,22 @@ static t_rng g_rng = {0x9E3779B97F4A7C15ull};
 
 /* ---- image I/O ---------------------------------------------------------------------------- */
 
+/* Writes px (w x h x ch) to dir/name, reads it back, checks the size and channel count, and
+ * returns the pixels read (the caller frees them). */
+static float *write_read(const char *dir, const char *name, const float *px, int w, int h, int ch)
+{
+    const char *path = t_path(dir, name);
+    e3g_err err;
+    if (e3g_image_write(path, px, w, h, ch, &err) != 0) fail_msg("%s", err.msg);
+    float *back;
+    int bw, bh, bc;
+    if (e3g_image_read(path, &back, &bw, &bh, &bc, &err) != 0) fail_msg("%s", err.msg);
+    assert_int_equal(bw, w);
+    assert_int_equal(bh, h);
+    assert_int_equal(bc, ch);
+    return back;
+}
+
 static void check_png_roundtrip(const char *dir, int ch)
 {
     enum { W = 17, H = 11 };
@@ -27,16 +43,9 @@ static void check_png_roundtrip(const char *dir, int ch)
     for (int i = 0; i < W * H * ch; i++)
         px[i] = (float)t_urange(&g_rng, -0.1, 1.1);
     px[0] = NAN;
-    char path[256];
-    snprintf(path, sizeof path, "%s/rt%d.png", dir, ch);
-    e3g_err err;
-    assert_int_equal(e3g_image_write(path, px, W, H, ch, &err), 0);
-    float *back;
-    int w, h, c;
-    assert_int_equal(e3g_image_read(path, &back, &w, &h, &c, &err), 0);
-    assert_int_equal(w, W);
-    assert_int_equal(h, H);
-    assert_int_equal(c, ch);
+    char name[32];
+    snprintf(name, sizeof name, "rt%d.png", ch);
+    float *back = write_read(dir, name, px, W, H, ch);
     for (int i = 0; i < W * H * ch; i++) {
         double v = isnan(px[i]) ? 0 : fmin(fmax(px[i], 0), 1);
         double q = round(v * 255) / 255; /* the 8-bit value the file must hold */
@@ -53,16 +62,9 @@ static void check_exr_roundtrip(const char *dir, int ch)
         px[i] = (float)(t_urange(&g_rng, -2, 2) * pow(10, t_urange(&g_rng, -6, 6)));
     px[1] = 1e-30f;
     px[2] = -0.0f;
-    char path[256];
-    snprintf(path, sizeof path, "%s/rt%d.exr", dir, ch);
-    e3g_err err;
-    assert_int_equal(e3g_image_write(path, px, W, H, ch, &err), 0);
-    float *back;
-    int w, h, c;
-    assert_int_equal(e3g_image_read(path, &back, &w, &h, &c, &err), 0);
-    assert_int_equal(w, W);
-    assert_int_equal(h, H);
-    assert_int_equal(c, ch);
+    char name[32];
+    snprintf(name, sizeof name, "rt%d.exr", ch);
+    float *back = write_read(dir, name, px, W, H, ch);
     assert_memory_equal(back, px, sizeof(float) * W * H * ch);
     free(back);
 }

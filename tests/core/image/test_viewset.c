@@ -10,6 +10,7 @@
 #include <cmocka.h>
 
 #include "image.h"
+#include "testartifact.h"
 #include "testutil.h"
 #include "viewset.h"
 
@@ -19,8 +20,6 @@
 #include <string.h>
 #include <sys/stat.h>
 #include <unistd.h>
-
-static char g_dir[64];
 
 /* Three views with exactly representable cameras (axis rotations), so load re-orthonormalises to
  * the same numbers. */
@@ -79,7 +78,7 @@ static void write_text(const char *path, const char *s)
 static const char *sub(const char *name)
 {
     static char d[256];
-    snprintf(d, sizeof d, "%s/%s", g_dir, name);
+    snprintf(d, sizeof d, "%s/%s", t_scratch(), name);
     mkdir(d, 0777);
     return d;
 }
@@ -210,32 +209,14 @@ static void test_failed_save_writes_nothing(void **state)
     snprintf(d, sizeof d, "%s", sub("nosave"));
     const char *path = t_path(d, "cameras.json");
     snprintf(vs->views[2].file, sizeof vs->views[2].file, "00_0.png");
-    assert_int_equal(e3g_viewset_save(vs, d, &err), -1);
-    if (!strstr(err.msg, path) || !strstr(err.msg, "'file'")) fail_msg("%s", err.msg);
-    assert_int_not_equal(access(path, F_OK), 0);
+    t_expect_save_failed(e3g_viewset_save(vs, d, &err), &err, path, "'file'");
     snprintf(vs->views[2].file, sizeof vs->views[2].file, "02_0.png");
     vs->views[1].camera.fx = 0;
-    assert_int_equal(e3g_viewset_save(vs, d, &err), -1);
-    if (!strstr(err.msg, "view 1")) fail_msg("%s", err.msg);
-    assert_int_not_equal(access(path, F_OK), 0);
+    t_expect_save_failed(e3g_viewset_save(vs, d, &err), &err, path, "view 1");
     vs->views[1].camera.fx = 10;
     json_object_del(vs->smplx, "params_123");
-    assert_int_equal(e3g_viewset_save(vs, d, &err), -1);
-    if (!strstr(err.msg, "'smplx'")) fail_msg("%s", err.msg);
-    assert_int_not_equal(access(path, F_OK), 0);
+    t_expect_save_failed(e3g_viewset_save(vs, d, &err), &err, path, "'smplx'");
     e3g_viewset_free(vs);
-}
-
-static int setup(void **state)
-{
-    (void)state;
-    return t_tmpdir(g_dir, sizeof g_dir, "test_viewset");
-}
-
-static int teardown(void **state)
-{
-    (void)state;
-    return t_rmtree(g_dir);
 }
 
 int main(void)
@@ -246,5 +227,5 @@ int main(void)
         cmocka_unit_test(test_images),
         cmocka_unit_test(test_failed_save_writes_nothing),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return cmocka_run_group_tests(tests, t_scratch_setup, t_scratch_teardown);
 }

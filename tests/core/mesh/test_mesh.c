@@ -9,6 +9,7 @@
 
 #include "fsutil.h"
 #include "mesh.h"
+#include "testmesh.h"
 #include "testutil.h"
 
 #include <math.h>
@@ -25,9 +26,7 @@ static const char *fx(const char *name) { return t_path(g_dir, name); }
 static int setup(void **state)
 {
     (void)state;
-    if (t_tmpdir(g_dir, sizeof g_dir, "scans") != 0)
-        return -1;
-    return t_run_fixture("tests/fixtures/make_pickles.py", fx("pk"));
+    return t_tmpdir(g_dir, sizeof g_dir, "mesh");
 }
 
 static int teardown(void **state)
@@ -42,32 +41,6 @@ static void write_text(const char *path, const char *text)
     e3g_err err;
     if (e3g_write_file_atomic(path, text, strlen(text), &err) != 0)
         fail_msg("%s", err.msg);
-}
-
-/* A unit cube, 12 triangles, every face its own UV square: 24 UVs, seams on every edge. */
-static e3g_mesh *make_cube(void)
-{
-    static const int quads[6][4] = {{0, 1, 3, 2}, {4, 6, 7, 5}, {0, 4, 5, 1},
-                                    {2, 3, 7, 6}, {0, 2, 6, 4}, {1, 5, 7, 3}};
-    e3g_mesh *m = e3g_mesh_alloc(8, 12, 24);
-    for (int v = 0; v < 8; v++)
-        for (int k = 0; k < 3; k++)
-            m->verts[3 * v + k] = ((v >> k) & 1) ? 0.75 : -0.25 - 0.1 * k;
-    for (int q = 0; q < 6; q++) {
-        double u0 = (q % 3) / 3.0 + 0.01, v0 = (q / 3) / 2.0 + 0.01, s = 0.3;
-        double corner[4][2] = {{u0, v0}, {u0 + s, v0}, {u0 + s, v0 + s}, {u0, v0 + s}};
-        for (int c = 0; c < 4; c++) {
-            m->uv[2 * (4 * q + c)] = corner[c][0];
-            m->uv[2 * (4 * q + c) + 1] = corner[c][1];
-        }
-        int tri[2][3] = {{0, 1, 2}, {0, 2, 3}};
-        for (int t = 0; t < 2; t++)
-            for (int c = 0; c < 3; c++) {
-                m->faces[3 * (2 * q + t) + c] = quads[q][tri[t][c]];
-                m->uv_faces[3 * (2 * q + t) + c] = 4 * q + tri[t][c];
-            }
-    }
-    return m;
 }
 
 /* Same triangles, corners and UVs (float precision), whatever the index numbering. */
@@ -89,7 +62,7 @@ static void test_obj_roundtrip(void **state)
 {
     (void)state;
     e3g_err err;
-    e3g_mesh *cube = make_cube(), *back = NULL, *again = NULL;
+    e3g_mesh *cube = t_mesh_cube(), *back = NULL, *again = NULL;
     write_text(fx("rt/tex.png"), "not read by the mesh loader");
     assert_int_equal(e3g_mesh_save(fx("rt/cube.obj"), cube, "tex.png", &err), 0);
     if (e3g_mesh_load(fx("rt/cube.obj"), &back, &err) != 0)
