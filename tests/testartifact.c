@@ -7,6 +7,7 @@
 #include <cmocka.h>
 
 #include "testartifact.h"
+#include "testutil.h"
 
 #include <stdio.h>
 #include <stdlib.h>
@@ -103,15 +104,26 @@ void t_assert_npz_bytes(e3g_npz *z, const char *old, const char *path)
     e3g_npz_free(z);
 }
 
-void t_expect_load_error(e3g_npz *z, const char *path, t_load_fn load, const void *ctx,
-                         const char *key, const char *also)
+void t_expect_load_error(e3g_npz *z, t_load_fn load, const void *ctx, const char *key,
+                         const char *also)
 {
+    char path[1024];
+    snprintf(path, sizeof path, "%s", t_path(t_scratch(), "bad.npz"));
     e3g_err err = {{0}};
     assert_int_equal(e3g_npz_save(z, path, 0, &err), 0);
     assert_int_equal(load(path, ctx, &err), -1);
     t_assert_msg2(&err, path, key);
     t_assert_msg2(&err, key, also);
     e3g_npz_free(z);
+}
+
+void t_expect_each_key_missing(const e3g_npz *z, t_load_fn load, const void *ctx)
+{
+    for (int i = 0; i < z->count; i++) {
+        char key[300];
+        snprintf(key, sizeof key, "'%s'", z->arrays[i].name);
+        t_expect_load_error(t_npz_variant(z, z->arrays[i].name, NULL), load, ctx, key, "missing");
+    }
 }
 
 void t_expect_save_failed(int rc, const e3g_err *err, const char *path, const char *key)

@@ -43,10 +43,14 @@ void t_assert_npz_bytes(e3g_npz *z, const char *old, const char *path);
  * output stays NULL when it fails, and returns the loader's status. */
 typedef int (*t_load_fn)(const char *path, const void *ctx, e3g_err *err);
 
-/* Saves z (stored) at path, runs load on it and asserts it fails with a message naming path and
- * key, and key with `also`. Frees z, so a variant can be passed as it is made. */
-void t_expect_load_error(e3g_npz *z, const char *path, t_load_fn load, const void *ctx,
-                         const char *key, const char *also);
+/* Saves z (stored) as bad.npz in the scratch folder (t_scratch), runs load on it and asserts it
+ * fails with a message naming that file and key, and key with `also`. Frees z, so a variant can
+ * be passed as it is made. */
+void t_expect_load_error(e3g_npz *z, t_load_fn load, const void *ctx, const char *key,
+                         const char *also);
+
+/* For every key of z: z without it must fail to load with "'key'" and "missing" named. */
+void t_expect_each_key_missing(const e3g_npz *z, t_load_fn load, const void *ctx);
 
 /* Asserts a save returned -1 with a message naming path and key, and left no file at path. */
 void t_expect_save_failed(int rc, const e3g_err *err, const char *path, const char *key);

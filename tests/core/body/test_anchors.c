@@ -77,6 +77,7 @@ static void test_round_trip(void **state)
     e3g_anchors_free(a);
 }
 
+/* The loader under test, as testartifact.h's t_load_fn. */
 static int load(const char *path, const void *ctx, e3g_err *err)
 {
     (void)ctx;
@@ -87,12 +88,6 @@ static int load(const char *path, const void *ctx, e3g_err *err)
     return rc;
 }
 
-/* Saves variant z as bad.npz and expects the loader to fail naming the file and `key`. */
-static void expect_bad(e3g_npz *z, const char *key, const char *also)
-{
-    t_expect_load_error(z, t_path(t_scratch(), "bad.npz"), load, NULL, key, also);
-}
-
 static void test_load_errors(void **state)
 {
     (void)state;
@@ -100,20 +95,21 @@ static void test_load_errors(void **state)
     e3g_err err = {{0}};
     e3g_npz *z = NULL;
     assert_int_equal(e3g_anchors_to_npz(a, &z, &err), 0);
-    expect_bad(t_npz_variant(z, "scale", NULL), "'scale'", "missing");
+    t_expect_each_key_missing(z, load, NULL);
 
     int64_t s3[2] = {M, 3}, s1[1] = {M}, s2[2] = {M - 1, 2};
     e3g_array x = t_f64_array("uv", 2, s3, 0.5); /* (M,3): wrong shape */
-    expect_bad(t_npz_variant(z, NULL, &x), "'uv'", "shape");
+    t_expect_load_error(t_npz_variant(z, NULL, &x), load, NULL, "'uv'", "shape");
     e3g_array_free(&x);
     x = t_f64_array("uv", 2, s2, 0.5); /* M-1 rows: disagrees with position */
-    expect_bad(t_npz_variant(z, NULL, &x), "'uv'", "shape");
+    t_expect_load_error(t_npz_variant(z, NULL, &x), load, NULL, "'uv'", "shape");
     e3g_array_free(&x);
     x = t_f64_array("part", 1, s1, 1); /* <f8 instead of <i4 */
-    expect_bad(t_npz_variant(z, NULL, &x), "'part'", "dtype <f8, expected <i4");
+    t_expect_load_error(t_npz_variant(z, NULL, &x), load, NULL,
+                        "'part'", "dtype <f8, expected <i4");
     e3g_array_free(&x);
     x = t_f64_array("extra", 1, s1, 1);
-    expect_bad(t_npz_variant(z, NULL, &x), "'extra'", "unexpected");
+    t_expect_load_error(t_npz_variant(z, NULL, &x), load, NULL, "'extra'", "unexpected");
     e3g_array_free(&x);
 
     /* One entry changed: the key, the entry and the value it takes, and what the message says. */
@@ -133,11 +129,11 @@ static void test_load_errors(void **state)
         {"scale", 1, INFINITY, "'scale'", "entry 1"},
     };
     for (size_t k = 0; k < sizeof one / sizeof one[0]; k++)
-        expect_bad(t_npz_with_entry(z, one[k].key, one[k].i, one[k].value), one[k].named,
-                   one[k].also);
+        t_expect_load_error(t_npz_with_entry(z, one[k].key, one[k].i, one[k].value), load, NULL,
+                            one[k].named, one[k].also);
     x = t_array_copy(z, "frame"); /* a reflection: orthonormal, det -1 */
     for (int q = 0; q < 3; q++) ((double *)x.data)[q] *= -1;
-    expect_bad(t_npz_variant(z, NULL, &x), "'frame'", "det");
+    t_expect_load_error(t_npz_variant(z, NULL, &x), load, NULL, "'frame'", "det");
     e3g_array_free(&x);
     e3g_npz_free(z);
     e3g_anchors_free(a);

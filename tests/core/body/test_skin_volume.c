@@ -52,6 +52,7 @@ static void test_round_trip(void **state)
     e3g_skin_volume_free(v);
 }
 
+/* The loader under test, as testartifact.h's t_load_fn. */
 static int load(const char *path, const void *ctx, e3g_err *err)
 {
     (void)ctx;
@@ -62,12 +63,6 @@ static int load(const char *path, const void *ctx, e3g_err *err)
     return rc;
 }
 
-/* Saves z as bad.npz; the loader must fail naming the file and `key`. */
-static void expect_bad(e3g_npz *z, const char *key, const char *also)
-{
-    t_expect_load_error(z, t_path(t_scratch(), "bad.npz"), load, NULL, key, also);
-}
-
 static void test_load_errors(void **state)
 {
     (void)state;
@@ -75,21 +70,25 @@ static void test_load_errors(void **state)
     e3g_err err = {{0}};
     e3g_npz *z = NULL;
     assert_int_equal(e3g_skin_volume_to_npz(v, &z, &err), 0);
-    expect_bad(t_npz_variant(z, "bbox_min", NULL), "'bbox_min'", "missing");
+    t_expect_each_key_missing(z, load, NULL);
     int64_t s4[4] = {2, 3, 4, 55}, s1[4] = {1, 3, 4, 55}, three = 3;
     e3g_array x = t_f64_array("weights", 4, s4, 1.0 / 55);
-    expect_bad(t_npz_variant(z, NULL, &x), "'weights'", "dtype <f8, expected <f4");
+    t_expect_load_error(t_npz_variant(z, NULL, &x), load, NULL,
+                        "'weights'", "dtype <f8, expected <f4");
     e3g_array_free(&x);
     e3g_array_init(&x, "weights", E3G_F4, 4, s1);
-    expect_bad(t_npz_variant(z, NULL, &x), "'weights'", "2..4096");
+    t_expect_load_error(t_npz_variant(z, NULL, &x), load, NULL, "'weights'", "2..4096");
     e3g_array_free(&x);
     x = t_f64_array("bbox_max", 1, &three, -1);
-    expect_bad(t_npz_variant(z, NULL, &x), "'bbox_max'", "max > min");
+    t_expect_load_error(t_npz_variant(z, NULL, &x), load, NULL, "'bbox_max'", "max > min");
     e3g_array_free(&x);
-    expect_bad(t_npz_with_entry(z, "weights", 55 * 5 + 3, -0.5), "'weights'", "entry");
-    expect_bad(t_npz_with_entry(z, "weights", 55 * 5, NAN), "'weights'", "entry 275");
-    expect_bad(t_npz_with_entry(z, "weights", 55 * 7, t_npz_entry(z, "weights", 55 * 7) + 0.5),
-               "'weights'", "row 7");
+    t_expect_load_error(t_npz_with_entry(z, "weights", 55 * 5 + 3, -0.5), load, NULL,
+                        "'weights'", "entry");
+    t_expect_load_error(t_npz_with_entry(z, "weights", 55 * 5, NAN), load, NULL,
+                        "'weights'", "entry 275");
+    double w = t_npz_entry(z, "weights", 55 * 7) + 0.5;
+    t_expect_load_error(t_npz_with_entry(z, "weights", 55 * 7, w), load, NULL, "'weights'",
+                        "row 7");
     e3g_npz_free(z);
     e3g_skin_volume_free(v);
 }

@@ -67,6 +67,7 @@ static void test_round_trip(void **state)
     e3g_uvmap_free(m);
 }
 
+/* The loader under test, as testartifact.h's t_load_fn. */
 static int load(const char *path, const void *nfaces, e3g_err *err)
 {
     e3g_uvmap *b = NULL;
@@ -76,10 +77,10 @@ static int load(const char *path, const void *nfaces, e3g_err *err)
     return rc;
 }
 
-/* Saves z as bad.npz; the loader (faces bounded by nfaces) must fail naming file and key. */
+/* The loader (faces bounded by nfaces) must fail on z naming the file and the key. */
 static void expect_bad(e3g_npz *z, int64_t nfaces, const char *key, const char *also)
 {
-    t_expect_load_error(z, t_path(t_scratch(), "bad.npz"), load, &nfaces, key, also);
+    t_expect_load_error(z, load, &nfaces, key, also);
 }
 
 static void test_load_errors(void **state)
@@ -89,7 +90,8 @@ static void test_load_errors(void **state)
     e3g_err err = {{0}};
     e3g_npz *z = NULL;
     assert_int_equal(e3g_uvmap_to_npz(m, &z, &err), 0);
-    expect_bad(t_npz_variant(z, "covered", NULL), 0, "'covered'", "missing");
+    const int64_t any = 0;
+    t_expect_each_key_missing(z, load, &any);
     int64_t s2[2] = {H, W}, s3[3] = {H, W + 1, 3};
     e3g_array x = t_f64_array("face", 2, s2, 1);
     expect_bad(t_npz_variant(z, NULL, &x), 0, "'face'", "dtype <f8, expected <i4");

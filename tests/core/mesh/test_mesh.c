@@ -19,22 +19,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-static char g_dir[64];
-
-static const char *fx(const char *name) { return t_path(g_dir, name); }
-
-static int setup(void **state)
-{
-    (void)state;
-    return t_tmpdir(g_dir, sizeof g_dir, "mesh");
-}
-
-static int teardown(void **state)
-{
-    (void)state;
-    t_rmtree(g_dir);
-    return 0;
-}
+static const char *fx(const char *name) { return t_path(t_scratch(), name); }
 
 static void write_text(const char *path, const char *text)
 {
@@ -172,5 +157,5 @@ int main(void)
         cmocka_unit_test(test_obj_polygons),
         cmocka_unit_test(test_obj_errors),
     };
-    return cmocka_run_group_tests(tests, setup, teardown);
+    return cmocka_run_group_tests(tests, t_scratch_setup, t_scratch_teardown);
 }
