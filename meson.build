@@ -9,7 +9,7 @@ cc = meson.get_compiler('c')
 cxx = meson.get_compiler('cpp')
 
 add_project_arguments('-D_GNU_SOURCE', '-D_FILE_OFFSET_BITS=64', language : ['c', 'cpp'])
-# -O2 from buildtype=release; no -ffast-math anywhere: bit-exact determinism matters more.
+# -O3 from buildtype=release; no -ffast-math anywhere: bit-exact determinism matters more.
 
 if get_option('sanitize')
   san = ['-fsanitize=address,undefined', '-fno-omit-frame-pointer', '-fno-sanitize-recover=undefined']
