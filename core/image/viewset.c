@@ -114,27 +114,19 @@ int e3g_viewset_check(const e3g_viewset *vs, const char *what, e3g_err *err)
 
 /* ---- writing ------------------------------------------------------------------------------ */
 
+/* The view's rig fields, then its camera as e3g_camera_to_json writes it (intrinsics and
+ * camera_to_world, in that order). */
 static json_t *view_json(const e3g_view *v)
 {
-    const e3g_camera *cam = &v->camera;
-    double c2w[16];
-    e3g_camera_c2w(cam, c2w);
-    json_t *m = json_array();
-    for (int k = 0; k < 16; k++) /* + 0.0: no "-0.0" entries in the file */
-        json_array_append_new(m, json_real(c2w[k] + 0.0));
     json_t *o = json_object();
     json_object_set_new(o, "file", json_string(v->file));
     json_object_set_new(o, "azimuth_index", json_integer(v->azimuth_index));
     json_object_set_new(o, "elevation_index", json_integer(v->elevation_index));
     json_object_set_new(o, "azimuth", json_real(v->azimuth));
     json_object_set_new(o, "polar", json_real(v->polar));
-    json_object_set_new(o, "width", json_integer(cam->width));
-    json_object_set_new(o, "height", json_integer(cam->height));
-    json_object_set_new(o, "fx", json_real(cam->fx));
-    json_object_set_new(o, "fy", json_real(cam->fy));
-    json_object_set_new(o, "cx", json_real(cam->cx));
-    json_object_set_new(o, "cy", json_real(cam->cy));
-    json_object_set_new(o, "camera_to_world", m);
+    json_t *cam = e3g_camera_to_json(&v->camera, E3G_CAMERA_C2W);
+    json_object_update(o, cam); /* iterates cam in insertion order: key order is kept */
+    json_decref(cam);
     return o;
 }
 
