@@ -15,6 +15,7 @@
 
 #include "body.h"
 #include "e3g.h"
+#include "fsutil.h"
 #include "mesh.h"
 
 #define E3G_SCANS_NPARAMS 123
@@ -65,9 +66,9 @@ int e3g_synth_subject(const e3g_body *body, const e3g_synth_subject_opts *o, int
 
 /* ---- THuman2.0 ---- */
 
-/* The scan ids of a THuman2.0-layout folder: every sub-folder, sorted by name. */
+/* The scan ids of a THuman2.0-layout folder: every sub-folder, sorted by name (e3g_list_dirs;
+ * free with e3g_free_names). */
 int e3g_thuman_list(const char *dir, char ***ids, int *n, e3g_err *err);
-void e3g_thuman_list_free(char **ids, int n);
 /* Loads DIR/<id>/<id>.obj, its texture (the .mtl's map_Kd, else material0.{jpeg,jpg,png} beside
  * the OBJ) and the SMPL-X fit (SMPLX_DIR/<id>/smplx_param.pkl, or DIR/<id>/smplx_param.pkl when
  * smplx_dir is NULL or ""), and normalises the vertices: (v - transl) / scale + (0, 0.35, 0). */

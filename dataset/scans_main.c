@@ -215,7 +215,7 @@ static int run_batch(const scans_plan *p, const e3g_body *body)
     e3g_err err = {{0}};
     batch b = {.plan = p, .body = body};
     if (make_ids(p, &b.ids, &b.n, &err) != 0 || e3g_mkdirs(p->out_dir, &err) != 0) {
-        e3g_thuman_list_free(b.ids, b.n);
+        e3g_free_names(b.ids, b.n);
         fprintf(stderr, "e3g-scans: %s\n", err.msg);
         return 1;
     }
@@ -228,7 +228,7 @@ static int run_batch(const scans_plan *p, const e3g_body *body)
     for (int i = 0; i < b.n; i++)
         free(b.errors[i]);
     free(b.errors);
-    e3g_thuman_list_free(b.ids, b.n);
+    e3g_free_names(b.ids, b.n);
     return rc;
 }
 

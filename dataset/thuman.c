@@ -9,53 +9,14 @@
 #include "image.h"
 #include "unpickle.h"
 
-#include <dirent.h>
-#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
-
-static int cmp_str(const void *a, const void *b)
-{
-    return strcmp(*(char *const *)a, *(char *const *)b);
-}
 
 int e3g_thuman_list(const char *dir, char ***ids, int *n, e3g_err *err)
 {
-    *ids = NULL;
-    *n = 0;
-    DIR *d = opendir(dir);
-    if (!d)
-        return e3g_fail(err, "%s: cannot open the THuman2.0 folder: %s", dir, strerror(errno));
-    int cap = 0;
-    struct dirent *e;
-    while ((e = readdir(d)) != NULL) {
-        if (e->d_name[0] == '.')
-            continue;
-        char path[4400];
-        struct stat st;
-        snprintf(path, sizeof path, "%s/%s", dir, e->d_name);
-        if (stat(path, &st) != 0 || !S_ISDIR(st.st_mode))
-            continue;
-        if (*n == cap) {
-            cap = cap ? 2 * cap : 64;
-            *ids = e3g_realloc(*ids, (size_t)cap * sizeof **ids);
-        }
-        (*ids)[(*n)++] = e3g_strdup(e->d_name);
-    }
-    closedir(d);
-    if (*n > 1)
-        qsort(*ids, (size_t)*n, sizeof **ids, cmp_str);
-    return 0;
-}
-
-void e3g_thuman_list_free(char **ids, int n)
-{
-    for (int i = 0; i < n; i++)
-        free(ids[i]);
-    free(ids);
+    return e3g_list_dirs(dir, 0, "open the THuman2.0 folder", ids, n, err);
 }
 
 /* ---- the fit ---- */

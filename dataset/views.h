@@ -23,6 +23,7 @@
 #include "camera.h"
 #include "config.h"
 #include "e3g.h"
+#include "fsutil.h"
 #include "mesh.h"
 
 #define E3G_VIEWS_DISTANCE 10.0
@@ -92,9 +93,9 @@ int e3g_views_identity(e3g_views_renderer *r, const char *scan_dir, const char *
                        e3g_err *err);
 
 /* ---- identities and shards ---- */
-/* Sorted names of the sub-folders of dir (skipping hidden ones and "*.tmp.*" leftovers). */
+/* Sorted names of the sub-folders of dir, skipping hidden ones and "*.tmp.*" leftovers
+ * (e3g_list_dirs; free with e3g_free_names). */
 int e3g_views_list_ids(const char *dir, char ***ids, int *n, e3g_err *err);
-void e3g_views_free_ids(char **ids, int n);
 /* "K/N" with 0 <= K < N. */
 int e3g_views_shard_parse(const char *s, int *k, int *n, e3g_err *err);
 /* The shard of this process from a launcher's environment: OMPI_COMM_WORLD_RANK/SIZE (Open MPI),

@@ -131,7 +131,7 @@ static int split_ids(const char *s, char ***ids, int *n)
     for (int i = 0; i < cnt; i++) {
         size_t len = strcspn(p, ",");
         if (len == 0 || memchr(p, '/', len)) {
-            e3g_views_free_ids(v, i);
+            e3g_free_names(v, i);
             return -1;
         }
         v[i] = e3g_malloc(len + 1);
@@ -191,7 +191,7 @@ static int make_sheet(const char *out, const e3g_views_opts *o, const e3g_sheet_
     }
     if (rc != 0)
         fprintf(stderr, "e3g-views: %s\n", err.msg);
-    e3g_views_free_ids(ids, n);
+    e3g_free_names(ids, n);
     return rc == 0 ? 0 : 1;
 }
 
@@ -267,7 +267,7 @@ int main(int argc, char **argv)
         return 1;
     }
     rc = render_batch(&a, &o, ids, n, k, nshards);
-    e3g_views_free_ids(ids, n);
+    e3g_free_names(ids, n);
     /* The sheet needs every identity: only a run that had them all makes it. */
     if (rc == 0 && nshards == 1 && !a.ids)
         rc = make_sheet(a.out, &o, &so);

@@ -5,53 +5,14 @@
  * parallel and needs no messages. Each identity's files depend only on that identity. */
 #include "views.h"
 
-#include <dirent.h>
 #include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
-
-static int cmp_str(const void *a, const void *b)
-{
-    return strcmp(*(char *const *)a, *(char *const *)b);
-}
 
 int e3g_views_list_ids(const char *dir, char ***ids, int *n, e3g_err *err)
 {
-    DIR *d = opendir(dir);
-    if (!d)
-        return e3g_fail(err, "%s: cannot list the identities: %s", dir, strerror(errno));
-    char **v = NULL;
-    int cnt = 0, cap = 0;
-    struct dirent *e;
-    while ((e = readdir(d)) != NULL) {
-        if (e->d_name[0] == '.' || strstr(e->d_name, ".tmp."))
-            continue;
-        char path[4400];
-        struct stat st;
-        snprintf(path, sizeof path, "%s/%s", dir, e->d_name);
-        if (stat(path, &st) != 0 || !S_ISDIR(st.st_mode))
-            continue;
-        if (cnt == cap) {
-            cap = cap ? 2 * cap : 64;
-            v = e3g_realloc(v, (size_t)cap * sizeof *v);
-        }
-        v[cnt++] = e3g_strdup(e->d_name);
-    }
-    closedir(d);
-    if (cnt > 1)
-        qsort(v, (size_t)cnt, sizeof *v, cmp_str);
-    *ids = v;
-    *n = cnt;
-    return 0;
-}
-
-void e3g_views_free_ids(char **ids, int n)
-{
-    for (int i = 0; i < n; i++)
-        free(ids[i]);
-    free(ids);
+    return e3g_list_dirs(dir, 1, "list the identities", ids, n, err);
 }
 
 /* A whole decimal number >= 0, or -1. */

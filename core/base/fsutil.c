@@ -3,6 +3,7 @@
  * program leaves at most a "<name>.tmp.<pid>" file, never a half-written artifact. */
 #include "fsutil.h"
 
+#include <dirent.h>
 #include <errno.h>
 #include <ftw.h>
 #include <stdio.h>
@@ -168,4 +169,49 @@ int e3g_rmtree(const char *path, e3g_err *err)
     if (nftw(path, remove_entry, 16, FTW_DEPTH | FTW_PHYS) != 0)
         return e3g_fail(err, "%s: cannot remove: %s", path, strerror(errno));
     return 0;
+}
+
+static int cmp_str(const void *a, const void *b)
+{
+    return strcmp(*(char *const *)a, *(char *const *)b);
+}
+
+int e3g_list_dirs(const char *dir, int skip_tmp, const char *what, char ***names, int *n,
+                  e3g_err *err)
+{
+    *names = NULL;
+    *n = 0;
+    DIR *d = opendir(dir);
+    if (!d)
+        return e3g_fail(err, "%s: cannot %s: %s", dir, what, strerror(errno));
+    char **v = NULL;
+    int cnt = 0, cap = 0;
+    struct dirent *e;
+    while ((e = readdir(d)) != NULL) {
+        if (e->d_name[0] == '.' || (skip_tmp && strstr(e->d_name, ".tmp.")))
+            continue;
+        char path[4400];
+        struct stat st;
+        snprintf(path, sizeof path, "%s/%s", dir, e->d_name);
+        if (stat(path, &st) != 0 || !S_ISDIR(st.st_mode))
+            continue;
+        if (cnt == cap) {
+            cap = cap ? 2 * cap : 64;
+            v = e3g_realloc(v, (size_t)cap * sizeof *v);
+        }
+        v[cnt++] = e3g_strdup(e->d_name);
+    }
+    closedir(d);
+    if (cnt > 1)
+        qsort(v, (size_t)cnt, sizeof *v, cmp_str);
+    *names = v;
+    *n = cnt;
+    return 0;
+}
+
+void e3g_free_names(char **names, int n)
+{
+    for (int i = 0; i < n; i++)
+        free(names[i]);
+    free(names);
 }

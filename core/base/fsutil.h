@@ -1,6 +1,6 @@
 /* fsutil.h — files written the way every stage must write them: to a temporary name beside the
  * target, flushed, then renamed into place, so a killed program never leaves a half-written file
- * under the real name. Also mkdir -p, rm -rf and whole-file reads. */
+ * under the real name. Also mkdir -p, rm -rf, whole-file reads and folder listings. */
 #ifndef E3G_FSUTIL_H
 #define E3G_FSUTIL_H
 
@@ -35,5 +35,13 @@ int e3g_file_exists(const char *path);
 /* rm -rf path (a file, or a directory and everything under it; links are removed, never
  * followed): 0 when removed, 1 when path did not exist, -1 on failure. */
 int e3g_rmtree(const char *path, e3g_err *err);
+
+/* The names of dir's sub-folders, sorted by strcmp: hidden names (leading '.') skipped, and with
+ * skip_tmp also "*.tmp.*" leftovers of interrupted writes. *names is malloc'd (free with
+ * e3g_free_names); none is an empty list. Fails "DIR: cannot WHAT: reason" when dir cannot be
+ * opened. */
+int e3g_list_dirs(const char *dir, int skip_tmp, const char *what, char ***names, int *n,
+                  e3g_err *err);
+void e3g_free_names(char **names, int n);
 
 #endif

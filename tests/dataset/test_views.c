@@ -593,7 +593,7 @@ static void test_bad_scans(void **state)
     int n = -1;
     assert_int_equal(e3g_views_list_ids(out, &left, &n, &err), 0);
     assert_int_equal(n, 0);
-    e3g_views_free_ids(left, n);
+    e3g_free_names(left, n);
     char cmd[200];
     snprintf(cmd, sizeof cmd, "test -z \"$(ls -A %s)\"", out);
     assert_int_equal(system(cmd), 0);

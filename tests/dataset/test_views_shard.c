@@ -80,7 +80,7 @@ static void test_shards(void **state)
     assert_string_equal(ids[0], "a10");
     assert_string_equal(ids[1], "a2");
     assert_string_equal(ids[2], "b");
-    e3g_views_free_ids(ids, n);
+    e3g_free_names(ids, n);
     t_rmtree(dir);
 }
 

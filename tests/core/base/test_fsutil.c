@@ -129,11 +129,46 @@ static void test_rmtree(void **state)
     assert_int_equal(t_rmtree(dir), 0);
 }
 
+/* ======================= folder listing ======================= */
+
+static void test_list_dirs(void **state)
+{
+    (void)state;
+    char dir[256];
+    assert_int_equal(t_tmpdir(dir, sizeof dir, "listdirs"), 0);
+    e3g_err err = {{0}};
+    const char *made[] = {"s10", "s2", "a", ".hidden", "x.tmp.123"};
+    for (int i = 0; i < 5; i++)
+        assert_int_equal(e3g_mkdirs(t_path(dir, made[i]), &err), 0);
+    assert_int_equal(e3g_write_file_atomic(t_path(dir, "file"), "f", 1, &err), 0); /* not a dir */
+    char **v;
+    int n;
+    /* strcmp order, hidden names and plain files skipped; *.tmp.* only with skip_tmp. */
+    assert_int_equal(e3g_list_dirs(dir, 0, "list", &v, &n, &err), 0);
+    assert_int_equal(n, 4);
+    const char *all[] = {"a", "s10", "s2", "x.tmp.123"};
+    for (int i = 0; i < 4; i++)
+        assert_string_equal(v[i], all[i]);
+    e3g_free_names(v, n);
+    assert_int_equal(e3g_list_dirs(dir, 1, "list", &v, &n, &err), 0);
+    assert_int_equal(n, 3);
+    assert_string_equal(v[2], "s2");
+    e3g_free_names(v, n);
+    /* The error names the folder and what was being done. */
+    assert_int_equal(e3g_list_dirs(t_path(dir, "missing"), 0, "list the things", &v, &n, &err),
+                     -1);
+    assert_null(v);
+    assert_int_equal(n, 0);
+    assert_non_null(strstr(err.msg, "/missing: cannot list the things: "));
+    assert_int_equal(t_rmtree(dir), 0);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_fsutil),
         cmocka_unit_test(test_rmtree),
+        cmocka_unit_test(test_list_dirs),
     };
     return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }
