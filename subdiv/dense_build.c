@@ -15,6 +15,12 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* The dense template's scheme numbers and level bound are the bridge's. */
+_Static_assert(E3G_DENSE_LINEAR == (int)E3G_OSD_LINEAR && E3G_DENSE_LOOP == (int)E3G_OSD_LOOP,
+               "dense.h scheme values differ from osd_bridge.h");
+_Static_assert(E3G_DENSE_MAX_LEVEL == E3G_OSD_MAX_LEVEL,
+               "dense.h level bound differs from osd_bridge.h");
+
 #define ROW_CHUNK 256 /* rows per parallel task: a fixed size, so results ignore thread count */
 
 void e3g_dense_opts_default(e3g_dense_opts *o)

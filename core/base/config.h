@@ -53,7 +53,4 @@ int e3g_config_line(const e3g_config *c, const char *section, const char *key);
  * included, so writing a default explicitly changes nothing. malloc'd. */
 char *e3g_config_section_canonical(const e3g_config *c, const char *section);
 
-/* e3g_edit_distance moved to suggest.h; included here for its older users. */
-#include "suggest.h"
-
 #endif
