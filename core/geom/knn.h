@@ -50,6 +50,16 @@ int e3g_knn_query_many(const e3g_knn *t, const double *q, int64_t nq, int k, int
  * of i at distance 0 count as others), rows as e3g_knn_query_many. */
 int e3g_knn_query_self(const e3g_knn *t, int k, int32_t *idx, double *d2, e3g_err *err);
 
+/* For every point of pts (n x 3), its k nearest OTHER points, the same rows as
+ * e3g_knn_query_self over the same points (bit for bit: same double formula, same (d2, index)
+ * order), found with a uniform grid (counting-sorted cells, rings searched outward until the ring's
+ * lower bound exceeds the k-th distance) built in this call: for point sets that move every call
+ * (posed Gaussians), where building a BVH costs more than the queries. Parallel, deterministic.
+ * 1 <= k <= 8, n >= 1 (rows of points with fewer than k others end with idx -1, d2 INFINITY).
+ * Errors: bad k or n, non-finite coordinates (naming the point). */
+int e3g_knn_self_grid(const double *pts, int64_t n, int k, int32_t *idx, double *d2,
+                      e3g_err *err);
+
 /* ---- closest point on triangles ------------------------------------------------------------- */
 
 typedef struct e3g_closest e3g_closest;

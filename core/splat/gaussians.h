@@ -15,6 +15,10 @@ typedef struct e3g_gaussians {
     float *rot;      /* n x 4, unit quaternion w, x, y, z */
     float *opacity;  /* n, 0..1 (not logit) */
     float *rgb;      /* n x 3, colour (= 0.5 + C0 * sh_dc) */
+    float *cov3;     /* n x 6 precomputed 3D covariance (xx, xy, xz, yy, yz, zz), or NULL. When
+                      * set, the rasterizer uses it instead of scale and rot (which may then be
+                      * NULL), as the reference's cov3D_precomp. Owned: e3g_gaussians_free frees
+                      * it. */
     int sh_rest_count; /* f_rest_* coefficients per Gaussian kept for PLY round trips (0 if none) */
     float *sh_rest;  /* n x sh_rest_count, as stored in the PLY (channel-major), or NULL */
 } e3g_gaussians;
@@ -22,6 +26,8 @@ typedef struct e3g_gaussians {
 /* Allocates n Gaussians (arrays zeroed, rotations identity, no sh_rest). */
 e3g_gaussians *e3g_gaussians_alloc(int64_t n);
 void e3g_gaussians_free(e3g_gaussians *g);
+/* Allocates g->cov3 (zeroed) for precomputed covariances; freed by e3g_gaussians_free. */
+void e3g_gaussians_alloc_cov3(e3g_gaussians *g);
 
 static inline float e3g_sh0_to_rgb(float sh) { return (float)(0.5 + E3G_SH_C0 * sh); }
 static inline float e3g_rgb_to_sh0(float rgb) { return (float)((rgb - 0.5) / E3G_SH_C0); }
