@@ -7,6 +7,7 @@
 #define E3G_NN_OPTIM_H
 
 #include "nn.h"
+#include "npy.h"
 
 typedef struct e3g_nn_adam_config {
     float lr[8];          /* base learning rate of each parameter group */
@@ -30,6 +31,9 @@ void e3g_nn_adam_step(e3g_nn_adam *o);
 /* The learning rate the next step uses for a group, and the number of steps taken. */
 float e3g_nn_adam_lr(const e3g_nn_adam *o, int group);
 int64_t e3g_nn_adam_steps(const e3g_nn_adam *o);
+/* Replaces a group's base learning rate (for schedules the caller computes, e.g. mmcv's linear
+ * warm-up: keep warmup 0 and decay_every 0 then). */
+void e3g_nn_adam_set_lr(e3g_nn_adam *o, int group, float lr);
 
 typedef struct e3g_nn_ema e3g_nn_ema;
 
@@ -41,6 +45,13 @@ void e3g_nn_ema_update(e3g_nn_ema *e);
 /* Exchanges the shadow and live values (call again to swap back): to evaluate the EMA model.
  * Swap between steps only, and swap back before the next optimiser step or checkpoint. */
 void e3g_nn_ema_swap(e3g_nn_ema *e);
+
+/* The checkpoint keys of P, adam and ema added to z (for callers that add their own keys), and
+ * read back from z (path names the file in messages; nothing changed when a check fails). */
+void e3g_nn_checkpoint_to_npz(e3g_npz *z, const e3g_nn_params *P, const e3g_nn_adam *adam,
+                              const e3g_nn_ema *ema);
+int e3g_nn_checkpoint_from_npz(const e3g_npz *z, e3g_nn_params *P, e3g_nn_adam *adam,
+                               e3g_nn_ema *ema, e3g_err *err);
 
 /* Writes atomically. adam and ema may be NULL. */
 int e3g_nn_checkpoint_save(const char *path, const e3g_nn_params *P, const e3g_nn_adam *adam,

@@ -44,7 +44,7 @@ e3g_nn_tensor *e3g_unet_forward(e3g_nn_graph *g, const e3g_unet *u, e3g_nn_tenso
 
 /* Decoders: conv3x3(in -> hidden) + norm + SiLU, then 1x1 heads.
  * geometry (D_g): hidden 64, heads opacity (1, sigmoid) and offset (3, linear, initialised near
- * zero: weights U(+-1e-3/sqrt(fan_in)), bias 0); appearance (D_a): hidden 128, one head of 9
+ * zero: weights U(-1e-5, 1e-5) as the reference, bias 0); appearance (D_a): hidden 128, one head of 9
  * sigmoid channels (rgb, scale factor, rotation). */
 typedef enum { E3G_DECODER_GEOMETRY, E3G_DECODER_APPEARANCE } e3g_decoder_kind;
 typedef enum { E3G_DECODER_BATCHNORM, E3G_DECODER_GROUPNORM } e3g_decoder_norm;

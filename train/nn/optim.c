@@ -78,6 +78,8 @@ float e3g_nn_adam_lr(const e3g_nn_adam *o, int group)
 
 int64_t e3g_nn_adam_steps(const e3g_nn_adam *o) { return o->step; }
 
+void e3g_nn_adam_set_lr(e3g_nn_adam *o, int group, float lr) { o->cfg.lr[group & 7] = lr; }
+
 typedef struct {
     float *p, *g, *m, *v;
     float b1, b2, eps, step_size, inv_sqrt_bc2;
@@ -205,10 +207,9 @@ static void put(e3g_npz *z, const char *prefix, const char *name, const e3g_nn_t
     e3g_npz_take(z, &a);
 }
 
-int e3g_nn_checkpoint_save(const char *path, const e3g_nn_params *P, const e3g_nn_adam *adam,
-                           const e3g_nn_ema *ema, e3g_err *err)
+void e3g_nn_checkpoint_to_npz(e3g_npz *z, const e3g_nn_params *P, const e3g_nn_adam *adam,
+                              const e3g_nn_ema *ema)
 {
-    e3g_npz *z = e3g_npz_new();
     for (int i = 0; i < e3g_nn_params_count(P); i++) {
         const char *name = e3g_nn_params_name(P, i);
         const e3g_nn_tensor *t = e3g_nn_params_tensor(P, i);
@@ -226,6 +227,13 @@ int e3g_nn_checkpoint_save(const char *path, const e3g_nn_params *P, const e3g_n
         int64_t one = 1;
         e3g_npz_add_f64(z, "adam.step", E3G_I8, &step, 1, &one);
     }
+}
+
+int e3g_nn_checkpoint_save(const char *path, const e3g_nn_params *P, const e3g_nn_adam *adam,
+                           const e3g_nn_ema *ema, e3g_err *err)
+{
+    e3g_npz *z = e3g_npz_new();
+    e3g_nn_checkpoint_to_npz(z, P, adam, ema);
     int rc = e3g_npz_save(z, path, 0, err);
     e3g_npz_free(z);
     return rc;
@@ -251,6 +259,14 @@ int e3g_nn_checkpoint_load(const char *path, e3g_nn_params *P, e3g_nn_adam *adam
     e3g_npz *z = NULL;
     if (e3g_npz_load(path, &z, err) != 0)
         return -1;
+    int rc = e3g_nn_checkpoint_from_npz(z, P, adam, ema, err);
+    e3g_npz_free(z); /* the getters' messages already name the file */
+    return rc;
+}
+
+int e3g_nn_checkpoint_from_npz(const e3g_npz *z, e3g_nn_params *P, e3g_nn_adam *adam,
+                               e3g_nn_ema *ema, e3g_err *err)
+{
     if (adam)
         adam_cover(adam);
     int n = e3g_nn_params_count(P), rc = -1;
@@ -290,6 +306,5 @@ done:
         free(bufs[i]);
     free(bufs);
     free(step);
-    e3g_npz_free(z); /* the getters' messages already name the file */
     return rc;
 }

@@ -353,7 +353,7 @@ e3g_decoder *e3g_decoder_create(e3g_nn_params *P, const char *prefix, e3g_decode
     if (kind == E3G_DECODER_GEOMETRY) {
         sub(n, sizeof n, prefix, "opacity"), d->head0 = mk_layer(&B, n, 1, hidden, 1, 0);
         sub(n, sizeof n, prefix, "offset");
-        d->head1.w = mk(&B, n, "weight", 3, hidden, 1, 1, E3G_NN_INIT_FAN_IN, 1e-3f);
+        d->head1.w = mk(&B, n, "weight", 3, hidden, 1, 1, E3G_NN_INIT_UNIFORM, 1e-5f);
         d->head1.b = mk(&B, n, "bias", 3, 1, 1, 1, E3G_NN_INIT_ZERO, 0);
     } else {
         sub(n, sizeof n, prefix, "attrs"), d->head0 = mk_layer(&B, n, 9, hidden, 1, 0);
