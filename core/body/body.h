@@ -63,6 +63,11 @@ typedef struct e3g_pose_params {
 } e3g_pose_params;
 
 void e3g_pose_params_zero(e3g_pose_params *p);
+/* The 123 numbers of the paper's code (smplx.json "params_123", dataset/scans.h): scale (ignored,
+ * as the reference), transl 3, global_orient 3, body_pose 63, betas 10, left and right hand 12
+ * PCA coefficients each, jaw 3, leye 3, reye 3, expression 10; hands_mean added. */
+#define E3G_POSE_NPARAMS 123
+void e3g_pose_params_from_123(const double v[E3G_POSE_NPARAMS], e3g_pose_params *p);
 /* Reads the JSON layout documented in the README (missing keys mean zeros; wrong lengths are
  * errors naming the file and key). */
 int e3g_pose_params_load_json(const char *path, e3g_pose_params *p, e3g_err *err);

@@ -15,6 +15,22 @@ void e3g_pose_params_zero(e3g_pose_params *p)
     memset(p, 0, sizeof *p);
 }
 
+void e3g_pose_params_from_123(const double v[E3G_POSE_NPARAMS], e3g_pose_params *p)
+{
+    e3g_pose_params_zero(p);
+    const double *x = v + 1;   /* v[0] is the scale, which the reference ignores */
+    memcpy(p->transl, x, 3 * sizeof *x), x += 3;
+    memcpy(p->global_orient, x, 3 * sizeof *x), x += 3;
+    memcpy(p->body_pose, x, 63 * sizeof *x), x += 63;
+    memcpy(p->betas, x, 10 * sizeof *x), x += 10, p->n_betas = 10;
+    memcpy(p->left_hand_pose, x, 12 * sizeof *x), x += 12;
+    memcpy(p->right_hand_pose, x, 12 * sizeof *x), x += 12, p->hand_pca = 12;
+    memcpy(p->jaw_pose, x, 3 * sizeof *x), x += 3;
+    memcpy(p->leye_pose, x, 3 * sizeof *x), x += 3;
+    memcpy(p->reye_pose, x, 3 * sizeof *x), x += 3;
+    memcpy(p->expression, x, 10 * sizeof *x), p->n_expression = 10;
+}
+
 static const char *const known_keys[] = {
     "betas", "expression", "global_orient", "body_pose", "jaw_pose", "leye_pose", "reye_pose",
     "left_hand_pose", "right_hand_pose", "hand_pca", "flat_hand_mean", "transl",

@@ -22,6 +22,12 @@ void e3g_nn_adam_config_default(e3g_nn_adam_config *c);
 
 typedef struct e3g_nn_adam e3g_nn_adam;
 
+/* The Adam update on plain arrays (PyTorch's formulation, bias-corrected, no weight decay) for
+ * n values whose state has taken `step` steps before this one: what e3g_nn_adam_step does per
+ * parameter, for parameters kept elsewhere (the per-subject codes). Parallel, deterministic. */
+void e3g_nn_adam_update(float *p, const float *g, float *m, float *v, int64_t n, int64_t step,
+                        float lr, float beta1, float beta2, float eps);
+
 /* Optimises the parameters (not buffers) of P; P must outlive it. Parameters added to P later
  * are picked up at the next step. */
 e3g_nn_adam *e3g_nn_adam_create(e3g_nn_params *P, const e3g_nn_adam_config *c);

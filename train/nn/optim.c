@@ -81,7 +81,8 @@ int64_t e3g_nn_adam_steps(const e3g_nn_adam *o) { return o->step; }
 void e3g_nn_adam_set_lr(e3g_nn_adam *o, int group, float lr) { o->cfg.lr[group & 7] = lr; }
 
 typedef struct {
-    float *p, *g, *m, *v;
+    float *p, *m, *v;
+    const float *g;
     float b1, b2, eps, step_size, inv_sqrt_bc2;
 } adam_ctx;
 
@@ -95,6 +96,16 @@ static void adam_chunk(void *vc, int64_t i0, int64_t i1, int64_t ci)
         c->v[i] = c->b2 * c->v[i] + (1.0f - c->b2) * g * g;
         c->p[i] -= c->step_size * c->m[i] / (sqrtf(c->v[i]) * c->inv_sqrt_bc2 + c->eps);
     }
+}
+
+void e3g_nn_adam_update(float *p, const float *g, float *m, float *v, int64_t n, int64_t step,
+                        float lr, float beta1, float beta2, float eps)
+{
+    double t = (double)(step + 1);
+    double bc1 = 1.0 - pow(beta1, t), bc2 = 1.0 - pow(beta2, t);
+    adam_ctx c = {.p = p, .g = g, .m = m, .v = v, .b1 = beta1, .b2 = beta2, .eps = eps,
+                  .step_size = (float)(lr / bc1), .inv_sqrt_bc2 = (float)(1.0 / sqrt(bc2))};
+    e3g_parallel_for(n, NN_ELEM_CHUNK, adam_chunk, &c);
 }
 
 void e3g_nn_adam_step(e3g_nn_adam *o)

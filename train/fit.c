@@ -1,0 +1,1029 @@
+/* fit.c — the fitting loop of e3g-train (fit.h): batches of subjects, inner code steps and the
+ * final decoder + code step (reference §6), the rendering losses (§5), held-out evaluation,
+ * checkpoints and resume, metrics, and the avatar files. Not here: the model itself
+ * (avatar_model.c), the optimiser arithmetic (train/nn), option parsing (train_main.c). */
+#include "fit.h"
+
+#include "fsutil.h"
+#include "hash.h"
+#include "image.h"
+#include "log.h"
+#include "nn_optim.h"
+#include "e3g_math.h"
+#include "perceptual.h"
+#include "plot.h"
+#include "splat.h"
+#include "threads.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+/* ------------------------------------------------------------------ config */
+
+static void get_int(const e3g_config *cfg, const char *key, int *out)
+{
+    *out = (int)e3g_config_int(cfg, "train", key);
+}
+
+static float get_float(const e3g_config *cfg, const char *key)
+{
+    return (float)e3g_config_float(cfg, "train", key);
+}
+
+int e3g_fit_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err)
+{
+    memset(c, 0, sizeof *c);
+    get_int(cfg, "code_channels", &c->code_channels);
+    get_int(cfg, "code_size", &c->code_size);
+    get_int(cfg, "iterations", &c->iterations);
+    get_int(cfg, "batch", &c->batch);
+    get_int(cfg, "views_per_iter", &c->views_per_iter);
+    get_int(cfg, "view_groups", &c->view_groups);
+    get_int(cfg, "inner_steps", &c->inner_steps);
+    get_int(cfg, "inner_steps_late", &c->inner_steps_late);
+    get_int(cfg, "inner_switch", &c->inner_switch);
+    c->code_lr = get_float(cfg, "code_lr");
+    c->code_lr_late = get_float(cfg, "code_lr_late");
+    get_int(cfg, "code_lr_switch", &c->code_lr_switch);
+    c->decoder_lr = get_float(cfg, "decoder_lr");
+    get_int(cfg, "warmup", &c->warmup);
+    c->warmup_ratio = get_float(cfg, "warmup_ratio");
+    get_int(cfg, "decoder_decay_at", &c->decoder_decay_at);
+    c->decoder_decay = get_float(cfg, "decoder_decay");
+    c->pixel_weight = get_float(cfg, "pixel_weight");
+    c->offset_weight = get_float(cfg, "offset_weight");
+    c->perceptual_weight = get_float(cfg, "perceptual_weight");
+    c->dssim_weight = get_float(cfg, "dssim_weight");
+    get_int(cfg, "loss_halve_at", &c->loss_halve_at);
+    snprintf(c->vgg_path, sizeof c->vgg_path, "%s", e3g_config_str(cfg, "train", "vgg"));
+    get_int(cfg, "holdout_views", &c->holdout_views);
+    get_int(cfg, "eval_every", &c->eval_every);
+    get_int(cfg, "checkpoint_every", &c->checkpoint_every);
+    get_int(cfg, "fit_image_views", &c->fit_image_views);
+    c->seed = (uint64_t)e3g_config_int(cfg, "pipeline", "seed");
+    if (c->code_channels % 2)
+        return e3g_fail(err, "[train] code_channels = %d: expected an even number (half "
+                        "geometry, half appearance)", c->code_channels);
+    if (c->views_per_iter % c->view_groups)
+        return e3g_fail(err, "[train] views_per_iter = %d: expected a multiple of view_groups "
+                        "= %d", c->views_per_iter, c->view_groups);
+    if (c->inner_steps >= c->view_groups || c->inner_steps_late >= c->view_groups)
+        return e3g_fail(err, "[train] inner_steps = %d, inner_steps_late = %d: expected fewer "
+                        "than view_groups = %d (each step renders its own group of views)",
+                        c->inner_steps, c->inner_steps_late, c->view_groups);
+    return 0;
+}
+
+/* The fields that decide the result of a run (not its length or how often it reports). */
+static e3g_hash128 config_fingerprint(const e3g_fit_config *c, const e3g_fit_inputs *in)
+{
+    e3g_fit_config k = *c;
+    k.iterations = 0, k.eval_every = 0, k.checkpoint_every = 0, k.fit_image_views = 0;
+    e3g_hasher *h = e3g_hasher_new();
+    e3g_hasher_update(h, &k, sizeof k);
+    e3g_hasher_update(h, &in->template_hash, sizeof in->template_hash);
+    for (int i = 0; i < in->subjects->count; i++)
+        e3g_hasher_update(h, in->subjects->s[i].id, sizeof in->subjects->s[i].id);
+    return e3g_hasher_final(h);
+}
+
+/* ------------------------------------------------------------------ state */
+
+enum { M_ITER, M_LOSS, M_PIXEL, M_OFFSET, M_IMAGE, M_PSNR, M_SSIM, M_NPSNR, M_NSSIM, M_COLS };
+static const char *const metric_names[M_COLS] = {
+    "iteration", "loss", "pixel_mse", "offset", "image_term", "heldout_psnr", "heldout_ssim",
+    "novel_psnr", "novel_ssim",
+};
+
+struct e3g_fit {
+    e3g_fit_config c;
+    e3g_fit_inputs in;
+    char dir[4096];
+    e3g_am *am;
+    e3g_nn_adam *adam;
+    e3g_codecache *cc;
+    e3g_vgg *vgg;
+    e3g_nn_graph *g, *g2;
+    e3g_splat_ws *ws;
+    int64_t iter;                  /* iterations done */
+    e3g_hash128 fingerprint;
+    /* metrics history: one row per iteration (NaN where not evaluated), seconds per iteration */
+    int64_t nrows, caprows;
+    double *rows;                  /* nrows x M_COLS */
+    double *seconds;               /* nrows (not in the checkpoint: timings differ per run) */
+    /* per-iteration scratch */
+    int S, npix;
+    float *img, *gt, *dimg, *alpha;
+    e3g_am_attrs attrs;
+    e3g_am_posed posed;
+    e3g_splat_grads vg;            /* one view's gradients */
+    float *acc_pos, *acc_cov, *acc_op, *acc_rgb, *doff, *seed;
+    float *codes, *m, *v;          /* batch x numel, fp32 during the iteration */
+    int64_t *steps;
+    int *batch;                    /* subject indices of the current batch */
+    int nbatch;
+    int (*views)[64];              /* views drawn per batch item */
+    e3g_fit_times t;
+    double loss_sum[4];            /* this iteration: pixel mse, offset, image term, total */
+};
+
+static double now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+static void path_in(const e3g_fit *f, const char *name, char *out, size_t n)
+{
+    snprintf(out, n, "%s/%s", f->dir, name);
+}
+
+/* ------------------------------------------------------------------ checkpoints */
+
+static const char *const CKPT = "checkpoint.npz", *const CODES = "codes.npz";
+
+static int save_checkpoint(e3g_fit *f, e3g_err *err)
+{
+    char cpath[4096], next[4096], kpath[4096];
+    path_in(f, CODES, cpath, sizeof cpath);
+    snprintf(next, sizeof next, "%s.next", cpath);
+    path_in(f, CKPT, kpath, sizeof kpath);
+    /* codes.npz.next, then the checkpoint naming its hash, then the rename: a kill at any point
+     * leaves a checkpoint whose codes are either codes.npz or codes.npz.next (load takes it). */
+    e3g_hash128 ch;
+    if (e3g_codecache_save(f->cc, next, err) != 0 || e3g_hash_file(next, &ch, err) != 0)
+        return -1;
+    e3g_npz *z = e3g_npz_new();
+    e3g_nn_checkpoint_to_npz(z, f->am->P, f->adam, NULL);
+    int64_t one = 1, sixteen = 16, shape[2] = {f->nrows, M_COLS};
+    double it = (double)f->iter;
+    e3g_npz_add_f64(z, "train.iteration", E3G_I8, &it, 1, &one);
+    uint8_t fp[32];
+    for (int k = 0; k < 8; k++) {
+        fp[k] = (uint8_t)(f->fingerprint.hi >> (56 - 8 * k));
+        fp[8 + k] = (uint8_t)(f->fingerprint.lo >> (56 - 8 * k));
+        fp[16 + k] = (uint8_t)(ch.hi >> (56 - 8 * k));
+        fp[24 + k] = (uint8_t)(ch.lo >> (56 - 8 * k));
+    }
+    double fpd[32];
+    for (int k = 0; k < 32; k++)
+        fpd[k] = fp[k];
+    e3g_npz_add_f64(z, "train.fingerprint", E3G_U1, fpd, 1, &sixteen);
+    e3g_npz_add_f64(z, "train.codes_hash", E3G_U1, fpd + 16, 1, &sixteen);
+    if (f->nrows > 0)
+        e3g_npz_add_f64(z, "train.metrics", E3G_F8, f->rows, 2, shape);
+    int rc = e3g_npz_save(z, kpath, 1, err);
+    e3g_npz_free(z);
+    if (rc == 0 && rename(next, cpath) != 0)
+        rc = e3g_fail(err, "%s: cannot rename to %s", next, cpath);
+    return rc;
+}
+
+static e3g_hash128 hash_from_bytes(const double *b)
+{
+    e3g_hash128 h = {0, 0};
+    for (int k = 0; k < 8; k++) {
+        h.hi = h.hi << 8 | (uint64_t)b[k];
+        h.lo = h.lo << 8 | (uint64_t)b[8 + k];
+    }
+    return h;
+}
+
+/* Reads the previous run's seconds-per-iteration column from metrics.csv (for its rows). */
+static void read_old_seconds(e3g_fit *f)
+{
+    char path[4096];
+    path_in(f, "metrics.csv", path, sizeof path);
+    FILE *fp = fopen(path, "r");
+    if (!fp)
+        return;
+    char line[1024];
+    int64_t r = -1;
+    while (fgets(line, sizeof line, fp)) {
+        if (r >= 0 && r < f->nrows) {
+            char *last = strrchr(line, ',');
+            f->seconds[r] = last ? strtod(last + 1, NULL) : NAN;
+        }
+        r++;
+    }
+    fclose(fp);
+}
+
+static void grow_rows(e3g_fit *f, int64_t need)
+{
+    if (need <= f->caprows)
+        return;
+    f->caprows = need > 2 * f->caprows ? need : 2 * f->caprows;
+    f->rows = e3g_realloc(f->rows, (size_t)f->caprows * M_COLS * sizeof *f->rows);
+    f->seconds = e3g_realloc(f->seconds, (size_t)f->caprows * sizeof *f->seconds);
+}
+
+static int load_checkpoint(e3g_fit *f, const char **ids, e3g_err *err)
+{
+    char kpath[4096], cpath[4096], next[4096];
+    path_in(f, CKPT, kpath, sizeof kpath);
+    path_in(f, CODES, cpath, sizeof cpath);
+    snprintf(next, sizeof next, "%s.next", cpath);
+    e3g_npz *z = NULL;
+    if (e3g_npz_load(kpath, &z, err) != 0)
+        return e3g_failwrap(err, "cannot resume (remove %s, or run with --restart)", f->dir);
+    int rc = -1;
+    int64_t one = 1, sixteen = 16, *it = NULL;
+    double *fp = NULL, *chb = NULL, *rows = NULL;
+    if (e3g_npz_get_i64(z, "train.iteration", 1, &one, &it, err) != 0 ||
+        e3g_npz_get_f64(z, "train.fingerprint", 1, &sixteen, &fp, err) != 0 ||
+        e3g_npz_get_f64(z, "train.codes_hash", 1, &sixteen, &chb, err) != 0)
+        goto done;
+    if (!e3g_hash_eq(hash_from_bytes(fp), f->fingerprint)) {
+        e3g_fail(err, "%s: key 'train.fingerprint': made with another [train] configuration, "
+                 "seed, template or subject list; it is left as it is (remove it, or run with "
+                 "--restart to start over)", kpath);
+        goto done;
+    }
+    if (it[0] < 0) {
+        e3g_fail(err, "%s: key 'train.iteration': %lld, expected >= 0", kpath, (long long)it[0]);
+        goto done;
+    }
+    /* The codes that belong to this checkpoint: codes.npz, or codes.npz.next after a kill
+     * between the checkpoint's write and the rename. */
+    e3g_hash128 want = hash_from_bytes(chb), have;
+    const char *use = NULL;
+    if (e3g_file_exists(cpath) && e3g_hash_file(cpath, &have, err) == 0 && e3g_hash_eq(have, want))
+        use = cpath;
+    else if (e3g_file_exists(next) && e3g_hash_file(next, &have, err) == 0 &&
+             e3g_hash_eq(have, want))
+        use = next;
+    if (!use) {
+        e3g_fail(err, "%s: the code cache %s does not belong to %s (content hash differs); both "
+                 "are left as they are (remove them, or run with --restart)", f->dir, cpath, kpath);
+        goto done;
+    }
+    e3g_codecache *cc = NULL;
+    int64_t numel = 0;
+    (void)numel;
+    if (e3g_codecache_load(use, f->in.subjects->count, ids, f->c.code_channels, f->c.code_size,
+                           f->c.code_size, &cc, err) != 0)
+        goto done;
+    if (e3g_nn_checkpoint_from_npz(z, f->am->P, f->adam, NULL, err) != 0) {
+        e3g_codecache_free(cc);
+        e3g_failwrap(err, "%s", kpath);
+        goto done;
+    }
+    int64_t shape[2] = {it[0], M_COLS};
+    if (it[0] > 0 && e3g_npz_get_f64(z, "train.metrics", 2, shape, &rows, err) != 0) {
+        e3g_codecache_free(cc);
+        goto done;
+    }
+    if (use == next && rename(next, cpath) != 0) {
+        e3g_codecache_free(cc);
+        e3g_fail(err, "%s: cannot rename to %s", next, cpath);
+        goto done;
+    }
+    e3g_codecache_free(f->cc);
+    f->cc = cc;
+    f->iter = it[0];
+    grow_rows(f, it[0] + 1);
+    f->nrows = it[0];
+    if (it[0] > 0)
+        memcpy(f->rows, rows, (size_t)it[0] * M_COLS * sizeof *rows);
+    for (int64_t r = 0; r < f->nrows; r++)
+        f->seconds[r] = NAN;
+    read_old_seconds(f);
+    rc = 0;
+done:
+    free(it), free(fp), free(chb), free(rows);
+    e3g_npz_free(z);
+    return rc;
+}
+
+/* ------------------------------------------------------------------ setup */
+
+e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const char *out_dir,
+                     int restart, e3g_err *err)
+{
+    const e3g_subjects *subs = in->subjects;
+    if (c->views_per_iter > 64)
+        return e3g_fail(err, "[train] views_per_iter = %d: at most 64", c->views_per_iter),
+               NULL;
+    e3g_fit *f = e3g_calloc(1, sizeof *f);
+    f->c = *c, f->in = *in;
+    snprintf(f->dir, sizeof f->dir, "%s", out_dir);
+    f->fingerprint = config_fingerprint(c, in);
+    f->am = e3g_am_new(in->body, in->dense, in->vol, c->code_channels, c->code_size,
+                       c->code_size, c->seed, err);
+    if (!f->am)
+        goto fail;
+    e3g_nn_adam_config ac;
+    e3g_nn_adam_config_default(&ac);
+    f->adam = e3g_nn_adam_create(f->am->P, &ac);
+    const char **ids = e3g_malloc((size_t)subs->count * sizeof *ids);
+    for (int i = 0; i < subs->count; i++)
+        ids[i] = subs->s[i].id;
+    f->cc = e3g_codecache_new(subs->count, ids, c->code_channels, c->code_size, c->code_size,
+                              1e-4f, c->seed, err);
+    int ok = f->cc != NULL;
+    char kpath[4096];
+    path_in(f, CKPT, kpath, sizeof kpath);
+    if (ok && !restart && e3g_file_exists(kpath)) {
+        ok = load_checkpoint(f, ids, err) == 0;
+        if (ok)
+            e3g_log(E3G_LOG_INFO, "resuming from %s at iteration %lld", kpath,
+                    (long long)f->iter);
+    }
+    free(ids);
+    if (!ok)
+        goto fail;
+    if (c->vgg_path[0] && !(f->vgg = e3g_vgg_load(c->vgg_path, err)))
+        goto fail;
+    f->g = e3g_nn_graph_create(0);
+    f->g2 = e3g_nn_graph_create(0);
+    f->ws = e3g_splat_ws_new();
+    int64_t n = f->am->n;
+    f->S = subs->width;
+    f->npix = subs->width * subs->height;
+    f->img = e3g_malloc((size_t)f->npix * 3 * sizeof(float));
+    f->gt = e3g_malloc((size_t)f->npix * 3 * sizeof(float));
+    f->dimg = e3g_malloc((size_t)f->npix * 3 * sizeof(float));
+    f->alpha = e3g_malloc((size_t)f->npix * sizeof(float));
+    e3g_am_attrs_alloc(&f->attrs, n);
+    e3g_am_posed_alloc(&f->posed, n);
+    f->vg.pos = e3g_malloc((size_t)n * 3 * sizeof(float));
+    f->vg.cov3 = e3g_malloc((size_t)n * 6 * sizeof(float));
+    f->vg.opacity = e3g_malloc((size_t)n * sizeof(float));
+    f->vg.rgb = e3g_malloc((size_t)n * 3 * sizeof(float));
+    f->acc_pos = e3g_malloc((size_t)n * 3 * sizeof(float));
+    f->acc_cov = e3g_malloc((size_t)n * 6 * sizeof(float));
+    f->acc_op = e3g_malloc((size_t)n * sizeof(float));
+    f->acc_rgb = e3g_malloc((size_t)n * 3 * sizeof(float));
+    f->doff = e3g_malloc((size_t)n * 3 * sizeof(float));
+    f->seed = e3g_malloc((size_t)c->batch * E3G_AM_CHANNELS * n * sizeof(float));
+    int64_t numel = e3g_codecache_numel(f->cc);
+    f->codes = e3g_malloc((size_t)c->batch * numel * sizeof(float));
+    f->m = e3g_malloc((size_t)c->batch * numel * sizeof(float));
+    f->v = e3g_malloc((size_t)c->batch * numel * sizeof(float));
+    f->steps = e3g_malloc((size_t)c->batch * sizeof *f->steps);
+    f->batch = e3g_malloc((size_t)c->batch * sizeof *f->batch);
+    f->views = e3g_malloc((size_t)c->batch * sizeof *f->views);
+    return f;
+fail:
+    e3g_fit_free(f);
+    return NULL;
+}
+
+void e3g_fit_free(e3g_fit *f)
+{
+    if (!f)
+        return;
+    e3g_am_free(f->am);
+    e3g_nn_adam_free(f->adam);
+    e3g_codecache_free(f->cc);
+    e3g_vgg_free(f->vgg);
+    e3g_nn_graph_free(f->g);
+    e3g_nn_graph_free(f->g2);
+    e3g_splat_ws_free(f->ws);
+    free(f->rows), free(f->seconds);
+    free(f->img), free(f->gt), free(f->dimg), free(f->alpha);
+    if (f->attrs.xc)
+        e3g_am_attrs_release(&f->attrs);
+    if (f->posed.g)
+        e3g_am_posed_release(&f->posed);
+    free(f->vg.pos), free(f->vg.cov3), free(f->vg.opacity), free(f->vg.rgb);
+    free(f->acc_pos), free(f->acc_cov), free(f->acc_op), free(f->acc_rgb), free(f->doff);
+    free(f->seed), free(f->codes), free(f->m), free(f->v), free(f->steps), free(f->batch);
+    free(f->views);
+    free(f);
+}
+
+/* ------------------------------------------------------------------ random choices */
+
+/* A stream for (seed, iteration, purpose, item). */
+static uint64_t stream(const e3g_fit *f, int64_t iter, uint64_t purpose, uint64_t item)
+{
+    uint64_t s = f->c.seed * 0x9E3779B97F4A7C15ull ^ 0x7261696e; /* "rain" */
+    e3g_splitmix64(&s);
+    s ^= (uint64_t)iter * 0xBF58476D1CE4E5B9ull;
+    e3g_splitmix64(&s);
+    s ^= purpose << 32 ^ item;
+    e3g_splitmix64(&s);
+    return s;
+}
+
+static double uniform01(uint64_t *s) { return (e3g_splitmix64(s) >> 11) * 0x1.0p-53; }
+
+static void shuffle(int *a, int n, uint64_t *s)
+{
+    for (int i = n - 1; i > 0; i--) {
+        int j = (int)(e3g_splitmix64(s) % (uint64_t)(i + 1));
+        int t = a[i];
+        a[i] = a[j], a[j] = t;
+    }
+}
+
+/* Iteration i's batch: subjects in an order shuffled per epoch (seed, epoch), consecutive
+ * batches of it; the last batch of an epoch may be smaller. */
+static void choose_batch(e3g_fit *f, int64_t iter)
+{
+    int S = f->in.subjects->count, B = f->c.batch < S ? f->c.batch : S;
+    int64_t per_epoch = (S + B - 1) / B, epoch = iter / per_epoch, k = iter % per_epoch;
+    int *order = e3g_malloc((size_t)S * sizeof *order);
+    for (int i = 0; i < S; i++)
+        order[i] = i;
+    uint64_t s = stream(f, epoch, 1, 0);
+    shuffle(order, S, &s);
+    f->nbatch = 0;
+    for (int64_t j = k * B; j < (k + 1) * B && j < S; j++)
+        f->batch[f->nbatch++] = order[j];
+    free(order);
+    for (int b = 0; b < f->nbatch; b++) {
+        const e3g_subject *sub = &f->in.subjects->s[f->batch[b]];
+        int idx[4096], n = sub->ntrain < 4096 ? sub->ntrain : 4096;
+        memcpy(idx, sub->train_idx, (size_t)n * sizeof *idx);
+        uint64_t vs = stream(f, iter, 2, (uint64_t)f->batch[b]);
+        shuffle(idx, n, &vs);
+        for (int j = 0; j < f->c.views_per_iter; j++)
+            f->views[b][j] = idx[j % n];
+    }
+}
+
+/* ------------------------------------------------------------------ losses of one render */
+
+/* Image-space terms beyond the pixel MSE on one view (img, gt H x W x 3): D-SSIM (no VGG
+ * weights) or the perceptual loss on a random crop (with them). Adds weight x its gradient to
+ * dimg; returns the term's value. */
+static double image_term(e3g_fit *f, double weight, uint64_t *rs, e3g_err *err)
+{
+    int S = f->S;
+    e3g_nn_graph *g = f->g2;
+    e3g_nn_graph_reset(g);
+    int y0 = 0, x0 = 0, cs = S;
+    if (f->vgg) {
+        /* The reference's crop at 1024^2 (rows r + 20 .. +512, r ~ U{0..255}; columns
+         * c = 256 + 256/3 N(0,1) clipped to [0, 512]), scaled to this resolution. */
+        cs = S / 2;
+        y0 = (int)(uniform01(rs) * (S / 4 + 1)) + S * 20 / 1024;
+        double u1 = uniform01(rs), u2 = uniform01(rs);
+        double nrm = sqrt(-2.0 * log(u1 > 0 ? u1 : 1e-300)) * cos(2 * M_PI * u2);
+        x0 = (int)(S / 4.0 + S / 12.0 * nrm);
+        x0 = x0 < 0 ? 0 : x0 > S - cs ? S - cs : x0;
+        y0 = y0 > S - cs ? S - cs : y0;
+        cs -= cs % 16;
+    }
+    e3g_nn_tensor *a = e3g_nn_tensor_new(g, 1, 3, cs, cs), *b = e3g_nn_tensor_new(g, 1, 3, cs, cs);
+    if (!a || !b)
+        return e3g_fail(err, "image loss: %s", e3g_nn_graph_error(g)), NAN;
+    a->needs_grad = 1;
+    float scale = f->vgg ? 255.0f : 1.0f;
+    for (int k = 0; k < 3; k++)
+        for (int y = 0; y < cs; y++)
+            for (int x = 0; x < cs; x++) {
+                int64_t p = ((int64_t)(y + y0) * S + x + x0) * 3 + k;
+                float v = f->img[p];
+                if (f->vgg)
+                    v = v < 0 ? 0 : v > 1 ? 1 : v;
+                a->v[((int64_t)k * cs + y) * cs + x] = v * scale;
+                b->v[((int64_t)k * cs + y) * cs + x] = f->gt[p] * scale;
+            }
+    e3g_nn_tensor *l;
+    if (f->vgg)
+        l = e3g_nn_affine(g, e3g_vgg_distance(g, f->vgg, a, b), (float)weight, 0.0f);
+    else
+        l = e3g_nn_affine(g, e3g_nn_ssim(g, a, b), (float)(-0.5 * weight), (float)(0.5 * weight));
+    if (!l || e3g_nn_backward(g, l, err) != 0)
+        return e3g_fail(err, "image loss: %s", e3g_nn_graph_error(g)), NAN;
+    for (int k = 0; k < 3; k++)
+        for (int y = 0; y < cs; y++)
+            for (int x = 0; x < cs; x++) {
+                int64_t p = ((int64_t)(y + y0) * S + x + x0) * 3 + k;
+                float gr = a->g[((int64_t)k * cs + y) * cs + x] * scale;
+                if (f->vgg && (f->img[p] < 0 || f->img[p] > 1))
+                    gr = 0; /* the clamp */
+                f->dimg[p] += gr;
+            }
+    return l->v[0];
+}
+
+static void add_into(float *acc, const float *x, int64_t n)
+{
+    for (int64_t i = 0; i < n; i++)
+        acc[i] += x[i];
+}
+
+static const float WHITE[3] = {1.0f, 1.0f, 1.0f};
+
+/* The loss weights of iteration iter (reference ModelUpdaterHook: halved at loss_halve_at). */
+static void weights_at(const e3g_fit *f, int64_t iter, double *pix, double *off, double *per)
+{
+    double h = f->c.loss_halve_at > 0 && iter >= f->c.loss_halve_at ? 0.5 : 1.0;
+    *pix = f->c.pixel_weight * h, *off = f->c.offset_weight * h;
+    *per = f->vgg ? f->c.perceptual_weight * h : f->c.dssim_weight;
+}
+
+/* One code step (final: also the decoder): decode the batch, render views group, k, k + G, ...
+ * of every subject, backpropagate, step the optimisers. */
+static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err *err)
+{
+    const e3g_fit_config *c = &f->c;
+    e3g_am *am = f->am;
+    int64_t n = am->n, numel = e3g_codecache_numel(f->cc);
+    int B = f->nbatch, G = c->view_groups, per = c->views_per_iter / G;
+    double t0 = e3g_now();
+    e3g_nn_graph_reset(f->g);
+    e3g_nn_tensor *raw = e3g_nn_tensor_new(f->g, B, am->c, am->h, am->w);
+    if (!raw)
+        return e3g_fail(err, "decode: %s", e3g_nn_graph_error(f->g));
+    raw->needs_grad = 1;
+    memcpy(raw->v, f->codes, (size_t)B * numel * sizeof(float));
+    e3g_nn_tensor *sampled = e3g_am_decode(f->g, am, raw, 1, update_stats, NULL);
+    if (!sampled)
+        return e3g_fail(err, "decode: %s", e3g_nn_graph_error(f->g));
+    f->t.decode += e3g_now() - t0;
+    double wpix, woff, wimg;
+    weights_at(f, f->iter, &wpix, &woff, &wimg);
+    /* BASE.loss: k = 1 - exp(-loss_coef x views x pixels), loss_coef = 0.1 / pixels */
+    double kk = 1.0 - exp(-0.1 * c->views_per_iter);
+    double count = (double)B * per * f->npix * 3;
+    double cpix = 3.0 * kk * wpix / count;
+    /* offset regulariser: mean over all, plus over hands, plus over face (B x N_sel x 3) */
+    int64_t nh = 0, nf = 0;
+    for (int64_t i = 0; i < n; i++) {
+        int p = am->dense->anchor_part[i];
+        nh += p == E3G_PART_LHAND || p == E3G_PART_RHAND;
+        nf += p == E3G_PART_FACE;
+    }
+    double off_sum = 0, img_sum = 0, pix_sum = 0;
+    for (int b = 0; b < B; b++) {
+        const e3g_subject *sub = &f->in.subjects->s[f->batch[b]];
+        double t1 = e3g_now();
+        e3g_am_attrs_from_sampled(am, sampled, b, &f->attrs);
+        e3g_deform_pose dp = {0};
+        if (e3g_deform_pose_prepare(am->def, &sub->pose, &dp, err) != 0 ||
+            e3g_am_pose(am, &f->attrs, &dp, &f->posed, err) != 0) {
+            e3g_deform_pose_release(&dp);
+            return e3g_failwrap(err, "subject %s", sub->id);
+        }
+        f->t.deform += e3g_now() - t1;
+        memset(f->acc_pos, 0, (size_t)n * 3 * sizeof(float));
+        memset(f->acc_cov, 0, (size_t)n * 6 * sizeof(float));
+        memset(f->acc_op, 0, (size_t)n * sizeof(float));
+        memset(f->acc_rgb, 0, (size_t)n * 3 * sizeof(float));
+        uint64_t rs = stream(f, f->iter, 3 + (uint64_t)group, (uint64_t)f->batch[b]);
+        for (int j = 0; j < per; j++) {
+            int v = f->views[b][group + j * G];
+            const e3g_camera *cam = &sub->cams[v];
+            double t2 = e3g_now();
+            if (e3g_splat_forward(f->ws, cam, f->posed.g, WHITE, f->img, NULL, NULL, err) != 0) {
+                e3g_deform_pose_release(&dp);
+                return e3g_failwrap(err, "subject %s view %d", sub->id, v);
+            }
+            f->t.render_fwd += e3g_now() - t2;
+            e3g_subject_image(f->in.subjects, sub, v, f->gt);
+            for (int64_t p = 0; p < (int64_t)f->npix * 3; p++) {
+                double d = (double)f->img[p] - f->gt[p];
+                pix_sum += d * d;
+                f->dimg[p] = (float)(2.0 * cpix * d);
+            }
+            if (j == 0 && wimg > 0) {
+                double w = f->vgg ? wimg : wimg / B; /* perceptual: sum over the batch */
+                double tv = image_term(f, w, &rs, err);
+                if (isnan(tv)) {
+                    e3g_deform_pose_release(&dp);
+                    return -1;
+                }
+                img_sum += tv;
+            }
+            double t3 = e3g_now();
+            if (e3g_splat_backward(f->ws, cam, f->posed.g, WHITE, f->dimg, NULL, &f->vg, err) !=
+                0) {
+                e3g_deform_pose_release(&dp);
+                return e3g_failwrap(err, "subject %s view %d", sub->id, v);
+            }
+            add_into(f->acc_pos, f->vg.pos, n * 3);
+            add_into(f->acc_cov, f->vg.cov3, n * 6);
+            add_into(f->acc_op, f->vg.opacity, n);
+            add_into(f->acc_rgb, f->vg.rgb, n * 3);
+            f->t.render_bwd += e3g_now() - t3;
+        }
+        double t4 = e3g_now();
+        for (int64_t i = 0; i < n; i++) {
+            int p = am->dense->anchor_part[i];
+            double w = 1.0 / ((double)B * n * 3);
+            if ((p == E3G_PART_LHAND || p == E3G_PART_RHAND) && nh)
+                w += 1.0 / ((double)B * nh * 3);
+            if (p == E3G_PART_FACE && nf)
+                w += 1.0 / ((double)B * nf * 3);
+            for (int k = 0; k < 3; k++) {
+                double o = f->attrs.offset[3 * i + k];
+                off_sum += w * o * o;
+                f->doff[3 * i + k] = (float)(woff * 2.0 * w * o);
+            }
+        }
+        int rc = e3g_am_pose_backward(am, &f->attrs, &dp, &f->posed, f->acc_pos, f->acc_cov,
+                                      f->acc_op, f->acc_rgb, f->doff,
+                                      f->seed + (int64_t)b * E3G_AM_CHANNELS * n, err);
+        e3g_deform_pose_release(&dp);
+        if (rc != 0)
+            return e3g_failwrap(err, "subject %s", sub->id);
+        f->t.deform += e3g_now() - t4;
+    }
+    double t5 = e3g_now();
+    e3g_nn_params_zero_grad(am->P);
+    if (e3g_nn_backward_seed(f->g, sampled, f->seed, err) != 0)
+        return e3g_failwrap(err, "decoder backward");
+    f->t.decoder_bwd += e3g_now() - t5;
+    double t6 = e3g_now();
+    int64_t it = f->iter;
+    float clr = c->code_lr_switch > 0 && it >= c->code_lr_switch ? c->code_lr_late : c->code_lr;
+    for (int b = 0; b < B; b++) {
+        int64_t o = (int64_t)b * numel;
+        /* prior_grad (the diffusion term) joins here when it exists; this stage has none */
+        e3g_nn_adam_update(f->codes + o, raw->g + o, f->m + o, f->v + o, numel, f->steps[b], clr,
+                           0.9f, 0.999f, 1e-8f);
+        f->steps[b]++;
+    }
+    if (final) {
+        double lr = c->decoder_lr;
+        if (c->warmup > 0 && it < c->warmup)
+            lr *= 1.0 - (1.0 - (double)it / c->warmup) * (1.0 - c->warmup_ratio);
+        if (c->decoder_decay_at > 0 && it >= c->decoder_decay_at)
+            lr *= c->decoder_decay;
+        e3g_nn_adam_set_lr(f->adam, E3G_AM_DECODER_GROUP, (float)lr);
+        e3g_nn_adam_step(f->adam);
+    }
+    f->t.optim += e3g_now() - t6;
+    double pix = pix_sum / count;
+    f->loss_sum[0] = pix, f->loss_sum[1] = off_sum, f->loss_sum[2] = img_sum;
+    f->loss_sum[3] = 3.0 * kk * wpix * pix + woff * off_sum + img_sum;
+    return 0;
+}
+
+int e3g_fit_iteration(e3g_fit *f, e3g_fit_times *t, e3g_err *err)
+{
+    double t0 = e3g_now();
+    memset(&f->t, 0, sizeof f->t);
+    choose_batch(f, f->iter);
+    int64_t numel = e3g_codecache_numel(f->cc);
+    for (int b = 0; b < f->nbatch; b++) {
+        int64_t o = (int64_t)b * numel;
+        e3g_codecache_get(f->cc, f->batch[b], f->codes + o, f->m + o, f->v + o);
+        f->steps[b] = f->cc->step[f->batch[b]];
+    }
+    int inner = f->c.inner_switch > 0 && f->iter >= f->c.inner_switch ? f->c.inner_steps_late
+                                                                       : f->c.inner_steps;
+    for (int k = 0; k < inner; k++)
+        if (code_step(f, k, 0, k == 0, err) != 0)
+            return -1;
+    if (code_step(f, f->c.view_groups - 1, 1, inner == 0, err) != 0)
+        return -1;
+    for (int b = 0; b < f->nbatch; b++) {
+        int64_t o = (int64_t)b * numel;
+        e3g_codecache_put(f->cc, f->batch[b], f->codes + o, f->m + o, f->v + o);
+        f->cc->step[f->batch[b]] = f->steps[b];
+    }
+    f->t.total = e3g_now() - t0;
+    if (t)
+        *t = f->t;
+    return 0;
+}
+
+/* ------------------------------------------------------------------ evaluation */
+
+/* Decodes subject i in eval mode into f->attrs; code (numel) receives the activated code when
+ * non-NULL. */
+static int decode_eval(e3g_fit *f, int i, float *code, e3g_err *err)
+{
+    e3g_nn_graph_reset(f->g);
+    e3g_nn_graph_set_record(f->g, 0);
+    e3g_nn_tensor *raw = e3g_nn_tensor_new(f->g, 1, f->am->c, f->am->h, f->am->w), *act = NULL;
+    if (raw)
+        e3g_codecache_get(f->cc, i, raw->v, NULL, NULL);
+    e3g_nn_tensor *sampled = raw ? e3g_am_decode(f->g, f->am, raw, 0, 0, &act) : NULL;
+    e3g_nn_graph_set_record(f->g, 1);
+    if (!sampled)
+        return e3g_fail(err, "decode: %s", e3g_nn_graph_error(f->g));
+    e3g_am_attrs_from_sampled(f->am, sampled, 0, &f->attrs);
+    if (code)
+        memcpy(code, act->v, (size_t)e3g_codecache_numel(f->cc) * sizeof(float));
+    return 0;
+}
+
+static double image_ssim(e3g_fit *f)
+{
+    int S = f->S;
+    e3g_nn_graph *g = f->g2;
+    e3g_nn_graph_reset(g);
+    e3g_nn_graph_set_record(g, 0);
+    e3g_nn_tensor *a = e3g_nn_tensor_new(g, 1, 3, S, S), *b = e3g_nn_tensor_new(g, 1, 3, S, S);
+    for (int k = 0; k < 3; k++)
+        for (int64_t p = 0; p < f->npix; p++) {
+            float v = f->img[p * 3 + k];
+            a->v[k * f->npix + p] = v < 0 ? 0 : v > 1 ? 1 : v;
+            b->v[k * f->npix + p] = f->gt[p * 3 + k];
+        }
+    e3g_nn_tensor *s = e3g_nn_ssim(g, a, b);
+    e3g_nn_graph_set_record(g, 1);
+    return s ? s->v[0] : NAN;
+}
+
+static double image_psnr(const e3g_fit *f)
+{
+    double se = 0;
+    for (int64_t p = 0; p < (int64_t)f->npix * 3; p++) {
+        double v = f->img[p];
+        v = v < 0 ? 0 : v > 1 ? 1 : v;
+        se += (v - f->gt[p]) * (v - f->gt[p]);
+    }
+    double mse = se / ((double)f->npix * 3);
+    return mse > 0 ? 10.0 * log10(1.0 / mse) : 100.0;
+}
+
+/* Renders the avatar in f->attrs posed as `pose` from view v of `set`'s subject `sub` into
+ * f->img and its ground truth into f->gt. */
+static int render_view(e3g_fit *f, const e3g_subjects *set, const e3g_subject *sub, int v,
+                       const e3g_deform_pose *dp, e3g_err *err)
+{
+    (void)dp;
+    if (e3g_splat_forward(f->ws, &sub->cams[v], f->posed.g, WHITE, f->img, NULL, NULL, err) != 0)
+        return -1;
+    e3g_subject_image(set, sub, v, f->gt);
+    return 0;
+}
+
+static const e3g_subject *novel_of(const e3g_fit *f, const char *id)
+{
+    if (!f->in.novel)
+        return NULL;
+    for (int i = 0; i < f->in.novel->count; i++)
+        if (!strcmp(f->in.novel->s[i].id, id))
+            return &f->in.novel->s[i];
+    return NULL;
+}
+
+/* Metrics of subject i (decoded into f->attrs): held-out views of its own pose, and all views
+ * of its novel pose. */
+static int eval_subject(e3g_fit *f, int i, double *psnr, double *ssim, double *npsnr,
+                        double *nssim, e3g_err *err)
+{
+    const e3g_subject *sub = &f->in.subjects->s[i];
+    e3g_deform_pose dp = {0};
+    int rc = -1, nv = 0;
+    *psnr = *ssim = 0;
+    if (e3g_deform_pose_prepare(f->am->def, &sub->pose, &dp, err) != 0 ||
+        e3g_am_pose(f->am, &f->attrs, &dp, &f->posed, err) != 0)
+        goto done;
+    for (int v = 0; v < sub->nviews; v++) {
+        if (!sub->heldout[v])
+            continue;
+        if (render_view(f, f->in.subjects, sub, v, &dp, err) != 0)
+            goto done;
+        *psnr += image_psnr(f), *ssim += image_ssim(f), nv++;
+    }
+    *psnr /= nv, *ssim /= nv;
+    *npsnr = *nssim = NAN;
+    const e3g_subject *nov = novel_of(f, sub->id);
+    if (nov) {
+        e3g_deform_pose_release(&dp);
+        if (e3g_deform_pose_prepare(f->am->def, &nov->pose, &dp, err) != 0 ||
+            e3g_am_pose(f->am, &f->attrs, &dp, &f->posed, err) != 0)
+            goto done;
+        *npsnr = *nssim = 0;
+        for (int v = 0; v < nov->nviews; v++) {
+            if (render_view(f, f->in.novel, nov, v, &dp, err) != 0)
+                goto done;
+            *npsnr += image_psnr(f), *nssim += image_ssim(f);
+        }
+        *npsnr /= nov->nviews, *nssim /= nov->nviews;
+    }
+    rc = 0;
+done:
+    e3g_deform_pose_release(&dp);
+    return rc == 0 ? 0 : e3g_failwrap(err, "evaluating %s", sub->id);
+}
+
+int e3g_fit_evaluate(e3g_fit *f, e3g_fit_eval *ev, e3g_err *err)
+{
+    double s[4] = {0, 0, 0, 0};
+    int nn = 0;
+    for (int i = 0; i < f->in.subjects->count; i++) {
+        double p, q, np, nq;
+        if (decode_eval(f, i, NULL, err) != 0 || eval_subject(f, i, &p, &q, &np, &nq, err) != 0)
+            return -1;
+        s[0] += p, s[1] += q;
+        if (!isnan(np))
+            s[2] += np, s[3] += nq, nn++;
+    }
+    int S = f->in.subjects->count;
+    ev->psnr = s[0] / S, ev->ssim = s[1] / S;
+    ev->novel_psnr = nn ? s[2] / nn : NAN, ev->novel_ssim = nn ? s[3] / nn : NAN;
+    return 0;
+}
+
+/* ------------------------------------------------------------------ outputs */
+
+static int write_metrics(e3g_fit *f, e3g_err *err)
+{
+    size_t cap = 256 + (size_t)f->nrows * 200, len = 0;
+    char *buf = e3g_malloc(cap);
+    for (int k = 0; k < M_COLS; k++)
+        len += (size_t)snprintf(buf + len, cap - len, "%s,", metric_names[k]);
+    len += (size_t)snprintf(buf + len, cap - len, "seconds\n");
+    for (int64_t r = 0; r < f->nrows; r++) {
+        const double *row = f->rows + r * M_COLS;
+        len += (size_t)snprintf(buf + len, cap - len, "%lld", (long long)row[M_ITER]);
+        for (int k = 1; k < M_COLS; k++)
+            len += (size_t)(isnan(row[k]) ? snprintf(buf + len, cap - len, ",")
+                                          : snprintf(buf + len, cap - len, ",%.9g", row[k]));
+        len += (size_t)(isnan(f->seconds[r]) ? snprintf(buf + len, cap - len, ",\n")
+                                             : snprintf(buf + len, cap - len, ",%.4f\n",
+                                                        f->seconds[r]));
+    }
+    char path[4096];
+    path_in(f, "metrics.csv", path, sizeof path);
+    int rc = e3g_write_file_atomic(path, buf, len, err);
+    free(buf);
+    return rc;
+}
+
+static int write_plot(e3g_fit *f, e3g_err *err)
+{
+    int64_t n = f->nrows;
+    if (n < 1)
+        return 0;
+    double *x = e3g_malloc((size_t)n * sizeof *x), *ys[4];
+    for (int k = 0; k < 4; k++)
+        ys[k] = e3g_malloc((size_t)n * sizeof *ys[k]);
+    for (int64_t r = 0; r < n; r++) {
+        const double *row = f->rows + r * M_COLS;
+        x[r] = row[M_ITER];
+        ys[0][r] = row[M_LOSS], ys[1][r] = row[M_PIXEL], ys[2][r] = row[M_PSNR];
+        ys[3][r] = row[M_NPSNR];
+    }
+    /* PSNR is evaluated every eval_every iterations: each value holds until the next one. */
+    for (int k = 2; k < 4; k++) {
+        double last = NAN;
+        for (int64_t r = 0; r < n; r++)
+            if (!isnan(ys[k][r]))
+                last = ys[k][r];
+            else
+                ys[k][r] = last;
+    }
+    e3g_plot_series se[4] = {
+        {"loss", ys[0], 0},
+        {"pixel mse", ys[1], 0},
+        {"held-out psnr (dB)", ys[2], 1},
+        {"novel-pose psnr (dB)", ys[3], 1},
+    };
+    char path[4096];
+    path_in(f, "loss.png", path, sizeof path);
+    int ns = f->in.novel ? 4 : 3;
+    int rc = e3g_plot_write(path, 960, 540, "e3g-train", x, (int)n, se, ns, 1, err);
+    free(x);
+    for (int k = 0; k < 4; k++)
+        free(ys[k]);
+    return rc;
+}
+
+/* fit/<id>.png: rows of held-out ground truth | render (and the novel pose's first view). */
+static int write_fit_image(e3g_fit *f, int i, e3g_err *err)
+{
+    const e3g_subject *sub = &f->in.subjects->s[i];
+    const e3g_subject *nov = novel_of(f, sub->id);
+    int S = f->S, rows = 0, maxr = f->c.fit_image_views + (nov ? 1 : 0);
+    float *sheet = e3g_malloc((size_t)maxr * S * 2 * S * 3 * sizeof(float));
+    e3g_deform_pose dp = {0};
+    int rc = -1;
+    for (int pass = 0; pass < 2; pass++) {
+        const e3g_subject *s = pass ? nov : sub;
+        if (!s)
+            break;
+        e3g_deform_pose_release(&dp);
+        if (e3g_deform_pose_prepare(f->am->def, &s->pose, &dp, err) != 0 ||
+            e3g_am_pose(f->am, &f->attrs, &dp, &f->posed, err) != 0)
+            goto done;
+        for (int v = 0; v < s->nviews && rows < maxr; v++) {
+            if (!pass && !s->heldout[v])
+                continue;
+            if (!pass && rows >= f->c.fit_image_views)
+                break;
+            if (render_view(f, pass ? f->in.novel : f->in.subjects, s, v, &dp, err) != 0)
+                goto done;
+            for (int y = 0; y < S; y++)
+                for (int x = 0; x < S; x++)
+                    for (int k = 0; k < 3; k++) {
+                        float r = f->img[((int64_t)y * S + x) * 3 + k];
+                        r = r < 0 ? 0 : r > 1 ? 1 : r;
+                        int64_t o = (((int64_t)rows * S + y) * 2 * S + x) * 3 + k;
+                        sheet[o] = f->gt[((int64_t)y * S + x) * 3 + k];
+                        sheet[o + (int64_t)S * 3] = r;
+                    }
+            rows++;
+            if (pass)
+                break;
+        }
+    }
+    char path[4096];
+    snprintf(path, sizeof path, "%s/fit/%s.png", f->dir, sub->id);
+    rc = rows > 0 ? e3g_image_write(path, sheet, 2 * S, rows * S, 3, err) : 0;
+done:
+    e3g_deform_pose_release(&dp);
+    free(sheet);
+    return rc;
+}
+
+static int write_avatars(e3g_fit *f, e3g_err *err)
+{
+    char dir[4096];
+    snprintf(dir, sizeof dir, "%s/fit", f->dir);
+    if (e3g_mkdirs(dir, err) != 0)
+        return -1;
+    e3g_avatar *av = e3g_avatar_alloc(f->am->c, f->am->h, f->am->w, f->am->n);
+    av->template_hash = f->in.template_hash;
+    int rc = 0;
+    for (int i = 0; i < f->in.subjects->count && rc == 0; i++) {
+        char path[4096];
+        snprintf(path, sizeof path, "%s/%s.npz", dir, f->in.subjects->s[i].id);
+        rc = decode_eval(f, i, av->code, err);
+        if (rc == 0) {
+            e3g_am_attrs *a = &f->attrs;
+            int64_t n = f->am->n;
+            memcpy(av->position, a->xc, (size_t)n * 3 * sizeof(float));
+            memcpy(av->opacity, a->opacity, (size_t)n * sizeof(float));
+            memcpy(av->rgb, a->rgb, (size_t)n * 3 * sizeof(float));
+            memcpy(av->scale_factor, a->rho, (size_t)n * 3 * sizeof(float));
+            memcpy(av->rotation, a->rot, (size_t)n * 3 * sizeof(float));
+            rc = e3g_avatar_save(av, path, err);
+        }
+        if (rc == 0)
+            rc = write_fit_image(f, i, err);
+    }
+    e3g_avatar_free(av);
+    return rc;
+}
+
+/* ------------------------------------------------------------------ the run */
+
+int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err)
+{
+    const e3g_fit_config *c = &f->c;
+    if (e3g_mkdirs(f->dir, err) != 0)
+        return -1;
+    e3g_progress *pr = e3g_progress_begin("iterations", c->iterations);
+    e3g_progress_add(pr, f->iter < c->iterations ? f->iter : c->iterations);
+    while (f->iter < c->iterations) {
+        if (stop && *stop) {
+            e3g_progress_end(pr);
+            e3g_log(E3G_LOG_INFO, "stopping at iteration %lld: writing the checkpoint",
+                    (long long)f->iter);
+            if (save_checkpoint(f, err) != 0 || write_metrics(f, err) != 0)
+                return -1;
+            return 1;
+        }
+        double t0 = e3g_now();
+        if (e3g_fit_iteration(f, NULL, err) != 0) {
+            e3g_progress_end(pr);
+            return e3g_failwrap(err, "iteration %lld", (long long)f->iter);
+        }
+        f->iter++;
+        grow_rows(f, f->nrows + 1);
+        double *row = f->rows + f->nrows * M_COLS;
+        row[M_ITER] = (double)f->iter;
+        row[M_LOSS] = f->loss_sum[3], row[M_PIXEL] = f->loss_sum[0];
+        row[M_OFFSET] = f->loss_sum[1], row[M_IMAGE] = f->loss_sum[2];
+        for (int k = M_PSNR; k < M_COLS; k++)
+            row[k] = NAN;
+        int last = f->iter == c->iterations;
+        if ((c->eval_every > 0 && f->iter % c->eval_every == 0) || last) {
+            e3g_fit_eval ev;
+            if (e3g_fit_evaluate(f, &ev, err) != 0) {
+                e3g_progress_end(pr);
+                return -1;
+            }
+            row[M_PSNR] = ev.psnr, row[M_SSIM] = ev.ssim;
+            row[M_NPSNR] = ev.novel_psnr, row[M_NSSIM] = ev.novel_ssim;
+            e3g_log(E3G_LOG_INFO, "iteration %lld: loss %.5f, held-out PSNR %.2f dB, SSIM %.4f%s",
+                    (long long)f->iter, row[M_LOSS], ev.psnr, ev.ssim,
+                    isnan(ev.novel_psnr) ? "" : " (novel pose below)");
+            if (!isnan(ev.novel_psnr))
+                e3g_log(E3G_LOG_INFO, "iteration %lld: novel-pose PSNR %.2f dB, SSIM %.4f",
+                        (long long)f->iter, ev.novel_psnr, ev.novel_ssim);
+        }
+        f->seconds[f->nrows] = e3g_now() - t0;
+        f->nrows++;
+        e3g_progress_add(pr, 1);
+        if ((c->checkpoint_every > 0 && f->iter % c->checkpoint_every == 0) || last) {
+            if (save_checkpoint(f, err) != 0 || write_metrics(f, err) != 0 ||
+                write_plot(f, err) != 0) {
+                e3g_progress_end(pr);
+                return -1;
+            }
+        }
+    }
+    e3g_progress_end(pr);
+    if (save_checkpoint(f, err) != 0 || write_metrics(f, err) != 0 || write_plot(f, err) != 0 ||
+        write_avatars(f, err) != 0)
+        return -1;
+    return 0;
+}
