@@ -152,6 +152,21 @@ e3g_nn_tensor *e3g_nn_ssim(e3g_nn_graph *g, e3g_nn_tensor *a, e3g_nn_tensor *b);
 /* Sum of all elements -> scalar (for composing losses). */
 e3g_nn_tensor *e3g_nn_sum(e3g_nn_graph *g, e3g_nn_tensor *x);
 
+/* ------------------------------------------------------------------ ops of VGG features
+ * (ops_vgg.c; used by train/perceptual.c, the perceptual loss) */
+
+/* max(x, 0); the gradient passes where the output is positive (0 at x = 0, as PyTorch). */
+e3g_nn_tensor *e3g_nn_relu(e3g_nn_graph *g, e3g_nn_tensor *x);
+/* 2x2 max pooling, stride 2 (H, W even). Ties: the first maximum of the window in row-major
+ * order takes the value and the whole gradient (a NaN wins, as PyTorch). */
+e3g_nn_tensor *e3g_nn_maxpool2(e3g_nn_graph *g, e3g_nn_tensor *x);
+/* LPIPS's normalize_tensor: x / (sqrt(sum_c x^2) + eps) per (n, h, w); eps > 0. */
+e3g_nn_tensor *e3g_nn_channel_normalize(e3g_nn_graph *g, e3g_nn_tensor *x, float eps);
+/* scale[c] * x + shift[c] per channel; scale and shift (NULL: 0) hold C constants, copied
+ * (no gradient to them). */
+e3g_nn_tensor *e3g_nn_channel_affine(e3g_nn_graph *g, e3g_nn_tensor *x, const float *scale,
+                                     const float *shift);
+
 /* ------------------------------------------------------------------ parameters */
 
 typedef enum {

@@ -836,6 +836,111 @@ static void test_decoders(void **state)
     e3g_nn_params_free(P);
 }
 
+/* ------------------------------------------------------------------ VGG ops (ops_vgg.c) */
+
+static const float vgg_scale[3] = {0.5f, -1.5f, 2.0f}, vgg_shift[3] = {0.25f, 0.0f, -1.0f};
+
+static e3g_nn_tensor *f_vgg_op(e3g_nn_graph *g, e3g_nn_tensor **in, void *ctx)
+{
+    switch (*(int *)ctx) {
+    case 0: return e3g_nn_relu(g, in[0]);
+    case 1: return e3g_nn_maxpool2(g, in[0]);
+    case 2: return e3g_nn_channel_normalize(g, in[0], 1e-3f);
+    case 3: return e3g_nn_channel_affine(g, in[0], vgg_scale, vgg_shift);
+    default: return e3g_nn_channel_affine(g, in[0], vgg_scale, NULL);
+    }
+}
+
+/* Gradients against finite differences. The ReLU's inputs keep |x| >= 0.1 and the pooled
+ * input holds distinct values 0.05 apart, so no step of 1e-2 crosses a kink or a tie. */
+static void test_vgg_ops_grad(void **state)
+{
+    (void)state;
+    e3g_nn_params *P = e3g_nn_params_create(1);
+    e3g_nn_tensor *x = leaf(P, "x", 2, 3, 4, 6, -1, 1);
+    for (int64_t i = 0; i < e3g_nn_numel(x); i++)
+        if (fabsf(x->v[i]) < 0.1f)
+            x->v[i] = x->v[i] < 0 ? -0.1f - x->v[i] : 0.1f + x->v[i];
+    e3g_nn_tensor *xp = leaf(P, "xp", 2, 3, 4, 6, 0, 0);
+    int64_t n = e3g_nn_numel(xp);
+    for (int64_t i = 0; i < n; i++) /* 0.05 * a permutation of 0..n-1 (37 is prime to 144) */
+        xp->v[i] = 0.05f * (float)((i * 37) % n) - 3.0f;
+    const char *names[] = {"relu", "maxpool2", "channel_normalize", "channel_affine",
+                           "channel_affine (no shift)"};
+    for (int k = 0; k < 5; k++) {
+        e3g_nn_tensor *in = k == 1 ? xp : x;
+        gradcheck(names[k], f_vgg_op, &k, &in, 1, 1e-2f, 1e-3, 1e-2);
+    }
+    e3g_nn_params_free(P);
+}
+
+/* Values against direct formulas; max-pool ties go to the first maximum in row-major order; a
+ * zero pixel normalises to zero with a finite gradient; odd sizes and a bad eps fail. */
+static void test_vgg_ops_values(void **state)
+{
+    (void)state;
+    e3g_nn_params *P = e3g_nn_params_create(1);
+    e3g_nn_tensor *x = leaf(P, "x", 2, 3, 4, 4, -1, 1);
+    for (int i = 0; i < 3; i++)
+        x->v[16 * i + 5] = 0.0f; /* item 0, pixel (1,1): all channels 0 */
+    e3g_nn_graph *g = e3g_nn_graph_create(0);
+    e3g_nn_tensor *r = e3g_nn_relu(g, x), *nz = e3g_nn_channel_normalize(g, x, 1e-10f);
+    e3g_nn_tensor *af = e3g_nn_channel_affine(g, x, vgg_scale, vgg_shift);
+    assert_non_null(r);
+    assert_non_null(nz);
+    assert_non_null(af);
+    for (int64_t i = 0; i < e3g_nn_numel(x); i++) {
+        assert_true(r->v[i] == (x->v[i] > 0 ? x->v[i] : 0.0f));
+        int c = (int)(i / 16 % 3);
+        assert_float_equal(af->v[i], vgg_scale[c] * x->v[i] + vgg_shift[c], 1e-6);
+    }
+    for (int nn = 0; nn < 2; nn++)
+        for (int p = 0; p < 16; p++) {
+            double s = 0.0;
+            for (int c = 0; c < 3; c++)
+                s += (double)x->v[(nn * 3 + c) * 16 + p] * x->v[(nn * 3 + c) * 16 + p];
+            for (int c = 0; c < 3; c++) {
+                int64_t i = (nn * 3 + c) * 16 + p;
+                assert_float_equal(nz->v[i], x->v[i] / (sqrt(s) + 1e-10), 1e-6);
+            }
+        }
+    e3g_err err;
+    float one = 1.0f;
+    e3g_nn_tensor *loss = e3g_nn_sum(g, e3g_nn_mul(g, nz, nz));
+    memset(x->g, 0, (size_t)e3g_nn_numel(x) * sizeof(float));
+    assert_int_equal(e3g_nn_backward_seed(g, loss, &one, &err), 0);
+    for (int64_t i = 0; i < e3g_nn_numel(x); i++)
+        assert_true(isfinite(x->g[i]));
+
+    /* Ties: a window of equal values sends its gradient to the top-left entry; in a window
+     * (1, 3 | 3, 2) to the first 3 (row 0). */
+    e3g_nn_graph_reset(g);
+    e3g_nn_tensor *t = leaf(P, "t", 1, 1, 2, 4, 0, 0);
+    const float tv[8] = {7, 7, 1, 3, 7, 7, 3, 2};
+    memcpy(t->v, tv, sizeof tv);
+    e3g_nn_tensor *m = e3g_nn_maxpool2(g, t);
+    assert_non_null(m);
+    assert_int_equal(m->h, 1);
+    assert_int_equal(m->w, 2);
+    assert_true(m->v[0] == 7.0f && m->v[1] == 3.0f);
+    const float seed[2] = {1.0f, 10.0f};
+    memset(t->g, 0, 8 * sizeof(float));
+    assert_int_equal(e3g_nn_backward_seed(g, m, seed, &err), 0);
+    const float want[8] = {1, 0, 0, 10, 0, 0, 0, 0};
+    for (int i = 0; i < 8; i++)
+        assert_true(t->g[i] == want[i]);
+
+    e3g_nn_graph_reset(g);
+    e3g_nn_tensor *odd = leaf(P, "odd", 1, 1, 3, 4, -1, 1);
+    assert_null(e3g_nn_maxpool2(g, odd));
+    assert_non_null(strstr(e3g_nn_graph_error(g), "maxpool2"));
+    e3g_nn_graph_reset(g);
+    assert_null(e3g_nn_channel_normalize(g, x, 0.0f));
+    assert_non_null(strstr(e3g_nn_graph_error(g), "eps"));
+    e3g_nn_graph_free(g);
+    e3g_nn_params_free(P);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -856,6 +961,8 @@ int main(void)
         cmocka_unit_test(test_unet_overfit),
         cmocka_unit_test(test_checkpoint),
         cmocka_unit_test(test_threads_and_seed),
+        cmocka_unit_test(test_vgg_ops_grad),
+        cmocka_unit_test(test_vgg_ops_values),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
