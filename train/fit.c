@@ -242,6 +242,7 @@ static int load_checkpoint(e3g_fit *f, const char **ids, e3g_err *err)
         e3g_fail(err, "%s: key 'train.fingerprint': made with another [train] configuration, "
                  "seed, template or subject list; it is left as it is (remove it, or run with "
                  "--restart to start over)", kpath);
+        rc = -2;
         goto done;
     }
     if (it[0] < 0) {
@@ -328,9 +329,14 @@ e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const ch
     int ok = f->cc != NULL;
     char kpath[4096];
     path_in(f, CKPT, kpath, sizeof kpath);
-    if (ok && !restart && e3g_file_exists(kpath)) {
-        ok = load_checkpoint(f, ids, err) == 0;
-        if (ok)
+    if (ok && restart != 1 && e3g_file_exists(kpath)) {
+        int lr = load_checkpoint(f, ids, err);
+        if (lr == -2 && restart == 2) {
+            e3g_log(E3G_LOG_WARN, "%s; starting over (--restart-stale)", err->msg);
+            lr = 1;
+        }
+        ok = lr >= 0;
+        if (lr == 0)
             e3g_log(E3G_LOG_INFO, "resuming from %s at iteration %lld", kpath,
                     (long long)f->iter);
     }

@@ -52,7 +52,8 @@ typedef struct e3g_fit_inputs {
 
 /* out_dir: train/. Resumes from out_dir/checkpoint.npz + codes.npz when both exist and match
  * this config and these subjects (a mismatch or a corrupt file is an error that names it; with
- * restart = 1 they are ignored and overwritten). */
+ * restart = 1 they are ignored and overwritten; with restart = 2 a checkpoint of another
+ * configuration is replaced, with a warning, but a corrupt one is still an error). */
 e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const char *out_dir,
                      int restart, e3g_err *err);
 void e3g_fit_free(e3g_fit *f);

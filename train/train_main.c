@@ -22,14 +22,14 @@
 typedef struct train_args {
     const char *config, *model, *dense, *volume, *anchors, *views, *novel, *out;
     const char *iterations;
-    int restart;
+    int restart, restart_stale;
 } train_args;
 
 static void usage(FILE *fp)
 {
     fputs("usage: e3g-train [--config CFG] --model BODY.npz --dense DENSE.npz --volume SKIN.npz\n"
           "                 --anchors ANCHORS.npz --views DIR [--novel-views DIR] --out DIR\n"
-          "                 [--iterations N] [--restart]\n"
+          "                 [--iterations N] [--restart | --restart-stale]\n"
           "       e3g-train --version | --help\n"
           "\n"
           "Fits a UV features plane per identity of --views (views/<id>/cameras.json + images)\n"
@@ -39,8 +39,9 @@ static void usage(FILE *fp)
           "section of --config (or its defaults); --iterations overrides [train] iterations.\n"
           "--novel-views: the same identities rendered in another pose (e3g-scans --pose); the\n"
           "fitted avatars are posed to it and compared. A rerun with a checkpoint in --out resumes\n"
-          "(it must match the configuration); --restart ignores and replaces it. SIGINT/SIGTERM\n"
-          "write a checkpoint and exit 130. E3G_THREADS sets the thread count (results do not\n"
+          "(it must match the configuration); --restart ignores and replaces it; --restart-stale\n"
+          "replaces it only when it was made with another configuration (the driver's mode).\n"
+          "SIGINT/SIGTERM write a checkpoint and exit 130. E3G_THREADS sets the thread count (results do not\n"
           "depend on it).\n",
           fp);
 }
@@ -75,6 +76,7 @@ static int parse_args(int argc, char **argv, train_args *a)
         {"--out", E3G_CLI_VALUE, .value = &a->out},
         {"--iterations", E3G_CLI_VALUE, .value = &a->iterations},
         {"--restart", E3G_CLI_FLAG, .flag = &a->restart},
+        {"--restart-stale", E3G_CLI_FLAG, .flag = &a->restart_stale},
         {0},
     };
     int rc = e3g_cli_parse(argc, argv, opts, &cli);
@@ -127,7 +129,7 @@ int main(int argc, char **argv)
     e3g_info("%d subjects, %d x %d views, %d anchors; %d iterations", subs->count, subs->width,
              subs->height, dense->nf, fc.iterations);
     in.body = body, in.dense = dense, in.vol = vol, in.subjects = subs, in.novel = novel;
-    if (!(fit = e3g_fit_new(&fc, &in, a.out, a.restart, &err)))
+    if (!(fit = e3g_fit_new(&fc, &in, a.out, a.restart ? 1 : a.restart_stale ? 2 : 0, &err)))
         goto done;
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);

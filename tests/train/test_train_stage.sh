@@ -1,0 +1,116 @@
+#!/bin/sh
+# test_train_stage.sh — e3g-train end to end on the tiny config: the upstream stage programs make
+# a tiny data set (2 subjects, 6 views of 64^2), then: a fit reaches a stated held-out PSNR and
+# writes every output; an interrupted-and-resumed run ends byte-identical to an uninterrupted one;
+# 1 and 2 threads give the same bytes; SIGTERM writes a checkpoint and exits 130; a corrupt or
+# mismatched checkpoint or code cache is an error naming it and is left untouched.
+. "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
+t_begin train
+B="${E3G_BUILD_ROOT:?}"
+cat > tiny.ini <<'INI'
+[pipeline]
+work_dir = w
+seed = 0
+[body]
+preview = false
+[subdiv]
+posedirs = false
+[bake]
+uv_size = 32
+[scans]
+subjects = 2
+texture_size = 128
+[views]
+azimuths = 6
+elevations = 1
+resolution = 64
+sheet_identities = 0
+[train]
+code_size = 32
+batch = 2
+iterations = 30
+holdout_views = 1
+eval_every = 10
+checkpoint_every = 10
+fit_image_views = 1
+INI
+W=w
+"$B/body/e3g-body" --config tiny.ini --out $W/body/model.npz >prep.log 2>&1 &&
+"$B/subdiv/e3g-subdiv" --config tiny.ini --model $W/body/model.npz --out $W/subdiv/dense.npz >>prep.log 2>&1 &&
+"$B/bake/e3g-bake" --config tiny.ini --dense $W/subdiv/dense.npz --out-dir $W/bake >>prep.log 2>&1 &&
+"$B/dataset/e3g-scans" --config tiny.ini --model $W/body/model.npz --out-dir $W/scans >>prep.log 2>&1 &&
+"$B/dataset/e3g-views" --config tiny.ini --scans $W/scans --out $W/views >>prep.log 2>&1
+check "the tiny data set is made" test -f $W/views/s0001/cameras.json || show prep.log
+
+TRAIN="$B/train/e3g-train"
+train() { # train OUT [args...]
+    out=$1; shift
+    "$TRAIN" --config tiny.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz \
+        --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views \
+        --out "$out" "$@"
+}
+
+train a >a.log 2>&1
+check "a 30-iteration fit succeeds" test $? -eq 0 || show a.log
+for f in checkpoint.npz codes.npz metrics.csv loss.png fit/s0000.npz fit/s0001.npz \
+         fit/s0000.png fit/s0001.png; do
+    check "it writes $f" test -s a/$f
+done
+psnr=$(sed -n 's/.*done in .*held-out PSNR \([0-9.]*\) dB.*/\1/p' a.log)
+echo "# held-out PSNR after 30 iterations: $psnr dB"
+check "held-out PSNR after 30 iterations is at least 17 dB (got $psnr)" \
+    "$PY" -c "import sys; sys.exit(0 if float('$psnr') >= 17 else 1)"
+check "metrics.csv has a header and 30 rows" test "$(wc -l < a/metrics.csv)" -eq 31
+check "the avatar file reads in numpy with the layout of avatar.h" "$PY" -c "
+import numpy as np
+z = np.load('a/fit/s0000.npz')
+assert list(z.keys()) == ['code', 'position', 'opacity', 'rgb', 'scale_factor', 'rotation', 'template_hash'], list(z.keys())
+assert z['code'].shape == (32, 32, 32) and z['position'].shape[1] == 3
+assert np.all(np.abs(z['code']) <= 2)
+"
+
+# Interrupted at 10 and 20 (here: run with --iterations, then resume), and run in one go.
+train b --iterations 10 >b1.log 2>&1 && train b --iterations 20 >b2.log 2>&1 && train b >b3.log 2>&1
+check "the resumed runs succeed" test $? -eq 0 || show b3.log
+check "the resumed run says it resumed" grep -q "resuming from b/checkpoint.npz at iteration 20" b3.log
+for f in checkpoint.npz codes.npz fit/s0000.npz fit/s0001.npz; do
+    check "resumed and uninterrupted runs: $f byte-identical" cmp -s a/$f b/$f
+done
+check "metrics.csv identical but for the timing column" \
+    sh -c "cut -d, -f1-9 a/metrics.csv > a.m; cut -d, -f1-9 b/metrics.csv > b.m; cmp -s a.m b.m"
+
+E3G_THREADS=1 train c --iterations 10 >c.log 2>&1
+E3G_THREADS=2 train d --iterations 10 >d.log 2>&1
+for f in checkpoint.npz codes.npz fit/s0000.npz; do
+    check "1 and 2 threads: $f byte-identical" cmp -s c/$f d/$f
+done
+
+# SIGTERM: a checkpoint, exit 130, and a resume from it.
+train e --iterations 1000 >e.log 2>&1 &
+pid=$!
+i=0; while [ ! -f e/checkpoint.npz ] && [ $i -lt 600 ]; do sleep 0.5; i=$((i + 1)); done
+kill -TERM $pid; wait $pid; rc=$?
+check "SIGTERM: exit 130" test $rc -eq 130 || show e.log
+check "SIGTERM: it says it wrote the checkpoint" grep -q "writing the checkpoint" e.log
+
+# A mismatched configuration, a corrupt checkpoint, a corrupt code cache: errors, files untouched.
+cp a/checkpoint.npz saved.npz
+sed 's/^batch = 2/batch = 1/' tiny.ini > other.ini
+"$TRAIN" --config other.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz \
+    --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views --out a \
+    --iterations 40 >m.log 2>&1
+check "another configuration: exit 1" test $? -eq 1
+check "another configuration: the message names the checkpoint and the key" \
+    grep -q "a/checkpoint.npz: key 'train.fingerprint'" m.log
+check "another configuration: the checkpoint is untouched" cmp -s a/checkpoint.npz saved.npz
+head -c 1000 saved.npz > a/checkpoint.npz
+train a --iterations 40 >k.log 2>&1
+check "corrupt checkpoint: exit 1 with a message naming it" \
+    sh -c "test $? -eq 1 && grep -q 'a/checkpoint.npz' k.log" || show k.log
+check "corrupt checkpoint: left as it was" test "$(wc -c < a/checkpoint.npz)" -eq 1000
+cp saved.npz a/checkpoint.npz
+printf 'garbage' > a/codes.npz
+train a --iterations 40 >g.log 2>&1
+check "corrupt code cache: exit 1 naming it" sh -c "test $? -eq 1 && grep -q 'codes.npz' g.log" || show g.log
+check "corrupt code cache: left as it was" test "$(cat a/codes.npz)" = garbage
+t_end
