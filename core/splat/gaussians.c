@@ -1,7 +1,8 @@
-/* gaussians.c — allocation of a Gaussian set (structure of arrays) and the quaternion helpers
- * declared in gaussians.h: unit quaternion (w, x, y, z) to and from a row-major rotation matrix,
- * axis-angle to quaternion, Hamilton product. Computed in double, stored in float. File formats
- * live elsewhere (gaussians_ply.c); nothing here validates values. */
+/* gaussians.c — allocation of a Gaussian set (structure of arrays, with the optional precomputed
+ * covariances) and the quaternion helpers declared in gaussians.h: unit quaternion (w, x, y, z)
+ * to and from a row-major rotation matrix, axis-angle to quaternion, Hamilton product.
+ * Computed in double, stored in float. File formats live elsewhere (gaussians_ply.c); nothing
+ * here validates values. */
 #include "gaussians.h"
 
 #include <math.h>
@@ -34,7 +35,15 @@ void e3g_gaussians_free(e3g_gaussians *g)
     free(g->opacity);
     free(g->rgb);
     free(g->sh_rest);
+    free(g->cov3);
     free(g);
+}
+
+void e3g_gaussians_alloc_cov3(e3g_gaussians *g)
+{
+    size_t m = g->n > 0 ? (size_t)g->n : 0;
+    free(g->cov3); /* a second call starts again from zeros */
+    g->cov3 = e3g_calloc(m * 6 + 1, sizeof(float));
 }
 
 void e3g_quat_to_matrix(const float q[4], float R[9])

@@ -2,7 +2,8 @@
  * backward.cu: each tile replays its pixels back to front from their last contributor and writes
  * the gradient of every (tile, Gaussian) pair into that pair's own slot; then each Gaussian sums
  * its slots in key order (no float atomics: the same bits for any thread count) and chains them
- * through the 2D conic, the EWA projection and the 3D covariance to position, scale, rotation.
+ * through the 2D conic, the EWA projection and the 3D covariance to position, scale, rotation
+ * (or, for precomputed covariances, to the stored covariance entries).
  * It needs the workspace of the forward pass just run; it renders nothing. */
 #include "splat_common.h"
 
@@ -298,6 +299,14 @@ static void cov3d_back(const float dS[9], const splat_proj *p, const float s[3],
         dq[k] = (dn[k] - p->qn[k] * dot) / norm;
 }
 
+/* From dL/dSigma3 (symmetric): dL/d of the six stored entries xx xy xz yy yz zz of a
+ * precomputed covariance, from which Sigma is built symmetric (xy is Sigma01 and Sigma10). */
+static void cov3_stored_back(const float dS[9], float dc[6])
+{
+    dc[0] = dS[0], dc[1] = dS[1] + dS[3], dc[2] = dS[2] + dS[6];
+    dc[3] = dS[4], dc[4] = dS[5] + dS[7], dc[5] = dS[8];
+}
+
 /* Gaussian i, whose projection p (lane of a 4-wide projection) is valid where valid is set. */
 static void chain_one(const chain_ctx *c, int64_t i, const splat_proj4 *p4, int lane, int valid)
 {
@@ -307,9 +316,14 @@ static void chain_one(const chain_ctx *c, int64_t i, const splat_proj4 *p4, int 
     for (int64_t k = ws->offset[i]; k < ws->offset[i + 1]; k++) /* key order: deterministic */
         for (int e = 0; e < SG_COUNT; e++)
             s[e] += ws->slots[(size_t)SG_COUNT * k + e];
+    const int pre = c->g->cov3 != NULL;
     memset(o->pos + 3 * i, 0, 3 * sizeof(float));
-    memset(o->scale + 3 * i, 0, 3 * sizeof(float));
-    memset(o->rot + 4 * i, 0, 4 * sizeof(float));
+    if (o->scale) /* required without precomputed covariances */
+        memset(o->scale + 3 * i, 0, 3 * sizeof(float));
+    if (o->rot)
+        memset(o->rot + 4 * i, 0, 4 * sizeof(float));
+    if (pre)
+        memset(o->cov3 + 6 * i, 0, 6 * sizeof(float));
     o->opacity[i] = s[SG_OP];
     for (int k = 0; k < 3; k++)
         o->rgb[3 * i + k] = s[SG_R + k];
@@ -330,7 +344,11 @@ static void chain_one(const chain_ctx *c, int64_t i, const splat_proj4 *p4, int 
     const float *R = c->sc.R;
     for (int k = 0; k < 3; k++)
         o->pos[3 * i + k] = R[k] * dt[0] + R[3 + k] * dt[1] + R[6 + k] * dt[2];
-    cov3d_back(dS, &p, c->g->scale + 3 * i, c->g->rot + 4 * i, o->scale + 3 * i, o->rot + 4 * i);
+    if (pre)
+        cov3_stored_back(dS, o->cov3 + 6 * i);
+    else
+        cov3d_back(dS, &p, c->g->scale + 3 * i, c->g->rot + 4 * i, o->scale + 3 * i,
+                   o->rot + 4 * i);
 }
 
 static void chain_range(void *vctx, int64_t b, int64_t e, int64_t ci)
@@ -366,13 +384,21 @@ int e3g_splat_backward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussi
     if (!ws || !cam || !g || !bg || !dL_drgb || !out)
         return e3g_fail(err, "splat backward: workspace, camera, Gaussians, background, dL/drgb "
                         "and the gradient record are required");
-    if (g->n > 0 && (!out->pos || !out->scale || !out->rot || !out->opacity || !out->rgb))
+    if (g->n > 0 && g->cov3 && (!out->pos || !out->cov3 || !out->opacity || !out->rgb))
+        return e3g_fail(err, "splat backward: gradient arrays pos, cov3, opacity and rgb are "
+                        "required (the Gaussians have precomputed covariances)");
+    if (g->n > 0 && !g->cov3 &&
+        (!out->pos || !out->scale || !out->rot || !out->opacity || !out->rgb))
         return e3g_fail(err, "splat backward: gradient arrays pos, scale, rot, opacity and rgb "
                         "are required");
     if (!ws->valid || ws->n != g->n || !same_camera(&ws->cam, cam) ||
         memcmp(ws->bg, bg, sizeof ws->bg) != 0)
         return e3g_fail(err, "splat backward: expected the workspace of a forward pass with the "
                         "same camera, Gaussians (%lld) and background", (long long)g->n);
+    if (ws->pre_cov != (g->cov3 != NULL))
+        return e3g_fail(err, "splat backward: the forward pass was run %s precomputed "
+                        "covariances (cov3), this call %s", ws->pre_cov ? "with" : "without",
+                        g->cov3 ? "has them" : "has none");
     if (!ws->slots && ws->cap_k > 0)
         ws->slots = e3g_malloc(sizeof(float) * SG_COUNT * (size_t)ws->cap_k);
 

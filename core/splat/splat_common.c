@@ -1,7 +1,8 @@
 /* splat_common.c — the parts of the splat rasterizer both passes share: the workspace
  * (create, free, grow-on-demand buffers), input validation with messages naming the Gaussian and
- * field, and the projection of one Gaussian (3D covariance, EWA Jacobian with the 1.3 tan(fov)
- * clamp, 2D covariance). It does not rasterise; see splat_forward.c and splat_backward.c. */
+ * field, and the projection of one Gaussian (3D covariance from scale and rotation, or the
+ * precomputed one, EWA Jacobian with the 1.3 tan(fov) clamp, 2D covariance). It does not
+ * rasterise; see splat_forward.c and splat_backward.c. */
 #include "splat_common.h"
 
 #include <math.h>
@@ -73,7 +74,9 @@ int e3g_splat_validate_args(const e3g_camera *cam, const e3g_gaussians *g, const
         return -1;
     if (g->n < 0 || g->n >= (int64_t)UINT32_MAX)
         return e3g_fail(err, "gaussians: count %lld: expected 0 .. 2^32-2", (long long)g->n);
-    if (g->n > 0 && (!g->pos || !g->scale || !g->rot || !g->opacity || !g->rgb))
+    if (g->n > 0 && g->cov3 && (!g->pos || !g->opacity || !g->rgb))
+        return e3g_fail(err, "gaussians: pos, opacity and rgb arrays are required (with cov3)");
+    if (g->n > 0 && !g->cov3 && (!g->pos || !g->scale || !g->rot || !g->opacity || !g->rgb))
         return e3g_fail(err, "gaussians: pos, scale, rot, opacity and rgb arrays are required");
     for (int k = 0; k < 3; k++)
         if (!isfinite(bg[k]))
@@ -84,20 +87,23 @@ int e3g_splat_validate_args(const e3g_camera *cam, const e3g_gaussians *g, const
 int e3g_splat_validate_gaussians(const e3g_gaussians *g, e3g_err *err)
 {
     static const char *const xyz[] = {"x", "y", "z"}, *const wxyz[] = {"w", "x", "y", "z"},
-                             *const rgb[] = {"r", "g", "b"}, *const one[] = {"value"};
+                             *const rgb[] = {"r", "g", "b"}, *const one[] = {"value"},
+                             *const sym[] = {"xx", "xy", "xz", "yy", "yz", "zz"};
+    const int pre = g->cov3 != NULL; /* precomputed covariances: scale and rot are not read */
     if (check_finite(g->pos, g->n, 3, "position", xyz, err) ||
-        check_finite(g->scale, g->n, 3, "scale", xyz, err) ||
-        check_finite(g->rot, g->n, 4, "rotation", wxyz, err) ||
+        (pre && check_finite(g->cov3, g->n, 6, "covariance (cov3)", sym, err)) ||
+        (!pre && check_finite(g->scale, g->n, 3, "scale", xyz, err)) ||
+        (!pre && check_finite(g->rot, g->n, 4, "rotation", wxyz, err)) ||
         check_finite(g->opacity, g->n, 1, "opacity", one, err) ||
         check_finite(g->rgb, g->n, 3, "colour", rgb, err))
         return -1;
     for (int64_t i = 0; i < g->n; i++) {
-        const float *s = g->scale + 3 * i, *q = g->rot + 4 * i;
-        if (s[0] < 0 || s[1] < 0 || s[2] < 0)
+        const float *s = pre ? NULL : g->scale + 3 * i, *q = pre ? NULL : g->rot + 4 * i;
+        if (s && (s[0] < 0 || s[1] < 0 || s[2] < 0))
             return e3g_fail(err, "gaussians: scale of Gaussian %lld is (%g, %g, %g): expected "
                             "linear standard deviations >= 0", (long long)i, (double)s[0],
                             (double)s[1], (double)s[2]);
-        if (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] < 1e-20f)
+        if (q && q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] < 1e-20f)
             return e3g_fail(err, "gaussians: rotation of Gaussian %lld is a zero quaternion: "
                             "expected a unit quaternion (w, x, y, z)", (long long)i);
         if (!(g->opacity[i] >= 0 && g->opacity[i] <= 1))
@@ -148,10 +154,18 @@ vi splat_project4(const splat_cam *sc, const e3g_gaussians *g, int64_t i, int co
                   splat_proj4 *p)
 {
     vf *m = p->pos, *s = p->scale, *q = p->rot;
+    const float *pre = g->cov3; /* precomputed covariances, as the reference's cov3D_precomp */
     for (int l = 0; l < SPLAT_VL; l++) {
         int64_t j = i + (l < count ? l : count - 1);
         for (int k = 0; k < 3; k++)
-            m[k][l] = g->pos[3 * j + k], s[k][l] = g->scale[3 * j + k];
+            m[k][l] = g->pos[3 * j + k];
+        if (pre) {
+            for (int k = 0; k < 6; k++)
+                p->cov3[k][l] = pre[6 * j + k];
+            continue;
+        }
+        for (int k = 0; k < 3; k++)
+            s[k][l] = g->scale[3 * j + k];
         for (int k = 0; k < 4; k++)
             q[k][l] = g->rot[4 * j + k];
     }
@@ -175,8 +189,13 @@ vi splat_project4(const splat_cam *sc, const e3g_gaussians *g, int64_t i, int co
         p->M[k] = p->J[0] * vf_set1(sc->R[k]) + p->J[1] * vf_set1(sc->R[6 + k]);
         p->M[3 + k] = p->J[2] * vf_set1(sc->R[3 + k]) + p->J[3] * vf_set1(sc->R[6 + k]);
     }
-    quat_matrix4(q, p->qn, p->Rq);
-    cov3d4(p->Rq, s, p->cov3);
+    if (pre) { /* no scale, rotation or rotation matrix: zeros, so every field is defined */
+        memset(p->scale, 0, sizeof p->scale), memset(p->rot, 0, sizeof p->rot);
+        memset(p->qn, 0, sizeof p->qn), memset(p->Rq, 0, sizeof p->Rq);
+    } else {
+        quat_matrix4(q, p->qn, p->Rq);
+        cov3d4(p->Rq, s, p->cov3);
+    }
     const vf *c = p->cov3, *M = p->M;
     vf S[9] = {c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5]};
     vf SM0[3], SM1[3]; /* Sigma m0, Sigma m1 */

@@ -38,6 +38,7 @@ struct e3g_splat_ws {
     /* what the last forward saw; backward checks it */
     int valid;
     int64_t n;
+    int pre_cov;         /* the Gaussians had precomputed covariances (g->cov3) */
     e3g_camera cam;
     float bg[3];
     int tiles_x, tiles_y;
@@ -85,8 +86,9 @@ void e3g_splat_grow(void **p, int64_t *cap, int64_t need, size_t size);
 int e3g_splat_validate_args(const e3g_camera *cam, const e3g_gaussians *g, const float bg[3],
                             e3g_err *err);
 
-/* Checks every Gaussian parameter (finite; scale >= 0; quaternion not zero; opacity 0..1) in
- * field order, then Gaussian order; fills err naming the first bad one. The forward runs the same
+/* Checks every Gaussian parameter (finite; scale >= 0; quaternion not zero; opacity 0..1; with
+ * g->cov3 set, cov3 finite in place of the scale and rotation tests) in field order, then
+ * Gaussian order; fills err naming the first bad one. The forward runs the same
  * tests four lanes at a time inside its preprocessing (splat_bad4) and calls this only to word
  * the error. */
 int e3g_splat_validate_gaussians(const e3g_gaussians *g, e3g_err *err);
@@ -111,8 +113,8 @@ typedef struct splat_proj {
     int clamp_x, clamp_y;
     float J[4];        /* J00, J02, J11, J12 */
     float M[6];        /* rows of J W (2 x 3) */
-    float cov3[6];     /* xx xy xz yy yz zz */
-    float Rq[9], qn[4];
+    float cov3[6];     /* xx xy xz yy yz zz: from scale and rotation, or g->cov3 as loaded */
+    float Rq[9], qn[4]; /* rotation matrix and unit quaternion (zeros with g->cov3) */
     float a, b, c;     /* 2D covariance including the low-pass */
 } splat_proj;
 
@@ -439,9 +441,10 @@ SPLAT_INLINE int splat_key_setup(const float *rec, int x0, int y0, splat_key *k)
 
 /* splat_proj for four Gaussians, lane l holding Gaussian i + l (the last one again in lanes
  * >= count). The one projection: splat_project is lane 0 of it, so forward and backward see the
- * same bits. Returns the lanes in front of the near plane (-1) and the others (0). */
+ * same bits. The 3D covariance is g->cov3 where that is set (scale and rot unread), else
+ * Rq S^2 Rq^T. Returns the lanes in front of the near plane (-1) and the others (0). */
 typedef struct splat_proj4 {
-    vf pos[3], scale[3], rot[4]; /* the inputs, as loaded */
+    vf pos[3], scale[3], rot[4]; /* the inputs, as loaded (scale, rot zeros with g->cov3) */
     vf t[3], tc[2];
     vi clamp_x, clamp_y;
     vf J[4], M[6], cov3[6], Rq[9], qn[4];

@@ -1,5 +1,6 @@
 /* splat_forward.c — the forward pass of the splat rasterizer, step for step as the reference's
- * forward.cu + rasterizer_impl.cu: project every Gaussian (parallel, static chunks), order the
+ * forward.cu + rasterizer_impl.cu: project every Gaussian (parallel, static chunks; the 3D
+ * covariance from scale and rotation or precomputed, see splat_project4), order the
  * (tile, Gaussian) pairs by (tile, depth, index), and blend each 16x16 tile front to back on its
  * own (tiles in parallel, 4 pixels per vector op). It keeps in the workspace what
  * splat_backward.c replays; it computes no gradients. */
@@ -107,6 +108,11 @@ static void preprocess4(pre_ctx *c, int64_t i, int count)
     const vf zero = vf_set1(0.0f), one = vf_set1(1.0f), ts = vf_set1((float)TS);
     vf det = p.a * p.c - p.b * p.b;
     live &= det != zero;
+    /* a negative definite 2D covariance (det > 0, a < 0) has no pixel with power <= 0 (the
+     * reference draws none): culled, before its NaN extents below could list tiles. Only a
+     * precomputed 3D covariance that is not positive semi-definite can give one (a >= 0.3
+     * otherwise), so the scale / rotation path is unchanged. */
+    live &= (det < zero) | (p.a > zero);
     vf det_inv = one / det;
     vf mid = vf_set1(0.5f) * (p.a + p.c);
     vf disc = vf_sqrt(vf_max(vf_set1(E3G_SPLAT_LAMBDA_FLOOR), mid * mid - det));
@@ -136,15 +142,22 @@ static void preprocess4(pre_ctx *c, int64_t i, int count)
             col[k][l] = g->rgb[3 * j + k];
     }
     /* e3g_splat_validate_gaussians' tests: finite (x - x is 0 only for finite x), scale >= 0,
-     * |q|^2 >= 1e-20 (the same sum), 0 <= o <= 1 */
+     * |q|^2 >= 1e-20 (the same sum), 0 <= o <= 1; with precomputed covariances, those finite in
+     * place of the scale and rotation tests */
     vi ok = (op - op == zero) & (op >= zero) & (op <= one);
     for (int k = 0; k < 3; k++)
-        ok &= (col[k] - col[k] == zero) & (pos[k] - pos[k] == zero) &
-              (sca[k] - sca[k] == zero) & (sca[k] >= zero);
-    for (int k = 0; k < 4; k++)
-        ok &= rot[k] - rot[k] == zero;
-    ok &= rot[0] * rot[0] + rot[1] * rot[1] + rot[2] * rot[2] + rot[3] * rot[3] >=
-          vf_set1(1e-20f);
+        ok &= (col[k] - col[k] == zero) & (pos[k] - pos[k] == zero);
+    if (g->cov3) {
+        for (int k = 0; k < 6; k++)
+            ok &= p.cov3[k] - p.cov3[k] == zero;
+    } else {
+        for (int k = 0; k < 3; k++)
+            ok &= (sca[k] - sca[k] == zero) & (sca[k] >= zero);
+        for (int k = 0; k < 4; k++)
+            ok &= rot[k] - rot[k] == zero;
+        ok &= rot[0] * rot[0] + rot[1] * rot[1] + rot[2] * rot[2] + rot[3] * rot[3] >=
+              vf_set1(1e-20f);
+    }
     if (vi_any(~ok))
         atomic_store_explicit(&c->bad, 1, memory_order_relaxed);
     vf A = p.c * det_inv, B = -p.b * det_inv, C = p.a * det_inv;
@@ -586,6 +599,7 @@ int e3g_splat_forward(e3g_splat_ws *ws, const e3g_camera *cam, const e3g_gaussia
         return -1;
     int64_t n = g->n;
     ws->n = n;
+    ws->pre_cov = g->cov3 != NULL;
     ws->cam = *cam;
     memcpy(ws->bg, bg, sizeof ws->bg);
     ws->tiles_x = (cam->width + TS - 1) / TS;

@@ -183,7 +183,8 @@ static int bench_one(int64_t n, int res, int reps)
     for (size_t k = 0; k < np; k++)
         dalpha[k] = (float)(urand() - 0.5);
     float *gr = e3g_malloc(sizeof(float) * 16 * (size_t)n);
-    e3g_splat_grads out = {gr, gr + 3 * n, gr + 6 * n, gr + 10 * n, gr + 11 * n, gr + 14 * n};
+    e3g_splat_grads out = {gr, gr + 3 * n, gr + 6 * n, gr + 10 * n, gr + 11 * n, gr + 14 * n,
+                           NULL};
     float bg[3] = {1, 1, 1};
     e3g_splat_ws *ws = e3g_splat_ws_new();
     e3g_err err;

@@ -2,7 +2,8 @@
  * brute-force double-precision renderer written here (per pixel, every Gaussian, the reference's
  * projection, tile rectangles and thresholds): one Gaussian against the closed-form 2D Gaussian,
  * tile-margin cut-off, two-splat compositing, the T early stop and the 1/255 skip, depth, 1 vs 2
- * threads bit-identical, gradients against central finite differences, and input errors. */
+ * threads bit-identical, gradients against central finite differences, and input errors; and the
+ * same for precomputed covariances (g->cov3), which must also match the scale / rotation path. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -52,12 +53,14 @@ static void scene_alloc(scene *s, int n)
     s->g.rgb = calloc((size_t)n * 3, sizeof(float));
     s->g.sh_rest_count = 0;
     s->g.sh_rest = NULL;
+    s->g.cov3 = NULL; /* scale and rot, unless a test sets precomputed covariances */
 }
 
 static void scene_free(scene *s)
 {
     free(s->p);
     free(s->g.pos), free(s->g.scale), free(s->g.rot), free(s->g.opacity), free(s->g.rgb);
+    free(s->g.cov3);
 }
 
 /* Rounds the double parameters to float and copies them into g (so both renderers see the same
@@ -94,8 +97,38 @@ typedef struct rsplat {
     int rect[4], idx;
 } rsplat;
 
-/* Projection exactly as the reference: returns 0 if culled. Also gives the 2D covariance. */
-static int ref_project(const e3g_camera *cam, const double *p, int idx, rsplat *s, double cov[3])
+/* The stored entries xx xy xz yy yz zz of a symmetric 3 x 3 matrix: rows and columns. */
+static const int sym_idx[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
+
+/* The rotation matrix of the quaternion q (w x y z), normalised here. */
+static void ref_quat_matrix(const double *q, double Rq[3][3])
+{
+    double qn = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    double w = q[0] / qn, x = q[1] / qn, y = q[2] / qn, z = q[3] / qn;
+    double R[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)},
+                      {2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)},
+                      {2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)}};
+    memcpy(Rq, R, sizeof R);
+}
+
+/* The 3D covariance of parameters p from scale and rotation: xx xy xz yy yz zz. */
+static void ref_cov3(const double *p, double c[6])
+{
+    double Rq[3][3];
+    ref_quat_matrix(p + P_ROT, Rq);
+    for (int e = 0; e < 6; e++) {
+        int i = sym_idx[e][0], j = sym_idx[e][1];
+        c[e] = 0;
+        for (int k = 0; k < 3; k++)
+            c[e] += Rq[i][k] * Rq[j][k] * p[P_SCALE + k] * p[P_SCALE + k];
+    }
+}
+
+/* Projection exactly as the reference: returns 0 if culled. Also gives the 2D covariance. The
+ * 3D covariance is pc (xx xy xz yy yz zz, as precomputed ones are stored) or, if NULL, from the
+ * scale and rotation of p. */
+static int ref_project(const e3g_camera *cam, const double *p, const double *pc, int idx,
+                       rsplat *s, double cov[3])
 {
     const double *R = cam->R;
     double t[3];
@@ -103,19 +136,12 @@ static int ref_project(const e3g_camera *cam, const double *p, int idx, rsplat *
         t[r] = R[3 * r] * p[0] + R[3 * r + 1] * p[1] + R[3 * r + 2] * p[2] + cam->t[r];
     if (t[2] <= 0.2)
         return 0;
-    const double *q = p + P_ROT;
-    double qn = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-    double w = q[0] / qn, x = q[1] / qn, y = q[2] / qn, z = q[3] / qn;
-    double Rq[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)},
-                       {2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)},
-                       {2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)}};
-    double S3[3][3];
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++) {
-            S3[i][j] = 0;
-            for (int k = 0; k < 3; k++)
-                S3[i][j] += Rq[i][k] * Rq[j][k] * p[P_SCALE + k] * p[P_SCALE + k];
-        }
+    double c6[6];
+    if (pc)
+        memcpy(c6, pc, sizeof c6);
+    else
+        ref_cov3(p, c6);
+    double S3[3][3] = {{c6[0], c6[1], c6[2]}, {c6[1], c6[3], c6[4]}, {c6[2], c6[4], c6[5]}};
     double limx = 1.3 * cam->width / (2 * cam->fx), limy = 1.3 * cam->height / (2 * cam->fy);
     double tx = fmin(limx, fmax(-limx, t[0] / t[2])) * t[2];
     double ty = fmin(limy, fmax(-limy, t[1] / t[2])) * t[2];
@@ -166,17 +192,18 @@ static int cmp_rsplat(const void *a, const void *b)
     return x->idx - y->idx;
 }
 
-/* Renders the double parameters; returns a hash of every threshold decision, so finite
- * differences can tell when a step crossed one. rgb / alpha / depth may be NULL. */
-static uint64_t ref_render(const e3g_camera *cam, int n, const double *params, const double bg[3],
-                           double *rgb, double *alpha, double *depth)
+/* Renders the double parameters (with precomputed covariances pcov, n x 6, unless NULL);
+ * returns a hash of every threshold decision, so finite differences can tell when a step crossed
+ * one. rgb / alpha / depth may be NULL. */
+static uint64_t ref_render(const e3g_camera *cam, int n, const double *params, const double *pcov,
+                           const double bg[3], double *rgb, double *alpha, double *depth)
 {
     rsplat *sp = malloc(sizeof(rsplat) * (size_t)(n > 0 ? n : 1));
     int m = 0;
     double cov[3];
     uint64_t h = 1469598103934665603ull;
     for (int i = 0; i < n; i++)
-        if (ref_project(cam, params + P_N * i, i, &sp[m], cov))
+        if (ref_project(cam, params + P_N * i, pcov ? pcov + 6 * i : NULL, i, &sp[m], cov))
             m++;
         else
             h = h * 1099511628211ull + 7;
@@ -281,7 +308,7 @@ static void test_single_closed_form(void **state)
     render(ws, &cam, &s, bg, &o);
     rsplat rs;
     double cov[3];
-    assert_true(ref_project(&cam, s.p, 0, &rs, cov));
+    assert_true(ref_project(&cam, s.p, NULL, 0, &rs, cov));
     double det = cov[0] * cov[2] - cov[1] * cov[1], worst = 0;
     int covered = 0;
     for (int j = 0; j < cam.height; j++)
@@ -333,7 +360,7 @@ static void test_tile_margin(void **state)
     render(ws, &cam, &s, bg, &o);
     rsplat rs;
     double cov[3];
-    assert_true(ref_project(&cam, s.p, 0, &rs, cov));
+    assert_true(ref_project(&cam, s.p, NULL, 0, &rs, cov));
     assert_int_equal(rs.rect[0], 1); /* the rect starts at tile 1 */
     int row = (int)cam.cy;
     double dx = 15.5 - rs.u, dy = row + 0.5 - rs.v;
@@ -466,7 +493,7 @@ static int compare_to_ref(const e3g_camera *cam, const scene *s, const float bg[
     render(ws, cam, s, bg, &o);
     size_t np = (size_t)cam->width * cam->height;
     double *rgb = malloc(sizeof(double) * np * 3), *al = malloc(sizeof(double) * np);
-    ref_render(cam, s->n, s->p, bgd, rgb, al, NULL);
+    ref_render(cam, s->n, s->p, NULL, bgd, rgb, al, NULL);
     int bad = 0;
     *worst = 0;
     for (size_t k = 0; k < np; k++) {
@@ -633,7 +660,7 @@ static void test_key_setup(void **state)
 }
 
 typedef struct grads {
-    float *pos, *scale, *rot, *op, *rgb, *m2d;
+    float *pos, *scale, *rot, *op, *rgb, *m2d, *cov3;
 } grads;
 
 static void grads_alloc(grads *g, int n)
@@ -644,17 +671,19 @@ static void grads_alloc(grads *g, int n)
     g->op = calloc((size_t)n, sizeof(float));
     g->rgb = calloc((size_t)n * 3, sizeof(float));
     g->m2d = calloc((size_t)n * 2, sizeof(float));
+    g->cov3 = calloc((size_t)n * 6, sizeof(float));
 }
 
 static void grads_free(grads *g)
 {
     free(g->pos), free(g->scale), free(g->rot), free(g->op), free(g->rgb), free(g->m2d);
+    free(g->cov3);
 }
 
 static void backward(e3g_splat_ws *ws, const e3g_camera *cam, const scene *s, const float bg[3],
                      const float *wr, const float *wa, grads *g)
 {
-    e3g_splat_grads out = {g->pos, g->scale, g->rot, g->op, g->rgb, g->m2d};
+    e3g_splat_grads out = {g->pos, g->scale, g->rot, g->op, g->rgb, g->m2d, g->cov3};
     e3g_err err;
     int rc = e3g_splat_backward(ws, cam, &s->g, bg, wr, wa, &out, &err);
     if (rc)
@@ -706,13 +735,15 @@ static void test_threads(void **state)
     e3g_splat_ws_free(ws);
 }
 
-/* Loss = sum w . rgb + sum w' . alpha on the double renderer. */
-static double ref_loss(const e3g_camera *cam, const scene *s, const double *p, const double bg[3],
-                       const float *wr, const float *wa, uint64_t *hash)
+/* Loss = sum w . rgb + sum w' . alpha on the double renderer (precomputed covariances pc, or
+ * NULL). */
+static double ref_loss_cov(const e3g_camera *cam, const scene *s, const double *p,
+                           const double *pc, const double bg[3], const float *wr, const float *wa,
+                           uint64_t *hash)
 {
     size_t np = (size_t)cam->width * cam->height;
     double *rgb = malloc(sizeof(double) * np * 3), *al = malloc(sizeof(double) * np);
-    *hash = ref_render(cam, s->n, p, bg, rgb, al, NULL);
+    *hash = ref_render(cam, s->n, p, pc, bg, rgb, al, NULL);
     double L = 0;
     for (size_t k = 0; k < np; k++) {
         L += wa[k] * al[k];
@@ -721,6 +752,12 @@ static double ref_loss(const e3g_camera *cam, const scene *s, const double *p, c
     }
     free(rgb), free(al);
     return L;
+}
+
+static double ref_loss(const e3g_camera *cam, const scene *s, const double *p, const double bg[3],
+                       const float *wr, const float *wa, uint64_t *hash)
+{
+    return ref_loss_cov(cam, s, p, NULL, bg, wr, wa, hash);
 }
 
 /* Gradients of every parameter against central differences of the double renderer. Scenes keep
@@ -895,7 +932,7 @@ static void test_errors(void **state)
     e3g_splat_ws *ws = e3g_splat_ws_new();
     grads g;
     grads_alloc(&g, s.n);
-    e3g_splat_grads out = {g.pos, g.scale, g.rot, g.op, g.rgb, NULL};
+    e3g_splat_grads out = {g.pos, g.scale, g.rot, g.op, g.rgb, NULL, NULL};
     float d[32 * 32 * 3] = {0}, rgb[32 * 32 * 3], bg[3] = {0, 0, 0};
     e3g_err err = {{0}};
     assert_int_equal(e3g_splat_backward(ws, &cam, &s.g, bg, d, NULL, &out, &err), -1);
@@ -943,6 +980,392 @@ static void test_reuse(void **state)
     e3g_splat_ws_free(fresh);
 }
 
+/* ---- precomputed covariances (g->cov3) --------------------------------------------------- */
+
+/* Sets the precomputed covariances c (n x 6) on s, rounding c to float in place first, so the
+ * double renderer sees the stored numbers. */
+static void scene_set_cov3(scene *s, double *c)
+{
+    free(s->g.cov3);
+    s->g.cov3 = calloc((size_t)s->n * 6 + 1, sizeof(float));
+    for (int k = 0; k < 6 * s->n; k++) {
+        c[k] = (double)(float)c[k];
+        s->g.cov3[k] = (float)c[k];
+    }
+}
+
+/* Whether the symmetric matrix with stored entries c is positive definite (Cholesky). */
+static int spd6(const double c[6])
+{
+    if (!(c[0] > 0))
+        return 0;
+    double l10 = c[1] / sqrt(c[0]), l20 = c[2] / sqrt(c[0]), d1 = c[3] - l10 * l10;
+    if (!(d1 > 0))
+        return 0;
+    double l21 = (c[4] - l20 * l10) / sqrt(d1);
+    return c[5] - l20 * l20 - l21 * l21 > 0;
+}
+
+/* A covariance as the avatar model makes them: B Rq diag(s^2) Rq^T B^T with Rq a random rotation
+ * and B a blend that is not orthogonal (identity plus up to +-b per entry, as a blend of LBS
+ * matrices); standard deviations in [s0, s1], one of them divided by up to `aniso`. */
+static void random_spd(t_rng *r, double s0, double s1, double aniso, double b, double c[6])
+{
+    double p[P_N] = {0}, S[6], B[3][3], F[3][3];
+    float q[4];
+    t_random_quat(r, q);
+    for (int k = 0; k < 4; k++)
+        p[P_ROT + k] = q[k];
+    for (int k = 0; k < 3; k++)
+        p[P_SCALE + k] = t_urange(r, s0, s1);
+    p[P_SCALE + (int)(3 * t_urand(r))] /= t_urange(r, 1, aniso);
+    ref_cov3(p, S);
+    double Sf[3][3] = {{S[0], S[1], S[2]}, {S[1], S[3], S[4]}, {S[2], S[4], S[5]}};
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            B[i][j] = (i == j) + t_urange(r, -b, b);
+    for (int i = 0; i < 3; i++) /* F = B Sigma */
+        for (int j = 0; j < 3; j++)
+            F[i][j] = B[i][0] * Sf[0][j] + B[i][1] * Sf[1][j] + B[i][2] * Sf[2][j];
+    for (int e = 0; e < 6; e++) { /* F B^T */
+        int i = sym_idx[e][0], j = sym_idx[e][1];
+        c[e] = F[i][0] * B[j][0] + F[i][1] * B[j][1] + F[i][2] * B[j][2];
+    }
+}
+
+static void random_weights(float *wr, float *wa, size_t np)
+{
+    for (size_t k = 0; k < np * 3; k++)
+        wr[k] = (float)t_urange(&g_rng, -1, 1);
+    for (size_t k = 0; k < np; k++)
+        wa[k] = (float)t_urange(&g_rng, -1, 1);
+}
+
+/* sqrt(sum (a - b)^2 / sum b^2) over n numbers. */
+static double rel_err(const float *a, const float *b, size_t n)
+{
+    double num = 0, den = 0;
+    for (size_t k = 0; k < n; k++)
+        num += ((double)a[k] - b[k]) * ((double)a[k] - b[k]), den += (double)b[k] * b[k];
+    return den > 0 ? sqrt(num / den) : sqrt(num);
+}
+
+/* A scene drawn through cov3 = Rq S^2 Rq^T (computed in double from its float scale and rotation,
+ * then rounded to float) matches the scale / rotation render: every pixel within 1e-5 but for a
+ * few where float rounding moves a 1/255 or T decision (at most 3 beyond 1e-4; measured: none,
+ * worst 8e-7), and the gradients: pos, opacity, rgb within 1e-4 (relative, as a norm; measured
+ * 6e-7), and dL/dcov3 chained to the scales by hand (dSigma_ij/ds_k = 2 s_k R_ik R_jk) within
+ * 1e-4 of dL/dscale. scale and rot are NULL in the
+ * cov3 pass: they are not read. */
+static void test_cov3_matches_scale_rot(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 83, 70);
+    double eye[3] = {0.4, -0.3, -0.5}, target[3] = {0, 0, 2.5}, up[3] = {0.1, -1, 0};
+    e3g_err err;
+    assert_int_equal(e3g_camera_look_at(&cam, eye, target, up, &err), 0);
+    scene s;
+    random_scene(&s, 200, 0.6, 2, 4, 0.01, 0.12, 0.05, 0.95);
+    float bg[3] = {0.3f, 0.6f, 0.9f};
+    size_t np = (size_t)cam.width * cam.height, n = (size_t)s.n;
+    float *wr = malloc(sizeof(float) * np * 3), *wa = malloc(sizeof(float) * np);
+    random_weights(wr, wa, np);
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    render_out a, b;
+    grads ga, gb;
+    render(ws, &cam, &s, bg, &a);
+    grads_alloc(&ga, s.n);
+    backward(ws, &cam, &s, bg, wr, wa, &ga);
+    double *c = malloc(sizeof(double) * 6 * n);
+    for (size_t i = 0; i < n; i++)
+        ref_cov3(s.p + P_N * i, c + 6 * i);
+    scene_set_cov3(&s, c);
+    float *keep_scale = s.g.scale, *keep_rot = s.g.rot;
+    s.g.scale = s.g.rot = NULL;
+    render(ws, &cam, &s, bg, &b);
+    grads_alloc(&gb, s.n);
+    e3g_splat_grads out = {gb.pos, NULL, NULL, gb.op, gb.rgb, NULL, gb.cov3};
+    assert_int_equal(e3g_splat_backward(ws, &cam, &s.g, bg, wr, wa, &out, &err), 0);
+    s.g.scale = keep_scale, s.g.rot = keep_rot;
+    int beyond = 0;
+    double worst = 0;
+    for (size_t k = 0; k < np; k++) {
+        double e = fabs(a.alpha[k] - b.alpha[k]);
+        for (int ch = 0; ch < 3; ch++)
+            e = fmax(e, fabs(a.rgb[3 * k + ch] - b.rgb[3 * k + ch]));
+        if (e > 1e-4)
+            beyond++;
+        else
+            worst = fmax(worst, e);
+    }
+    /* dL/ds_k from dL/dcov3: sum over stored entries e = (i, j) of dL/dc_e 2 s_k R_ik R_jk */
+    float *ds = calloc(n * 3, sizeof(float));
+    for (size_t g = 0; g < n; g++) {
+        double Rq[3][3];
+        ref_quat_matrix(s.p + P_N * g + P_ROT, Rq);
+        for (int k = 0; k < 3; k++) {
+            double acc = 0, sk = s.p[P_N * g + P_SCALE + k];
+            for (int e = 0; e < 6; e++)
+                acc += gb.cov3[6 * g + e] * 2 * sk * Rq[sym_idx[e][0]][k] * Rq[sym_idx[e][1]][k];
+            ds[3 * g + k] = (float)acc;
+        }
+    }
+    double e_pos = rel_err(gb.pos, ga.pos, 3 * n), e_op = rel_err(gb.op, ga.op, n);
+    double e_rgb = rel_err(gb.rgb, ga.rgb, 3 * n), e_s = rel_err(ds, ga.scale, 3 * n);
+    printf("cov3 vs scale/rot: worst pixel %.3g, %d beyond 1e-4; gradients: pos %.3g, opacity "
+           "%.3g, rgb %.3g, scale via cov3 %.3g (relative)\n", worst, beyond, e_pos, e_op, e_rgb,
+           e_s);
+    assert_true(beyond <= 3 && worst <= 1e-5);
+    assert_true(e_pos < 1e-4 && e_op < 1e-4 && e_rgb < 1e-4 && e_s < 1e-4);
+    free(ds), free(c), free(wr), free(wa);
+    render_free(&a), render_free(&b), grads_free(&ga), grads_free(&gb);
+    scene_free(&s);
+    e3g_splat_ws_free(ws);
+}
+
+/* dL/dcov3 (and pos, opacity, rgb on the cov3 path) against central differences of the double
+ * renderer, on small scenes with random positive definite covariances: anisotropic (one standard
+ * deviation up to 10 times smaller) and sheared by a non-orthogonal blend, as the avatar's. A
+ * stored entry is stepped by 1e-6 sqrt(c_ii c_jj) (an off-diagonal one moves Sigma_ij and Sigma_ji
+ * together, which is what dL/dcov3 is the derivative for); every stepped matrix stays positive
+ * definite (checked). Steps that cross a threshold are dropped, as in test_gradients. Relative
+ * errors (as norms, diagonal and off-diagonal entries apart) below 1e-3; measured about 1e-6. */
+static void test_cov3_gradients(void **state)
+{
+    (void)state;
+    static const char *const names[5] = {"pos", "cov3 xx yy zz", "opacity", "rgb",
+                                         "cov3 xy xz yz"};
+    double num[5] = {0}, den[5] = {0};
+    int dropped = 0, total = 0;
+    t_rng rng = {0x5DEECE66Dull};
+    for (int sc = 0; sc < 3; sc++) {
+        e3g_camera cam;
+        front_camera(&cam, 32, 32);
+        if (sc == 2) {
+            double eye[3] = {0.2, 0.1, -0.3}, target[3] = {0, 0, 2.5}, up[3] = {0.2, -1, 0};
+            e3g_err err;
+            assert_int_equal(e3g_camera_look_at(&cam, eye, target, up, &err), 0);
+        }
+        scene s;
+        random_scene(&s, 8 + 6 * sc, 0.3, 2, 3, 0.04, 0.15, 0.2, 0.7);
+        double *c = malloc(sizeof(double) * 6 * (size_t)s.n);
+        for (int i = 0; i < s.n; i++)
+            random_spd(&rng, 0.04, 0.15, 10, 0.3, c + 6 * i);
+        scene_set_cov3(&s, c);
+        float bg[3] = {(float)t_urand(&g_rng), (float)t_urand(&g_rng), (float)t_urand(&g_rng)};
+        double bgd[3] = {bg[0], bg[1], bg[2]};
+        size_t np = 32 * 32;
+        float *wr = malloc(sizeof(float) * np * 3), *wa = malloc(sizeof(float) * np);
+        random_weights(wr, wa, np);
+        e3g_splat_ws *ws = e3g_splat_ws_new();
+        render_out o;
+        render(ws, &cam, &s, bg, &o);
+        grads g;
+        grads_alloc(&g, s.n);
+        backward(ws, &cam, &s, bg, wr, wa, &g);
+        double *p = malloc(sizeof(double) * (size_t)s.n * P_N);
+        double *pc = malloc(sizeof(double) * 6 * (size_t)s.n);
+        for (int i = 0; i < s.n; i++)
+            for (int t = 0; t < 4; t++) {
+                static const int cnt[4] = {3, 6, 1, 3}, first[4] = {P_POS, -1, P_OP, P_RGB};
+                for (int k = 0; k < cnt[t]; k++) {
+                    memcpy(p, s.p, sizeof(double) * (size_t)s.n * P_N);
+                    memcpy(pc, c, sizeof(double) * 6 * (size_t)s.n);
+                    double h = 1e-6, *x, a;
+                    if (t == 1) {
+                        const double *ci = c + 6 * i;
+                        int r0 = sym_idx[k][0], r1 = sym_idx[k][1];
+                        static const int diag[3] = {0, 3, 5};
+                        h = 1e-6 * sqrt(ci[diag[r0]] * ci[diag[r1]]);
+                        x = pc + 6 * i + k;
+                        a = g.cov3[6 * i + k];
+                    } else {
+                        x = p + P_N * i + first[t] + k;
+                        const float *an = t == 0 ? g.pos : t == 2 ? g.op : g.rgb;
+                        a = an[cnt[t] * i + k];
+                    }
+                    double x0 = *x;
+                    uint64_t h1, h2, h0;
+                    *x = x0 + h;
+                    assert_true(t != 1 || spd6(pc + 6 * i));
+                    double Lp = ref_loss_cov(&cam, &s, p, pc, bgd, wr, wa, &h1);
+                    *x = x0 - h;
+                    assert_true(t != 1 || spd6(pc + 6 * i));
+                    double Lm = ref_loss_cov(&cam, &s, p, pc, bgd, wr, wa, &h2);
+                    *x = x0;
+                    ref_loss_cov(&cam, &s, p, pc, bgd, wr, wa, &h0);
+                    total++;
+                    if (h1 != h0 || h2 != h0) {
+                        dropped++;
+                        continue;
+                    }
+                    double fd = (Lp - Lm) / (2 * h);
+                    /* cov3 entries differ in size by Gaussian: compare h-scaled derivatives */
+                    double w = t == 1 ? h * h : 1;
+                    int cat = t == 1 && sym_idx[k][0] != sym_idx[k][1] ? 4 : t;
+                    num[cat] += w * (a - fd) * (a - fd);
+                    den[cat] += w * fd * fd;
+                }
+            }
+        free(p), free(pc), free(c);
+        grads_free(&g);
+        render_free(&o);
+        free(wr), free(wa);
+        scene_free(&s);
+        e3g_splat_ws_free(ws);
+    }
+    printf("cov3 gradients: %d finite differences, %d dropped (crossed a threshold)\n", total,
+           dropped);
+    for (int t = 0; t < 5; t++) {
+        double rel = sqrt(num[t] / den[t]);
+        printf("  %-13s relative error %.3g\n", names[t], rel);
+        assert_true(den[t] > 0);
+        assert_true(rel < 1e-3);
+    }
+    assert_true(dropped <= total / 20);
+}
+
+/* Validation with precomputed covariances: non-finite entries named by Gaussian and entry (the
+ * remainder lane too), the field order kept (position before cov3), scale and rot neither
+ * required nor read, backward needing dL/dcov3 and the forward's covariance mode; covariances
+ * that are not positive semi-definite: a negative definite one draws nothing, an indefinite one
+ * draws finite values. */
+static void test_cov3_errors(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 32, 32);
+    t_rng rng = {0xC0FFEEull};
+    scene s;
+    random_scene(&s, 5, 0.3, 2, 3, 0.05, 0.1, 0.2, 0.6);
+    double c[30];
+    for (int i = 0; i < 5; i++)
+        random_spd(&rng, 0.05, 0.1, 5, 0.3, c + 6 * i);
+    scene_set_cov3(&s, c);
+    float *keep_scale = s.g.scale, *keep_rot = s.g.rot;
+    s.g.scale = s.g.rot = NULL;
+    s.g.cov3[6 * 3 + 1] = NAN;
+    expect_error(&cam, &s, "covariance (cov3) of Gaussian 3 (xy)");
+    s.g.cov3[6 * 3 + 1] = (float)c[6 * 3 + 1];
+    s.g.cov3[6 * 4 + 5] = INFINITY; /* the remainder lane of the four-wide checks */
+    expect_error(&cam, &s, "covariance (cov3) of Gaussian 4 (zz)");
+    s.g.pos[3 * 1] = NAN;
+    expect_error(&cam, &s, "position of Gaussian 1 (x)");
+    s.g.pos[3 * 1] = (float)s.p[P_N * 1], s.g.cov3[6 * 4 + 5] = (float)c[6 * 4 + 5];
+    s.g.opacity[2] = 2;
+    expect_error(&cam, &s, "opacity of Gaussian 2");
+    s.g.opacity[2] = (float)s.p[P_N * 2 + P_OP];
+
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    float d[32 * 32 * 3], rgb[32 * 32 * 3], al[32 * 32], bg[3] = {0.25f, 0.5f, 0.75f};
+    for (int k = 0; k < 32 * 32 * 3; k++)
+        d[k] = (float)t_urange(&rng, -1, 1);
+    grads g;
+    grads_alloc(&g, s.n);
+    e3g_err err = {{0}};
+    assert_int_equal(e3g_splat_forward(ws, &cam, &s.g, bg, rgb, NULL, NULL, &err), 0);
+    e3g_splat_grads out = {g.pos, NULL, NULL, g.op, g.rgb, NULL, NULL};
+    assert_int_equal(e3g_splat_backward(ws, &cam, &s.g, bg, d, NULL, &out, &err), -1);
+    assert_non_null(strstr(err.msg, "cov3"));
+    out.cov3 = g.cov3;
+    assert_int_equal(e3g_splat_backward(ws, &cam, &s.g, bg, d, NULL, &out, &err), 0);
+    /* the forward had cov3, this backward's Gaussians have none (and the other way round) */
+    e3g_gaussians plain = s.g;
+    plain.cov3 = NULL, plain.scale = keep_scale, plain.rot = keep_rot;
+    out.scale = g.scale, out.rot = g.rot;
+    assert_int_equal(e3g_splat_backward(ws, &cam, &plain, bg, d, NULL, &out, &err), -1);
+    assert_non_null(strstr(err.msg, "precomputed covariances"));
+    assert_int_equal(e3g_splat_forward(ws, &cam, &plain, bg, rgb, NULL, NULL, &err), 0);
+    assert_int_equal(e3g_splat_backward(ws, &cam, &s.g, bg, d, NULL, &out, &err), -1);
+    assert_non_null(strstr(err.msg, "precomputed covariances"));
+    /* with cov3, scale and rot are not read: bad values there are no error */
+    s.g.scale = keep_scale, s.g.rot = keep_rot;
+    s.g.scale[0] = NAN, s.g.scale[4] = -1;
+    memset(s.g.rot + 4, 0, 4 * sizeof(float));
+    assert_int_equal(e3g_splat_forward(ws, &cam, &s.g, bg, rgb, NULL, NULL, &err), 0);
+    /* negative definite: culled, every pixel is the background */
+    for (int i = 0; i < 5; i++) {
+        const float neg[6] = {-0.05f, 0.01f, 0, -0.05f, 0, -0.05f};
+        memcpy(s.g.cov3 + 6 * i, neg, sizeof neg);
+    }
+    assert_int_equal(e3g_splat_forward(ws, &cam, &s.g, bg, rgb, al, NULL, &err), 0);
+    for (int k = 0; k < 32 * 32; k++)
+        assert_true(al[k] == 0 && rgb[3 * k] == bg[0] && rgb[3 * k + 2] == bg[2]);
+    /* indefinite: finite everywhere, and the backward too */
+    for (int i = 0; i < 5; i++) {
+        const float ind[6] = {0.05f, 0, 0, -0.05f, 0, 0.05f};
+        memcpy(s.g.cov3 + 6 * i, ind, sizeof ind);
+    }
+    assert_int_equal(e3g_splat_forward(ws, &cam, &s.g, bg, rgb, al, NULL, &err), 0);
+    for (int k = 0; k < 32 * 32 * 3; k++)
+        assert_true(isfinite(rgb[k]));
+    assert_int_equal(e3g_splat_backward(ws, &cam, &s.g, bg, d, NULL, &out, &err), 0);
+    for (int k = 0; k < 5 * 6; k++)
+        assert_true(isfinite(g.cov3[k]));
+    grads_free(&g);
+    e3g_splat_ws_free(ws);
+    scene_free(&s);
+}
+
+/* The cov3 path with 1 and 2 threads: the same bits, forward and backward; the scale and rot
+ * gradients, given, come back zero. */
+static void test_cov3_threads(void **state)
+{
+    (void)state;
+    e3g_camera cam;
+    front_camera(&cam, 150, 99);
+    t_rng rng = {0xBADC0DEull};
+    scene s;
+    random_scene(&s, 3000, 0.6, 2, 4, 0.005, 0.05, 0.05, 0.95);
+    double *c = malloc(sizeof(double) * 6 * (size_t)s.n);
+    for (int i = 0; i < s.n; i++)
+        random_spd(&rng, 0.005, 0.05, 10, 0.3, c + 6 * i);
+    scene_set_cov3(&s, c);
+    float bg[3] = {1, 1, 1};
+    size_t np = (size_t)cam.width * cam.height, n = (size_t)s.n;
+    float *wr = malloc(sizeof(float) * np * 3), *wa = malloc(sizeof(float) * np);
+    random_weights(wr, wa, np);
+    render_out o[2];
+    grads g[2];
+    e3g_splat_ws *ws = e3g_splat_ws_new();
+    for (int t = 0; t < 2; t++) {
+        e3g_threads_set(t + 1);
+        render(ws, &cam, &s, bg, &o[t]);
+        grads_alloc(&g[t], s.n);
+        for (size_t k = 0; k < 3 * n; k++)
+            g[t].scale[k] = 7;
+        for (size_t k = 0; k < 4 * n; k++)
+            g[t].rot[k] = 7;
+        backward(ws, &cam, &s, bg, wr, wa, &g[t]);
+    }
+    e3g_threads_set(0);
+    assert_memory_equal(o[0].rgb, o[1].rgb, np * 3 * sizeof(float));
+    assert_memory_equal(o[0].alpha, o[1].alpha, np * sizeof(float));
+    assert_memory_equal(o[0].depth, o[1].depth, np * sizeof(float));
+    assert_memory_equal(g[0].pos, g[1].pos, n * 3 * sizeof(float));
+    assert_memory_equal(g[0].cov3, g[1].cov3, n * 6 * sizeof(float));
+    assert_memory_equal(g[0].op, g[1].op, n * sizeof(float));
+    assert_memory_equal(g[0].rgb, g[1].rgb, n * 3 * sizeof(float));
+    int nonzero = 0;
+    for (size_t k = 0; k < 6 * n; k++)
+        nonzero += g[0].cov3[k] != 0;
+    for (size_t k = 0; k < 3 * n; k++)
+        assert_true(g[0].scale[k] == 0);
+    for (size_t k = 0; k < 4 * n; k++)
+        assert_true(g[0].rot[k] == 0);
+    e3g_splat_stats st;
+    e3g_splat_get_stats(ws, &st);
+    printf("cov3 threads: %lld visible, %lld keys, %d non-zero dL/dcov3; 1 and 2 threads "
+           "identical\n", (long long)st.n_visible, (long long)st.n_keys, nonzero);
+    assert_true(st.n_visible > 2000 && nonzero > 1000);
+    for (int t = 0; t < 2; t++)
+        render_free(&o[t]), grads_free(&g[t]);
+    free(wr), free(wa), free(c);
+    scene_free(&s);
+    e3g_splat_ws_free(ws);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -959,6 +1382,10 @@ int main(void)
         cmocka_unit_test(test_mean2d),
         cmocka_unit_test(test_errors),
         cmocka_unit_test(test_reuse),
+        cmocka_unit_test(test_cov3_matches_scale_rot),
+        cmocka_unit_test(test_cov3_gradients),
+        cmocka_unit_test(test_cov3_errors),
+        cmocka_unit_test(test_cov3_threads),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
