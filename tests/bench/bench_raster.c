@@ -3,7 +3,9 @@
  * field of view, scales exp(log U(0.004,0.016) + 0.3 N(0,1)), random rotations, opacity
  * sigmoid(N(0,1)), random rgb; N = 100k, 300k at 512^2 and 1024^2. Forward, forward+backward,
  * frames/s, the stage profile, and a plain single-threaded per-Gaussian bounding-box renderer
- * (same projection, depth sort, blend into each splat's box) as the baseline, same scene, same run.
+ * (same projection, depth sort, blend into each splat's box) as the baseline, same scene, same run;
+ * at 100k 512^2 also forward and forward+backward with precomputed covariances (g->cov3 made
+ * from the same scales and rotations).
  * Prints `name: value unit` lines. E3G_BENCH_REPS sets the repetitions (best is kept);
  * E3G_BENCH_PNG=path writes the 100k 1024^2 frame; E3G_BENCH_CASE=100k_1024 (say) runs one case. */
 #include "image.h"
@@ -58,7 +60,7 @@ static e3g_gaussians *make_scene(int64_t n)
 
 static void free_scene(e3g_gaussians *g)
 {
-    free(g->pos), free(g->scale), free(g->rot), free(g->opacity), free(g->rgb);
+    free(g->pos), free(g->scale), free(g->rot), free(g->opacity), free(g->rgb), free(g->cov3);
     free(g);
 }
 
@@ -168,6 +170,65 @@ static void keep_min(double *best, double t)
         *best = t;
 }
 
+/* g->cov3 = R diag(s^2) R^T of each Gaussian, in double, rounded: the same scene for the
+ * precomputed-covariance path (the avatar model's). */
+static void set_cov3(e3g_gaussians *g)
+{
+    e3g_gaussians_alloc_cov3(g);
+    static const int idx[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
+    for (int64_t i = 0; i < g->n; i++) {
+        float R[9];
+        e3g_quat_to_matrix(g->rot + 4 * i, R);
+        for (int e = 0; e < 6; e++) {
+            double acc = 0;
+            for (int k = 0; k < 3; k++) {
+                double s = g->scale[3 * i + k];
+                acc += (double)R[3 * idx[e][0] + k] * R[3 * idx[e][1] + k] * s * s;
+            }
+            g->cov3[6 * i + e] = (float)acc;
+        }
+    }
+}
+
+/* Forward and forward+backward of the cov3 path on g (best of reps: t[0], t[1]), and its
+ * largest pixel difference from the scale / rotation frame ref (t[2]). */
+static int bench_cov3(e3g_splat_ws *ws, const e3g_camera *cam, e3g_gaussians *g, const float bg[3],
+                      const float *ref, const float *drgb, const float *dalpha, float *gr,
+                      int reps, double t[3])
+{
+    size_t np = (size_t)cam->width * cam->height;
+    int64_t n = g->n;
+    float *rgb = e3g_malloc(np * 3 * sizeof(float)), *alpha = e3g_malloc(np * sizeof(float));
+    e3g_splat_grads out = {gr, NULL, NULL, gr + 3 * n, gr + 4 * n, NULL, gr + 7 * n};
+    e3g_err err;
+    set_cov3(g);
+    double fwd = -1, fb = -1;
+    int rc = 0;
+    for (int r = 0; r < reps && rc == 0; r++) {
+        double t0 = e3g_now();
+        rc |= e3g_splat_forward(ws, cam, g, bg, rgb, alpha, NULL, &err);
+        double t1 = e3g_now();
+        rc |= e3g_splat_forward(ws, cam, g, bg, rgb, alpha, NULL, &err);
+        rc |= e3g_splat_backward(ws, cam, g, bg, drgb, dalpha, &out, &err);
+        double t2 = e3g_now();
+        keep_min(&fwd, t1 - t0);
+        keep_min(&fb, t2 - t1);
+    }
+    free(g->cov3);
+    g->cov3 = NULL;
+    if (rc) {
+        fprintf(stderr, "bench_raster: cov3: %s\n", err.msg);
+        free(rgb), free(alpha);
+        return -1;
+    }
+    double maxdiff = 0;
+    for (size_t k = 0; k < np * 3; k++)
+        maxdiff = fmax(maxdiff, fabs(rgb[k] - ref[k]));
+    t[0] = fwd, t[1] = fb, t[2] = maxdiff;
+    free(rgb), free(alpha);
+    return 0;
+}
+
 static int bench_one(int64_t n, int res, int reps)
 {
     e3g_gaussians *g = make_scene(n);
@@ -217,6 +278,12 @@ static int bench_one(int64_t n, int res, int reps)
     }
     char tag[32];
     snprintf(tag, sizeof tag, "%lldk_%d", (long long)(n / 1000), res);
+    /* the precomputed-covariance path, on the smallest case (gr holds 16 n floats); before the
+     * baseline, which draws into drgb */
+    double cov3_t[3] = {-1, -1, -1};
+    if (n == 100000 && res == 512 &&
+        bench_cov3(ws, &cam, g, bg, rgb, drgb, dalpha, gr, reps, cov3_t))
+        return -1;
     if (n == 100000 && res == 1024 && getenv("E3G_BENCH_PNG")) {
         if (e3g_image_write(getenv("E3G_BENCH_PNG"), rgb, res, res, 3, &err))
             fprintf(stderr, "bench_raster: %s\n", err.msg);
@@ -234,6 +301,11 @@ static int bench_one(int64_t n, int res, int reps)
         maxdiff += fabs(drgb[k] - rgb[k]);
     printf("raster_fwd_%s: %.2f ms\n", tag, fwd * 1e3);
     printf("raster_fwdbwd_%s: %.2f ms\n", tag, fb * 1e3);
+    if (cov3_t[0] >= 0) { /* largest pixel difference: a few 1/255 decisions move */
+        printf("raster_fwd_cov3_%s: %.2f ms\n", tag, cov3_t[0] * 1e3);
+        printf("raster_fwdbwd_cov3_%s: %.2f ms\n", tag, cov3_t[1] * 1e3);
+        printf("raster_cov3_maxdiff_%s: %.2g value\n", tag, cov3_t[2]);
+    }
     printf("raster_fps_%s: %.1f fps\n", tag, 1.0 / fwd);
     printf("raster_baseline_%s: %.2f ms\n", tag, base * 1e3);
     printf("raster_speedup_%s: %.2f ratio\n", tag, base / fwd);

@@ -1306,6 +1306,14 @@ static void test_cov3_errors(void **state)
     grads_free(&g);
     e3g_splat_ws_free(ws);
     scene_free(&s);
+    /* e3g_gaussians_alloc_cov3: zeroed, a second call starts again, freed with the set */
+    e3g_gaussians *h = e3g_gaussians_alloc(3);
+    e3g_gaussians_alloc_cov3(h);
+    h->cov3[17] = 1;
+    e3g_gaussians_alloc_cov3(h);
+    for (int k = 0; k < 18; k++)
+        assert_true(h->cov3[k] == 0);
+    e3g_gaussians_free(h);
 }
 
 /* The cov3 path with 1 and 2 threads: the same bits, forward and backward; the scale and rot
