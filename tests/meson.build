@@ -71,6 +71,7 @@ unit_tests = {
   'body/test_body_main' : [body_dep, body_fixture_dep],
   'core/body/test_scales' : [body_dep, testgeom_dep],
   'core/body/test_skinning' : [body_dep, bake_dep, testsynth_dep],
+  'core/body/test_deform' : [body_dep, bake_dep, testsynth_dep],
   'core/geom/test_knn' : [geom_dep, testgeom_dep, testsynth_dep],
   'core/geom/test_meshrender' : [geom_dep],
   'core/camera/test_camera' : [camera_dep],

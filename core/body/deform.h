@@ -33,9 +33,11 @@ typedef struct e3g_deformer e3g_deformer;
 
 /* The canonical side, built once per template. body: the model (J_regressor, shapedirs for the
  * joints of each subject's shape); dense: the anchors (position, frame, part, weights, shapedirs,
- * posedirs); vol: the skinning volume; canonical: the canonical pose (NULL = the zero pose: A0 =
- * identity, P0 = 0). The deformer keeps pointers to body, dense and vol: they must outlive it.
- * Errors: a dense template whose K split does not fit the body, inconsistent counts. */
+ * posedirs); vol: the skinning volume; canonical: the canonical pose (NULL = the zero pose with
+ * flat hands, betas 0, transl 0: A0 = identity, P0 = 0; the reference's canonical pose has posed
+ * hands and transl (0, 0.35, 0), so callers pass theirs). The deformer keeps pointers to body,
+ * dense and vol: they must outlive it. Errors: a dense template whose K split does not fit the
+ * body, inconsistent counts, a non-finite canonical pose. */
 e3g_deformer *e3g_deformer_new(const e3g_body *body, const e3g_dense *dense,
                                const e3g_skin_volume *vol, const e3g_pose_params *canonical,
                                e3g_err *err);

@@ -1,5 +1,5 @@
 /* skin_volume.c — the skinning volume (skin_volume.h): voxel positions, trilinear sampling with
- * border padding, and bake/skin_volume.npz (validating loader, writer). Does not bake the volume
+ * border padding (and its gradient), and bake/skin_volume.npz (validating loader, writer). Does not bake the volume
  * (bake/volume_bake.c) or pick per-Gaussian weights (skinning.c). */
 #include "skin_volume.h"
 
@@ -64,6 +64,41 @@ void e3g_skin_volume_sample(const e3g_skin_volume *v, const double p[3], double 
             (((size_t)(iz + dz) * v->h + (iy + dy)) * v->w + (ix + dx)) * E3G_SKIN_JOINTS;
         for (int j = 0; j < E3G_SKIN_JOINTS; j++)
             out[j] += wgt * row[j];
+    }
+}
+
+/* As axis_cell, plus d(t)/dx: (n-1)/(hi-lo) strictly inside the box, 0 where the border clamps
+ * (at or beyond either face, and for NaN). */
+static void axis_cell_grad(double x, double lo, double hi, int n, int *i0, double *t, double *dt)
+{
+    double f = (x - lo) / (hi - lo) * (n - 1);
+    *dt = f > 0 && f < n - 1 ? (n - 1) / (hi - lo) : 0.0;
+    axis_cell(x, lo, hi, n, i0, t);
+}
+
+void e3g_skin_volume_sample_grad(const e3g_skin_volume *v, const double p[3], double out[55],
+                                 double jac[3 * 55])
+{
+    int ix, iy, iz;
+    double tx, ty, tz, gx, gy, gz;
+    axis_cell_grad(p[0], v->bbox_min[0], v->bbox_max[0], v->w, &ix, &tx, &gx);
+    axis_cell_grad(p[1], v->bbox_min[1], v->bbox_max[1], v->h, &iy, &ty, &gy);
+    axis_cell_grad(p[2], v->bbox_min[2], v->bbox_max[2], v->d, &iz, &tz, &gz);
+    memset(out, 0, E3G_SKIN_JOINTS * sizeof *out);
+    memset(jac, 0, 3 * E3G_SKIN_JOINTS * sizeof *jac);
+    for (int c = 0; c < 8; c++) {
+        int dz = c >> 2, dy = (c >> 1) & 1, dx = c & 1;
+        /* The same corner weight as e3g_skin_volume_sample, and its partials. */
+        double wz = dz ? tz : 1 - tz, wy = dy ? ty : 1 - ty, wx = dx ? tx : 1 - tx;
+        double sz = dz ? gz : -gz, sy = dy ? gy : -gy, sx = dx ? gx : -gx;
+        double wgt = wz * wy * wx, d[3] = {wz * wy * sx, wz * sy * wx, sz * wy * wx};
+        const float *row = v->weights +
+            (((size_t)(iz + dz) * v->h + (iy + dy)) * v->w + (ix + dx)) * E3G_SKIN_JOINTS;
+        for (int j = 0; j < E3G_SKIN_JOINTS; j++) {
+            out[j] += wgt * row[j];
+            for (int a = 0; a < 3; a++)
+                jac[a * E3G_SKIN_JOINTS + j] += d[a] * row[j];
+        }
     }
 }
 

@@ -37,6 +37,12 @@ void e3g_skin_volume_voxel(const e3g_skin_volume *v, int i, int j, int k, double
 /* Trilinear weights at p (border padding), accumulated in double. */
 void e3g_skin_volume_sample(const e3g_skin_volume *v, const double p[3], double out[55]);
 
+/* The same weights (bit-identical) and their Jacobian wrt p: jac[a * 55 + j] = d out[j] / d p[a]
+ * (a = x, y, z). Along an axis where the border clamps (p at or beyond a face of the box) that
+ * axis's partials are 0. */
+void e3g_skin_volume_sample_grad(const e3g_skin_volume *v, const double p[3], double out[55],
+                                 double jac[3 * 55]);
+
 /* The checks of the layout above; `path` names the file in messages. */
 int e3g_skin_volume_check(const e3g_skin_volume *v, const char *path, e3g_err *err);
 

@@ -1,7 +1,8 @@
 /* test_skin_volume.c — bake/skin_volume.npz through core/body/skin_volume.h: save then load
  * gives the same volume and the bytes the bake wrote before save existed; load errors (missing
  * key, wrong dtype, extents below 2, an empty box, negative or non-finite weights, rows not
- * summing to 1) name the file and the key; a failed save writes nothing. */
+ * summing to 1) name the file and the key; a failed save writes nothing; the sampler's gradient
+ * (e3g_skin_volume_sample_grad) against central differences, zero where the border clamps. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -14,6 +15,7 @@
 
 #include <math.h>
 #include <stdio.h>
+#include <string.h>
 
 /* A 2x3x4 volume whose rows put weight 1 - f on joint 0 and f on joint (voxel % 55). */
 static e3g_skin_volume *sample_volume(void)
@@ -104,12 +106,59 @@ static void test_failed_save_writes_nothing(void **state)
     e3g_skin_volume_free(v);
 }
 
+static void test_sample_grad(void **state)
+{
+    (void)state;
+    e3g_skin_volume *v = e3g_skin_volume_alloc(3, 4, 5);
+    t_rng rng = {21};
+    for (int a = 0; a < 3; a++) {
+        v->bbox_min[a] = -1 - 0.5 * a;
+        v->bbox_max[a] = 1 + 0.25 * a;
+    }
+    for (int i = 0; i < 60 * 55; i++)
+        v->weights[i] = (float)t_urand(&rng);
+    const double h = 1e-7;
+    for (int q = 0; q < 200; q++) {
+        /* Inside the box, off the voxel planes; every 4th point beyond one face on axis q % 3. */
+        double p[3], w[55], ws[55], jac[3 * 55];
+        const int n[3] = {5, 4, 3};
+        for (int a = 0; a < 3; a++) {
+            double cell = (v->bbox_max[a] - v->bbox_min[a]) / (n[a] - 1);
+            p[a] = v->bbox_min[a] + cell * (floor(t_urange(&rng, 0, n[a] - 1)) +
+                                            t_urange(&rng, 0.01, 0.99));
+        }
+        int out = q % 4 == 0 ? q % 3 : -1;
+        if (out >= 0)
+            p[out] = q % 8 ? v->bbox_max[out] + 0.3 : v->bbox_min[out] - 0.3;
+        e3g_skin_volume_sample_grad(v, p, w, jac);
+        e3g_skin_volume_sample(v, p, ws);
+        assert_memory_equal(w, ws, sizeof w);
+        for (int a = 0; a < 3; a++) {
+            double pp[3] = {p[0], p[1], p[2]}, pm[3] = {p[0], p[1], p[2]}, wp[55], wm[55];
+            pp[a] += h;
+            pm[a] -= h;
+            e3g_skin_volume_sample(v, pp, wp);
+            e3g_skin_volume_sample(v, pm, wm);
+            for (int j = 0; j < 55; j++) {
+                double fd = (wp[j] - wm[j]) / (2 * h);
+                if (a == out)
+                    assert_true(jac[a * 55 + j] == 0.0 && fd == 0.0);
+                else if (fabs(fd - jac[a * 55 + j]) > 1e-6)
+                    fail_msg("point %d axis %d joint %d: analytic %.9g, finite difference %.9g",
+                             q, a, j, jac[a * 55 + j], fd);
+            }
+        }
+    }
+    e3g_skin_volume_free(v);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_round_trip),
         cmocka_unit_test(test_load_errors),
         cmocka_unit_test(test_failed_save_writes_nothing),
+        cmocka_unit_test(test_sample_grad),
     };
     return cmocka_run_group_tests(tests, t_scratch_setup, t_scratch_teardown);
 }
