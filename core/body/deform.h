@@ -12,7 +12,9 @@
  *   x_d   = T x_s                        (the posed centre)
  *   M     = T Tinv (3x3 part, not re-orthonormalised)
  *   R     = M R0 Rodrigues(r)            R0 = the anchor frame as columns (tangent, bitangent,
- *                                         normal), right-handed (the reference's is a reflection)
+ *                                         normal), right-handed (the reference's is a reflection);
+ *                                         Rodrigues exact, by series below |r| = 0.05 (smooth at
+ *                                         r = 0; no 1e-8 on the angle as smplx's)
  * and, once the base scales of the posed centres are known (scales.h, e3g_posed_scales),
  *   s     = (rho + 1) * base,  Sigma = R diag(s^2) R^T   (e3g_deform_cov)
  * as the reference code (olivia23333/E3Gen, smplx_deformer.py) computes it. Arithmetic in double,

@@ -6,6 +6,7 @@ benchmarks = {
   'views' : [views_dep, subdiv_dep, synth_dep],
   'raster' : [splat_dep, image_dep],
   'nn' : [nn_dep],
+  'deform' : [body_dep, bake_dep, subdiv_dep, synth_dep],
 }
 foreach name, deps : benchmarks
   executable('bench_' + name, 'bench_' + name + '.c', dependencies : deps)
