@@ -12,7 +12,9 @@
  *   x_d   = T x_s                        (the posed centre)
  *   M     = T Tinv (3x3 part, not re-orthonormalised)
  *   R     = M R0 Rodrigues(r)            R0 = the anchor frame as columns (tangent, bitangent,
- *                                         normal), right-handed (the reference's is a reflection)
+ *                                         normal), right-handed (the reference's is a reflection);
+ *                                         Rodrigues exact, by series below |r| = 0.05 (smooth at
+ *                                         r = 0; no 1e-8 on the angle as smplx's)
  * and, once the base scales of the posed centres are known (scales.h, e3g_posed_scales),
  *   s     = (rho + 1) * base,  Sigma = R diag(s^2) R^T   (e3g_deform_cov)
  * as the reference code (olivia23333/E3Gen, smplx_deformer.py) computes it. Arithmetic in double,
@@ -33,9 +35,11 @@ typedef struct e3g_deformer e3g_deformer;
 
 /* The canonical side, built once per template. body: the model (J_regressor, shapedirs for the
  * joints of each subject's shape); dense: the anchors (position, frame, part, weights, shapedirs,
- * posedirs); vol: the skinning volume; canonical: the canonical pose (NULL = the zero pose: A0 =
- * identity, P0 = 0). The deformer keeps pointers to body, dense and vol: they must outlive it.
- * Errors: a dense template whose K split does not fit the body, inconsistent counts. */
+ * posedirs); vol: the skinning volume; canonical: the canonical pose (NULL = the zero pose with
+ * flat hands, betas 0, transl 0: A0 = identity, P0 = 0; the reference's canonical pose has posed
+ * hands and transl (0, 0.35, 0), so callers pass theirs). The deformer keeps pointers to body,
+ * dense and vol: they must outlive it. Errors: a dense template whose K split does not fit the
+ * body, inconsistent counts, a non-finite canonical pose. */
 e3g_deformer *e3g_deformer_new(const e3g_body *body, const e3g_dense *dense,
                                const e3g_skin_volume *vol, const e3g_pose_params *canonical,
                                e3g_err *err);
