@@ -9,7 +9,9 @@
  * parameters, posed by e3g_body_lbs with transl added last (scale 1), give the body under
  * mesh.obj; so synthetic subjects have transl 0 and normalised THuman2.0 scans transl
  * (0, 0.35, 0) (the normalisation's offset; the fit's own scale and transl are kept as
- * "source_scale" / "source_transl"). */
+ * "source_scale" / "source_transl").
+ * A novel pose (e3g-scans --pose P.json, synthetic subjects only) replaces the subject's pose and
+ * keeps its identity: see e3g_scan_pose below. */
 #ifndef E3G_SCANS_H
 #define E3G_SCANS_H
 
@@ -55,12 +57,36 @@ int e3g_scan_write(const char *out_dir, const char *id, const char *source, cons
 
 /* ---- synthetic subjects ---- */
 
+/* A novel pose for synthetic subjects, read from the pose JSON of `e3g-body pose` (README). It
+ * replaces global_orient, body_pose, jaw_pose, leye_pose, reye_pose and transl always (a key P
+ * lacks means zeros, as e3g-body pose reads it, so every subject stands exactly in P); each hand
+ * and the expression only when P has the key (else the subject keeps its own). P's hands must be
+ * 12 PCA coefficients ("hand_pca": 12, hands_mean added: flat_hand_mean absent or false), as
+ * smplx.json stores them; 45-d axis-angle hands have no exact 12-PCA form and are refused, and so
+ * are betas (the subject keeps its shape) and more than 10 expression coefficients. */
+typedef struct e3g_scan_pose {
+    double global_orient[3], body_pose[63], jaw_pose[3], leye_pose[3], reye_pose[3], transl[3];
+    int has_left_hand, has_right_hand, has_expression;
+    double left_hand_pose[12], right_hand_pose[12], expression[10]; /* zero-padded */
+} e3g_scan_pose;
+
+/* Errors name the file and the key. */
+int e3g_scan_pose_load(const char *path, e3g_scan_pose *pose, e3g_err *err);
+/* Puts the pose into p (see e3g_scan_pose); betas, scale and source_* are left alone. */
+void e3g_scan_pose_apply(const e3g_scan_pose *pose, e3g_scan_params *p);
+
 typedef struct e3g_synth_subject_opts {
     uint64_t seed;     /* [pipeline] seed */
     int texture_size;  /* atlas side in texels */
+    const e3g_scan_pose *pose; /* NULL: the subject's own random pose */
 } e3g_synth_subject_opts;
 
-/* Subject `index` (id s%04d): deterministic in (seed, index, body), whatever the thread. */
+/* Subject `index` (id s%04d): deterministic in (seed, index, body), whatever the thread. With
+ * o->pose the same subject (shape, look, clothing selection and offsets, texture.png byte for
+ * byte) in that pose: the clothing is built on the body in the subject's own pose for painting
+ * and again on the body in o->pose for the vertices, with the same topology and UVs; shoe-sole
+ * thickness keeps the own pose's values, and a skirt hangs around the legs of o->pose (length and
+ * flare its own). params holds the parameters actually used. */
 int e3g_synth_subject(const e3g_body *body, const e3g_synth_subject_opts *o, int index,
                       e3g_scan *out, e3g_err *err);
 

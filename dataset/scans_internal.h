@@ -78,6 +78,8 @@ typedef struct e3g_subject_geom {
     double rest_joints[55 * 3], posed_joints[55 * 3];
     double A[55 * 12];   /* joint transforms of the pose */
     int32_t *dominant;   /* per vertex: joint of largest skinning weight */
+    const double *own_normals; /* the posed normals in the subject's own pose, which fix the
+                                  pose-independent sizes (shoe soles); NULL: normals */
 } e3g_subject_geom;
 
 /* Builds every layer of the look (skin always; shirt, legwear, hair, shoes). layers[k] left

@@ -331,11 +331,13 @@ static void fill(double *x, int n, double value)
         x[i] = value;
 }
 
-/* Shoes are thicker under the sole. */
+/* Shoes are thicker under the sole (where the normal points down in the subject's own pose, so
+ * the shoe is the same in any pose). */
 static void shoe_offsets(const e3g_subject_geom *g, const uint8_t *sel, double *offset)
 {
+    const double *n = g->own_normals ? g->own_normals : g->normals;
     for (int v = 0; v < g->body->nv; v++)
-        offset[v] = sel[v] ? 0.008 + 0.012 * fmax(0.0, -g->normals[3 * v + 1]) : 0.0;
+        offset[v] = sel[v] ? 0.008 + 0.012 * fmax(0.0, -n[3 * v + 1]) : 0.0;
 }
 
 int e3g_layers_build(const e3g_subject_geom *g, const e3g_look *look,

@@ -1,8 +1,9 @@
 /* scans_main.c — the `e3g-scans` program (stage "scans"): synthetic clothed subjects from the body
- * model, or a THuman2.0-layout folder normalised, written as OUT/<id>/{mesh.obj, mesh.mtl,
- * texture.png, smplx.json}. Subjects run in parallel (one per job, results identical for any
- * thread count); a scan that fails is reported by name and skipped, and the run then ends
- * non-zero listing the failures unless [scans] allow_failures is set. Thin: plan, library, report. */
+ * model (optionally all in one novel pose, --pose), or a THuman2.0-layout folder normalised,
+ * written as OUT/<id>/{mesh.obj, mesh.mtl, texture.png, smplx.json}. Subjects run in parallel
+ * (one per job, results identical for any thread count); a scan that fails is reported by name
+ * and skipped, and the run then ends non-zero listing the failures unless [scans] allow_failures
+ * is set. Thin: plan, library, report. */
 #include "body.h"
 #include "cli.h"
 #include "config.h"
@@ -21,7 +22,7 @@
 
 typedef struct scans_args {
     const char *config, *model, *out_dir, *subjects, *source, *thuman_dir, *smplx_dir;
-    const char *texture_size, *seed;
+    const char *texture_size, *seed, *pose;
     int allow_failures;
 } scans_args;
 
@@ -29,13 +30,18 @@ static void usage(FILE *fp)
 {
     fputs("usage: e3g-scans [--config CFG] [--model body/model.npz] --out-dir scans/\n"
           "                 [--subjects N] [--source synthetic|thuman2] [--thuman-dir DIR]\n"
-          "                 [--smplx-dir DIR] [--texture-size N] [--seed S] [--allow-failures]\n"
+          "                 [--smplx-dir DIR] [--texture-size N] [--seed S] [--pose P.json]\n"
+          "                 [--allow-failures]\n"
           "       e3g-scans --version | --help\n"
           "\n"
           "Stage 'scans': writes OUT/<id>/{mesh.obj, mesh.mtl, texture.png, smplx.json} per subject.\n"
           "synthetic (default): N clothed subjects s0000, s0001, ... made from the body model\n"
           "  (--model, required), random shape, mild pose, clothing, hair and textures from seed S\n"
           "  ([pipeline] seed); texture atlas N x N texels ([scans] texture_size).\n"
+          "  --pose P.json: the same subjects (shape, clothing, texture) in the pose of P (pose JSON\n"
+          "  as e3g-body pose reads it, without betas): global_orient, body_pose, jaw, eyes and\n"
+          "  transl from P (missing keys: zeros), hands (12 PCA, \"hand_pca\": 12) and expression\n"
+          "  from P when given, else the subject's own; smplx.json holds what was used.\n"
           "thuman2: every DIR/<id>/<id>.obj with its texture and SMPL-X fit (SMPLX_DIR/<id>/\n"
           "  smplx_param.pkl, default DIR/<id>/smplx_param.pkl), normalised (v - transl) / scale +\n"
           "  (0, 0.35, 0). A scan that fails is reported and skipped; the run exits 1 listing the\n"
@@ -60,6 +66,7 @@ static int parse_args(int argc, char **argv, scans_args *a)
         {"--smplx-dir", E3G_CLI_VALUE, .value = &a->smplx_dir},
         {"--texture-size", E3G_CLI_VALUE, .value = &a->texture_size},
         {"--seed", E3G_CLI_VALUE, .value = &a->seed},
+        {"--pose", E3G_CLI_VALUE, .value = &a->pose},
         {"--allow-failures", E3G_CLI_FLAG, .flag = &a->allow_failures, .set = 1},
         {0},
     };
@@ -73,6 +80,8 @@ typedef struct scans_plan {
     int subjects, texture_size, max_scans, allow_failures;
     uint64_t seed;
     const char *thuman_dir, *smplx_dir, *model, *out_dir;
+    int has_pose;
+    e3g_scan_pose pose; /* --pose, when has_pose */
 } scans_plan;
 
 static int make_plan(const scans_args *a, const e3g_config *cfg, scans_plan *p)
@@ -119,6 +128,12 @@ static int make_plan(const scans_args *a, const e3g_config *cfg, scans_plan *p)
         fprintf(stderr, "e3g-scans: synthetic subjects need --model body/model.npz\n");
         return -1;
     }
+    if (a->pose && p->thuman) {
+        fprintf(stderr, "e3g-scans: option '--pose': only synthetic subjects can be posed anew; a "
+                "THuman2.0 scan is captured in its own pose (drop --pose or use --source "
+                "synthetic)\n");
+        return -1;
+    }
     return 0;
 }
 
@@ -141,7 +156,8 @@ static void run_one(batch *b, int i)
     if (b->plan->thuman) {
         rc = e3g_thuman_load(b->plan->thuman_dir, b->plan->smplx_dir, b->ids[i], &s, &err);
     } else {
-        e3g_synth_subject_opts o = {b->plan->seed, b->plan->texture_size};
+        e3g_synth_subject_opts o = {b->plan->seed, b->plan->texture_size,
+                                    b->plan->has_pose ? &b->plan->pose : NULL};
         rc = e3g_synth_subject(b->body, &o, i, &s, &err);
     }
     if (rc == 0) {
@@ -220,7 +236,8 @@ static int run_batch(const scans_plan *p, const e3g_body *body)
         return 1;
     }
     b.errors = e3g_calloc((size_t)b.n, sizeof *b.errors);
-    e3g_info("%s: %d subject(s) into %s", p->thuman ? "THuman2.0" : "synthetic", b.n, p->out_dir);
+    e3g_info("%s: %d subject(s) into %s%s", p->thuman ? "THuman2.0" : "synthetic", b.n, p->out_dir,
+             p->has_pose ? " in the pose of --pose" : "");
     b.progress = e3g_progress_begin("subjects", b.n);
     e3g_parallel_for(b.n, 1, run_chunk, &b);
     e3g_progress_end(b.progress);
@@ -249,6 +266,14 @@ int main(int argc, char **argv)
     if (make_plan(&a, cfg, &plan) != 0) {
         e3g_config_free(cfg);
         return E3G_CLI_EXIT_USAGE;
+    }
+    if (a.pose) {
+        if (e3g_scan_pose_load(a.pose, &plan.pose, &err) != 0) {
+            fprintf(stderr, "e3g-scans: option '--pose': %s\n", err.msg);
+            e3g_config_free(cfg);
+            return 1;
+        }
+        plan.has_pose = 1;
     }
     e3g_body *body = NULL;
     if (!plan.thuman && e3g_body_load(plan.model, &body, &err) != 0) {

@@ -2,7 +2,8 @@
  * a xoshiro256** from (seed, index), so a subject never depends on the thread that made it), the
  * random SMPL-X parameters of a synthetic subject (shape, mild standing pose, hands, jaw, eyes,
  * expression) and its look (clothes, colours, patterns, hair), the 123-number layout and the
- * smplx.json writer. Does not pose or paint anything. */
+ * smplx.json writer, and a novel pose (--pose P.json) read and put into a subject's parameters.
+ * Does not pose or paint anything. */
 #include "scans_internal.h"
 
 #include "e3g_math.h"
@@ -287,4 +288,77 @@ int e3g_scan_params_write_json(const char *path, const char *id, const char *sou
                                    JSON_REAL_PRECISION(17), err);
     json_decref(root);
     return rc;
+}
+
+/* ---- a novel pose (--pose P.json) ---- */
+
+/* What e3g_pose_params_load_json cannot say: which keys P has, and the keys P may not have. */
+static int check_pose_keys(const char *path, const json_t *root, e3g_scan_pose *pose,
+                           e3g_err *err)
+{
+    if (!json_is_object(root))
+        return 0; /* e3g_pose_params_load_json names it */
+    if (json_object_get(root, "betas"))
+        return e3g_fail(err, "%s: key 'betas': a novel pose keeps each subject's own shape; "
+                        "remove betas from the pose file", path);
+    const json_t *pca = json_object_get(root, "hand_pca");
+    const json_t *flat = json_object_get(root, "flat_hand_mean");
+    pose->has_left_hand = json_object_get(root, "left_hand_pose") != NULL;
+    pose->has_right_hand = json_object_get(root, "right_hand_pose") != NULL;
+    pose->has_expression = json_object_get(root, "expression") != NULL;
+    if ((pose->has_left_hand || pose->has_right_hand || pca) &&
+        !(json_is_integer(pca) && json_integer_value(pca) == E3G_SCANS_HAND_PCA))
+        return e3g_fail(err, "%s: key 'hand_pca': hand poses of scan subjects are %d PCA "
+                        "coefficients (as smplx.json stores them): give left_hand_pose / "
+                        "right_hand_pose as %d numbers with \"hand_pca\": %d, or leave the hand "
+                        "keys out to keep each subject's own hands", path, E3G_SCANS_HAND_PCA,
+                        E3G_SCANS_HAND_PCA, E3G_SCANS_HAND_PCA);
+    if (flat && !json_is_false(flat))
+        return e3g_fail(err, "%s: key 'flat_hand_mean': scan subjects' hands add hands_mean "
+                        "(smplx.json has flat_hand_mean false); omit it or set it false", path);
+    return 0;
+}
+
+int e3g_scan_pose_load(const char *path, e3g_scan_pose *pose, e3g_err *err)
+{
+    memset(pose, 0, sizeof *pose);
+    json_t *root = json_load_file(path, JSON_REJECT_DUPLICATES, NULL);
+    int rc = root ? check_pose_keys(path, root, pose, err) : 0;
+    json_decref(root);
+    e3g_pose_params pp;
+    if (rc == 0 && e3g_pose_params_load_json(path, &pp, err) != 0)
+        rc = -1;
+    if (rc == 0 && pp.n_expression > E3G_SCANS_NEXPR)
+        rc = e3g_fail(err, "%s: key 'expression': expected at most %d numbers (smplx.json holds "
+                      "%d), got %d", path, E3G_SCANS_NEXPR, E3G_SCANS_NEXPR, pp.n_expression);
+    if (rc != 0) {
+        memset(pose, 0, sizeof *pose);
+        return -1;
+    }
+    memcpy(pose->global_orient, pp.global_orient, sizeof pose->global_orient);
+    memcpy(pose->body_pose, pp.body_pose, sizeof pose->body_pose);
+    memcpy(pose->jaw_pose, pp.jaw_pose, sizeof pose->jaw_pose);
+    memcpy(pose->leye_pose, pp.leye_pose, sizeof pose->leye_pose);
+    memcpy(pose->reye_pose, pp.reye_pose, sizeof pose->reye_pose);
+    memcpy(pose->transl, pp.transl, sizeof pose->transl);
+    memcpy(pose->left_hand_pose, pp.left_hand_pose, sizeof pose->left_hand_pose);
+    memcpy(pose->right_hand_pose, pp.right_hand_pose, sizeof pose->right_hand_pose);
+    memcpy(pose->expression, pp.expression, sizeof pose->expression); /* zeros past n */
+    return 0;
+}
+
+void e3g_scan_pose_apply(const e3g_scan_pose *pose, e3g_scan_params *p)
+{
+    memcpy(p->global_orient, pose->global_orient, sizeof p->global_orient);
+    memcpy(p->body_pose, pose->body_pose, sizeof p->body_pose);
+    memcpy(p->jaw_pose, pose->jaw_pose, sizeof p->jaw_pose);
+    memcpy(p->leye_pose, pose->leye_pose, sizeof p->leye_pose);
+    memcpy(p->reye_pose, pose->reye_pose, sizeof p->reye_pose);
+    memcpy(p->transl, pose->transl, sizeof p->transl);
+    if (pose->has_left_hand)
+        memcpy(p->left_hand_pose, pose->left_hand_pose, sizeof p->left_hand_pose);
+    if (pose->has_right_hand)
+        memcpy(p->right_hand_pose, pose->right_hand_pose, sizeof p->right_hand_pose);
+    if (pose->has_expression)
+        memcpy(p->expression, pose->expression, sizeof p->expression);
 }
