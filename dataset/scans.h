@@ -82,11 +82,11 @@ typedef struct e3g_synth_subject_opts {
 } e3g_synth_subject_opts;
 
 /* Subject `index` (id s%04d): deterministic in (seed, index, body), whatever the thread. With
- * o->pose the same subject (shape, look, clothing selection and offsets, texture.png byte for
- * byte) in that pose: the clothing is built on the body in the subject's own pose for painting
- * and again on the body in o->pose for the vertices, with the same topology and UVs; shoe-sole
- * thickness keeps the own pose's values, and a skirt hangs around the legs of o->pose (length and
- * flare its own). params holds the parameters actually used. */
+ * o->pose the same subject (shape, look, texture.png byte for byte) in that pose: the clothing is
+ * cut, sized and painted on the body in the subject's own pose, then moved onto the body in
+ * o->pose (each clothing vertex over the same body vertex, at the same lift along the normal), and
+ * a skirt hangs around the legs of o->pose with its own length and flare; so the OBJ differs only
+ * in its vertex positions. params holds the parameters actually used. */
 int e3g_synth_subject(const e3g_body *body, const e3g_synth_subject_opts *o, int index,
                       e3g_scan *out, e3g_err *err);
 

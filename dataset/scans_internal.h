@@ -57,11 +57,15 @@ enum { LAYER_SKIN, LAYER_SHIRT, LAYER_LEGS, LAYER_HAIR, LAYER_SHOES, LAYER_COUNT
 
 /* A layer's triangles with per-corner UVs in the layer's own [0,1]^2 chart space (mapped into
  * its atlas tile later) and, per vertex, the rest-pose "paint" position the procedural textures
- * are evaluated at (so patterns move with the body). */
+ * are evaluated at (so patterns move with the body). A layer cut from the body also keeps, per
+ * vertex, the body vertex under it and its lift along the normal, so it can follow the body into
+ * another pose; the skirt (src NULL) is rebuilt around the legs instead. */
 typedef struct e3g_layer {
     int nv, nf, nuv;
     double *verts;   /* posed, nv x 3 */
     double *paint;   /* rest-pose coordinates, nv x 3 */
+    int32_t *src;    /* body vertex under each vertex, or NULL (the skirt) */
+    double *lift;    /* metres along the posed normal, nv (with src) */
     int32_t *faces;  /* nf x 3 */
     double *uv;      /* nuv x 2 */
     int32_t *uv_faces;
@@ -78,14 +82,18 @@ typedef struct e3g_subject_geom {
     double rest_joints[55 * 3], posed_joints[55 * 3];
     double A[55 * 12];   /* joint transforms of the pose */
     int32_t *dominant;   /* per vertex: joint of largest skinning weight */
-    const double *own_normals; /* the posed normals in the subject's own pose, which fix the
-                                  pose-independent sizes (shoe soles); NULL: normals */
 } e3g_subject_geom;
 
 /* Builds every layer of the look (skin always; shirt, legwear, hair, shoes). layers[k] left
  * empty (nf 0) when the look has none. */
 int e3g_layers_build(const e3g_subject_geom *g, const e3g_look *look, e3g_layer layers[LAYER_COUNT],
                      e3g_err *err);
+/* Moves layers built (and painted) on the subject in its own pose onto g, the same subject in
+ * another pose: body-cut layers to g's posed vertices plus their own lifts along g's normals, the
+ * skirt rebuilt around g's legs (its own length and flare). Topology, UVs and paint unchanged, so
+ * the selections and sizes stay those of the own pose. */
+void e3g_layers_repose(const e3g_subject_geom *g, const e3g_look *look,
+                       e3g_layer layers[LAYER_COUNT]);
 
 /* ---- painting ---- */
 

@@ -3,7 +3,8 @@
  * skinning joint and rest-pose position relative to the joints), pushed out along the posed
  * vertex normals; a skirt is its own flared tube hanging from the waist around the legs; the skin
  * layer is the body minus the faces hidden under offset clothing. Each layer keeps the body's
- * per-corner UVs (chart space) and rest positions for painting. No texturing here. */
+ * per-corner UVs (chart space) and rest positions for painting, and can be moved onto the same
+ * subject in another pose (e3g_layers_repose). No texturing here. */
 #include "scans_internal.h"
 
 #include "e3g_math.h"
@@ -26,6 +27,8 @@ void e3g_layer_free(e3g_layer *l)
     free(l->faces);
     free(l->uv);
     free(l->uv_faces);
+    free(l->src);
+    free(l->lift);
     memset(l, 0, sizeof *l);
 }
 
@@ -68,10 +71,14 @@ static void layer_from_faces(const e3g_subject_geom *g, const uint8_t *face_mask
     out->uv = e3g_malloc((size_t)(out->nuv ? out->nuv : 1) * 2 * sizeof(double));
     out->faces = e3g_malloc((size_t)(nf ? nf : 1) * 3 * sizeof(int32_t));
     out->uv_faces = e3g_malloc((size_t)(nf ? nf : 1) * 3 * sizeof(int32_t));
+    out->src = e3g_malloc((size_t)(out->nv ? out->nv : 1) * sizeof(int32_t));
+    out->lift = e3g_malloc((size_t)(out->nv ? out->nv : 1) * sizeof(double));
     for (int v = 0; v < b->nv; v++) {
         if (vmap[v] < 0)
             continue;
         double d = offset ? offset[v] : 0.0;
+        out->src[vmap[v]] = v;
+        out->lift[vmap[v]] = d;
         for (int k = 0; k < 3; k++) {
             out->verts[3 * vmap[v] + k] = g->posed[3 * v + k] + d * g->normals[3 * v + k];
             out->paint[3 * vmap[v] + k] = g->rest[3 * v + k];
@@ -331,13 +338,11 @@ static void fill(double *x, int n, double value)
         x[i] = value;
 }
 
-/* Shoes are thicker under the sole (where the normal points down in the subject's own pose, so
- * the shoe is the same in any pose). */
+/* Shoes are thicker under the sole. */
 static void shoe_offsets(const e3g_subject_geom *g, const uint8_t *sel, double *offset)
 {
-    const double *n = g->own_normals ? g->own_normals : g->normals;
     for (int v = 0; v < g->body->nv; v++)
-        offset[v] = sel[v] ? 0.008 + 0.012 * fmax(0.0, -n[3 * v + 1]) : 0.0;
+        offset[v] = sel[v] ? 0.008 + 0.012 * fmax(0.0, -g->normals[3 * v + 1]) : 0.0;
 }
 
 int e3g_layers_build(const e3g_subject_geom *g, const e3g_look *look,
@@ -393,4 +398,26 @@ int e3g_layers_build(const e3g_subject_geom *g, const e3g_look *look,
                             "model's regions do not match what the layer builder expects)", k);
         }
     return 0;
+}
+
+void e3g_layers_repose(const e3g_subject_geom *g, const e3g_look *look,
+                       e3g_layer layers[LAYER_COUNT])
+{
+    for (int k = 0; k < LAYER_COUNT; k++) {
+        e3g_layer *l = &layers[k];
+        if (l->nv == 0)
+            continue;
+        if (!l->src) { /* the skirt: same rings and segments, around the legs of this pose */
+            e3g_layer skirt;
+            build_skirt(g, look, &skirt);
+            memcpy(l->verts, skirt.verts, (size_t)l->nv * 3 * sizeof(double));
+            e3g_layer_free(&skirt);
+            continue;
+        }
+        for (int i = 0; i < l->nv; i++) {
+            int v = l->src[i];
+            for (int c = 0; c < 3; c++)
+                l->verts[3 * i + c] = g->posed[3 * v + c] + l->lift[i] * g->normals[3 * v + c];
+        }
+    }
 }

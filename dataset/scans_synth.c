@@ -1,8 +1,8 @@
 /* scans_synth.c — one synthetic clothed subject: random parameters and look from the subject's
  * own random stream, the body posed by e3g_body_lbs, clothing layers over it (scans_layers.c),
  * the atlas painted (scans_paint.c), and the layers joined into one textured mesh (separate
- * shells in one OBJ); with a novel pose, the layers rebuilt on the body in that pose and their
- * vertices moved into the painted ones. Also writing a subject's folder, shared with the
+ * shells in one OBJ); with a novel pose, the painted layers moved onto the body in that pose.
+ * Also writing a subject's folder, shared with the
  * THuman2.0 reader. */
 #include "scans_internal.h"
 
@@ -84,34 +84,6 @@ static e3g_mesh *join_layers(const e3g_layer layers[LAYER_COUNT])
     return m;
 }
 
-/* The layers of the subject in pose_params, vertices only: built on that pose's body with the
- * own pose's normals for the pose-independent sizes, then moved into the own-pose layers (whose
- * topology, UVs and paint they share: the selections depend on the rest shape and the look). */
-static int repose_layers(const e3g_body *body, const e3g_scan_params *pose_params,
-                         const e3g_subject_geom *own, const e3g_look *look,
-                         e3g_layer layers[LAYER_COUNT], e3g_err *err)
-{
-    e3g_subject_geom g;
-    e3g_layer moved[LAYER_COUNT];
-    int rc = geom_build(body, pose_params, &g, err);
-    g.own_normals = own->normals;
-    if (rc == 0)
-        rc = e3g_layers_build(&g, look, moved, err);
-    geom_free(&g);
-    if (rc != 0)
-        return -1;
-    for (int k = 0; k < LAYER_COUNT && rc == 0; k++) {
-        if (moved[k].nv != layers[k].nv || moved[k].nf != layers[k].nf ||
-            memcmp(moved[k].faces, layers[k].faces, (size_t)moved[k].nf * 3 * sizeof(int32_t)))
-            rc = e3g_fail(err, "clothing layer %d changed its topology with the pose", k);
-        else
-            memcpy(layers[k].verts, moved[k].verts, (size_t)moved[k].nv * 3 * sizeof(double));
-    }
-    for (int k = 0; k < LAYER_COUNT; k++)
-        e3g_layer_free(&moved[k]);
-    return rc;
-}
-
 int e3g_synth_subject(const e3g_body *body, const e3g_synth_subject_opts *o, int index,
                       e3g_scan *out, e3g_err *err)
 {
@@ -137,7 +109,11 @@ int e3g_synth_subject(const e3g_body *body, const e3g_synth_subject_opts *o, int
     int rc = 0;
     if (o->pose) { /* the same subject, painted above in its own pose, moved into the novel one */
         e3g_scan_pose_apply(o->pose, &out->params);
-        rc = repose_layers(body, &out->params, &g, &look, layers, err);
+        e3g_subject_geom gp;
+        rc = geom_build(body, &out->params, &gp, err);
+        if (rc == 0)
+            e3g_layers_repose(&gp, &look, layers);
+        geom_free(&gp);
     }
     if (rc == 0)
         out->mesh = join_layers(layers);

@@ -4,7 +4,10 @@
 # beyond the body) and carry 123 parameters that reproduce the body (e3g-body pose, compared by
 # numpy); a THuman2.0-layout folder made from two of them (scaled and shifted, numpy-pickled fits,
 # one with the material0.png fallback) plus a corrupt OBJ and a truncated PNG gives 2 normalised
-# scans back exactly, names the broken ones and exits 1 (0 with --allow-failures); config keys and errors.
+# scans back exactly, names the broken ones and exits 1 (0 with --allow-failures); config keys and errors;
+# --pose: the same subjects in configs/poses/novel.json (textures byte-identical, OBJ differing only in
+# its vertex lines, smplx.json the parameters used and posing the body under the clothes, clothing
+# on the posed body), the subject's own pose as P giving its files byte for byte, and the errors.
 # Env: E3G_BUILD_ROOT, E3G_SOURCE_ROOT, E3G_PYTHON (set by meson test). Prints "ok - ..." lines.
 
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
@@ -175,5 +178,123 @@ check "--version" [ "$("$SCANS" --version)" = "e3g-scans 0.1.0 (scans-1)" ]
 check "synthetic without --model: usage error" sh -c "[ $? -eq 2 ] && grep -q 'need --model' f.log"
 "$SCANS" --model nothere.npz --out-dir F >f.log 2>&1
 check "missing model: exit 1 naming it" sh -c "[ $? -eq 1 ] && grep -q nothere.npz f.log"
+
+# 5. --pose: the same subjects in a novel pose.
+NOVEL="$SRC/configs/poses/novel.json"
+SUBS="s0000 s0001 s0002 s0003 s0004"
+E3G_THREADS=2 "$SCANS" --model model.npz --out-dir W --subjects 5 --texture-size 128 --seed 3 \
+    >w.log 2>&1
+E3G_THREADS=2 "$SCANS" --model model.npz --out-dir P --subjects 5 --texture-size 128 --seed 3 \
+    --pose "$NOVEL" >p.log 2>&1
+check "--pose run exits 0" [ $? -eq 0 ]
+E3G_THREADS=1 "$SCANS" --model model.npz --out-dir P1 --subjects 5 --texture-size 128 --seed 3 \
+    --pose "$NOVEL" >p1.log 2>&1
+check "--pose: 1 and 2 threads give byte-identical subjects" diff -r P P1
+ok=1
+for s in $SUBS; do cmp -s W/$s/texture.png P/$s/texture.png || ok=0; done
+check "--pose: every texture.png byte-identical to the one without --pose (s0004 wears a skirt)" \
+    [ $ok -eq 1 ]
+ok=1
+for s in $SUBS; do
+    cmp -s W/$s/mesh.mtl P/$s/mesh.mtl || ok=0
+    cmp -s W/$s/mesh.obj P/$s/mesh.obj && ok=0
+    [ "$(grep -c '^v ' W/$s/mesh.obj)" = "$(grep -c '^v ' P/$s/mesh.obj)" ] || ok=0
+    grep -v '^v ' W/$s/mesh.obj >W_$s.rest
+    grep -v '^v ' P/$s/mesh.obj >P_$s.rest
+    cmp -s W_$s.rest P_$s.rest || ok=0
+done
+check "--pose: mesh.obj differs from the one without --pose only in its vertex lines" [ $ok -eq 1 ]
+"$PY" - W P "$NOVEL" >py5.log 2>&1 <<'EOF'
+import json, sys, numpy as np
+w, p, novel = sys.argv[1], sys.argv[2], json.load(open(sys.argv[3]))
+names = ["scale", "transl", "global_orient", "body_pose", "betas", "left_hand_pose",
+         "right_hand_pose", "jaw_pose", "leye_pose", "reye_pose", "expression"]
+for s in ["s0000", "s0001", "s0002", "s0003", "s0004"]:
+    jw, jp = json.load(open(f"{w}/{s}/smplx.json")), json.load(open(f"{p}/{s}/smplx.json"))
+    for k in ["global_orient", "body_pose", "jaw_pose", "leye_pose", "reye_pose", "transl"]:
+        assert jp[k] == novel[k], f"{s}: {k} is not the pose file's"
+    for k in ["scale", "betas", "left_hand_pose", "right_hand_pose", "expression", "source_scale",
+              "source_transl", "hand_pca", "flat_hand_mean", "id", "source"]:
+        assert jp[k] == jw[k], f"{s}: {k} changed with --pose"
+    assert jp["body_pose"] != jw["body_pose"]
+    assert sum((jp[k] for k in names), []) == jp["params_123"]
+    pose = {k: jp[k] for k in names if k != "scale"}
+    pose["hand_pca"] = 12
+    json.dump(pose, open(f"{s}_novel_pose.json", "w"))
+    for d in (w, p):
+        v = [[float(x) for x in l.split()[1:4]] for l in open(f"{d}/{s}/mesh.obj")
+             if l.startswith("v ")]
+        np.save(f"{s}_{d}_verts.npy", np.array(v))
+# The subject's own pose as P (hands as 12 PCA, expression too).
+j = json.load(open(f"{w}/s0003/smplx.json"))
+own = {k: j[k] for k in ["global_orient", "body_pose", "jaw_pose", "leye_pose", "reye_pose",
+                         "transl", "left_hand_pose", "right_hand_pose", "expression"]}
+own["hand_pca"] = 12
+json.dump(own, open("own_pose.json", "w"))
+print("ok")
+EOF
+check "--pose: smplx.json holds P's pose and the subject's betas, hands and expression" \
+    grep -q '^ok$' py5.log || show py5.log
+for s in s0001 s0004; do
+    "$BODY" pose --model model.npz --params ${s}_novel_pose.json --out ${s}_novel.npz >>pose.log 2>&1
+done
+"$PY" - model.npz >py6.log 2>&1 <<'EOF'
+import sys, numpy as np
+model = np.load(sys.argv[1])
+keep = np.flatnonzero(model["part_labels"] != 0)[::2]  # every other face/hand vertex
+def nearest(a, b):
+    return np.concatenate([np.sqrt(((c[:, None, :] - b[None, :, :]) ** 2).sum(-1)).min(1)
+                           for c in np.array_split(a, max(1, len(a) // 100))])
+for s in ["s0001", "s0004"]:
+    body = np.load(f"{s}_novel.npz")["vertices"]
+    mw, mp = np.load(f"{s}_W_verts.npy"), np.load(f"{s}_P_verts.npy")
+    d = nearest(body[keep], mp).max()
+    assert d < 2e-6, f"{s}: a face/hand vertex of the posed body is {d} from the mesh"
+    # the clothing went with the body: every vertex of s0001 (no skirt) within 10 cm of the posed
+    # body (6 cm in its own pose; the old pose's mesh is 30 cm off), and many vertices moved
+    dp = nearest(mp[::2], body).max()
+    assert s == "s0004" or dp < 0.1, f"{s}: a vertex of the posed mesh is {dp} m from the posed body"
+    moved = np.abs(mp - mw).max(1)
+    assert (moved > 0.05).sum() > len(mp) // 10, f"{s}: too few vertices moved with the pose"
+print("ok")
+EOF
+check "--pose: smplx.json poses the body under the clothes; the clothing follows the body" \
+    grep -q '^ok$' py6.log || show py6.log
+"$SCANS" --model model.npz --out-dir O --subjects 4 --texture-size 128 --seed 3 \
+    --pose own_pose.json >o.log 2>&1
+check "--pose with the subject's own pose: s0003 byte-identical to the run without --pose" \
+    sh -c "[ $? -eq 0 ] && diff -r O/s0003 W/s0003"
+"$PY" - >py7.log 2>&1 <<'EOF'
+import json
+for s in ["s0000", "s0001", "s0002"]:
+    o, w = json.load(open(f"O/{s}/smplx.json")), json.load(open(f"W/{s}/smplx.json"))
+    own = json.load(open("own_pose.json"))
+    for k in ["expression", "left_hand_pose", "right_hand_pose", "body_pose"]:
+        assert o[k] == own[k], f"{s}: {k} is not the pose file's"
+    assert o["betas"] == w["betas"]
+    assert open(f"O/{s}/texture.png", "rb").read() == open(f"W/{s}/texture.png", "rb").read()
+print("ok")
+EOF
+check "--pose with hands and expression: both taken from P, textures still the subjects' own" \
+    grep -q '^ok$' py7.log
+"$SCANS" --source thuman2 --thuman-dir T --out-dir H3 --pose "$NOVEL" >h3.log 2>&1
+check "--pose with thuman2: usage error naming --pose" \
+    sh -c "[ $? -eq 2 ] && grep -q \"option '--pose': only synthetic\" h3.log && [ ! -e H3 ]"
+zeros63=$("$PY" -c 'print([0.0] * 63)')
+printf '{"betas": [1, 2], "body_pose": %s}\n' "$zeros63" >betas.json
+"$SCANS" --model model.npz --out-dir E --subjects 1 --pose betas.json >pe1.log 2>&1
+check "--pose with betas: error naming the file and key" \
+    sh -c "[ $? -eq 1 ] && grep -q \"betas.json: key 'betas'\" pe1.log && [ ! -e E ]"
+printf '{"left_hand_pose": %s}\n' "$("$PY" -c 'print([0.1] * 45)')" >hands45.json
+"$SCANS" --model model.npz --out-dir E --subjects 1 --pose hands45.json >pe2.log 2>&1
+check "--pose with 45-d hands: error asking for 12 PCA" \
+    sh -c "[ $? -eq 1 ] && grep -q \"hands45.json: key 'hand_pca'.*12 PCA\" pe2.log"
+printf '{"body_pose": [0, 1]}\n' >short.json
+"$SCANS" --model model.npz --out-dir E --subjects 1 --pose short.json >pe3.log 2>&1
+check "--pose with a short body_pose: error naming the key" \
+    sh -c "[ $? -eq 1 ] && grep -q \"short.json: key 'body_pose': expected 63 numbers, got 2\" pe3.log"
+"$SCANS" --model model.npz --out-dir E --subjects 1 --pose nothere.json >pe4.log 2>&1
+check "--pose with a missing file: error naming it" \
+    sh -c "[ $? -eq 1 ] && grep -q nothere.json pe4.log"
 
 t_end
