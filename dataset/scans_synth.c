@@ -2,8 +2,7 @@
  * own random stream, the body posed by e3g_body_lbs, clothing layers over it (scans_layers.c),
  * the atlas painted (scans_paint.c), and the layers joined into one textured mesh (separate
  * shells in one OBJ); with a novel pose, the painted layers moved onto the body in that pose.
- * Also writing a subject's folder, shared with the
- * THuman2.0 reader. */
+ * Also writing a subject's folder, shared with the THuman2.0 reader. */
 #include "scans_internal.h"
 
 #include "fsutil.h"
