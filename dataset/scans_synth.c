@@ -1,7 +1,8 @@
 /* scans_synth.c — one synthetic clothed subject: random parameters and look from the subject's
  * own random stream, the body posed by e3g_body_lbs, clothing layers over it (scans_layers.c),
  * the atlas painted (scans_paint.c), and the layers joined into one textured mesh (separate
- * shells in one OBJ). Also writing a subject's folder, shared with the THuman2.0 reader. */
+ * shells in one OBJ); with a novel pose, the painted layers moved onto the body in that pose.
+ * Also writing a subject's folder, shared with the THuman2.0 reader. */
 #include "scans_internal.h"
 
 #include "fsutil.h"
@@ -104,10 +105,24 @@ int e3g_synth_subject(const e3g_body *body, const e3g_synth_subject_opts *o, int
     out->tex_w = out->tex_h = o->texture_size;
     out->rgb = e3g_malloc((size_t)o->texture_size * o->texture_size * 3 * sizeof(float));
     e3g_paint_atlas(&g, &look, layers, o->texture_size, out->rgb);
-    out->mesh = join_layers(layers);
+    int rc = 0;
+    if (o->pose) { /* the same subject, painted above in its own pose, moved into the novel one */
+        e3g_scan_pose_apply(o->pose, &out->params);
+        e3g_subject_geom gp;
+        rc = geom_build(body, &out->params, &gp, err);
+        if (rc == 0)
+            e3g_layers_repose(&gp, &look, layers);
+        geom_free(&gp);
+    }
+    if (rc == 0)
+        out->mesh = join_layers(layers);
     for (int k = 0; k < LAYER_COUNT; k++)
         e3g_layer_free(&layers[k]);
     geom_free(&g);
+    if (rc != 0) {
+        e3g_scan_clear(out);
+        return e3g_failwrap(err, "synthetic subject %d", index);
+    }
     return 0;
 }
 
