@@ -19,7 +19,7 @@ t_begin() {
 fails=0
 count=0
 pass() { count=$((count + 1)); echo "ok - $1"; }
-fail() { count=$((count + 1)); fails=$((fails + 1)); echo "not ok - $1"; }
+fail() { count=$((count + 1)); fails=$((fails + 1)); echo "not ok - $1"; return 1; }
 # check DESCRIPTION COMMAND...: passes when the command succeeds.
 check() { d=$1; shift; if "$@"; then pass "$d"; else fail "$d"; fi; }
 # A file's lines, indented as a comment, to show why a check failed.
