@@ -1,6 +1,8 @@
-/* test_knn.c — unit tests of core/geom/knn.c: k nearest and closest point on triangles equal
- * brute force exactly (random sets with ties and duplicates, the synthetic body), the single
- * query equals the batch, analytic closest points, and the input errors. */
+/* test_knn.c — unit tests of core/geom/knn.c and knn_grid.c: k nearest and closest point on
+ * triangles equal brute force exactly (random sets with ties and duplicates, the synthetic body),
+ * the single query equals the batch, the grid's self rows equal the Embree ones bit for bit
+ * (random, lattice, clustered, planar, linear, identical and tiny sets, the body's anchors, k =
+ * 1..8, 1 and 2 threads), analytic closest points, and the input errors. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -10,6 +12,7 @@
 #include "knn.h"
 #include "testgeom.h"
 #include "testsynth.h"
+#include "threads.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -75,6 +78,133 @@ static void test_knn_errors(void **state)
     assert_int_equal(e3g_knn_query_many(t, p, 1, 0, idx, NULL, &err), -1);
     assert_non_null(strstr(err.msg, "k = 0"));
     e3g_knn_free(t);
+}
+
+/* ---- grid KNN against the Embree self query -------------------------------------------------- */
+
+/* e3g_knn_self_grid's rows equal e3g_knn_query_self's bit for bit for k = 1..8, and the grid's
+ * rows do not depend on the thread count. */
+static void check_grid(const double *p, int64_t n)
+{
+    e3g_err err = {{0}};
+    e3g_knn *t = e3g_knn_new(NULL, p, n, &err);
+    assert_non_null(t);
+    int32_t *ei = malloc(sizeof(int32_t) * n * 8), *gi = malloc(sizeof(int32_t) * n * 8);
+    double *ed = malloc(sizeof(double) * n * 8), *gd = malloc(sizeof(double) * n * 8);
+    for (int k = 1; k <= 8; k++) {
+        assert_int_equal(e3g_knn_query_self(t, k, ei, ed, &err), 0);
+        assert_int_equal(e3g_knn_self_grid(p, n, k, gi, gd, &err), 0);
+        assert_memory_equal(gi, ei, sizeof(int32_t) * n * k);
+        assert_memory_equal(gd, ed, sizeof(double) * n * k);
+    }
+    e3g_knn_free(t);
+    /* thread counts: the same rows (k = 8, without d2 too) */
+    int threads = e3g_threads_get();
+    e3g_threads_set(1);
+    assert_int_equal(e3g_knn_self_grid(p, n, 8, gi, gd, &err), 0);
+    e3g_threads_set(2);
+    assert_int_equal(e3g_knn_self_grid(p, n, 8, ei, NULL, &err), 0);
+    e3g_threads_set(threads);
+    assert_memory_equal(gi, ei, sizeof(int32_t) * n * 8);
+    assert_memory_equal(gd, ed, sizeof(double) * n * 8);
+    free(ei);
+    free(gi);
+    free(ed);
+    free(gd);
+}
+
+static void test_grid_random(void **state)
+{
+    (void)state;
+    int n = 4000;
+    double *p = malloc(sizeof(double) * 3 * n);
+    for (int i = 0; i < 3 * n; i++) p[i] = t_urange(&g_rng, -1, 1);
+    check_grid(p, n);
+    /* a long thin box far from the origin (aspect 1000:1:0.01) */
+    for (int i = 0; i < n; i++) {
+        p[3 * i] = 1e3 + t_urange(&g_rng, 0, 100);
+        p[3 * i + 1] = -5e2 + t_urange(&g_rng, 0, 0.1);
+        p[3 * i + 2] = t_urange(&g_rng, 0, 1e-3);
+    }
+    check_grid(p, n);
+    free(p);
+    p = t_lattice_points(&g_rng, 3000); /* exact ties and duplicates */
+    check_grid(p, 3000);
+    free(p);
+}
+
+static void test_grid_degenerate(void **state)
+{
+    (void)state;
+    int n = 2000;
+    double *p = malloc(sizeof(double) * 3 * n);
+    /* a plane z = 0.5 with a lattice (ties) in x */
+    for (int i = 0; i < n; i++) {
+        p[3 * i] = floor(t_urange(&g_rng, 0, 40)) * 0.125;
+        p[3 * i + 1] = t_urange(&g_rng, -2, 2);
+        p[3 * i + 2] = 0.5;
+    }
+    check_grid(p, n);
+    /* a line along y, integer positions (many ties, duplicates) */
+    for (int i = 0; i < n; i++) {
+        p[3 * i] = -1;
+        p[3 * i + 1] = floor(t_urange(&g_rng, 0, 300));
+        p[3 * i + 2] = 2;
+    }
+    check_grid(p, n);
+    /* all identical */
+    for (int i = 0; i < 3 * n; i++) p[i] = 0.75;
+    check_grid(p, n);
+    /* clustered: 7 sites, each point a site or within 1e-9 of it, and 3 far outliers */
+    double site[7][3];
+    for (int s = 0; s < 7; s++)
+        for (int c = 0; c < 3; c++) site[s][c] = t_urange(&g_rng, -1, 1);
+    for (int i = 0; i < n; i++) {
+        const double *c = site[(int)(t_urand(&g_rng) * 7)];
+        double jitter = t_urand(&g_rng) < 0.5 ? 0 : 1e-9;
+        for (int a = 0; a < 3; a++) p[3 * i + a] = c[a] + jitter * t_urange(&g_rng, -1, 1);
+    }
+    p[3 * 5 + 0] = 1e6;
+    p[3 * 700 + 1] = -1e6;
+    p[3 * 1999 + 2] = 3e5;
+    check_grid(p, n);
+    /* tiny sets: rows of fewer than k others end with -1 / INFINITY */
+    for (int m = 1; m <= 4; m++) {
+        for (int i = 0; i < 3 * m; i++) p[i] = t_urange(&g_rng, 0, 1);
+        check_grid(p, m);
+        int32_t idx[4 * 8];
+        double d2[4 * 8];
+        e3g_err err = {{0}};
+        assert_int_equal(e3g_knn_self_grid(p, m, 8, idx, d2, &err), 0);
+        for (int i = 0; i < m; i++)
+            for (int j = m - 1; j < 8; j++) {
+                assert_int_equal(idx[8 * i + j], -1);
+                assert_true(isinf(d2[8 * i + j]));
+            }
+    }
+    free(p);
+}
+
+static void test_grid_errors(void **state)
+{
+    (void)state;
+    e3g_err err = {{0}};
+    double p[9] = {0, 0, 0, 1, 1, 1, 2, 2, 2};
+    int32_t idx[3 * 9];
+    double d2[3 * 9];
+    assert_int_equal(e3g_knn_self_grid(p, 3, 0, idx, d2, &err), -1);
+    assert_non_null(strstr(err.msg, "k = 0"));
+    assert_int_equal(e3g_knn_self_grid(p, 3, 9, idx, d2, &err), -1);
+    assert_non_null(strstr(err.msg, "k = 9"));
+    assert_int_equal(e3g_knn_self_grid(p, 0, 3, idx, d2, &err), -1);
+    assert_non_null(strstr(err.msg, "got 0"));
+    p[7] = INFINITY;
+    assert_int_equal(e3g_knn_self_grid(p, 3, 2, idx, d2, &err), -1);
+    assert_non_null(strstr(err.msg, "point 2"));
+    p[7] = 2;
+    p[3] = NAN;
+    assert_int_equal(e3g_knn_self_grid(p, 3, 2, idx, d2, &err), -1);
+    assert_non_null(strstr(err.msg, "point 1"));
 }
 
 /* ---- closest point -------------------------------------------------------------------------- */
@@ -165,6 +295,8 @@ static void test_body_knn_closest(void **state)
     check_knn_against_brute(d->vertices, d->nv, q, nq, 10);
     check_closest(d->vertices, d->nv, d->faces, d->nf, q, nq / 3);
     free(q);
+    check_grid(d->anchor_position, d->nf); /* the anchors: one per dense triangle */
+    check_grid(d->vertices, d->nv);
 }
 
 int main(void)
@@ -172,6 +304,9 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_knn_random),
         cmocka_unit_test(test_knn_errors),
+        cmocka_unit_test(test_grid_random),
+        cmocka_unit_test(test_grid_degenerate),
+        cmocka_unit_test(test_grid_errors),
         cmocka_unit_test(test_closest_analytic),
         cmocka_unit_test(test_closest_random),
         cmocka_unit_test(test_body_knn_closest),
