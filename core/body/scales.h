@@ -1,7 +1,9 @@
-/* scales.h — initial Gaussian scales: per Gaussian the RMS distance to its 3 nearest OTHER
- * anchors, sqrt(mean of the 3 squared distances) (as 3DGS initialises from its point cloud), for
- * any anchor set: bake writes the canonical one, train and export call it in each posed set.
- * Exact and deterministic (knn.h): ties among equal distances go to the lower index. */
+/* scales.h — Gaussian scales from nearest neighbours. Initial scales: per Gaussian the RMS
+ * distance to its 3 nearest OTHER anchors, sqrt(mean of the 3 squared distances) (as 3DGS
+ * initialises from its point cloud), for any anchor set: bake writes the canonical one. Posed
+ * base scales: the same from the posed centres with the reference's floor, for train and export
+ * at every render. Exact and deterministic (knn.h): ties among equal distances go to the lower
+ * index. */
 #ifndef E3G_SCALES_H
 #define E3G_SCALES_H
 
@@ -14,5 +16,14 @@
  * dev: a device to share, or NULL. */
 int e3g_initial_scales(e3g_embree *dev, const double *pos, int64_t n, double *scale,
                        e3g_err *err);
+
+/* The reference's base scales of posed Gaussians (simple_knn distCUDA2, recomputed at every
+ * render): per centre d2 = max(mean squared distance to its 3 nearest OTHER centres,
+ * E3G_POSED_SCALE_MIN_D2), scale[g] = sqrt(d2) (a constant: no gradient flows through it).
+ * Positions are taken to double and searched with e3g_knn_self_grid (exact, ties to the lower
+ * index, bit-identical for any thread count). n >= 4. Errors: n, non-finite positions (naming
+ * the Gaussian). */
+#define E3G_POSED_SCALE_MIN_D2 1e-7
+int e3g_posed_scales(const float *pos, int64_t n, float *scale, e3g_err *err);
 
 #endif

@@ -1,6 +1,8 @@
 /* test_scales.c — unit tests of core/body/scales.c: the initial scales equal the RMS distance
  * to the three brute-force nearest neighbours (with knn's self query checked on the way), the
- * two-point case and the too-few-points error. */
+ * two-point case and the too-few-points error; the posed base scales equal an O(n^2) double
+ * computation of the reference formula (sqrt(max(mean of the 3 nearest squared distances,
+ * 1e-7))), the floor active on duplicates, and their input errors. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -54,10 +56,68 @@ static void test_knn_self_and_scales(void **state)
     free(p);
 }
 
+/* The reference formula by brute force, written apart from the library: the three smallest
+ * squared distances to other points (as doubles of the float positions), their mean, the floor. */
+static double brute_posed_scale(const float *pos, int n, int i)
+{
+    double best[3] = {INFINITY, INFINITY, INFINITY};
+    for (int j = 0; j < n; j++) {
+        if (j == i) continue;
+        double d2 = 0;
+        for (int c = 0; c < 3; c++) {
+            double x = (double)pos[3 * j + c] - (double)pos[3 * i + c];
+            d2 += x * x;
+        }
+        if (d2 < best[2]) {
+            best[2] = d2;
+            if (best[2] < best[1]) { double t = best[1]; best[1] = best[2]; best[2] = t; }
+            if (best[1] < best[0]) { double t = best[0]; best[0] = best[1]; best[1] = t; }
+        }
+    }
+    double m = (best[0] + best[1] + best[2]) / 3;
+    return sqrt(m > 1e-7 ? m : 1e-7);
+}
+
+static void test_posed_scales(void **state)
+{
+    (void)state;
+    int n = 400;
+    float *pos = malloc(sizeof(float) * 3 * n), *scale = malloc(sizeof(float) * n);
+    for (int i = 0; i < 3 * n; i++) pos[i] = (float)t_urange(&g_rng, -0.5, 0.5);
+    /* duplicates: points 0..5 copies of 300, points 10..12 within 1e-5 of 301 (floor active) */
+    for (int i = 0; i < 6; i++) memcpy(pos + 3 * i, pos + 3 * 300, 3 * sizeof(float));
+    for (int i = 10; i < 13; i++)
+        for (int c = 0; c < 3; c++) pos[3 * i + c] = pos[3 * 301 + c] + 1e-5f * (float)(i - 11);
+    e3g_err err = {{0}};
+    assert_int_equal(e3g_posed_scales(pos, n, scale, &err), 0);
+    int floored = 0;
+    for (int i = 0; i < n; i++) {
+        double want = brute_posed_scale(pos, n, i);
+        floored += want == sqrt(1e-7);
+        assert_true(fabs(scale[i] - want) <= 1e-7 * want);
+    }
+    assert_true(floored >= 7); /* 0..5 and 300 at least */
+    assert_true(fabsf(scale[0] - (float)sqrt(1e-7)) == 0);
+    /* four points: each one's three others */
+    float four[12] = {0, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 3}, s4[4];
+    assert_int_equal(e3g_posed_scales(four, 4, s4, &err), 0);
+    assert_true(fabs(s4[0] - sqrt(14.0 / 3)) < 1e-6);
+    assert_true(fabs(s4[1] - sqrt((1 + 5 + 10) / 3.0)) < 1e-6);
+    assert_int_equal(e3g_posed_scales(four, 3, s4, &err), -1);
+    assert_non_null(strstr(err.msg, "at least 4"));
+    pos[3 * 17 + 1] = NAN;
+    assert_int_equal(e3g_posed_scales(pos, n, scale, &err), -1);
+    assert_non_null(strstr(err.msg, "posed scales"));
+    assert_non_null(strstr(err.msg, "point 17"));
+    free(pos);
+    free(scale);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_knn_self_and_scales),
+        cmocka_unit_test(test_posed_scales),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
