@@ -1,6 +1,7 @@
 /* bench_bake.c — speed of the bake library on the synthetic body (dense level 1): KNN queries/s
  * for 100k and 300k points sampled on the body surface, k = 3 (all points against the others,
- * as the initial scales) and k = 10; the full skinning volume bake (16x64x64 voxels, K = 10, over
+ * as the initial scales) and k = 10, and k = 3 by the per-call grid (knn_grid.c, build included)
+ * against the Embree query with its build; the posed base scales on the dense anchors; the full skinning volume bake (16x64x64 voxels, K = 10, over
  * the dense vertices); closest point on the dense mesh; the UV map. Each against a brute force
  * timed on a subset of the same queries in the same run (ratio = brute time per query / indexed
  * time per query). Best of E3G_BENCH_REPS (default 3) repetitions.
@@ -17,6 +18,7 @@
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 static int g_reps = 3;
 static uint64_t rng = 0x2545F4914F6CDD1Dull;
@@ -73,6 +75,30 @@ static double brute_time_per_query(const double *p, int64_t n, int k, int nq)
     return (e3g_now() - t) / nq;
 }
 
+/* The grid KNN on the same points, k = 3, against the Embree rows (checked equal) whose query
+ * plus build took embree_s. */
+static void bench_knn_grid(const e3g_knn *t, const double *p, int64_t n, double embree_s)
+{
+    e3g_err err = {{0}};
+    int32_t *ei = malloc(sizeof(int32_t) * n * 3), *gi = malloc(sizeof(int32_t) * n * 3);
+    double *ed = malloc(sizeof(double) * n * 3), *gd = malloc(sizeof(double) * n * 3);
+    e3g_knn_query_self(t, 3, ei, ed, &err);
+    double best = INFINITY;
+    for (int r = 0; r < g_reps; r++) {
+        double t0 = e3g_now();
+        e3g_knn_self_grid(p, n, 3, gi, gd, &err);
+        best = fmin(best, e3g_now() - t0);
+    }
+    if (memcmp(ei, gi, sizeof(int32_t) * n * 3) || memcmp(ed, gd, sizeof(double) * n * 3))
+        fprintf(stderr, "bench_bake: the grid's rows differ from the Embree ones\n");
+    printf("knn3_grid_all_%lldk: %.1f ms\n", (long long)(n / 1000), 1e3 * best);
+    printf("knn3_grid_speedup: %.1f x\n", embree_s / best);
+    free(ei);
+    free(gi);
+    free(ed);
+    free(gd);
+}
+
 static void bench_knn(const e3g_dense *d, int64_t n)
 {
     double *p = surface_points(d, n);
@@ -102,6 +128,7 @@ static void bench_knn(const e3g_dense *d, int64_t n)
         printf("knn%d_%lldk_rate: %.0f queries/s\n", k, (long long)(n / 1000), n / best);
         printf("knn%d_%lldk_vs_brute: %.0f ratio\n", k, (long long)(n / 1000),
                brute / (best / n));
+        if (k == 3) bench_knn_grid(t, p, n, best + build);
     }
     free(idx);
     e3g_knn_free(t);
@@ -184,6 +211,26 @@ static void bench_uvmap_scales(const e3g_dense *d)
     free(scale);
 }
 
+/* The posed base scales on the dense anchors (float, as train holds posed centres). */
+static void bench_posed_scales(const e3g_dense *d)
+{
+    e3g_err err = {{0}};
+    float *pos = malloc(sizeof(float) * 3 * d->nf), *scale = malloc(sizeof(float) * d->nf);
+    for (int64_t i = 0; i < 3 * (int64_t)d->nf; i++) pos[i] = (float)d->anchor_position[i];
+    double best = INFINITY;
+    for (int r = 0; r < g_reps; r++) {
+        double t0 = e3g_now();
+        if (e3g_posed_scales(pos, d->nf, scale, &err)) {
+            fprintf(stderr, "bench_bake: %s\n", err.msg);
+            break;
+        }
+        best = fmin(best, e3g_now() - t0);
+    }
+    printf("posed_scales_%dk: %.1f ms\n", d->nf / 1000, 1e3 * best);
+    free(pos);
+    free(scale);
+}
+
 int main(void)
 {
     e3g_log_set_level(E3G_LOG_WARN);
@@ -208,6 +255,7 @@ int main(void)
     bench_volume(d);
     bench_closest(d);
     bench_uvmap_scales(d);
+    bench_posed_scales(d);
     e3g_dense_free(d);
     e3g_body_free(b);
     return 0;
