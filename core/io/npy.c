@@ -11,6 +11,7 @@
 
 #include <errno.h>
 #include <fcntl.h>
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -32,6 +33,7 @@ static const struct {
 } dtype_info[] = {
     [E3G_F4] = {"<f4", 4}, [E3G_F8] = {"<f8", 8}, [E3G_I4] = {"<i4", 4}, [E3G_U4] = {"<u4", 4},
     [E3G_I8] = {"<i8", 8}, [E3G_U8] = {"<u8", 8}, [E3G_U1] = {"|u1", 1}, [E3G_B1] = {"|b1", 1},
+    [E3G_F2] = {"<f2", 2}, [E3G_U2] = {"<u2", 2},
 };
 
 static int dtype_valid(e3g_dtype t)
@@ -47,6 +49,50 @@ size_t e3g_dtype_size(e3g_dtype t)
 const char *e3g_dtype_name(e3g_dtype t)
 {
     return dtype_valid(t) ? dtype_info[t].name : "?";
+}
+
+/* ---------------------------------------------------------------- half precision */
+
+double e3g_half_to_double(uint16_t h)
+{
+    int e = h >> 10 & 0x1f, m = h & 0x3ff;
+    double v = e == 0 ? ldexp(m, -24) : e == 31 ? (m ? NAN : INFINITY) : ldexp(m | 0x400, e - 25);
+    return h & 0x8000 ? -v : v;
+}
+
+/* Works on the double's bits so the one rounding is exact: the 52-bit mantissa is cut to the
+ * half's 10 bits (normal) or to multiples of 2^-24 (subnormal), rounding half to even; a carry
+ * out of the mantissa steps the exponent, up to infinity. */
+uint16_t e3g_half_from_double(double x)
+{
+    uint64_t b;
+    memcpy(&b, &x, sizeof b);
+    uint16_t sign = (uint16_t)(b >> 48 & 0x8000);
+    uint64_t ab = b & 0x7fffffffffffffffull;
+    if (ab > 0x7ff0000000000000ull)
+        return sign | 0x7e00; /* NaN stays NaN (quiet) */
+    int e = (int)(ab >> 52) - 1023;
+    if (e > 15)
+        return sign | 0x7c00;
+    if (ab >> 52 == 0)
+        return sign; /* double subnormals are far below half's smallest subnormal */
+    uint64_t m = (ab & 0xfffffffffffffull) | 1ull << 52; /* value = m * 2^(e-52) */
+    int shift;                                            /* bits cut off m */
+    uint32_t base;                                        /* the half's exponent field */
+    if (e >= -14) {
+        shift = 42;
+        base = (uint32_t)(e + 14) << 10; /* + the implicit bit in m gives e + 15 */
+    } else {
+        shift = 28 - e; /* half subnormal unit 2^-24: m * 2^(e-52) / 2^-24 */
+        base = 0;
+        if (shift > 63)
+            return sign;
+    }
+    uint64_t q = m >> shift, rem = m & ((1ull << shift) - 1), half = 1ull << (shift - 1);
+    uint32_t h = base + (uint32_t)q;
+    if (rem > half || (rem == half && (q & 1)))
+        h++;
+    return sign | (uint16_t)h;
 }
 
 /* Product of the extents into *count; -1 if an extent is negative or the product overflows.
@@ -425,7 +471,7 @@ static int parse_descr(hcur *c, npy_hdr *h)
     }
     return e3g_fail(c->err,
                     "%s: array '%s': unsupported dtype '%s' (expected one of <f4 <f8 <i4 <u4 "
-                    "<i8 <u8 |u1 |b1)",
+                    "<i8 <u8 |u1 |b1 <f2 <u2)",
                     c->file, c->name, s);
 }
 
@@ -526,6 +572,8 @@ static void fortran_to_c(void *dstv, const void *srcv, int ndim, const int64_t *
             transpose2d(o, i, rows, cols, ds[0], ss[ndim - 1], 8);
         else if (es == 4)
             transpose2d(o, i, rows, cols, ds[0], ss[ndim - 1], 4);
+        else if (es == 2)
+            transpose2d(o, i, rows, cols, ds[0], ss[ndim - 1], 2);
         else
             transpose2d(o, i, rows, cols, ds[0], ss[ndim - 1], 1);
         for (int j = ndim - 2; j >= 1; j--) {
@@ -948,6 +996,14 @@ void e3g_npz_add_f64(e3g_npz *z, const char *name, e3g_dtype t, const double *da
             ((uint8_t *)a.data)[i] = (uint8_t)sat_i64(data[i], 0.0, 256.0);
         break;
     case E3G_B1: for (int64_t i = 0; i < n; i++) ((uint8_t *)a.data)[i] = data[i] != 0; break;
+    case E3G_F2:
+        for (int64_t i = 0; i < n; i++)
+            ((uint16_t *)a.data)[i] = e3g_half_from_double(data[i]);
+        break;
+    case E3G_U2:
+        for (int64_t i = 0; i < n; i++)
+            ((uint16_t *)a.data)[i] = (uint16_t)sat_i64(data[i], 0.0, 65536.0);
+        break;
     }
     e3g_npz_take(z, &a);
 }
@@ -1573,6 +1629,11 @@ static int fetch(const e3g_npz *z, const char *name, int ndim, int64_t *shape,
         case E3G_U8: for (int64_t i = 0; i < n_; i++) o_[i] = (OT)((const uint64_t *)d_)[i]; break; \
         case E3G_U1:                                                                         \
         case E3G_B1: for (int64_t i = 0; i < n_; i++) o_[i] = (OT)((const uint8_t *)d_)[i]; break; \
+        case E3G_F2:                                                                         \
+            for (int64_t i = 0; i < n_; i++)                                                 \
+                o_[i] = (OT)e3g_half_to_double(((const uint16_t *)d_)[i]);                   \
+            break;                                                                           \
+        case E3G_U2: for (int64_t i = 0; i < n_; i++) o_[i] = (OT)((const uint16_t *)d_)[i]; break; \
         }                                                                                    \
     } while (0)
 
@@ -1618,6 +1679,13 @@ static int64_t first_non_int(const e3g_array *a, int64_t lo, int64_t hi)
                 return i;
         }
         return -1;
+    case E3G_F2:
+        for (int64_t i = 0; i < n; i++) {
+            double x = e3g_half_to_double(((const uint16_t *)a->data)[i]);
+            if (!(x >= flo && x < fhi) || (double)(int64_t)x != x)
+                return i;
+        }
+        return -1;
     case E3G_I4:
         for (int64_t i = 0; i < n; i++)
             if (((const int32_t *)a->data)[i] < lo || ((const int32_t *)a->data)[i] > hi)
@@ -1640,6 +1708,7 @@ static int64_t first_non_int(const e3g_array *a, int64_t lo, int64_t hi)
         return -1;
     case E3G_U1:
     case E3G_B1:
+    case E3G_U2: /* every getter's integer type holds 0..65535 */
         return -1;
     }
     return -1;
@@ -1653,6 +1722,7 @@ static int int_error(const e3g_npz *z, const e3g_array *a, int64_t i, const char
     switch (a->dtype) {
     case E3G_F4: snprintf(v, sizeof v, "%.9g", ((const float *)d)[i]); break;
     case E3G_F8: snprintf(v, sizeof v, "%.17g", ((const double *)d)[i]); break;
+    case E3G_F2: snprintf(v, sizeof v, "%.5g", e3g_half_to_double(((const uint16_t *)d)[i])); break;
     case E3G_I4: snprintf(v, sizeof v, "%d", ((const int32_t *)d)[i]); break;
     case E3G_I8: snprintf(v, sizeof v, "%lld", (long long)((const int64_t *)d)[i]); break;
     case E3G_U4: snprintf(v, sizeof v, "%u", ((const uint32_t *)d)[i]); break;

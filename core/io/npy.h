@@ -1,6 +1,6 @@
 /* npy.h — NumPy .npy and .npz reading and writing.
- * Reads npy header versions 1.0, 2.0 and 3.0; dtypes <f4 <f8 <i4 <u4 <i8 <u8 |u1 |b1 (also '='
- * and '<' spellings numpy emits for little-endian); C or Fortran order (Fortran data is transposed
+ * Reads npy header versions 1.0, 2.0 and 3.0; dtypes <f4 <f8 <i4 <u4 <i8 <u8 |u1 |b1 <f2 <u2
+ * (also '=' and '<' spellings numpy emits for little-endian); C or Fortran order (Fortran data is transposed
  * to C order on load, so e3g_array data is always C order). npz: stored or deflated entries,
  * zip64 entries included. Object arrays ('|O', pickled) are never unpickled: the npz reader lists
  * them as skipped and e3g_npz_get does not return them.
@@ -13,7 +13,9 @@
 #include "e3g.h"
 
 typedef enum {
-    E3G_F4, E3G_F8, E3G_I4, E3G_U4, E3G_I8, E3G_U8, E3G_U1, E3G_B1
+    E3G_F4, E3G_F8, E3G_I4, E3G_U4, E3G_I8, E3G_U8, E3G_U1, E3G_B1,
+    E3G_F2,                /* IEEE half: data holds the bit patterns (uint16_t) */
+    E3G_U2
 } e3g_dtype;
 
 #define E3G_MAX_DIMS 8
@@ -26,6 +28,11 @@ typedef struct e3g_array {
     int64_t count;         /* product of shape (1 for ndim 0) */
     void *data;            /* count * e3g_dtype_size(dtype) bytes, C order, little-endian; owned */
 } e3g_array;
+
+/* IEEE half (E3G_F2 data) from and to double. Decoding is exact (every half is a double);
+ * encoding rounds once to nearest even, beyond the half range to +-inf, and keeps NaN a NaN. */
+double e3g_half_to_double(uint16_t h);
+uint16_t e3g_half_from_double(double x);
 
 size_t e3g_dtype_size(e3g_dtype t);
 const char *e3g_dtype_name(e3g_dtype t); /* "<f4", ... */
@@ -69,8 +76,9 @@ int e3g_npz_has(const e3g_npz *z, const char *name);
  * replacing an existing entry of that name. */
 void e3g_npz_add(e3g_npz *z, const e3g_array *a);
 void e3g_npz_take(e3g_npz *z, e3g_array *a);
-/* Convenience: adds from a C buffer of doubles converted to dtype t (E3G_F4 or E3G_F8 or an
- * integer type, values rounded toward zero), or from int32 / uint8 buffers. */
+/* Convenience: adds from a C buffer of doubles converted to dtype t (E3G_F4, E3G_F8, E3G_F2
+ * (rounded to nearest even, beyond the half range: +-inf) or an integer type, values rounded
+ * toward zero and saturated), or from int32 / uint8 buffers. */
 void e3g_npz_add_f64(e3g_npz *z, const char *name, e3g_dtype t, const double *data, int ndim,
                      const int64_t *shape);
 void e3g_npz_add_i32(e3g_npz *z, const char *name, const int32_t *data, int ndim,
@@ -80,7 +88,8 @@ void e3g_npz_add_u8(e3g_npz *z, const char *name, const uint8_t *data, int ndim,
 
 /* Typed, shape-checked fetches that convert to a fresh malloc'd buffer. In `shape`, -1 means any
  * extent (the actual shape is written back into shape). ndim must match exactly. Any numeric
- * dtype converts (a float array fetched as int must hold whole numbers). Errors like
+ * dtype converts (a float array fetched as int must hold whole numbers); <f2 converts exactly
+ * to its float value (every half is a float), <u2 as the integer. Errors like
  * "model.npz: array 'weights': expected shape (10475,55), got (10475,54)". Missing arrays are
  * errors naming the file and the key. */
 int e3g_npz_get_f64(const e3g_npz *z, const char *name, int ndim, int64_t *shape, double **out,

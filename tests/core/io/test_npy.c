@@ -62,6 +62,21 @@ static int run_python(const char *mode, const char *dir)
             fail_msg("numpy fixtures unavailable: %s", fixtures_why);                     \
     } while (0)
 
+/* The half bit pattern of x, for the small multiples of 0.5 of the formula (|x| < 2048, exact in
+ * half), written independently of npy.c's encoder: sign, exponent of the leading bit, and the 10
+ * bits below it. */
+static uint16_t half_bits(double x)
+{
+    uint16_t sign = x < 0 ? 0x8000 : 0;
+    double a = x < 0 ? -x : x;
+    if (a == 0)
+        return sign;
+    int e = 0;
+    while (a >= 2) { a /= 2; e++; }
+    while (a < 1) { a *= 2; e--; }
+    return (uint16_t)(sign | (e + 15) << 10 | (int)((a - 1) * 1024));
+}
+
 /* The value formula of the fixture script, element i of dtype t, written into dst. */
 static void formula(e3g_dtype t, int64_t i, void *dst)
 {
@@ -78,6 +93,8 @@ static void formula(e3g_dtype t, int64_t i, void *dst)
     }
     case E3G_U1: { uint8_t v = (uint8_t)((i * 37) % 256); memcpy(dst, &v, 1); break; }
     case E3G_B1: { uint8_t v = i % 3 == 0; memcpy(dst, &v, 1); break; }
+    case E3G_F2: { uint16_t v = half_bits(i * 0.5 - 3); memcpy(dst, &v, 2); break; }
+    case E3G_U2: { uint16_t v = (uint16_t)((i * 4099 + 7) % 65536); memcpy(dst, &v, 2); break; }
     }
 }
 
@@ -117,9 +134,10 @@ static void assert_contains(const char *msg, const char *part)
         fail_msg("message \"%s\" does not contain \"%s\"", msg, part);
 }
 
-static const e3g_dtype all_dtypes[] = {E3G_F4, E3G_F8, E3G_I4, E3G_U4,
-                                       E3G_I8, E3G_U8, E3G_U1, E3G_B1};
-static const char *const dtype_codes[] = {"f4", "f8", "i4", "u4", "i8", "u8", "u1", "b1"};
+static const e3g_dtype all_dtypes[] = {E3G_F4, E3G_F8, E3G_I4, E3G_U4, E3G_I8,
+                                       E3G_U8, E3G_U1, E3G_B1, E3G_F2, E3G_U2};
+static const char *const dtype_codes[] = {"f4", "f8", "i4", "u4", "i8",
+                                          "u8", "u1", "b1", "f2", "u2"};
 
 /* Builds .npy bytes from a literal header text (padded by us) and raw data. */
 static uint8_t *npy_bytes(const char *header, int version, const void *data, size_t dn,
@@ -255,7 +273,7 @@ static void test_numpy_npy_rejected(void **state)
     expect_load_error("bigendian.npy", "big-endian dtype '>f4'");
     expect_load_error("object.npy", "object");
     expect_load_error("object.npy", "array 'object'");
-    expect_load_error("half.npy", "unsupported dtype '<f2'");
+    expect_load_error("complex.npy", "unsupported dtype '<c8'");
 }
 
 /* The content of the fixture npz files (npz_content() in the script). */
@@ -486,6 +504,8 @@ static void test_getters(void **state)
             case E3G_I4: case E3G_U4: { int32_t x = v; memcpy(p, &x, 4); break; }
             case E3G_I8: case E3G_U8: { int64_t x = v; memcpy(p, &x, 8); break; }
             case E3G_U1: case E3G_B1: *p = (uint8_t)v; break;
+            case E3G_F2: { uint16_t x = half_bits(v); memcpy(p, &x, 2); break; }
+            case E3G_U2: { uint16_t x = (uint16_t)v; memcpy(p, &x, 2); break; }
             }
         }
         e3g_npz_take(z, &a);
@@ -514,10 +534,15 @@ static void test_getters(void **state)
     e3g_npz_add_f64(z, "frac", E3G_F8, frac, 1, s1);
     int64_t s[1] = {3};
     int32_t *i32 = (int32_t *)1;
+    int64_t *i64_;
     assert_int_equal(e3g_npz_get_i32(z, "frac", 1, s, &i32, &err), -1);
     assert_null(i32);
     assert_string_equal(err.msg, "model.npz: array 'frac': element 2 is 2.5, expected a whole "
                                  "number that fits int32 (dtype <f8)");
+    e3g_npz_add_f64(z, "frac2", E3G_F2, frac, 1, s1);
+    assert_int_equal(e3g_npz_get_i64(z, "frac2", 1, s, &i64_, &err), -1);
+    assert_string_equal(err.msg, "model.npz: array 'frac2': element 2 is 2.5, expected a whole "
+                                 "number that fits int64 (dtype <f2)");
     double big[] = {0, 3e9, 1};
     e3g_npz_add_f64(z, "big", E3G_F8, big, 1, s1);
     assert_int_equal(e3g_npz_get_i32(z, "big", 1, s, &i32, &err), -1);
@@ -552,6 +577,62 @@ static void test_getters(void **state)
     e3g_npz_free(z);
 }
 
+/* Half precision: every bit pattern numpy wrote decodes to numpy's own double value; encoding
+ * gives every half back, rounds the midpoints between neighbours to the even one and points just
+ * off them to the nearer one, overflows to inf past 65520 and underflows by the same rule. */
+static void test_half(void **state)
+{
+    (void)state;
+    for (uint32_t h = 0; h < 0x10000; h++) {
+        double v = e3g_half_to_double((uint16_t)h);
+        int nan = (h & 0x7c00) == 0x7c00 && (h & 0x3ff);
+        uint16_t back = e3g_half_from_double(v);
+        if (nan ? !(v != v) || (back & 0x7c00) != 0x7c00 || !(back & 0x3ff) : back != h)
+            fail_msg("half 0x%04x: decoded %.17g, encoded back 0x%04x", h, v, back);
+        if (nan || (h & 0x7fff) >= 0x7bff)
+            continue; /* the next pattern is not the next larger finite half */
+        double w = e3g_half_to_double((uint16_t)(h + 1)), mid = (v + w) / 2;
+        uint16_t even = (h & 1) ? (uint16_t)(h + 1) : (uint16_t)h;
+        if (e3g_half_from_double(mid) != even ||
+            e3g_half_from_double(mid + (w - v) * 1e-6) != h + 1 ||
+            e3g_half_from_double(mid - (w - v) * 1e-6) != h)
+            fail_msg("half 0x%04x: rounding near the midpoint %.17g is wrong", h, mid);
+    }
+    assert_int_equal(e3g_half_from_double(65519.99), 0x7bff);
+    assert_int_equal(e3g_half_from_double(65520.0), 0x7c00);
+    assert_int_equal(e3g_half_from_double(-1e300), 0xfc00);
+    assert_int_equal(e3g_half_from_double(0x1p-25), 0x0000);
+    assert_int_equal(e3g_half_from_double(0x1.0001p-25), 0x0001);
+    assert_int_equal(e3g_half_from_double(-0x1p-1074), 0x8000);
+    assert_int_equal(e3g_half_from_double(0x1.8p-24), 0x0002); /* 1.5 units: tie to even 2 */
+
+    REQUIRE_NUMPY();
+    char path[512];
+    e3g_array f2, f8;
+    e3g_err err;
+    if (e3g_npy_load(fix_path(path, sizeof path, "halves_f2.npy"), &f2, &err) != 0 ||
+        e3g_npy_load(fix_path(path, sizeof path, "halves_f8.npy"), &f8, &err) != 0)
+        fail_msg("%s", err.msg);
+    assert_int_equal(f2.dtype, E3G_F2);
+    e3g_npz *z = e3g_npz_new();
+    e3g_npz_take(z, &f2);
+    int64_t s[1] = {-1};
+    double *got;
+    float *got32;
+    assert_int_equal(e3g_npz_get_f64(z, "halves_f2", 1, s, &got, &err), 0);
+    assert_int_equal(e3g_npz_get_f32(z, "halves_f2", 1, s, &got32, &err), 0);
+    assert_int_equal(s[0], 65536);
+    const double *want = f8.data;
+    for (int i = 0; i < 65536; i++)
+        if (want[i] == want[i] ? memcmp(&got[i], &want[i], 8) != 0 || got32[i] != want[i]
+                               : got[i] == got[i] || got32[i] == got32[i])
+            fail_msg("half 0x%04x: got %.17g, numpy %.17g", i, got[i], want[i]);
+    free(got);
+    free(got32);
+    e3g_array_free(&f8);
+    e3g_npz_free(z);
+}
+
 static void test_npz_building(void **state)
 {
     (void)state;
@@ -562,6 +643,12 @@ static void test_npz_building(void **state)
     e3g_npz_add_f64(z, "u1", E3G_U1, v, 1, s);
     e3g_npz_add_f64(z, "b1", E3G_B1, v, 1, s);
     e3g_npz_add_f64(z, "f4", E3G_F4, v, 1, s);
+    e3g_npz_add_f64(z, "f2", E3G_F2, v, 1, s);
+    e3g_npz_add_f64(z, "u2", E3G_U2, v, 1, s);
+    const uint16_t ef2[] = {0xc166, 0xb800, 0x3800, 0x41cd, 0x7c00, 0xfc00}, /* numpy's */
+                   eu2[] = {0, 0, 0, 2, 65535, 0};
+    assert_memory_equal(e3g_npz_get(z, "f2")->data, ef2, sizeof ef2);
+    assert_memory_equal(e3g_npz_get(z, "u2")->data, eu2, sizeof eu2);
     const int32_t *i4 = e3g_npz_get(z, "i4")->data;
     const uint8_t *u1 = e3g_npz_get(z, "u1")->data, *b1 = e3g_npz_get(z, "b1")->data;
     const int32_t ei4[] = {-2, 0, 0, 2, INT32_MAX, INT32_MIN};
@@ -575,11 +662,11 @@ static void test_npz_building(void **state)
     uint8_t uv[] = {9, 8, 7, 6, 5, 4};
     e3g_npz_add_i32(z, "i4", iv, 1, s); /* replaces, keeps position */
     e3g_npz_add_u8(z, "bytes", uv, 1, s);
-    assert_int_equal(z->count, 5);
+    assert_int_equal(z->count, 7);
     assert_string_equal(z->arrays[0].name, "i4");
     assert_memory_equal(z->arrays[0].data, iv, sizeof iv);
     assert_int_equal(e3g_npz_get(z, "bytes")->dtype, E3G_U1);
-    e3g_array c = z->arrays[4];
+    e3g_array c = z->arrays[6];
     snprintf(c.name, sizeof c.name, "copy");
     e3g_npz_add(z, &c); /* a copy: the original stays owned by z */
     assert_ptr_not_equal(e3g_npz_get(z, "copy")->data, e3g_npz_get(z, "bytes")->data);
@@ -589,7 +676,7 @@ static void test_npz_building(void **state)
         snprintf(name, sizeof name, "n%d", i);
         e3g_npz_add_u8(z, name, uv, 1, s);
     }
-    assert_int_equal(z->count, 46);
+    assert_int_equal(z->count, 48);
     assert_memory_equal(e3g_npz_get(z, "n39")->data, uv, 6);
     e3g_npz_free(z);
 }
@@ -658,7 +745,8 @@ static void test_header_rejected(void **state)
         {"{'descr': '<f4', 'fortran_order': False, 'shape': (4)}", 16, "expected (n,)"},
         {"{'descr': '<f4', 'fortran_order': False, 'shape': (-4,)}", 16, "non-negative"},
         {"{'descr': '<f4', 'fortran_order': False, 'shape': [4]}", 16, "must be a tuple"},
-        {"{'descr': '<f2', 'fortran_order': False, 'shape': (4,)}", 8, "unsupported dtype '<f2'"},
+        {"{'descr': '<c8', 'fortran_order': False, 'shape': (4,)}", 8, "unsupported dtype '<c8'"},
+        {"{'descr': '>f2', 'fortran_order': False, 'shape': (4,)}", 8, "big-endian dtype '>f2'"},
         {"{'descr': '>f8', 'fortran_order': False, 'shape': (4,)}", 32, "big-endian dtype '>f8'"},
         {"{'descr': '>u4', 'fortran_order': False, 'shape': (4,)}", 16, "big-endian"},
         {"{'descr': [('a', '<f4')], 'fortran_order': False, 'shape': (4,)}", 16, "structured"},
@@ -724,12 +812,14 @@ static void test_fortran_brute_force(void **state)
 {
     (void)state;
     uint32_t rng = 12345;
-    for (int trial = 0; trial < 60; trial++) {
+    static const char *const descr[4] = {"<f8", "<u4", "|u1", "<u2"};
+    static const size_t sizes[4] = {8, 4, 1, 2};
+    for (int trial = 0; trial < 80; trial++) {
         int ndim = 2 + trial % 4;
         int64_t shape[8], count = 1;
         char header[256];
         int k = snprintf(header, sizeof header, "{'descr': '%s', 'fortran_order': True, 'shape': (",
-                         trial % 3 == 0 ? "<f8" : trial % 3 == 1 ? "<u4" : "|u1");
+                         descr[trial / 5 % 4]);
         for (int d = 0; d < ndim; d++) {
             rng = rng * 1664525u + 1013904223u;
             shape[d] = 1 + (rng >> 24) % (ndim == 2 ? 70 : 9);
@@ -737,7 +827,7 @@ static void test_fortran_brute_force(void **state)
             k += snprintf(header + k, sizeof header - (size_t)k, "%lld, ", (long long)shape[d]);
         }
         snprintf(header + k, sizeof header - (size_t)k, ")}");
-        size_t es = trial % 3 == 0 ? 8 : trial % 3 == 1 ? 4 : 1;
+        size_t es = sizes[trial / 5 % 4];
         uint8_t *file = malloc((size_t)count * es);
         for (int64_t f = 0; f < count; f++) { /* file element f holds value f (mod type) */
             uint64_t v = (uint64_t)f;
@@ -746,6 +836,8 @@ static void test_fortran_brute_force(void **state)
                 memcpy(file + f * 8, &dv, 8);
             else if (es == 4)
                 memcpy(file + f * 4, &v, 4);
+            else if (es == 2)
+                memcpy(file + f * 2, &v, 2);
             else
                 file[f] = (uint8_t)v;
         }
@@ -1020,6 +1112,7 @@ int main(void)
         cmocka_unit_test(test_roundtrip_numpy),
         cmocka_unit_test(test_deterministic),
         cmocka_unit_test(test_getters),
+        cmocka_unit_test(test_half),
         cmocka_unit_test(test_npz_building),
         cmocka_unit_test(test_header_variants),
         cmocka_unit_test(test_header_rejected),
