@@ -77,6 +77,7 @@ unit_tests = {
   'core/image/test_image' : [image_dep],
   'body/test_preview' : [preview_dep, synth_dep],
   'core/body/test_anchors' : [body_dep, testartifact_dep],
+  'core/body/test_avatar' : [body_dep, testartifact_dep],
   'core/body/test_uvmap' : [body_dep, testartifact_dep],
   'core/body/test_skin_volume' : [body_dep, testartifact_dep],
   'core/image/test_viewset' : [image_dep, testartifact_dep],

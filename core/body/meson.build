@@ -2,7 +2,7 @@
 # skinning volume, UV map: structs with validating load and save),
 # per-Gaussian skinning weights and initial scales (KNN through core/geom).
 body_lib = static_library('e3g_body',
-  files('anchors.c', 'body.c', 'body_params.c', 'dense.c', 'skinning.c',
+  files('anchors.c', 'avatar.c', 'body.c', 'body_params.c', 'dense.c', 'skinning.c',
         'scales.c', 'skin_volume.c', 'uvmap.c'),
   dependencies : [base_dep, io_dep, geom_dep])
 body_dep = declare_dependency(link_with : body_lib, include_directories : include_directories('.'),
