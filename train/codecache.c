@@ -164,6 +164,10 @@ e3g_codecache *e3g_codecache_new(int s, const char *const *ids, int c, int h, in
         e3g_fail(err, "%s: init %g: expected a finite value >= 0", what, (double)init);
         return NULL;
     }
+    if (!ids) {
+        e3g_fail(err, "%s: array 'ids': no ids given for %d subjects", what, s);
+        return NULL;
+    }
     e3g_codecache *cc = cache_alloc(s, c, h, w);
     for (int i = 0; i < s; i++) {
         if (!ids[i] || strlen(ids[i]) >= E3G_CODE_ID_MAX) {

@@ -9,9 +9,9 @@
  *   exp_avg (S,C,H,W) <u2     Adam first moment, bfloat16 bit patterns, finite
  *   exp_avg_sq (S,C,H,W) <u2  Adam second moment, bfloat16 bit patterns, finite and >= 0
  *   step (S) <i8              Adam steps taken per subject, >= 0
- * Loading checks exactly these keys and dtypes, the shapes (one S, C, H, W), the ranges, and —
- * when the caller gives the expected ids and extents — that they match; errors name the file and
- * the key. Rounding: float -> half and float -> bfloat16 round to nearest even (the reference's
+ * Loading checks exactly these keys and dtypes, the shapes (one S, C, H, W), the ranges, that the
+ * ids are distinct, and — when the caller gives the expected ids and extents — that they match;
+ * errors name the file and the key. Rounding: float -> half and float -> bfloat16 round to nearest even (the reference's
  * torch .half() / .bfloat16()); half values beyond +-65504 are clamped first. */
 #ifndef E3G_CODECACHE_H
 #define E3G_CODECACHE_H

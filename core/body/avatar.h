@@ -16,7 +16,8 @@
  *                              (hi then lo, big-endian bytes: the hex string's byte order)
  * All values finite. Loading checks exactly these keys and dtypes, the shapes (one N), C even and
  * the ranges above, and — when the caller gives the expected template hash and count — that they
- * match; errors name the file and the key. */
+ * match; errors name the file and the key. The bounds that float32 activations reach only up to
+ * rounding (code, rgb, rotation) are checked with the same 1e-6 slack. */
 #ifndef E3G_AVATAR_H
 #define E3G_AVATAR_H
 
