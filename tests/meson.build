@@ -78,6 +78,7 @@ unit_tests = {
   'core/image/test_image' : [image_dep],
   'body/test_preview' : [preview_dep, synth_dep],
   'core/body/test_anchors' : [body_dep, testartifact_dep],
+  'core/body/test_avatar' : [body_dep, testartifact_dep],
   'core/body/test_uvmap' : [body_dep, testartifact_dep],
   'core/body/test_skin_volume' : [body_dep, testartifact_dep],
   'core/image/test_viewset' : [image_dep, testartifact_dep],
@@ -98,6 +99,8 @@ unit_tests = {
   'dataset/test_views_shard' : [views_dep],
   'train/nn/test_nn' : [nn_dep],
   'train/test_perceptual' : [train_dep, testartifact_dep],
+  'train/test_codecache' : [codecache_dep, testartifact_dep],
+  'train/test_plot' : [plot_dep, testartifact_dep],
   'core/io/test_array_checks' : [io_dep],
 }
 if cmocka_dep.found()
@@ -119,6 +122,9 @@ stage_tests = {
   'views_stage' : ['dataset/test_views_stage.sh', 300,
                    [e3gen_exe, e3g_body_exe, e3g_scans_exe, e3g_views_exe]],
   'scans_stage' : ['dataset/test_scans_stage.sh', 300, [e3g_scans_exe, e3g_body_exe]],
+  'train_stage' : ['train/test_train_stage.sh', 900,
+                   [e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe, e3g_views_exe,
+                    e3g_train_exe]],
 }
 foreach name, t : stage_tests
   test(name, find_program(t[0]), suite : 'stage', env : test_env, timeout : t[1],

@@ -19,7 +19,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
 /* ------------------------------------------------------------------ config */
 
@@ -101,7 +100,7 @@ static const char *const metric_names[M_COLS] = {
 struct e3g_fit {
     e3g_fit_config c;
     e3g_fit_inputs in;
-    char dir[4096];
+    char dir[3000];                /* short enough for every path built inside it */
     e3g_am *am;
     e3g_nn_adam *adam;
     e3g_codecache *cc;
@@ -130,13 +129,6 @@ struct e3g_fit {
     double loss_sum[4];            /* this iteration: pixel mse, offset, image term, total */
 };
 
-static double now(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec + 1e-9 * ts.tv_nsec;
-}
-
 static void path_in(const e3g_fit *f, const char *name, char *out, size_t n)
 {
     snprintf(out, n, "%s/%s", f->dir, name);
@@ -148,7 +140,7 @@ static const char *const CKPT = "checkpoint.npz", *const CODES = "codes.npz";
 
 static int save_checkpoint(e3g_fit *f, e3g_err *err)
 {
-    char cpath[4096], next[4096], kpath[4096];
+    char cpath[3100], next[3200], kpath[3100];
     path_in(f, CODES, cpath, sizeof cpath);
     snprintf(next, sizeof next, "%s.next", cpath);
     path_in(f, CKPT, kpath, sizeof kpath);
@@ -224,7 +216,7 @@ static void grow_rows(e3g_fit *f, int64_t need)
 
 static int load_checkpoint(e3g_fit *f, const char **ids, e3g_err *err)
 {
-    char kpath[4096], cpath[4096], next[4096];
+    char kpath[3100], cpath[3100], next[3200];
     path_in(f, CKPT, kpath, sizeof kpath);
     path_in(f, CODES, cpath, sizeof cpath);
     snprintf(next, sizeof next, "%s.next", cpath);
@@ -941,7 +933,7 @@ done:
 
 static int write_avatars(e3g_fit *f, e3g_err *err)
 {
-    char dir[4096];
+    char dir[3100];
     snprintf(dir, sizeof dir, "%s/fit", f->dir);
     if (e3g_mkdirs(dir, err) != 0)
         return -1;

@@ -1,10 +1,24 @@
-# train/: the training stage and the libraries it stands on.
+# train/: the training stage (e3g-train) and the libraries it stands on.
 subdir('nn')
 
-# e3g_train: the train-level modules on top of train/nn (perceptual loss; the avatar model and
-# fitting join here). Add a module by adding its file to train_sources.
-train_sources = files('perceptual.c')
-e3g_train = static_library('e3g_train', train_sources, dependencies : [nn_dep, io_dep])
+# The code cache (16-bit codes and Adam moments, train/codes.npz): no network, so its own library.
+codecache_lib = static_library('e3g_codecache', files('codecache.c'),
+  dependencies : [base_dep, io_dep])
+codecache_dep = declare_dependency(link_with : codecache_lib,
+  include_directories : include_directories('.'), dependencies : [base_dep, io_dep])
+
+# Line charts as PNG (train/loss.png): its own library so the code cache needs no image library.
+plot_lib = static_library('e3g_plot', files('plot.c'), dependencies : [base_dep, image_dep])
+plot_dep = declare_dependency(link_with : plot_lib, include_directories : include_directories('.'),
+  dependencies : [base_dep, image_dep])
+
+# e3g_train: the train-level modules on top of train/nn: the perceptual loss, the training data,
+# the avatar model and the fitting loop. Add a module by adding its file to train_sources.
+train_sources = files('perceptual.c', 'subjects.c', 'avatar_model.c', 'fit.c')
+train_deps = [nn_dep, io_dep, body_dep, splat_dep, image_dep, camera_dep, codecache_dep, plot_dep]
+e3g_train = static_library('e3g_train', train_sources, dependencies : train_deps)
 train_dep = declare_dependency(link_with : e3g_train,
                                include_directories : include_directories('.'),
-                               dependencies : [nn_dep, io_dep])
+                               dependencies : train_deps)
+e3g_train_exe = executable('e3g-train', 'train_main.c', dependencies : train_dep)
+stage_programs += {'e3g-train' : e3g_train_exe}
