@@ -74,6 +74,55 @@ const e3g_stage e3g_stages[] = {
         .build_argv = e3g_argv_standard,
         .shard_flag = "--shard", .final_flag = "--contact-sheet-only",
     },
+    {
+        /* The same synthetic subjects in the pose of [train] novel_pose, to check the fitted
+         * avatars in a pose never trained on; only when that key names a pose file. */
+        .name = "novel_scans", .program = "e3g-scans", .section = "scans",
+        .shared_keys = {"pipeline.seed", "train.novel_pose"},
+        .enabled_if = "train.novel_pose",
+        .inputs = {
+            {.path = "body/model.npz", .flag = "--model", .from = "body"},
+        },
+        .external = {"thuman_dir", "smplx_dir", "train.novel_pose"},
+        .outputs = {
+            {.path = "scans_novel", .is_dir = 1, .flag = "--out-dir"},
+        },
+        .build_argv = e3g_argv_novel_scans,
+    },
+    {
+        .name = "novel_views", .program = "e3g-views", .section = "views",
+        .enabled_if = "train.novel_pose",
+        .inputs = {
+            {.path = "scans_novel", .is_dir = 1, .flag = "--scans", .from = "novel_scans"},
+        },
+        .outputs = {
+            {.path = "views_novel", .is_dir = 1, .flag = "--out"},
+        },
+        .build_argv = e3g_argv_standard,
+        .shard_flag = "--shard", .final_flag = "--contact-sheet-only",
+    },
+    {
+        /* Resumable: a killed run goes on from train/'s checkpoint; a completed one whose
+         * inputs or [train] changed starts over in an emptied train/ (--restart-stale: the
+         * program itself starts over when the checkpoint is from another configuration). */
+        .name = "train", .program = "e3g-train", .section = "train",
+        .shared_keys = {"pipeline.seed"},
+        .inputs = {
+            {.path = "body/model.npz", .flag = "--model", .from = "body"},
+            {.path = "subdiv/dense.npz", .flag = "--dense", .from = "subdiv"},
+            {.path = "bake/skin_volume.npz", .flag = "--volume", .from = "bake"},
+            {.path = "bake/anchors.npz", .flag = "--anchors", .from = "bake"},
+            {.path = "views", .is_dir = 1, .flag = "--views", .from = "views"},
+            {.path = "views_novel", .is_dir = 1, .flag = "--novel-views", .from = "novel_views",
+             .optional = 1},
+        },
+        .external = {"vgg"},
+        .outputs = {
+            {.path = "train", .is_dir = 1, .flag = "--out", .resume = 1},
+        },
+        .build_argv = e3g_argv_train,
+        .launcher = e3g_launcher_mpi,
+    },
 };
 const int e3g_num_stages = (int)E3G_ARRAY_LEN(e3g_stages);
 
@@ -136,16 +185,95 @@ int e3g_argv_standard(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e
     e3g_argv_add(av, "--config");
     e3g_argv_add(av, p->config_path);
     for (const e3g_artifact *a = s->inputs; a->path; a++)
-        add_path_arg(av, p, a);
+        if (e3g_input_enabled(a, p->cfg))
+            add_path_arg(av, p, a);
     for (const e3g_artifact *o = s->outputs; o->path; o++)
         if (e3g_output_enabled(s, o, p->cfg))
             add_path_arg(av, p, o);
     return 0;
 }
 
+int e3g_argv_novel_scans(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e3g_err *err)
+{
+    if (e3g_argv_standard(s, p, av, err) != 0)
+        return -1;
+    e3g_argv_add(av, "--pose");
+    e3g_argv_add(av, e3g_config_str(p->cfg, "train", "novel_pose"));
+    return 0;
+}
+
+int e3g_argv_train(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e3g_err *err)
+{
+    if (e3g_argv_standard(s, p, av, err) != 0)
+        return -1;
+    e3g_argv_add(av, "--restart-stale");
+    return 0;
+}
+
+/* dir/name of the first PATH entry holding an executable name, into out. */
+static int find_on_path(const char *name, char *out, size_t cap)
+{
+    const char *path = getenv("PATH");
+    for (const char *d = path ? path : ""; *d;) {
+        size_t n = strcspn(d, ":");
+        snprintf(out, cap, "%.*s/%s", n ? (int)n : 1, n ? d : ".", name);
+        if (access(out, X_OK) == 0)
+            return 0;
+        d += n + (d[n] == ':');
+    }
+    return -1;
+}
+
+int e3g_launcher_mpi(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e3g_err *err)
+{
+    int64_t ranks = e3g_config_int(p->cfg, s->section, "ranks");
+    if (ranks <= 1)
+        return 0;
+    char mpirun[4096], n[32];
+    if (find_on_path("mpirun", mpirun, sizeof mpirun) != 0)
+        return e3g_fail(err, "stage %s: %s: [%s] ranks = %lld needs mpirun, which is not on "
+                        "PATH (install an MPI such as openmpi-bin, or set ranks = 1)", s->name,
+                        e3g_config_path(p->cfg), s->section, (long long)ranks);
+    snprintf(n, sizeof n, "%lld", (long long)ranks);
+    e3g_argv_add(av, mpirun);
+    e3g_argv_add(av, "-n");
+    e3g_argv_add(av, n);
+    return 0;
+}
+
+void e3g_split_key(const char *name, const char *section, char *sec, size_t cap,
+                   const char **key)
+{
+    const char *dot = strchr(name, '.');
+    if (!dot) {
+        snprintf(sec, cap, "%s", section);
+        *key = name;
+        return;
+    }
+    snprintf(sec, cap, "%.*s", (int)(dot - name), name);
+    *key = dot + 1;
+}
+
+int e3g_stage_enabled(const e3g_stage *s, const e3g_config *cfg)
+{
+    if (!s->enabled_if)
+        return 1;
+    char sec[128];
+    const char *key;
+    e3g_split_key(s->enabled_if, s->section, sec, sizeof sec, &key);
+    return *e3g_config_str(cfg, sec, key) != '\0';
+}
 int e3g_output_enabled(const e3g_stage *s, const e3g_artifact *o, const e3g_config *cfg)
 {
     return !o->enabled_by || e3g_config_bool(cfg, s->section, o->enabled_by);
+}
+
+static int stage_index(const char *name);
+
+int e3g_input_enabled(const e3g_artifact *a, const e3g_config *cfg)
+{
+    int j = a->from ? stage_index(a->from) : -1;
+    return j < 0 || e3g_stage_enabled(&e3g_stages[j], cfg);
 }
 
 static int stage_index(const char *name)
@@ -198,6 +326,32 @@ int e3g_graph_check(e3g_err *err)
                 return e3g_fail(err, "stage graph: stage '%s' input '%s': expected an upstream "
                                 "stage listed before it, got '%s'", s->name, a->path,
                                 a->from ? a->from : "(none)");
+            const char *off = e3g_stages[j].enabled_if;
+            if (off && !a->optional && !(s->enabled_if && strcmp(s->enabled_if, off) == 0))
+                return e3g_fail(err, "stage graph: stage '%s' input '%s': stage '%s' is off "
+                                "when %s is empty, so the input must be optional", s->name,
+                                a->path, a->from, off);
+        }
+        if (s->enabled_if) {
+            char sec[128];
+            const char *key;
+            e3g_split_key(s->enabled_if, s->section, sec, sizeof sec, &key);
+            const e3g_cfg_key *k = strchr(s->enabled_if, '.') ? e3g_schema_key(sec, key) : NULL;
+            if (!k || k->type != E3G_CFG_STRING)
+                return e3g_fail(err, "stage graph: stage '%s' enabled_if '%s': expected "
+                                "\"section.key\" of a string key of the config schema",
+                                s->name, s->enabled_if);
+        }
+        for (int e = 0; e < E3G_STAGE_MAX_IO && s->external[e]; e++) {
+            if (!strchr(s->external[e], '.'))
+                continue;
+            int shared = 0;
+            for (int k = 0; k < (int)E3G_ARRAY_LEN(s->shared_keys) && s->shared_keys[k]; k++)
+                shared |= strcmp(s->shared_keys[k], s->external[e]) == 0;
+            if (!shared)
+                return e3g_fail(err, "stage graph: stage '%s' external '%s': a key of another "
+                                "section must also be in shared_keys (its path is stamped "
+                                "there)", s->name, s->external[e]);
         }
     }
     return 0;

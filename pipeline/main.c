@@ -1,8 +1,10 @@
 /* main.c — e3gen, the pipeline driver: reads one config file (or the embedded default), and
  * runs the stage graph of graph.c make-style: a stage runs only when its stamp (stamp.c) says
  * something it depends on changed, independent stages run in parallel up to -j N, and a per-item
- * stage (views) runs as up to N shards of its program. Also `status` (fresh or stale and why,
- * per stage) and `clean` (removes only what e3gen made). */
+ * stage (views) runs as up to N shards of its program; a stage switched off by its config key
+ * (graph.h enabled_if) is skipped, and a resumable output (train/) survives a run that did not
+ * finish. Also `status` (fresh, stale and why, or off, per stage) and `clean` (removes only
+ * what e3gen made). */
 #include "config.h"
 #include "fsutil.h"
 #include "graph.h"
@@ -38,7 +40,7 @@ static const char usage_text[] =
     "      --force STAGE rerun STAGE even if it is fresh (repeatable)\n"
     "      -j N          run up to N jobs at once: independent stages, or shards of a\n"
     "                    per-item stage such as views (default 1)\n"
-    "  status [CONFIG]   per stage: fresh, or stale and why\n"
+    "  status [CONFIG]   per stage: fresh, stale and why, or off (switched off by config)\n"
     "  clean [CONFIG]    remove the artifacts and stamps e3gen wrote in the work dir\n"
     "\n"
     "Without CONFIG the embedded default config is used (written to <work_dir>/.e3gen/default.ini\n"
@@ -263,6 +265,15 @@ static void remove_tmp_leftovers(const char *path)
 
 /* ---- status ---- */
 
+/* "[train] novel_pose" of a stage's enabled_if, for messages. */
+static void enabled_if_label(const e3g_stage *s, char *buf, size_t cap)
+{
+    char sec[128];
+    const char *key;
+    e3g_split_key(s->enabled_if, s->section, sec, sizeof sec, &key);
+    snprintf(buf, cap, "[%s] %s", sec, key);
+}
+
 static int cmd_status(const e3g_pipeline *p)
 {
     int stale[MAX_STAGES] = {0}, rc = 0, width = 8;
@@ -271,6 +282,12 @@ static int cmd_status(const e3g_pipeline *p)
             width = (int)strlen(e3g_stages[i].name) + 2;
     for (int i = 0; i < e3g_num_stages; i++) {
         const e3g_stage *s = &e3g_stages[i];
+        if (!e3g_stage_enabled(s, p->cfg)) {
+            char key[300];
+            enabled_if_label(s, key, sizeof key);
+            printf("%-*soff (%s is empty)\n", width, s->name, key);
+            continue; /* not an input of anyone: never makes a consumer stale */
+        }
         e3g_why why = {0};
         e3g_err err;
         int fresh = e3g_stage_check(s, p, NULL, NULL, &why, &err);
@@ -356,9 +373,20 @@ static void forward_signal(scheduler *sc)
  * stage (transitively) must already be fresh; they count as done. */
 static int select_stages(scheduler *sc, const options *o, e3g_err *err)
 {
+    const e3g_config *cfg = sc->p->cfg;
     for (int i = 0; i < e3g_num_stages; i++) {
+        const e3g_stage *s = &e3g_stages[i];
         sc->jobs[i].state = (!o->any_only || o->only[i]) ? JOB_WAIT : JOB_OFF;
         sc->jobs[i].forced = o->force[i];
+        if (e3g_stage_enabled(s, cfg))
+            continue;
+        char key[300];
+        enabled_if_label(s, key, sizeof key);
+        if (o->only[i] || o->force[i])
+            return e3g_fail(err, "%s %s: stage %s is off because %s is empty in %s (set it "
+                            "to switch the stage on)", o->only[i] ? "--only" : "--force",
+                            s->name, s->name, key, e3g_config_path(cfg));
+        sc->jobs[i].state = JOB_DONE; /* off: satisfies no one, blocks no one */
     }
     for (int i = 0; o->any_only && i < e3g_num_stages; i++) {
         if (!o->only[i])
@@ -367,7 +395,8 @@ static int select_stages(scheduler *sc, const options *o, e3g_err *err)
         anc[i] = 1;
         for (int k = i; k >= 0; k--) /* the table is in dependency order */
             for (int j = 0; j < k; j++)
-                anc[j] |= anc[k] && e3g_stage_depends_on(k, j);
+                anc[j] |= anc[k] && e3g_stage_enabled(&e3g_stages[k], cfg) &&
+                          e3g_stage_depends_on(k, j);
         for (int j = 0; j < i; j++) {
             if (!anc[j] || o->only[j] || sc->jobs[j].state == JOB_DONE)
                 continue;
@@ -387,13 +416,19 @@ static int select_stages(scheduler *sc, const options *o, e3g_err *err)
 }
 
 /* Clears what a stage owns before it runs: leftovers of killed writers beside its output files,
- * and its output directories (wholly its own, rewritten every run, so no stale file lingers). */
-static int prepare_outputs(const e3g_stage *s, const e3g_pipeline *p, e3g_err *err)
+ * and its output directories (wholly its own, rewritten every run, so no stale file lingers).
+ * A resumable directory is kept when the stage had no stamp (its last run did not complete):
+ * the program goes on from what it left there. */
+static int prepare_outputs(const e3g_stage *s, const e3g_pipeline *p, int had_stamp,
+                           e3g_err *err)
 {
     for (const e3g_artifact *o = s->outputs; o->path; o++) {
         char *path = e3g_work_path(p, o->path);
         int rc = 0;
-        if (o->is_dir)
+        if (o->is_dir && o->resume && !had_stamp && e3g_file_exists(path))
+            fprintf(stderr, "e3gen: %s: resuming in %s (its last run did not finish)\n",
+                    s->name, path);
+        else if (o->is_dir)
             rc = e3g_rmtree(path, err) < 0 ? -1 : 0;
         else
             remove_tmp_leftovers(path);
@@ -413,6 +448,11 @@ static int spawn_one(scheduler *sc, int i, const char *prog, const char *flag, c
     const e3g_stage *s = &e3g_stages[i];
     job *jb = &sc->jobs[i];
     e3g_argv av = {0};
+    if (s->launcher && s->launcher(s, sc->p, &av, err) != 0) {
+        e3g_argv_free(&av);
+        return -1;
+    }
+    int at = av.n; /* where the program's own path goes: after the launcher, if any */
     e3g_argv_add(&av, prog);
     if (s->build_argv(s, sc->p, &av, err) != 0) {
         e3g_argv_free(&av);
@@ -422,17 +462,24 @@ static int spawn_one(scheduler *sc, int i, const char *prog, const char *flag, c
         e3g_argv_add(&av, flag);
     if (flag && value)
         e3g_argv_add(&av, value);
-    free(av.v[0]);
-    av.v[0] = e3g_strdup(s->program); /* log the name, run the path */
+    char *exe = e3g_strdup(av.v[0]);
+    if (at == 0) {
+        free(av.v[0]);
+        av.v[0] = e3g_strdup(s->program); /* log the name, run the path */
+    }
     char *line = e3g_argv_join(&av);
     fprintf(stderr, "e3gen: %s: running %s\n", s->name, line);
     free(line);
     fflush(NULL);
     pid_t pid;
-    int rc = posix_spawn(&pid, prog, NULL, NULL, av.v, environ);
+    int rc = posix_spawn(&pid, exe, NULL, NULL, av.v, environ);
     e3g_argv_free(&av);
-    if (rc != 0)
-        return e3g_fail(err, "stage %s: cannot start %s: %s", s->name, prog, strerror(rc));
+    if (rc != 0) {
+        e3g_fail(err, "stage %s: cannot start %s: %s", s->name, exe, strerror(rc));
+        free(exe);
+        return -1;
+    }
+    free(exe);
     jb->pids[jb->nshards++] = pid;
     jb->nproc++;
     sc->running++;
@@ -478,14 +525,21 @@ static int start_stage(scheduler *sc, int i, e3g_err *err)
     char prog[4096];
     if (e3g_stage_program(s, sc->p, prog, sizeof prog, err) != 0)
         return -1;
+    /* A launcher that cannot work (mpirun missing) fails before anything is removed. */
+    e3g_argv launch = {0};
+    int lrc = s->launcher ? s->launcher(s, sc->p, &launch, err) : 0;
+    e3g_argv_free(&launch);
+    if (lrc != 0)
+        return -1;
     /* The stamp goes first: a stage killed from here on is never taken as done. */
     char *spath = e3g_stamp_path(sc->p, s->name);
-    int gone = remove(spath) == 0 || errno == ENOENT;
+    int had_stamp = remove(spath) == 0;
+    int gone = had_stamp || errno == ENOENT;
     free(spath);
     if (!gone)
         return e3g_fail(err, "stage %s: cannot remove its old stamp: %s", s->name,
                         strerror(errno));
-    if (prepare_outputs(s, sc->p, err) != 0)
+    if (prepare_outputs(s, sc->p, had_stamp, err) != 0)
         return -1;
     jb->bad = 0;
     if (spawn_phase(sc, i, 0, err) != 0)

@@ -327,11 +327,14 @@ static int add_inputs(e3g_stamp *st, const e3g_stage *s, const e3g_pipeline *p, 
 {
     int missing = 0;
     for (int i = 0; i < E3G_STAGE_MAX_IO && s->external[i]; i++) {
-        const char *file = e3g_config_str(p->cfg, s->section, s->external[i]);
+        char sec[128];
+        const char *key;
+        e3g_split_key(s->external[i], s->section, sec, sizeof sec, &key);
+        const char *file = e3g_config_str(p->cfg, sec, key);
         if (!*file)
             continue;
         char label[256], what[4400];
-        snprintf(label, sizeof label, "[%s] %s", s->section, s->external[i]);
+        snprintf(label, sizeof label, "[%s] %s", sec, key);
         snprintf(what, sizeof what, "input %s (%s)", file, label);
         struct stat sb;
         int is_dir = stat(file, &sb) == 0 && S_ISDIR(sb.st_mode);
@@ -341,6 +344,8 @@ static int add_inputs(e3g_stamp *st, const e3g_stage *s, const e3g_pipeline *p, 
         missing |= rc;
     }
     for (const e3g_artifact *a = s->inputs; a->path; a++) {
+        if (!e3g_input_enabled(a, p->cfg))
+            continue; /* its stage is off: not an input of this run */
         char *path = e3g_work_path(p, a->path), what[4200];
         snprintf(what, sizeof what, "input %s", a->path);
         int rc = add_input(&st->inputs, a->path, a->from, path, a->is_dir, what, why, err);

@@ -111,7 +111,9 @@ endif
 # Stage tests: shell scripts that run the built programs (helpers in tests/lib.sh).
 stage_tests = {
   'driver' : ['pipeline/test_driver.sh', 600,
-              [e3gen_exe, e3g_body_exe, e3g_subdiv_exe]],
+              [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe,
+               e3g_views_exe]],
+  'driver_stages' : ['pipeline/test_driver_stages.sh', 120, [e3gen_exe]],
   'bake_stage' : ['bake/test_bake_stage.sh', 300,
                   [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe]],
   'render_cli' : ['tools/test_render_cli.sh', 300, [e3g_render_exe]],

@@ -2,11 +2,21 @@
 # test_driver.sh — end-to-end checks of the e3gen driver on configs/tiny.ini with the real stage
 # programs: reruns only what changed (per key, per input content, early cutoff), survives a
 # stage killed mid-write, gives byte-identical artifacts across work dirs, thread counts and -j,
-# and reports bad configs, bad --only runs and cleans only its own files.
+# and reports bad configs, bad --only runs and cleans only its own files. e3g-train is a
+# stand-in (fake_stage.sh).
 # Env: E3G_BUILD_ROOT, E3G_SOURCE_ROOT (set by meson test). Prints "ok - ..." / "not ok - ...".
 
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin driver
+
+# The real stage programs, and a stand-in e3g-train (fake_stage.sh: writes train/, no real
+# work): this tests the driver, not training (test_driver_stages.sh covers the train stage).
+mkdir bin
+for p in body/e3g-body subdiv/e3g-subdiv bake/e3g-bake dataset/e3g-scans dataset/e3g-views; do
+    ln -s "$E3G_BUILD_ROOT/$p" bin/
+done
+ln -s "$SRC/tests/pipeline/fake_stage.sh" bin/e3g-train
+export E3G_BIN_DIR="$T/bin"
 
 ran_nothing() { ! grep -q ': running' run.log; }
 # Modification time of a file, to nanoseconds.

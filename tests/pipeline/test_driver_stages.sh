@@ -1,0 +1,118 @@
+#!/bin/sh
+# test_driver_stages.sh — the driver's training and novel-pose stages with stand-in programs
+# (fake_stage.sh linked as every e3g-* program; no real work): train runs after bake and views
+# with the right flags; a train run that did not finish leaves train/ for the next run to
+# resume, while a completed one whose [train] changed starts over in an emptied train/; the
+# novel-pose stages are off without [train] novel_pose (status says so, train gets no
+# --novel-views) and on with a pose file, whose content is stamped; [train] ranks > 1 runs
+# train under mpirun. Env: E3G_BUILD_ROOT, E3G_SOURCE_ROOT (set by meson test).
+
+. "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
+t_begin driver_stages
+
+mkdir bin logs mpi
+for p in e3g-body e3g-subdiv e3g-bake e3g-scans e3g-views e3g-train; do
+    ln -s "$SRC/tests/pipeline/fake_stage.sh" bin/$p
+done
+export E3G_BIN_DIR="$T/bin" FAKE_LOG="$T/logs"
+W=work-tiny
+set_key() {
+    awk -v s="[$2]" -v k="$3" -v v="$4" '
+        /^\[/ { sec = $0 }
+        sec == s && $0 ~ "^" k "[ \t]*=" { print k " = " v; next }
+        { print }' "$1" >"$1.new" && mv "$1.new" "$1"
+}
+{ cat "$SRC/configs/tiny.ini"; printf '\n[train]\nnovel_pose =\nranks = 1\neval_every = 40\n'; } >cfg.ini
+# Line number in run.log of the first line matching a pattern (0 if none).
+at() { n=$(grep -n "$1" run.log | head -1 | cut -d: -f1); echo "${n:-0}"; }
+after() { [ "$(at "$1")" -gt 0 ] && [ "$(at "$1")" -gt "$(at "$2")" ] && [ "$(at "$2")" -gt 0 ]; }
+argv_is() { [ "$(cat logs/$1.argv)" = "$2" ] || { echo "# $1 got: $(cat logs/$1.argv)"; return 1; }; }
+
+# (a) First run, -j 4: train after bake and views, with the standard flags.
+if run cfg.ini -j 4; then pass "first run succeeds"; else fail "first run succeeds"; show_log run.log; fi
+check "train started after bake finished" after '^e3gen: train: running' '^e3gen: bake: done'
+check "train started after views finished" after '^e3gen: train: running' '^e3gen: views: done'
+check "train argv: inputs, --out, --restart-stale, no --novel-views" argv_is e3g-train \
+    "--config cfg.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views --out $W/train --restart-stale"
+check "train wrote its output and stamp" test -f $W/train/avatar.txt -a -f $W/.e3gen/train.stamp
+
+# (c) Novel stages off with an empty novel_pose.
+check "novel stages did not run" sh -c "! grep -q '^e3gen: novel_' run.log"
+"$E3GEN" status cfg.ini >status.log 2>&1
+check "status: novel_scans off" grep -q '^novel_scans  *off (\[train\] novel_pose is empty)$' status.log
+check "status: novel_views off" grep -q '^novel_views  *off (\[train\] novel_pose is empty)$' status.log
+check "status: train fresh" grep -q '^train  *fresh$' status.log
+run cfg.ini
+check "second run runs nothing" sh -c "! grep -q ': running' run.log"
+run cfg.ini --only novel_scans
+check "--only on an off stage fails" [ $? != 0 ]
+check "--only error names the empty key" grep -q 'novel_scans is off because \[train\] novel_pose is empty' run.log
+run cfg.ini --force novel_views
+check "--force on an off stage fails" grep -q '^e3gen: --force novel_views: stage novel_views is off' run.log
+
+# (b) Resume. A completed train, then a [train] change: train/ emptied before the rerun.
+echo old >$W/train/marker
+: >logs/train.starts
+set_key cfg.ini train eval_every 41
+FAKE_TRAIN_FAIL=1 "$E3GEN" run cfg.ini >run.log 2>&1
+check "failing train fails the run" [ $? != 0 ]
+check "completed train with changed [train]: train/ emptied first" test ! -e $W/train/marker
+check "that run started train fresh" [ "$(cat logs/train.starts)" = fresh ]
+check "failed train left train/partial" test -f $W/train/partial
+check "failed train left no stamp" test ! -f $W/.e3gen/train.stamp
+"$E3GEN" status cfg.ini >status.log 2>&1
+check "status: train stale, last run did not finish" grep -q '^train  *stale: no stamp: the last run did not finish' status.log
+run cfg.ini
+check "next run reruns train only" sh -c "grep -q '^e3gen: train: running' run.log && ! grep -q '^e3gen: views: running' run.log"
+check "next run says it resumes" grep -q '^e3gen: train: resuming in' run.log
+check "train found train/partial: resumed" [ "$(tail -1 logs/train.starts)" = resumed ]
+check "resumed train completed: stamp" test -f $W/.e3gen/train.stamp
+run cfg.ini --force train
+check "--force after a completed run starts over" [ "$(tail -1 logs/train.starts)" = fresh ]
+
+# (c) Novel stages on with a pose file.
+echo '{"pose": 1}' >pose.json
+set_key cfg.ini train novel_pose pose.json
+"$E3GEN" status cfg.ini >status.log 2>&1
+check "status: novel_scans stale (never run)" grep -q '^novel_scans  *stale: never run' status.log
+check "status: train stale once novel_pose is set" grep -q '^train  *stale' status.log
+if run cfg.ini -j 2; then pass "run with novel_pose succeeds"; else fail "run with novel_pose succeeds"; show_log run.log; fi
+check "novel_scans argv: model, --out-dir, --pose" argv_is e3g-scans \
+    "--config cfg.ini --model $W/body/model.npz --out-dir $W/scans_novel --pose pose.json"
+check "novel_views ran on scans_novel" grep -q "^e3gen: novel_views: running e3g-views --config cfg.ini --scans $W/scans_novel --out $W/views_novel" run.log
+check "plain scans not rerun" sh -c "! grep -q '^e3gen: scans: running' run.log"
+check "train gets --novel-views" argv_is e3g-train \
+    "--config cfg.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views --novel-views $W/views_novel --out $W/train --restart-stale"
+check "train started after novel_views finished" after '^e3gen: train: running' '^e3gen: novel_views: done'
+run cfg.ini
+check "then nothing to do" sh -c "! grep -q ': running' run.log"
+echo '{"pose": 2}' >pose.json
+"$E3GEN" status cfg.ini >status.log 2>&1
+check "status: pose content change named" grep -q '^novel_scans  *stale: input pose.json changed' status.log
+run cfg.ini
+check "pose content change reruns novel_scans" ran novel_scans
+check "and novel_views and train after it" sh -c "grep -q '^e3gen: novel_views: running' run.log && grep -q '^e3gen: train: running' run.log"
+check "but not scans or views" sh -c "! grep -q '^e3gen: scans: running' run.log && ! grep -q '^e3gen: views: running' run.log"
+set_key cfg.ini train novel_pose ""
+run cfg.ini
+check "novel_pose emptied again: train reruns without --novel-views" sh -c "grep -q '^e3gen: train: running' run.log && ! grep -q -- '--novel-views' logs/e3g-train.argv"
+
+# (d) [train] ranks > 1: train under mpirun from PATH.
+printf '#!/bin/sh\necho "$*" >"%s/mpirun.argv"\nshift 2\nexec "$@"\n' "$T/logs" >mpi/mpirun
+chmod +x mpi/mpirun
+set_key cfg.ini train ranks 2
+PATH="$T/mpi:$PATH" "$E3GEN" run cfg.ini >run.log 2>&1
+check "ranks = 2: run succeeds" [ $? = 0 ]
+check "ranks = 2: logged as mpirun -n 2 e3g-train" grep -q "^e3gen: train: running $T/mpi/mpirun -n 2 $T/bin/e3g-train --config cfg.ini" run.log
+check "ranks = 2: mpirun got -n 2 and the program path" grep -q "^-n 2 $T/bin/e3g-train --config cfg.ini .*--restart-stale$" logs/mpirun.argv
+# A PATH with the tools the stand-ins use, and no mpirun.
+mkdir tools
+for t in sh basename dirname cksum find sort xargs cat mkdir; do ln -s "$(command -v $t)" tools/$t; done
+set_key cfg.ini train eval_every 42
+PATH="$T/tools" "$E3GEN" run cfg.ini >run.log 2>&1
+check "ranks = 2 without mpirun fails" [ $? != 0 ]
+check "and says mpirun is not on PATH" grep -q 'ranks = 2 needs mpirun, which is not on PATH' run.log
+check "and nothing else ran" sh -c "! grep -q ': running' run.log"
+check "and the completed train/ and its stamp were kept" test -f $W/train/avatar.txt -a -f $W/.e3gen/train.stamp
+
+t_end
