@@ -99,6 +99,7 @@ unit_tests = {
   'dataset/test_views_shard' : [views_dep],
   'train/nn/test_nn' : [nn_dep],
   'train/test_perceptual' : [train_dep, testartifact_dep],
+  'train/test_avatar_model' : [train_dep, bake_dep, testsynth_dep],
   'train/test_codecache' : [codecache_dep, testartifact_dep],
   'train/test_plot' : [plot_dep, testartifact_dep],
   'core/io/test_array_checks' : [io_dep],

@@ -125,6 +125,7 @@ struct e3g_fit {
     int *batch;                    /* subject indices of the current batch */
     int nbatch;
     int (*views)[64];              /* views drawn per batch item */
+    e3g_deform_pose *dps;          /* per training subject, prepared once (its pose is fixed) */
     e3g_fit_times t;
     double loss_sum[4];            /* this iteration: pixel mse, offset, image term, total */
 };
@@ -337,6 +338,12 @@ e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const ch
         goto fail;
     if (c->vgg_path[0] && !(f->vgg = e3g_vgg_load(c->vgg_path, err)))
         goto fail;
+    f->dps = e3g_calloc((size_t)subs->count, sizeof *f->dps);
+    for (int i = 0; i < subs->count; i++)
+        if (e3g_deform_pose_prepare(f->am->def, &subs->s[i].pose, &f->dps[i], err) != 0) {
+            e3g_failwrap(err, "subject %s", subs->s[i].id);
+            goto fail;
+        }
     f->g = e3g_nn_graph_create(0);
     f->g2 = e3g_nn_graph_create(0);
     f->ws = e3g_splat_ws_new();
@@ -376,6 +383,9 @@ void e3g_fit_free(e3g_fit *f)
 {
     if (!f)
         return;
+    for (int i = 0; f->dps && i < f->in.subjects->count; i++)
+        e3g_deform_pose_release(&f->dps[i]);
+    free(f->dps);
     e3g_am_free(f->am);
     e3g_nn_adam_free(f->adam);
     e3g_codecache_free(f->cc);
@@ -557,12 +567,9 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
         const e3g_subject *sub = &f->in.subjects->s[f->batch[b]];
         double t1 = e3g_now();
         e3g_am_attrs_from_sampled(am, sampled, b, &f->attrs);
-        e3g_deform_pose dp = {0};
-        if (e3g_deform_pose_prepare(am->def, &sub->pose, &dp, err) != 0 ||
-            e3g_am_pose(am, &f->attrs, &dp, &f->posed, err) != 0) {
-            e3g_deform_pose_release(&dp);
+        const e3g_deform_pose *dp = &f->dps[f->batch[b]];
+        if (e3g_am_pose(am, &f->attrs, dp, &f->posed, err) != 0)
             return e3g_failwrap(err, "subject %s", sub->id);
-        }
         f->t.deform += e3g_now() - t1;
         memset(f->acc_pos, 0, (size_t)n * 3 * sizeof(float));
         memset(f->acc_cov, 0, (size_t)n * 6 * sizeof(float));
@@ -574,7 +581,6 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
             const e3g_camera *cam = &sub->cams[v];
             double t2 = e3g_now();
             if (e3g_splat_forward(f->ws, cam, f->posed.g, WHITE, f->img, NULL, NULL, err) != 0) {
-                e3g_deform_pose_release(&dp);
                 return e3g_failwrap(err, "subject %s view %d", sub->id, v);
             }
             f->t.render_fwd += e3g_now() - t2;
@@ -588,15 +594,13 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
                 double w = f->vgg ? wimg : wimg / B; /* perceptual: sum over the batch */
                 double tv = image_term(f, w, &rs, err);
                 if (isnan(tv)) {
-                    e3g_deform_pose_release(&dp);
-                    return -1;
+                        return -1;
                 }
                 img_sum += tv;
             }
             double t3 = e3g_now();
             if (e3g_splat_backward(f->ws, cam, f->posed.g, WHITE, f->dimg, NULL, &f->vg, err) !=
                 0) {
-                e3g_deform_pose_release(&dp);
                 return e3g_failwrap(err, "subject %s view %d", sub->id, v);
             }
             add_into(f->acc_pos, f->vg.pos, n * 3);
@@ -619,10 +623,9 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
                 f->doff[3 * i + k] = (float)(woff * 2.0 * w * o);
             }
         }
-        int rc = e3g_am_pose_backward(am, &f->attrs, &dp, &f->posed, f->acc_pos, f->acc_cov,
+        int rc = e3g_am_pose_backward(am, &f->attrs, dp, &f->posed, f->acc_pos, f->acc_cov,
                                       f->acc_op, f->acc_rgb, f->doff,
                                       f->seed + (int64_t)b * E3G_AM_CHANNELS * n, err);
-        e3g_deform_pose_release(&dp);
         if (rc != 0)
             return e3g_failwrap(err, "subject %s", sub->id);
         f->t.deform += e3g_now() - t4;
