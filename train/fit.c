@@ -790,13 +790,17 @@ static int eval_subject(e3g_fit *f, int i, double *psnr, double *ssim, double *n
         if (e3g_deform_pose_prepare(f->am->def, &nov->pose, &dp, err) != 0 ||
             e3g_am_pose(f->am, &f->attrs, &dp, &f->posed, err) != 0)
             goto done;
+        /* The novel pose is seen from the held-out cameras (the same grid positions). */
         *npsnr = *nssim = 0;
+        int nn = 0;
         for (int v = 0; v < nov->nviews; v++) {
+            if (!nov->heldout[v])
+                continue;
             if (render_view(f, f->in.novel, nov, v, &dp, err) != 0)
                 goto done;
-            *npsnr += image_psnr(f), *nssim += image_ssim(f);
+            *npsnr += image_psnr(f), *nssim += image_ssim(f), nn++;
         }
-        *npsnr /= nov->nviews, *nssim /= nov->nviews;
+        *npsnr /= nn, *nssim /= nn;
     }
     rc = 0;
 done:

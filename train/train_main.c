@@ -124,7 +124,7 @@ int main(int argc, char **argv)
         e3g_skin_volume_load(a.volume, &vol, &err) ||
         e3g_hash_file(a.anchors, &in.template_hash, &err) ||
         e3g_subjects_load(a.views, fc.holdout_views, max_subjects, &subs, &err) ||
-        (a.novel && e3g_subjects_load(a.novel, 0, max_subjects, &novel, &err)))
+        (a.novel && e3g_subjects_load(a.novel, fc.holdout_views, max_subjects, &novel, &err)))
         goto done;
     e3g_info("%d subjects, %d x %d views, %d anchors; %d iterations", subs->count, subs->width,
              subs->height, dense->nf, fc.iterations);

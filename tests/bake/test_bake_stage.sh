@@ -25,8 +25,11 @@ volume_h = 24
 volume_w = 16
 EOC
 
+# The bake stage and what it reads (not the dataset and training stages after it).
+STAGES="--only body --only subdiv --only bake"
+
 # 1. First run: body, subdiv, bake; the three artifacts.
-if run cfg.ini && ran body && ran subdiv && ran bake; then pass "first run runs body, subdiv, bake"
+if run cfg.ini $STAGES && ran body && ran subdiv && ran bake; then pass "first run runs body, subdiv, bake"
 else fail "first run runs body, subdiv, bake"; show_log run.log; fi
 have_all() { [ -f $W/bake/anchors.npz ] && [ -f $W/bake/skin_volume.npz ] && [ -f $W/bake/uvmap.npz ]; }
 check "bake writes anchors.npz, skin_volume.npz, uvmap.npz" have_all
@@ -83,7 +86,7 @@ if "$PY" check.py "$W" >py.log 2>&1; then pass "artifact contents agree with the
 else fail "artifact contents agree with the dense template (numpy)"; show_log py.log; fi
 
 # 3. Nothing changed: nothing runs.
-run cfg.ini
+run cfg.ini $STAGES
 check "second run runs nothing" sh -c '! grep -q ": running" run.log'
 
 # 4. A [bake] key changed: bake alone reruns; anchors.npz unchanged by uv_size.
@@ -91,7 +94,7 @@ cp $W/bake/anchors.npz anchors_before.npz
 sed 's/^uv_size = 64/uv_size = 32/' cfg.ini >cfg2.ini && mv cfg2.ini cfg.ini
 "$E3GEN" status cfg.ini >status.log 2>&1
 check "status names the changed [bake] key" grep -q '^bake  *stale: .*\[bake\] uv_size changed (64 -> 32)' status.log
-run cfg.ini
+run cfg.ini $STAGES
 only_bake() { ran bake && ! ran body && ! ran subdiv; }
 if only_bake; then pass "changed [bake] uv_size reruns bake alone"; else fail "changed [bake] uv_size reruns bake alone"; show_log run.log; fi
 check "uvmap.npz now 32x32" "$PY" -c "import numpy as np,sys; sys.exit(np.load('$W/bake/uvmap.npz')['face'].shape != (32, 32))"
