@@ -115,6 +115,7 @@ static const mirror mirrors[] = {
     {"dataset/e3g-views", "--azimuths", "views", "azimuths", "--scans /nonexistent --out /nonexistent/v --ids a"},
     {"dataset/e3g-views", "--elevations", "views", "elevations", "--scans /nonexistent --out /nonexistent/v --ids a"},
     {"dataset/e3g-views", "--resolution", "views", "resolution", "--scans /nonexistent --out /nonexistent/v --ids a"},
+    {"train/e3g-train", "--iterations", "train", "iterations", "--model /nonexistent.npz --dense /nonexistent.npz --volume /nonexistent.npz --anchors /nonexistent.npz --views /nonexistent --out /nonexistent/t"},
 };
 
 /* Runs PROG ARGS OPT VALUE; the exit status, and stderr into err. */
