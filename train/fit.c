@@ -866,14 +866,16 @@ static int write_plot(e3g_fit *f, e3g_err *err)
         ys[0][r] = row[M_LOSS], ys[1][r] = row[M_PIXEL], ys[2][r] = row[M_PSNR];
         ys[3][r] = row[M_NPSNR];
     }
-    /* PSNR is evaluated every eval_every iterations: each value holds until the next one. */
+    /* PSNR is evaluated every eval_every iterations: straight lines between the evaluations. */
     for (int k = 2; k < 4; k++) {
-        double last = NAN;
-        for (int64_t r = 0; r < n; r++)
-            if (!isnan(ys[k][r]))
-                last = ys[k][r];
-            else
-                ys[k][r] = last;
+        int64_t prev = -1;
+        for (int64_t r = 0; r < n; r++) {
+            if (isnan(ys[k][r]))
+                continue;
+            for (int64_t q = prev + 1; prev >= 0 && q < r; q++)
+                ys[k][q] = ys[k][prev] + (ys[k][r] - ys[k][prev]) * (double)(q - prev) / (r - prev);
+            prev = r;
+        }
     }
     e3g_plot_series se[4] = {
         {"loss", ys[0], 0},
