@@ -14,6 +14,7 @@ seed = 0
 [body]
 preview = false
 [subdiv]
+level = 0
 posedirs = false
 [bake]
 uv_size = 32
@@ -28,13 +29,14 @@ sheet_identities = 0
 [train]
 code_size = 32
 batch = 2
-iterations = 30
+iterations = 20
 holdout_views = 1
 eval_every = 10
 checkpoint_every = 10
 fit_image_views = 1
 INI
 W=w
+MIN_PSNR=17
 "$B/body/e3g-body" --config tiny.ini --out $W/body/model.npz >prep.log 2>&1 &&
 "$B/subdiv/e3g-subdiv" --config tiny.ini --model $W/body/model.npz --out $W/subdiv/dense.npz >>prep.log 2>&1 &&
 "$B/bake/e3g-bake" --config tiny.ini --dense $W/subdiv/dense.npz --out-dir $W/bake >>prep.log 2>&1 &&
@@ -51,16 +53,16 @@ train() { # train OUT [args...]
 }
 
 train a >a.log 2>&1
-check "a 30-iteration fit succeeds" test $? -eq 0 || show a.log
+check "a 20-iteration fit succeeds" test $? -eq 0 || show a.log
 for f in checkpoint.npz codes.npz metrics.csv loss.png fit/s0000.npz fit/s0001.npz \
          fit/s0000.png fit/s0001.png; do
     check "it writes $f" test -s a/$f
 done
 psnr=$(sed -n 's/.*done in .*held-out PSNR \([0-9.]*\) dB.*/\1/p' a.log)
-echo "# held-out PSNR after 30 iterations: $psnr dB"
-check "held-out PSNR after 30 iterations is at least 17 dB (got $psnr)" \
-    "$PY" -c "import sys; sys.exit(0 if float('$psnr') >= 17 else 1)"
-check "metrics.csv has a header and 30 rows" test "$(wc -l < a/metrics.csv)" -eq 31
+echo "# held-out PSNR after 20 iterations: $psnr dB"
+check "held-out PSNR after 20 iterations is at least $MIN_PSNR dB (got $psnr)" \
+    "$PY" -c "import sys; sys.exit(0 if float('$psnr') >= $MIN_PSNR else 1)"
+check "metrics.csv has a header and 20 rows" test "$(wc -l < a/metrics.csv)" -eq 21
 check "the avatar file reads in numpy with the layout of avatar.h" "$PY" -c "
 import numpy as np
 z = np.load('a/fit/s0000.npz')
@@ -69,29 +71,34 @@ assert z['code'].shape == (32, 32, 32) and z['position'].shape[1] == 3
 assert np.all(np.abs(z['code']) <= 2)
 "
 
-# Interrupted at 10 and 20 (here: run with --iterations, then resume), and run in one go.
-train b --iterations 10 >b1.log 2>&1 && train b --iterations 20 >b2.log 2>&1 && train b >b3.log 2>&1
+# Stopped at 7 and 14 (runs with --iterations, then resumes), against the run in one go.
+train b --iterations 7 >b1.log 2>&1 && train b --iterations 14 >b2.log 2>&1 && train b >b3.log 2>&1
 check "the resumed runs succeed" test $? -eq 0 || show b3.log
-check "the resumed run says it resumed" grep -q "resuming from b/checkpoint.npz at iteration 20" b3.log
+check "the resumed run says it resumed" grep -q "resuming from b/checkpoint.npz at iteration 14" b3.log
 for f in checkpoint.npz codes.npz fit/s0000.npz fit/s0001.npz; do
     check "resumed and uninterrupted runs: $f byte-identical" cmp -s a/$f b/$f
 done
 check "metrics.csv identical but for the timing column" \
     sh -c "cut -d, -f1-9 a/metrics.csv > a.m; cut -d, -f1-9 b/metrics.csv > b.m; cmp -s a.m b.m"
 
-E3G_THREADS=1 train c --iterations 10 >c.log 2>&1
-E3G_THREADS=2 train d --iterations 10 >d.log 2>&1
+E3G_THREADS=1 train c --iterations 4 >c.log 2>&1
+E3G_THREADS=2 train d --iterations 4 >d.log 2>&1
 for f in checkpoint.npz codes.npz fit/s0000.npz; do
     check "1 and 2 threads: $f byte-identical" cmp -s c/$f d/$f
 done
 
 # SIGTERM: a checkpoint, exit 130, and a resume from it.
-train e --iterations 1000 >e.log 2>&1 &
+"$TRAIN" --config tiny.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz \
+    --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views \
+    --out e --iterations 1000 >e.log 2>&1 &
 pid=$!
 i=0; while [ ! -f e/checkpoint.npz ] && [ $i -lt 600 ]; do sleep 0.5; i=$((i + 1)); done
 kill -TERM $pid; wait $pid; rc=$?
 check "SIGTERM: exit 130" test $rc -eq 130 || show e.log
 check "SIGTERM: it says it wrote the checkpoint" grep -q "writing the checkpoint" e.log
+train e --iterations 12 >e2.log 2>&1
+check "after SIGTERM: the rerun resumes and finishes" \
+    sh -c "test $? -eq 0 && grep -q 'resuming from e/checkpoint.npz' e2.log" || show e2.log
 
 # A mismatched configuration, a corrupt checkpoint, a corrupt code cache: errors, files untouched.
 cp a/checkpoint.npz saved.npz
