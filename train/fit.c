@@ -808,6 +808,18 @@ done:
     return rc == 0 ? 0 : e3g_failwrap(err, "evaluating %s", sub->id);
 }
 
+int e3g_fit_final_eval(e3g_fit *f, e3g_fit_eval *ev, e3g_err *err)
+{
+    if (f->nrows > 0 && f->rows[(f->nrows - 1) * M_COLS + M_ITER] == (double)f->iter &&
+        !isnan(f->rows[(f->nrows - 1) * M_COLS + M_PSNR])) {
+        const double *row = f->rows + (f->nrows - 1) * M_COLS;
+        ev->psnr = row[M_PSNR], ev->ssim = row[M_SSIM];
+        ev->novel_psnr = row[M_NPSNR], ev->novel_ssim = row[M_NSSIM];
+        return 0;
+    }
+    return e3g_fit_evaluate(f, ev, err);
+}
+
 int e3g_fit_evaluate(e3g_fit *f, e3g_fit_eval *ev, e3g_err *err)
 {
     double s[4] = {0, 0, 0, 0};
@@ -1002,7 +1014,9 @@ int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err)
         for (int k = M_PSNR; k < M_COLS; k++)
             row[k] = NAN;
         int last = f->iter == c->iterations;
-        if ((c->eval_every > 0 && f->iter % c->eval_every == 0) || last) {
+        /* Rows hold evaluations at multiples of eval_every only (or at the end when eval_every
+         * is 0), so a run stopped early and resumed has the same history. */
+        if (c->eval_every > 0 ? f->iter % c->eval_every == 0 : last) {
             e3g_fit_eval ev;
             if (e3g_fit_evaluate(f, &ev, err) != 0) {
                 e3g_progress_end(pr);

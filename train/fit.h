@@ -76,5 +76,8 @@ typedef struct e3g_fit_eval {
     double psnr, ssim, novel_psnr, novel_ssim;
 } e3g_fit_eval;
 int e3g_fit_evaluate(e3g_fit *f, e3g_fit_eval *ev, e3g_err *err);
+/* The metrics at the current iteration: the last row's when it was evaluated there, else
+ * e3g_fit_evaluate. */
+int e3g_fit_final_eval(e3g_fit *f, e3g_fit_eval *ev, e3g_err *err);
 
 #endif

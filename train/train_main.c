@@ -136,7 +136,7 @@ int main(int argc, char **argv)
     rc = e3g_fit_run(fit, &stop_flag, &err);
     if (rc == 0) {
         e3g_fit_eval ev;
-        if (e3g_fit_evaluate(fit, &ev, &err) != 0)
+        if (e3g_fit_final_eval(fit, &ev, &err) != 0)
             rc = -1;
         else
             e3g_info("done in %.1f s: held-out PSNR %.2f dB, SSIM %.4f; novel-pose PSNR %.2f dB, "

@@ -71,6 +71,17 @@ assert z['code'].shape == (32, 32, 32) and z['position'].shape[1] == 3
 assert np.all(np.abs(z['code']) <= 2)
 "
 
+# One subject alone (BatchNorm over a batch of one), 20 iterations.
+sed 's/^batch = 2/batch = 2\nmax_subjects = 1/' tiny.ini > one.ini
+"$TRAIN" --config one.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz \
+    --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views \
+    --out one >one.log 2>&1
+psnr1=$(sed -n 's/.*done in .*held-out PSNR \([0-9.]*\) dB.*/\1/p' one.log)
+echo "# one subject, 20 iterations: held-out PSNR $psnr1 dB"
+check "one subject: held-out PSNR after 20 iterations is at least $MIN_PSNR dB (got $psnr1)" \
+    "$PY" -c "import sys; sys.exit(0 if float('$psnr1') >= $MIN_PSNR else 1)"
+check "one subject: only fit/s0000.npz is written" sh -c "test -f one/fit/s0000.npz && ! test -e one/fit/s0001.npz"
+
 # Stopped at 7 and 14 (runs with --iterations, then resumes), against the run in one go.
 train b --iterations 7 >b1.log 2>&1 && train b --iterations 14 >b2.log 2>&1 && train b >b3.log 2>&1
 check "the resumed runs succeed" test $? -eq 0 || show b3.log
