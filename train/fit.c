@@ -990,6 +990,10 @@ int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err)
     if (e3g_mkdirs(f->dir, err) != 0)
         return -1;
     e3g_progress *pr = e3g_progress_begin("iterations", c->iterations);
+    double last_psnr = NAN;   /* for the progress line */
+    for (int64_t r = 0; r < f->nrows; r++)
+        if (!isnan(f->rows[r * M_COLS + M_PSNR]))
+            last_psnr = f->rows[r * M_COLS + M_PSNR];
     e3g_progress_add(pr, f->iter < c->iterations ? f->iter : c->iterations);
     while (f->iter < c->iterations) {
         if (stop && *stop) {
@@ -1033,6 +1037,12 @@ int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err)
         }
         f->seconds[f->nrows] = e3g_now() - t0;
         f->nrows++;
+        if (!isnan(row[M_PSNR]))
+            last_psnr = row[M_PSNR];
+        if (isnan(last_psnr))
+            e3g_progress_note(pr, "loss %.4f", row[M_LOSS]);
+        else
+            e3g_progress_note(pr, "loss %.4f, held-out PSNR %.2f dB", row[M_LOSS], last_psnr);
         e3g_progress_add(pr, 1);
         if ((c->checkpoint_every > 0 && f->iter % c->checkpoint_every == 0) || last) {
             if (save_checkpoint(f, err) != 0 || write_metrics(f, err) != 0 ||

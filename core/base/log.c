@@ -107,6 +107,7 @@ struct e3g_progress {
     _Atomic double last; /* time of the last line drawn: read racily to skip the lock */
     int tty;
     int quiet;     /* level above info: say nothing */
+    char note[160]; /* shown after the counts ("loss 0.03, held-out PSNR 30.4 dB"); under log_mu */
 };
 
 static void format_eta(double s, char *buf, size_t cap)
@@ -141,8 +142,12 @@ static void format_status(const e3g_progress *p, int64_t done, double now, char 
 /* Under log_mu. */
 static void draw(e3g_progress *p, int64_t done, double now)
 {
-    char line[512];
+    char line[720];
     format_status(p, done, now, line, sizeof line);
+    if (p->note[0]) {
+        size_t len = strlen(line);
+        snprintf(line + len, sizeof line - len, ", %s", p->note);
+    }
     if (p->tty) {
         fprintf(stderr, "\r%s: %s\033[K", log_prog, line);
         progress_on_screen = 1;
@@ -179,6 +184,18 @@ void e3g_progress_add(e3g_progress *p, int64_t done_delta)
         return; /* someone is printing; a worker never waits for the terminal */
     if (now - atomic_load(&p->last) >= interval) /* another thread may have drawn meanwhile */
         draw(p, done, now);
+    pthread_mutex_unlock(&log_mu);
+}
+
+void e3g_progress_note(e3g_progress *p, const char *fmt, ...)
+{
+    if (!p)
+        return;
+    pthread_mutex_lock(&log_mu);
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(p->note, sizeof p->note, fmt, ap);
+    va_end(ap);
     pthread_mutex_unlock(&log_mu);
 }
 

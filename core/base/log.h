@@ -22,6 +22,9 @@ typedef struct e3g_progress e3g_progress;
 e3g_progress *e3g_progress_begin(const char *what, int64_t total);
 void e3g_progress_add(e3g_progress *p, int64_t done_delta);
 void e3g_progress_end(e3g_progress *p); /* prints the final line and frees */
+/* Text shown after the counts on the following progress lines (training: the loss and the last
+ * held-out PSNR). */
+void e3g_progress_note(e3g_progress *p, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 
 /* Monotonic seconds. */
 double e3g_now(void);
