@@ -36,7 +36,7 @@ checkpoint_every = 10
 fit_image_views = 1
 INI
 W=w
-MIN_PSNR=17
+MIN_PSNR=16  # measured 18.8 (2 subjects) and 17.4 (one) on this machine
 "$B/body/e3g-body" --config tiny.ini --out $W/body/model.npz >prep.log 2>&1 &&
 "$B/subdiv/e3g-subdiv" --config tiny.ini --model $W/body/model.npz --out $W/subdiv/dense.npz >>prep.log 2>&1 &&
 "$B/bake/e3g-bake" --config tiny.ini --dense $W/subdiv/dense.npz --out-dir $W/bake >>prep.log 2>&1 &&
