@@ -186,11 +186,9 @@ int e3g_am_pose_backward(const e3g_am *m, const e3g_am_attrs *a, const e3g_defor
     return rc == 0 ? 0 : e3g_failwrap(err, "avatar model: backward");
 }
 
-void e3g_am_to_avatar(const e3g_am *m, const e3g_nn_tensor *code, int b, const e3g_am_attrs *a,
-                      e3g_avatar *out)
+void e3g_am_attrs_to_avatar(const e3g_am_attrs *a, e3g_avatar *out)
 {
-    int64_t cn = (int64_t)m->c * m->h * m->w, n = m->n;
-    memcpy(out->code, code->v + b * cn, (size_t)cn * sizeof(float));
+    int64_t n = a->n;
     memcpy(out->position, a->xc, (size_t)n * 3 * sizeof(float));
     memcpy(out->opacity, a->opacity, (size_t)n * sizeof(float));
     memcpy(out->rgb, a->rgb, (size_t)n * 3 * sizeof(float));

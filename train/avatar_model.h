@@ -79,8 +79,8 @@ int e3g_am_pose_backward(const e3g_am *m, const e3g_am_attrs *a, const e3g_defor
                          const float *dopacity, const float *drgb, const float *extra_doffset,
                          float *seed_row, e3g_err *err);
 
-/* Fills an avatar file's arrays from a decoded item (code: the activated code of item b). */
-void e3g_am_to_avatar(const e3g_am *m, const e3g_nn_tensor *code, int b, const e3g_am_attrs *a,
-                      e3g_avatar *out);
+/* The avatar file's Gaussian arrays (position, opacity, rgb, scale factor, rotation) from a
+ * decoded item's attributes; the code and hash are the caller's. */
+void e3g_am_attrs_to_avatar(const e3g_am_attrs *a, e3g_avatar *out);
 
 #endif

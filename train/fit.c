@@ -966,13 +966,7 @@ static int write_avatars(e3g_fit *f, e3g_err *err)
         snprintf(path, sizeof path, "%s/%s.npz", dir, f->in.subjects->s[i].id);
         rc = decode_eval(f, i, av->code, err);
         if (rc == 0) {
-            e3g_am_attrs *a = &f->attrs;
-            int64_t n = f->am->n;
-            memcpy(av->position, a->xc, (size_t)n * 3 * sizeof(float));
-            memcpy(av->opacity, a->opacity, (size_t)n * sizeof(float));
-            memcpy(av->rgb, a->rgb, (size_t)n * 3 * sizeof(float));
-            memcpy(av->scale_factor, a->rho, (size_t)n * 3 * sizeof(float));
-            memcpy(av->rotation, a->rot, (size_t)n * 3 * sizeof(float));
+            e3g_am_attrs_to_avatar(&f->attrs, av);
             rc = e3g_avatar_save(av, path, err);
         }
         if (rc == 0)
