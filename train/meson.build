@@ -14,9 +14,18 @@ plot_dep = declare_dependency(link_with : plot_lib, include_directories : includ
 
 # e3g_train: the train-level modules on top of train/nn: the perceptual loss, the training data,
 # the avatar model and the fitting loop. Add a module by adding its file to train_sources.
-train_sources = files('perceptual.c', 'subjects.c', 'avatar_model.c', 'fit.c')
+# comm.c: the process group of `mpirun -n N e3g-train` (MPI when meson finds one; without it the
+# same calls for one process, so the build and the tests need no MPI).
+train_sources = files('perceptual.c', 'subjects.c', 'avatar_model.c', 'fit.c', 'comm.c')
 train_deps = [nn_dep, io_dep, body_dep, splat_dep, image_dep, camera_dep, codecache_dep, plot_dep]
-e3g_train = static_library('e3g_train', train_sources, dependencies : train_deps)
+mpi_dep = dependency('mpi', language : 'c', required : false)
+train_c_args = []
+if mpi_dep.found()
+  train_deps += [mpi_dep]
+  train_c_args += ['-DE3G_HAVE_MPI']
+endif
+e3g_train = static_library('e3g_train', train_sources, dependencies : train_deps,
+                           c_args : train_c_args)
 train_dep = declare_dependency(link_with : e3g_train,
                                include_directories : include_directories('.'),
                                dependencies : train_deps)

@@ -240,6 +240,42 @@ int e3g_nn_backward_multi(e3g_nn_graph *g, int count, e3g_nn_tensor *const *ts,
     return run_backward(g, err);
 }
 
+/* ------------------------------------------------------------------ batches over processes */
+
+void e3g_nn_graph_set_gather(e3g_nn_graph *g, e3g_nn_gather_fn fn, void *ctx, int items,
+                             int local, int total)
+{
+    g->gather = fn, g->gather_ctx = ctx;
+    g->gather_items = items, g->gather_local = local, g->gather_total = total;
+}
+
+const double *nn_items_gather(e3g_nn_graph *g, const double *part, int items, int64_t len,
+                              int *total)
+{
+    if (!g->gather) {
+        *total = items;
+        return part;
+    }
+    if (items != g->gather_items) {
+        nn_fail(g, "nn: an op combining %d items while the graph's gather describes %d", items,
+                g->gather_items);
+        return NULL;
+    }
+    double *out = nn_alloc(g, (size_t)g->gather_total * (size_t)len * sizeof *out);
+    g->gather(g->gather_ctx, part, g->gather_local, len, out);
+    *total = g->gather_total;
+    return out;
+}
+
+void nn_items_sum(const double *rows, int total, int64_t len, double *sum)
+{
+    for (int64_t j = 0; j < len; j++)
+        sum[j] = 0.0;
+    for (int n = 0; n < total; n++)
+        for (int64_t j = 0; j < len; j++)
+            sum[j] += rows[(int64_t)n * len + j];
+}
+
 /* ------------------------------------------------------------------ per-thread workspace */
 
 /* Each thread's buffers, also chained in one global list so they stay reachable and are freed

@@ -51,6 +51,20 @@ void e3g_nn_graph_reset(e3g_nn_graph *g);
 /* Whether ops record themselves for backward (default 1). With 0, ops only compute forward and
  * batch-norm / normalised-tanh statistics are not updated by training-mode calls unless asked. */
 void e3g_nn_graph_set_record(e3g_nn_graph *g, int on);
+/* Batches split over processes (data-parallel training): the ops that combine items (BatchNorm's
+ * statistics and their backward sums, the normalised tanh's running statistics, convolution
+ * weight and bias gradients) compute one partial per item and combine the partials in item order.
+ * With a gather set, this graph's tensors of `items` items hold this process's `local` items of
+ * a global batch of `total` (items beyond local are padding that joins no sum: a process with no
+ * item of a batch still runs the collective ops on one padding item), and fn(ctx, in, local, len,
+ * out) must fill out (total x len doubles) with every process's rows (in: local x len) in global
+ * item order. Then every process gets the same statistics and the same parameter gradients as one
+ * process running the whole batch, bit for bit. fn NULL: no gather (the default). An op with a
+ * different item count while a gather is set is an error of the step. */
+typedef void (*e3g_nn_gather_fn)(void *ctx, const double *in, int local, int64_t len,
+                                 double *out);
+void e3g_nn_graph_set_gather(e3g_nn_graph *g, e3g_nn_gather_fn fn, void *ctx, int items,
+                             int local, int total);
 /* Records an error for the step from outside the op files (modules checking their inputs);
  * returns NULL. Only the first error of a step is kept. */
 e3g_nn_tensor *e3g_nn_graph_fail(e3g_nn_graph *g, const char *fmt, ...)

@@ -36,6 +36,9 @@ struct e3g_nn_graph {
     nn_node *nodes;
     int nnodes, capnodes;
     int record;
+    e3g_nn_gather_fn gather;    /* e3g_nn_graph_set_gather */
+    void *gather_ctx;
+    int gather_items, gather_local, gather_total;
     char err[1024];
 };
 
@@ -52,6 +55,14 @@ nn_node *nn_record(e3g_nn_graph *g, nn_backward_fn bw, e3g_nn_tensor *out, e3g_n
 /* t->g, allocated zeroed on first use; NULL if t does not need a gradient. */
 float *nn_grad(e3g_nn_graph *g, e3g_nn_tensor *t);
 int nn_same_shape(const e3g_nn_tensor *a, const e3g_nn_tensor *b);
+
+/* Per-item partials of an op's batch (part: items rows of len doubles) -> the rows of every item
+ * of the global batch in item order (part itself without a gather, else arena memory), their
+ * count in *total. NULL (error recorded) when a gather is set for another item count. */
+const double *nn_items_gather(e3g_nn_graph *g, const double *part, int items, int64_t len,
+                              int *total);
+/* sum[j] = rows[0][j] + rows[1][j] + ... in item order, in double. */
+void nn_items_sum(const double *rows, int total, int64_t len, double *sum);
 
 /* Per-thread scratch that persists between calls (grown on first use, so a repeated step
  * allocates nothing): slot 0..3, at least `floats` floats, contents undefined. For work inside a

@@ -3,7 +3,8 @@
  * items whose size depends on the shapes only; each item builds its own im2col slice in a
  * per-thread workspace. Backward scatters into the input gradient in two passes (even bands, then
  * odd bands) so neighbouring bands, which share input rows, never write at the same time; weight
- * gradients are per-item partials summed in item order. */
+ * and bias gradients are per-image partials combined in image order (across processes when the
+ * graph has a gather, nn.h). */
 #include "nn_impl.h"
 
 #include <cblas.h>
@@ -168,11 +169,30 @@ static void conv_bwd_item(void *vc, int64_t b0, int64_t b1, int64_t ci)
     }
 }
 
-/* dW[j] += sum over items, in item order (the same for any thread count). */
+/* Weight and bias gradients: one partial per image (its bands summed in band order), the images'
+ * partials combined in image order (nn_items_gather: across processes when the graph has a
+ * gather), so neither the thread count nor the split of a batch over processes changes them. */
 typedef struct {
     const conv_ctx *c;
-    int64_t items;
+    double *img_part;        /* images x cout*K (weights) or images x cout (bias) */
+    const double *rows;      /* the gathered partials */
+    int total;
 } reduce_ctx;
+
+static void conv_image_dw(void *vr, int64_t j0, int64_t j1, int64_t ci)
+{
+    (void)ci;
+    reduce_ctx *r = vr;
+    const conv_ctx *c = r->c;
+    int64_t stride = (int64_t)c->cout * c->K;
+    for (int n = 0; n < c->y->n; n++)
+        for (int64_t j = j0; j < j1; j++) {
+            float s = 0.0f;
+            for (int band = 0; band < c->nb; band++)
+                s += c->dw_part[((int64_t)n * c->nb + band) * stride + j];
+            r->img_part[(int64_t)n * stride + j] = s;
+        }
+}
 
 static void conv_reduce_dw(void *vr, int64_t j0, int64_t j1, int64_t ci)
 {
@@ -181,26 +201,26 @@ static void conv_reduce_dw(void *vr, int64_t j0, int64_t j1, int64_t ci)
     int64_t stride = (int64_t)r->c->cout * r->c->K;
     for (int64_t j = j0; j < j1; j++) {
         float s = 0.0f;
-        for (int64_t it = 0; it < r->items; it++)
-            s += r->c->dw_part[it * stride + j];
+        for (int n = 0; n < r->total; n++)
+            s += (float)r->rows[(int64_t)n * stride + j];
         r->c->w->g[j] += s;
     }
 }
 
-static void conv_reduce_db(void *vc, int64_t o0, int64_t o1, int64_t ci)
+static void conv_image_db(void *vr, int64_t o0, int64_t o1, int64_t ci)
 {
     (void)ci;
-    conv_ctx *c = vc;
+    reduce_ctx *r = vr;
+    const conv_ctx *c = r->c;
     int hwo = c->ho * c->wo;
-    for (int64_t o = o0; o < o1; o++) {
-        double s = 0.0;
+    for (int64_t o = o0; o < o1; o++)
         for (int n = 0; n < c->y->n; n++) {
             const float *d = c->y->g + ((size_t)n * c->cout + o) * hwo;
+            double s = 0.0;
             for (int j = 0; j < hwo; j++)
                 s += d[j];
+            r->img_part[(int64_t)n * c->cout + o] = s;
         }
-        c->b->g[o] += (float)s;
-    }
 }
 
 static void conv_backward(e3g_nn_graph *g, nn_node *nd)
@@ -211,12 +231,24 @@ static void conv_backward(e3g_nn_graph *g, nn_node *nd)
     c.dw_part = nn_grad(g, c.w) ? e3g_nn_scratch(g, items * c.cout * c.K) : NULL;
     for (c.parity = 0; c.parity < 2; c.parity++)
         e3g_parallel_for(items, 1, conv_bwd_item, &c);
+    int64_t L = (int64_t)c.cout * c.K;
     if (c.dw_part) {
-        reduce_ctx r = {&c, items};
-        e3g_parallel_for((int64_t)c.cout * c.K, 4096, conv_reduce_dw, &r);
+        reduce_ctx r = {&c, nn_alloc(g, (size_t)c.y->n * L * sizeof(double)), NULL, 0};
+        e3g_parallel_for(L, 4096, conv_image_dw, &r);
+        if (!(r.rows = nn_items_gather(g, r.img_part, c.y->n, L, &r.total)))
+            return; /* the error is in the graph */
+        e3g_parallel_for(L, 4096, conv_reduce_dw, &r);
     }
-    if (c.b && nn_grad(g, c.b))
-        e3g_parallel_for(c.cout, 1, conv_reduce_db, &c);
+    if (c.b && nn_grad(g, c.b)) {
+        reduce_ctx r = {&c, nn_alloc(g, (size_t)c.y->n * c.cout * sizeof(double)), NULL, 0};
+        e3g_parallel_for(c.cout, 1, conv_image_db, &r);
+        if (!(r.rows = nn_items_gather(g, r.img_part, c.y->n, c.cout, &r.total)))
+            return;
+        double *sum = nn_alloc(g, (size_t)c.cout * sizeof *sum);
+        nn_items_sum(r.rows, r.total, c.cout, sum);
+        for (int o = 0; o < c.cout; o++)
+            c.b->g[o] += (float)sum[o];
+    }
 }
 
 e3g_nn_tensor *e3g_nn_conv2d(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tensor *w,

@@ -116,13 +116,31 @@ e3g_nn_tensor *e3g_nn_norm_tanh(e3g_nn_graph *g, e3g_nn_tensor *x, const e3g_nn_
     float *run = nt->running->v;
     if (update_stats) {
         /* No gradient through the statistics (as SSDNeRF): they only steer the scale. */
-        int64_t n = e3g_nn_numel(x);
-        double s = 0.0, s2 = 0.0;
-        for (int64_t i = 0; i < n; i++)
-            s += x->v[i];
+        /* Per-item partials combined in item order (across processes with a gather, nn.h). */
+        int64_t per = (int64_t)x->c * x->h * x->w;
+        int total = x->n;
+        double *part = nn_alloc(g, (size_t)x->n * sizeof *part), s = 0.0, s2 = 0.0;
+        for (int b = 0; b < x->n; b++) {
+            double t = 0.0;
+            for (int64_t i = b * per; i < (b + 1) * per; i++)
+                t += x->v[i];
+            part[b] = t;
+        }
+        const double *rows = nn_items_gather(g, part, x->n, 1, &total);
+        if (!rows)
+            return NULL;
+        nn_items_sum(rows, total, 1, &s);
+        int64_t n = (int64_t)total * per;
         double mu = s / (double)n;
-        for (int64_t i = 0; i < n; i++)
-            s2 += (x->v[i] - mu) * (x->v[i] - mu);
+        for (int b = 0; b < x->n; b++) {
+            double t = 0.0;
+            for (int64_t i = b * per; i < (b + 1) * per; i++)
+                t += (x->v[i] - mu) * (x->v[i] - mu);
+            part[b] = t;
+        }
+        if (!(rows = nn_items_gather(g, part, x->n, 1, &total)))
+            return NULL;
+        nn_items_sum(rows, total, 1, &s2);
         double var = n > 1 ? s2 / (double)(n - 1) : 0.0;
         run[0] = (1 - nt->momentum) * run[0] + nt->momentum * (float)mu;
         run[1] = (1 - nt->momentum) * run[1] + nt->momentum * (float)var;

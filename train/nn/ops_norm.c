@@ -1,6 +1,7 @@
 /* ops_norm.c — GroupNorm and BatchNorm (training with batch statistics and running-stat
  * updates, eval with running statistics), forward and backward. Statistics are summed in double
- * within one chunk per group or channel, so they do not depend on the thread count. */
+ * within one chunk per group or channel, so they do not depend on the thread count; BatchNorm's
+ * as per-item partials combined in item order, across processes when the graph has a gather. */
 #include "nn_impl.h"
 
 #include <math.h>
@@ -132,7 +133,10 @@ e3g_nn_tensor *e3g_nn_group_norm(e3g_nn_graph *g, e3g_nn_tensor *x, int groups,
     return c->y;
 }
 
-/* ------------------------------------------------------------------ BatchNorm */
+/* ------------------------------------------------------------------ BatchNorm
+ * Batch statistics and the backward sums are per-item partials (double) combined in item order
+ * (nn_items_gather: across processes when the graph has a gather), so a batch split over
+ * processes gives the bits of the whole batch in one. */
 
 typedef struct {
     e3g_nn_tensor *x, *gm, *bt, *rm, *rv, *y;
@@ -140,43 +144,54 @@ typedef struct {
     float momentum, eps;
     int64_t hw;
     float *mean, *rstd;   /* per channel: the statistics used */
+    double *part;         /* per item x channel partials (x 2 in backward) */
+    const double *sum;    /* per channel: the combined partials */
+    double *mu;           /* per channel, double */
+    double cnt;           /* backward: elements per channel in the (global) batch */
 } bn_ctx;
+
+/* part[n][ch] = sum_j x (pass 0) or sum_j (x - mu)^2 (pass 1). */
+static void bn_fwd_part(void *vc, int64_t c0, int64_t c1, int64_t pass)
+{
+    bn_ctx *c = vc;
+    int C = c->x->c, N = c->x->n;
+    for (int64_t ch = c0; ch < c1; ch++)
+        for (int n = 0; n < N; n++) {
+            const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
+            double s = 0.0;
+            if (pass == 0)
+                for (int64_t j = 0; j < c->hw; j++)
+                    s += x[j];
+            else {
+                double mu = c->mu[ch];
+                for (int64_t j = 0; j < c->hw; j++)
+                    s += (x[j] - mu) * (x[j] - mu);
+            }
+            c->part[(int64_t)n * C + ch] = s;
+        }
+}
+
+static void bn_fwd_part0(void *vc, int64_t c0, int64_t c1, int64_t ci)
+{
+    (void)ci;
+    bn_fwd_part(vc, c0, c1, 0);
+}
+
+static void bn_fwd_part1(void *vc, int64_t c0, int64_t c1, int64_t ci)
+{
+    (void)ci;
+    bn_fwd_part(vc, c0, c1, 1);
+}
 
 static void bn_fwd(void *vc, int64_t c0, int64_t c1, int64_t ci)
 {
     (void)ci;
     bn_ctx *c = vc;
     int C = c->x->c, N = c->x->n;
-    double cnt = (double)N * c->hw;
     for (int64_t ch = c0; ch < c1; ch++) {
-        double mu, var;
-        if (c->training) {
-            double s = 0.0, s2 = 0.0;
-            for (int n = 0; n < N; n++) {
-                const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
-                for (int64_t j = 0; j < c->hw; j++)
-                    s += x[j];
-            }
-            mu = s / cnt;
-            for (int n = 0; n < N; n++) {
-                const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
-                for (int64_t j = 0; j < c->hw; j++)
-                    s2 += (x[j] - mu) * (x[j] - mu);
-            }
-            var = s2 / cnt;
-            if (c->update) {
-                float m = c->momentum;
-                double unb = cnt > 1 ? s2 / (cnt - 1) : var;
-                c->rm->v[ch] = (1 - m) * c->rm->v[ch] + m * (float)mu;
-                c->rv->v[ch] = (1 - m) * c->rv->v[ch] + m * (float)unb;
-            }
-        } else {
-            mu = c->rm->v[ch], var = c->rv->v[ch];
-        }
-        float rs = (float)(1.0 / sqrt(var + c->eps));
-        c->mean[ch] = (float)mu, c->rstd[ch] = rs;
+        float rs = c->rstd[ch], mu = c->mean[ch];
         float ga = c->gm ? c->gm->v[ch] : 1.0f, be = c->bt ? c->bt->v[ch] : 0.0f;
-        float a = rs * ga, b = be - (float)mu * a;
+        float a = rs * ga, b = be - mu * a;
         for (int n = 0; n < N; n++) {
             const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
             float *y = c->y->v + ((int64_t)n * C + ch) * c->hw;
@@ -186,23 +201,77 @@ static void bn_fwd(void *vc, int64_t c0, int64_t c1, int64_t ci)
     }
 }
 
+/* The statistics of the (global) batch; 0, or -1 with the error in the graph. */
+static int bn_stats(e3g_nn_graph *g, bn_ctx *c)
+{
+    int C = c->x->c, N = c->x->n, total = N;
+    if (!c->training) {
+        for (int ch = 0; ch < C; ch++) {
+            c->mean[ch] = c->rm->v[ch];
+            c->rstd[ch] = (float)(1.0 / sqrt((double)c->rv->v[ch] + c->eps));
+        }
+        return 0;
+    }
+    c->part = nn_alloc(g, (size_t)N * C * sizeof *c->part);
+    c->mu = nn_alloc(g, (size_t)C * sizeof *c->mu);
+    double *s = nn_alloc(g, (size_t)C * sizeof *s), *s2 = nn_alloc(g, (size_t)C * sizeof *s2);
+    e3g_parallel_for(C, 1, bn_fwd_part0, c);
+    const double *rows = nn_items_gather(g, c->part, N, C, &total);
+    if (!rows)
+        return -1;
+    nn_items_sum(rows, total, C, s);
+    double cnt = (double)total * c->hw;
+    for (int ch = 0; ch < C; ch++)
+        c->mu[ch] = s[ch] / cnt;
+    e3g_parallel_for(C, 1, bn_fwd_part1, c);
+    if (!(rows = nn_items_gather(g, c->part, N, C, &total)))
+        return -1;
+    nn_items_sum(rows, total, C, s2);
+    for (int ch = 0; ch < C; ch++) {
+        double mu = c->mu[ch], var = s2[ch] / cnt;
+        if (c->update) {
+            float m = c->momentum;
+            double unb = cnt > 1 ? s2[ch] / (cnt - 1) : var;
+            c->rm->v[ch] = (1 - m) * c->rm->v[ch] + m * (float)mu;
+            c->rv->v[ch] = (1 - m) * c->rv->v[ch] + m * (float)unb;
+        }
+        c->mean[ch] = (float)mu;
+        c->rstd[ch] = (float)(1.0 / sqrt(var + c->eps));
+    }
+    return 0;
+}
+
+/* part[n][ch] = sum dy, part[n][C + ch] = sum dy * xhat over item n. */
+static void bn_bwd_part(void *vc, int64_t c0, int64_t c1, int64_t ci)
+{
+    (void)ci;
+    bn_ctx *c = vc;
+    int C = c->x->c, N = c->x->n;
+    for (int64_t ch = c0; ch < c1; ch++) {
+        float mu = c->mean[ch], rs = c->rstd[ch];
+        for (int n = 0; n < N; n++) {
+            const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
+            const float *dy = c->y->g + ((int64_t)n * C + ch) * c->hw;
+            double sb = 0.0, sg = 0.0;
+            for (int64_t j = 0; j < c->hw; j++) {
+                sb += dy[j];
+                sg += (double)dy[j] * (x[j] - mu) * rs;
+            }
+            c->part[(int64_t)n * 2 * C + ch] = sb;
+            c->part[(int64_t)n * 2 * C + C + ch] = sg;
+        }
+    }
+}
+
 static void bn_bwd(void *vc, int64_t c0, int64_t c1, int64_t ci)
 {
     (void)ci;
     bn_ctx *c = vc;
     int C = c->x->c, N = c->x->n;
-    double cnt = (double)N * c->hw;
+    double cnt = c->cnt;
     for (int64_t ch = c0; ch < c1; ch++) {
         float mu = c->mean[ch], rs = c->rstd[ch], ga = c->gm ? c->gm->v[ch] : 1.0f;
-        double sb = 0.0, sg = 0.0;   /* sum dy, sum dy * xhat */
-        for (int n = 0; n < N; n++) {
-            const float *x = c->x->v + ((int64_t)n * C + ch) * c->hw;
-            const float *dy = c->y->g + ((int64_t)n * C + ch) * c->hw;
-            for (int64_t j = 0; j < c->hw; j++) {
-                sb += dy[j];
-                sg += (double)dy[j] * (x[j] - mu) * rs;
-            }
-        }
+        double sb = c->sum[ch], sg = c->sum[C + ch];
         if (c->gm && c->gm->g)
             c->gm->g[ch] += (float)sg;
         if (c->bt && c->bt->g)
@@ -225,12 +294,22 @@ static void bn_bwd(void *vc, int64_t c0, int64_t c1, int64_t ci)
 static void bn_backward(e3g_nn_graph *g, nn_node *nd)
 {
     bn_ctx *c = (bn_ctx *)nd->ptr;
+    int C = c->x->c, N = c->x->n, total = N;
     nn_grad(g, c->x);
     if (c->gm)
         nn_grad(g, c->gm);
     if (c->bt)
         nn_grad(g, c->bt);
-    e3g_parallel_for(c->x->c, 1, bn_bwd, c);
+    c->part = nn_alloc(g, (size_t)N * 2 * C * sizeof *c->part);
+    e3g_parallel_for(C, 1, bn_bwd_part, c);
+    const double *rows = nn_items_gather(g, c->part, N, 2 * C, &total);
+    if (!rows)
+        return; /* the error is in the graph */
+    double *sum = nn_alloc(g, (size_t)2 * C * sizeof *sum);
+    nn_items_sum(rows, total, 2 * C, sum);
+    c->sum = sum;
+    c->cnt = (double)total * c->hw;
+    e3g_parallel_for(C, 1, bn_bwd, c);
 }
 
 e3g_nn_tensor *e3g_nn_batch_norm(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tensor *gamma,
@@ -252,6 +331,8 @@ e3g_nn_tensor *e3g_nn_batch_norm(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tenso
         return NULL;
     c->mean = e3g_nn_scratch(g, x->c);
     c->rstd = e3g_nn_scratch(g, x->c);
+    if (bn_stats(g, c) != 0)
+        return NULL;
     e3g_parallel_for(x->c, 1, bn_fwd, c);
     nn_node *nd = nn_record(g, bn_backward, c->y, x, gamma, beta);
     if (nd)
