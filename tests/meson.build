@@ -128,6 +128,9 @@ stage_tests = {
   'train_stage' : ['train/test_train_stage.sh', 900,
                    [e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe, e3g_views_exe,
                     e3g_train_exe]],
+  'train_mpi' : ['train/test_train_mpi.sh', 900,
+                 [e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe, e3g_views_exe,
+                  e3g_train_exe]],
 }
 foreach name, t : stage_tests
   test(name, find_program(t[0]), suite : 'stage', env : test_env, timeout : t[1],

@@ -4,6 +4,7 @@
  * (avatar_model.c), the optimiser arithmetic (train/nn), option parsing (train_main.c). */
 #include "fit.h"
 
+#include "comm.h"
 #include "fsutil.h"
 #include "hash.h"
 #include "image.h"
@@ -128,6 +129,11 @@ struct e3g_fit {
     e3g_deform_pose *dps;          /* per training subject, prepared once (its pose is fixed) */
     e3g_fit_times t;
     double loss_sum[4];            /* this iteration: pixel mse, offset, image term, total */
+    /* mpi: ranks (comm.h). This rank processes batch items [b0, b1) (contiguous blocks, see
+     * split_batch); counts[r] items of rank r for the gathers; gbuf: batch x numel floats. */
+    int rank, nranks, b0, b1;
+    int *counts, *gcounts;
+    float *gbuf;
 };
 
 static void path_in(const e3g_fit *f, const char *name, char *out, size_t n)
@@ -373,6 +379,10 @@ e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const ch
     f->steps = e3g_malloc((size_t)c->batch * sizeof *f->steps);
     f->batch = e3g_malloc((size_t)c->batch * sizeof *f->batch);
     f->views = e3g_malloc((size_t)c->batch * sizeof *f->views);
+    f->rank = e3g_comm_rank(), f->nranks = e3g_comm_size();      /* mpi */
+    f->counts = e3g_malloc((size_t)f->nranks * sizeof *f->counts);
+    f->gcounts = e3g_malloc((size_t)f->nranks * sizeof *f->gcounts);
+    f->gbuf = e3g_malloc((size_t)c->batch * numel * sizeof(float));
     return f;
 fail:
     e3g_fit_free(f);
@@ -403,6 +413,7 @@ void e3g_fit_free(e3g_fit *f)
     free(f->acc_pos), free(f->acc_cov), free(f->acc_op), free(f->acc_rgb), free(f->doff);
     free(f->seed), free(f->codes), free(f->m), free(f->v), free(f->steps), free(f->batch);
     free(f->views);
+    free(f->counts), free(f->gcounts), free(f->gbuf);
     free(f);
 }
 
@@ -455,6 +466,50 @@ static void choose_batch(e3g_fit *f, int64_t iter)
         for (int j = 0; j < f->c.views_per_iter; j++)
             f->views[b][j] = idx[j % n];
     }
+}
+
+/* ------------------------------------------------------------------ ranks (mpi, comm.h)
+ * Data parallelism: every rank holds the whole code cache (small at this stage's size; the
+ * paper's scale would need true sharding) and runs the same batch schedule; rank r processes the
+ * contiguous block [r B / R, (r + 1) B / R) of the batch's B items (decode, renders, code Adam).
+ * The graph's gather (train/nn) makes BatchNorm statistics and decoder gradients those of the whole
+ * batch, so the decoder steps are the same on every rank; the updated codes are gathered at the
+ * end of the iteration so every cache stays identical. Every sum over items is a per-item partial
+ * combined in item order, with one rank too: R ranks give the bits of one. */
+
+static int block_lo(int n, int r, int R) { return (int)((int64_t)n * r / R); }
+
+/* counts[r] = rank r's share of n items (contiguous blocks); this rank's block in [*lo, *hi). */
+static void split_items(const e3g_fit *f, int n, int *counts, int *lo, int *hi)
+{
+    for (int r = 0; r < f->nranks; r++)
+        counts[r] = block_lo(n, r + 1, f->nranks) - block_lo(n, r, f->nranks);
+    *lo = block_lo(n, f->rank, f->nranks), *hi = block_lo(n, f->rank + 1, f->nranks);
+}
+
+/* Every rank's rows (in: this rank's counts[rank] rows of len) in item order into out. */
+static void gather_rows_f64(e3g_fit *f, const int *counts, const double *in, int64_t len,
+                            double *out)
+{
+    for (int r = 0; r < f->nranks; r++)
+        f->gcounts[r] = (int)(counts[r] * len);
+    e3g_comm_allgather_f64(in, f->gcounts, out);
+}
+
+static void gather_rows_f32(e3g_fit *f, const int *counts, const float *in, int64_t len,
+                            float *out)
+{
+    for (int r = 0; r < f->nranks; r++)
+        f->gcounts[r] = (int)(counts[r] * len);
+    e3g_comm_allgather_f32(in, f->gcounts, out);
+}
+
+/* The decoder graph's gather (e3g_nn_gather_fn): the batch split of f->counts. */
+static void graph_gather(void *ctx, const double *in, int local, int64_t len, double *out)
+{
+    e3g_fit *f = ctx;
+    (void)local;
+    gather_rows_f64(f, f->counts, in, len, out);
 }
 
 /* ------------------------------------------------------------------ losses of one render */
@@ -538,13 +593,19 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
     e3g_am *am = f->am;
     int64_t n = am->n, numel = e3g_codecache_numel(f->cc);
     int B = f->nbatch, G = c->view_groups, per = c->views_per_iter / G;
+    /* mpi: this rank decodes its items [b0, b1) (one zero padding item when it has none: the
+     * collective ops still run), the gather joining the other ranks' items */
+    int b0 = f->b0, nloc = f->b1 - f->b0, nt = nloc > 0 ? nloc : 1;
     double t0 = e3g_now();
     e3g_nn_graph_reset(f->g);
-    e3g_nn_tensor *raw = e3g_nn_tensor_new(f->g, B, am->c, am->h, am->w);
+    e3g_nn_graph_set_gather(f->g, f->nranks > 1 ? graph_gather : NULL, f, nt, nloc, B);
+    e3g_nn_tensor *raw = e3g_nn_tensor_zeros(f->g, nt, am->c, am->h, am->w);
     if (!raw)
         return e3g_fail(err, "decode: %s", e3g_nn_graph_error(f->g));
     raw->needs_grad = 1;
-    memcpy(raw->v, f->codes, (size_t)B * numel * sizeof(float));
+    memcpy(raw->v, f->codes + (int64_t)b0 * numel, (size_t)nloc * numel * sizeof(float));
+    if (nloc == 0)
+        memset(f->seed, 0, (size_t)E3G_AM_CHANNELS * n * sizeof(float));
     e3g_nn_tensor *sampled = e3g_am_decode(f->g, am, raw, 1, update_stats, NULL);
     if (!sampled)
         return e3g_fail(err, "decode: %s", e3g_nn_graph_error(f->g));
@@ -562,14 +623,20 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
         nh += p == E3G_PART_LHAND || p == E3G_PART_RHAND;
         nf += p == E3G_PART_FACE;
     }
-    double off_sum = 0, img_sum = 0, pix_sum = 0;
-    for (int b = 0; b < B; b++) {
+    /* mpi: per-item loss partials (pixel, offset, image), combined in item order below */
+    double *lp = e3g_calloc((size_t)B * 3, sizeof *lp), *lall = e3g_calloc((size_t)B * 3,
+                                                                           sizeof *lall);
+    int rc = -1;
+    for (int b = b0; b < b0 + nloc; b++) {
         const e3g_subject *sub = &f->in.subjects->s[f->batch[b]];
+        double off_sum = 0, img_sum = 0, pix_sum = 0;
         double t1 = e3g_now();
-        e3g_am_attrs_from_sampled(am, sampled, b, &f->attrs);
+        e3g_am_attrs_from_sampled(am, sampled, b - b0, &f->attrs);
         const e3g_deform_pose *dp = &f->dps[f->batch[b]];
-        if (e3g_am_pose(am, &f->attrs, dp, &f->posed, err) != 0)
-            return e3g_failwrap(err, "subject %s", sub->id);
+        if (e3g_am_pose(am, &f->attrs, dp, &f->posed, err) != 0) {
+            e3g_failwrap(err, "subject %s", sub->id);
+            goto done;
+        }
         f->t.deform += e3g_now() - t1;
         memset(f->acc_pos, 0, (size_t)n * 3 * sizeof(float));
         memset(f->acc_cov, 0, (size_t)n * 6 * sizeof(float));
@@ -581,7 +648,8 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
             const e3g_camera *cam = &sub->cams[v];
             double t2 = e3g_now();
             if (e3g_splat_forward(f->ws, cam, f->posed.g, WHITE, f->img, NULL, NULL, err) != 0) {
-                return e3g_failwrap(err, "subject %s view %d", sub->id, v);
+                e3g_failwrap(err, "subject %s view %d", sub->id, v);
+                goto done;
             }
             f->t.render_fwd += e3g_now() - t2;
             e3g_subject_image(f->in.subjects, sub, v, f->gt);
@@ -593,15 +661,15 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
             if (j == 0 && wimg > 0) {
                 double w = f->vgg ? wimg : wimg / B; /* perceptual: sum over the batch */
                 double tv = image_term(f, w, &rs, err);
-                if (isnan(tv)) {
-                        return -1;
-                }
+                if (isnan(tv))
+                    goto done;
                 img_sum += tv;
             }
             double t3 = e3g_now();
             if (e3g_splat_backward(f->ws, cam, f->posed.g, WHITE, f->dimg, NULL, &f->vg, err) !=
                 0) {
-                return e3g_failwrap(err, "subject %s view %d", sub->id, v);
+                e3g_failwrap(err, "subject %s view %d", sub->id, v);
+                goto done;
             }
             add_into(f->acc_pos, f->vg.pos, n * 3);
             add_into(f->acc_cov, f->vg.cov3, n * 6);
@@ -623,26 +691,34 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
                 f->doff[3 * i + k] = (float)(woff * 2.0 * w * o);
             }
         }
-        int rc = e3g_am_pose_backward(am, &f->attrs, dp, &f->posed, f->acc_pos, f->acc_cov,
-                                      f->acc_op, f->acc_rgb, f->doff,
-                                      f->seed + (int64_t)b * E3G_AM_CHANNELS * n, err);
-        if (rc != 0)
-            return e3g_failwrap(err, "subject %s", sub->id);
+        if (e3g_am_pose_backward(am, &f->attrs, dp, &f->posed, f->acc_pos, f->acc_cov,
+                                 f->acc_op, f->acc_rgb, f->doff,
+                                 f->seed + (int64_t)(b - b0) * E3G_AM_CHANNELS * n, err) != 0) {
+            e3g_failwrap(err, "subject %s", sub->id);
+            goto done;
+        }
         f->t.deform += e3g_now() - t4;
+        lp[3 * b] = pix_sum, lp[3 * b + 1] = off_sum, lp[3 * b + 2] = img_sum;
     }
     double t5 = e3g_now();
     e3g_nn_params_zero_grad(am->P);
-    if (e3g_nn_backward_seed(f->g, sampled, f->seed, err) != 0)
-        return e3g_failwrap(err, "decoder backward");
+    if (e3g_nn_backward_seed(f->g, sampled, f->seed, err) != 0) {
+        e3g_failwrap(err, "decoder backward");
+        goto done;
+    }
+    if (e3g_nn_graph_error(f->g)[0]) { /* a gather inside backward failed */
+        e3g_fail(err, "decoder backward: %s", e3g_nn_graph_error(f->g));
+        goto done;
+    }
     f->t.decoder_bwd += e3g_now() - t5;
     double t6 = e3g_now();
     int64_t it = f->iter;
     float clr = c->code_lr_switch > 0 && it >= c->code_lr_switch ? c->code_lr_late : c->code_lr;
-    for (int b = 0; b < B; b++) {
+    for (int b = b0; b < b0 + nloc; b++) {
         int64_t o = (int64_t)b * numel;
         /* prior_grad (the diffusion term) joins here when it exists; this stage has none */
-        e3g_nn_adam_update(f->codes + o, raw->g + o, f->m + o, f->v + o, numel, f->steps[b], clr,
-                           0.9f, 0.999f, 1e-8f);
+        e3g_nn_adam_update(f->codes + o, raw->g + (o - (int64_t)b0 * numel), f->m + o, f->v + o,
+                           numel, f->steps[b], clr, 0.9f, 0.999f, 1e-8f);
         f->steps[b]++;
     }
     if (final) {
@@ -655,10 +731,19 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
         e3g_nn_adam_step(f->adam);
     }
     f->t.optim += e3g_now() - t6;
+    /* mpi: the batch's losses, per-item partials of every rank in item order */
+    gather_rows_f64(f, f->counts, lp + 3 * b0, 3, lall);
+    double pix_sum = 0, off_sum = 0, img_sum = 0;
+    for (int b = 0; b < B; b++)
+        pix_sum += lall[3 * b], off_sum += lall[3 * b + 1], img_sum += lall[3 * b + 2];
     double pix = pix_sum / count;
     f->loss_sum[0] = pix, f->loss_sum[1] = off_sum, f->loss_sum[2] = img_sum;
     f->loss_sum[3] = 3.0 * kk * wpix * pix + woff * off_sum + img_sum;
-    return 0;
+    rc = 0;
+done:
+    free(lp), free(lall);
+    e3g_nn_graph_set_gather(f->g, NULL, NULL, 0, 0, 0);
+    return rc;
 }
 
 int e3g_fit_iteration(e3g_fit *f, e3g_fit_times *t, e3g_err *err)
@@ -666,6 +751,7 @@ int e3g_fit_iteration(e3g_fit *f, e3g_fit_times *t, e3g_err *err)
     double t0 = e3g_now();
     memset(&f->t, 0, sizeof f->t);
     choose_batch(f, f->iter);
+    split_items(f, f->nbatch, f->counts, &f->b0, &f->b1);   /* mpi */
     int64_t numel = e3g_codecache_numel(f->cc);
     for (int b = 0; b < f->nbatch; b++) {
         int64_t o = (int64_t)b * numel;
@@ -679,6 +765,20 @@ int e3g_fit_iteration(e3g_fit *f, e3g_fit_times *t, e3g_err *err)
             return -1;
     if (code_step(f, f->c.view_groups - 1, 1, inner == 0, err) != 0)
         return -1;
+    if (f->nranks > 1) { /* mpi: every rank's updated items, so every cache stays identical */
+        float *arr[3] = {f->codes, f->m, f->v};
+        for (int k = 0; k < 3; k++) {
+            gather_rows_f32(f, f->counts, arr[k] + (int64_t)f->b0 * numel, numel, f->gbuf);
+            memcpy(arr[k], f->gbuf, (size_t)f->nbatch * numel * sizeof(float));
+        }
+        double *st = e3g_malloc((size_t)f->nbatch * 2 * sizeof *st), *all = st + f->nbatch;
+        for (int b = f->b0; b < f->b1; b++)
+            st[b - f->b0] = (double)f->steps[b];
+        gather_rows_f64(f, f->counts, st, 1, all);
+        for (int b = 0; b < f->nbatch; b++)
+            f->steps[b] = (int64_t)all[b];
+        free(st);
+    }
     for (int b = 0; b < f->nbatch; b++) {
         int64_t o = (int64_t)b * numel;
         e3g_codecache_put(f->cc, f->batch[b], f->codes + o, f->m + o, f->v + o);
@@ -806,17 +906,31 @@ done:
 
 int e3g_fit_evaluate(e3g_fit *f, e3g_fit_eval *ev, e3g_err *err)
 {
+    /* mpi: each rank evaluates its block of subjects; the per-subject rows are gathered and
+     * summed in subject order */
+    int S = f->in.subjects->count, lo, hi;
+    int *counts = e3g_malloc((size_t)f->nranks * sizeof *counts);
+    split_items(f, S, counts, &lo, &hi);
+    double *mine = e3g_malloc((size_t)(hi - lo + 1) * 4 * sizeof *mine);
+    double *rows = e3g_malloc((size_t)S * 4 * sizeof *rows);
+    for (int i = lo; i < hi; i++) {
+        double *r = mine + (int64_t)(i - lo) * 4;
+        if (decode_eval(f, i, NULL, err) != 0 ||
+            eval_subject(f, i, &r[0], &r[1], &r[2], &r[3], err) != 0) {
+            free(counts), free(mine), free(rows);
+            return -1;
+        }
+    }
+    gather_rows_f64(f, counts, mine, 4, rows);
     double s[4] = {0, 0, 0, 0};
     int nn = 0;
-    for (int i = 0; i < f->in.subjects->count; i++) {
-        double p, q, np, nq;
-        if (decode_eval(f, i, NULL, err) != 0 || eval_subject(f, i, &p, &q, &np, &nq, err) != 0)
-            return -1;
-        s[0] += p, s[1] += q;
-        if (!isnan(np))
-            s[2] += np, s[3] += nq, nn++;
+    for (int i = 0; i < S; i++) {
+        const double *r = rows + (int64_t)i * 4;
+        s[0] += r[0], s[1] += r[1];
+        if (!isnan(r[2]))
+            s[2] += r[2], s[3] += r[3], nn++;
     }
-    int S = f->in.subjects->count;
+    free(counts), free(mine), free(rows);
     ev->psnr = s[0] / S, ev->ssim = s[1] / S;
     ev->novel_psnr = nn ? s[2] / nn : NAN, ev->novel_ssim = nn ? s[3] / nn : NAN;
     return 0;
@@ -969,16 +1083,19 @@ static int write_avatars(e3g_fit *f, e3g_err *err)
 int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err)
 {
     const e3g_fit_config *c = &f->c;
-    if (e3g_mkdirs(f->dir, err) != 0)
+    int main_rank = f->rank == 0;   /* mpi: only rank 0 writes files */
+    if (main_rank && e3g_mkdirs(f->dir, err) != 0)
         return -1;
     e3g_progress *pr = e3g_progress_begin("iterations", c->iterations);
     e3g_progress_add(pr, f->iter < c->iterations ? f->iter : c->iterations);
     while (f->iter < c->iterations) {
-        if (stop && *stop) {
+        int stopping = stop && *stop;
+        e3g_comm_bcast(&stopping, sizeof stopping, 0);   /* mpi: rank 0's flag decides */
+        if (stopping) {
             e3g_progress_end(pr);
             e3g_log(E3G_LOG_INFO, "stopping at iteration %lld: writing the checkpoint",
                     (long long)f->iter);
-            if (save_checkpoint(f, err) != 0 || write_metrics(f, err) != 0)
+            if (main_rank && (save_checkpoint(f, err) != 0 || write_metrics(f, err) != 0))
                 return -1;
             return 1;
         }
@@ -1014,7 +1131,8 @@ int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err)
         f->seconds[f->nrows] = e3g_now() - t0;
         f->nrows++;
         e3g_progress_add(pr, 1);
-        if ((c->checkpoint_every > 0 && f->iter % c->checkpoint_every == 0) || last) {
+        if (main_rank &&
+            ((c->checkpoint_every > 0 && f->iter % c->checkpoint_every == 0) || last)) {
             if (save_checkpoint(f, err) != 0 || write_metrics(f, err) != 0 ||
                 write_plot(f, err) != 0) {
                 e3g_progress_end(pr);
@@ -1023,8 +1141,8 @@ int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err)
         }
     }
     e3g_progress_end(pr);
-    if (save_checkpoint(f, err) != 0 || write_metrics(f, err) != 0 || write_plot(f, err) != 0 ||
-        write_avatars(f, err) != 0)
+    if (main_rank && (save_checkpoint(f, err) != 0 || write_metrics(f, err) != 0 ||
+                      write_plot(f, err) != 0 || write_avatars(f, err) != 0))
         return -1;
     return 0;
 }

@@ -3,8 +3,11 @@
  * codes.npz, metrics.csv, loss.png, fit/<id>.npz avatar files, fit/<id>.png). Thin: options
  * (command line over the [train] section of --config), loading the artifacts, the loop. A rerun
  * resumes from the checkpoint; SIGINT / SIGTERM write one and exit 130. Usage errors exit 2,
- * runtime errors 1 with "e3g-train: <message>". */
+ * runtime errors 1 with "e3g-train: <message>". Under `mpirun -n N` the batch is split over the
+ * N processes (fit.c, comm.h) with the same results as one; rank 0 logs and writes, and a runtime
+ * error on any rank ends them all (MPI_Abort). */
 #include "cli.h"
+#include "comm.h"
 #include "config.h"
 #include "fit.h"
 #include "fsutil.h"
@@ -17,7 +20,7 @@
 
 /* Bump the suffix whenever the output for the same inputs changes: the driver hashes this
  * string into the stage stamp. */
-#define TRAIN_VERSION "e3g-train " E3G_VERSION " (train-1)"
+#define TRAIN_VERSION "e3g-train " E3G_VERSION " (train-2)"
 
 typedef struct train_args {
     const char *config, *model, *dense, *volume, *anchors, *views, *novel, *out;
@@ -42,7 +45,8 @@ static void usage(FILE *fp)
           "(it must match the configuration); --restart ignores and replaces it; --restart-stale\n"
           "replaces it only when it was made with another configuration (the driver's mode).\n"
           "SIGINT/SIGTERM write a checkpoint and exit 130. E3G_THREADS sets the thread count (results do not\n"
-          "depend on it).\n",
+          "depend on it). Under `mpirun -n N e3g-train ...` the N processes split each batch and\n"
+          "give the same outputs as one process (rank 0 writes them).\n",
           fp);
 }
 
@@ -50,6 +54,10 @@ static const e3g_cli_info cli = {"e3g-train", TRAIN_VERSION, usage, 0};
 
 static int runtime_error(const e3g_err *err)
 {
+    if (e3g_comm_size() > 1) {
+        fprintf(stderr, "e3g-train: rank %d: %s\n", e3g_comm_rank(), err->msg);
+        e3g_comm_abort(1); /* the other ranks would wait in a collective forever */
+    }
     fprintf(stderr, "e3g-train: %s\n", err->msg);
     return 1;
 }
@@ -91,9 +99,21 @@ static int parse_args(int argc, char **argv, train_args *a)
     return -1;
 }
 
+static int run(int argc, char **argv);
+
 int main(int argc, char **argv)
 {
+    e3g_comm_init(&argc, &argv);
+    int rc = run(argc, argv);
+    e3g_comm_finalize();
+    return rc;
+}
+
+static int run(int argc, char **argv)
+{
     e3g_log_set_program("e3g-train");
+    if (e3g_comm_rank() > 0)
+        e3g_log_set_level(E3G_LOG_WARN);   /* rank 0 speaks for the run */
     train_args a;
     int rc = parse_args(argc, argv, &a);
     if (rc >= 0)
@@ -128,6 +148,8 @@ int main(int argc, char **argv)
         goto done;
     e3g_info("%d subjects, %d x %d views, %d anchors; %d iterations", subs->count, subs->width,
              subs->height, dense->nf, fc.iterations);
+    if (e3g_comm_size() > 1)
+        e3g_info("%d processes: each takes a block of every batch", e3g_comm_size());
     in.body = body, in.dense = dense, in.vol = vol, in.subjects = subs, in.novel = novel;
     if (!(fit = e3g_fit_new(&fc, &in, a.out, a.restart ? 1 : a.restart_stale ? 2 : 0, &err)))
         goto done;
