@@ -235,6 +235,13 @@ int e3g_launcher_mpi(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e3
                         "PATH (install an MPI such as openmpi-bin, or set ranks = 1)", s->name,
                         e3g_config_path(p->cfg), s->section, (long long)ranks);
     snprintf(n, sizeof n, "%lld", (long long)ranks);
+    /* Open MPI refuses to start as root (containers) and to start more ranks than cores unless
+     * told; the variables mean nothing to other MPIs, and a value the user set is kept. */
+    if (geteuid() == 0) {
+        setenv("OMPI_ALLOW_RUN_AS_ROOT", "1", 0);
+        setenv("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1", 0);
+    }
+    setenv("OMPI_MCA_rmaps_base_oversubscribe", "1", 0);
     e3g_argv_add(av, mpirun);
     e3g_argv_add(av, "-n");
     e3g_argv_add(av, n);

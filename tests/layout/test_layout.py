@@ -32,6 +32,10 @@ LIBS = {
     "bake": (["core/body"], []),
     "dataset": (["core/body", "core/mesh", "core/image", "core/camera", "core/geom"], []),
     "train/nn": (["core/base", "core/io"], ["openblas"]),
+    # train/: e3g_train and e3g-train (MPI for `mpirun -n N`, when meson found one); the folder's
+    # narrower libraries (e3g_codecache: base, io; e3g_plot: base, image) are checked as this row.
+    "train": (["train/nn", "core/io", "core/body", "core/splat", "core/image", "core/camera"],
+              ["mpi"]),
     "tools": (["core/splat", "core/io", "core/image", "core/camera"], []),
     "pipeline": (["core/base"], []),
 }
