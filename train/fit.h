@@ -7,6 +7,12 @@
  * iteration and resumed from its checkpoint and code cache ends with the same bits as one that
  * was not; every parallel loop below has fixed chunks, so the thread count changes nothing.
  *
+ * Processes: under `mpirun -n N` (comm.h) every rank runs the same schedule and takes a block of
+ * each batch; the graph's gather (nn.h) makes the decoder's statistics and gradients those of the
+ * whole batch, and every sum over items or subjects is a per-item partial combined in item order,
+ * so N ranks give the bits of one. Only rank 0 writes files; e3g_fit_run, e3g_fit_iteration and
+ * e3g_fit_evaluate are collective (every rank calls them).
+ *
  * The diffusion prior (next stage of the work) plugs in through prior_grad: a gradient on the
  * raw codes of the batch that is added to the rendering gradient at every code step. */
 #ifndef E3G_TRAIN_FIT_H
