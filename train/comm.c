@@ -1,6 +1,6 @@
 /* comm.c — the process group (comm.h): MPI calls when E3G_HAVE_MPI is defined (meson found an
- * MPI), otherwise the one-process equivalents (a gather is a copy, a broadcast nothing). Not
- * here: any decision about which rank does what (fit.c). */
+ * MPI) and a launcher started the process, otherwise the one-process equivalents (a gather is a
+ * copy, a broadcast nothing). Not here: any decision about which rank does what (fit.c). */
 #include "comm.h"
 
 #include "e3g.h"
@@ -13,8 +13,22 @@
 
 static int started, rank_, size_ = 1;
 
+/* Whether a launcher (mpirun / mpiexec / srun) started this process. A plain start stays out of
+ * MPI altogether: Open MPI's singleton start would take over SIGTERM (and cost a daemon). */
+static int launched(void)
+{
+    static const char *const vars[] = {"OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_RANK",
+                                       "PMI_SIZE"};
+    for (size_t i = 0; i < sizeof vars / sizeof vars[0]; i++)
+        if (getenv(vars[i]))
+            return 1;
+    return 0;
+}
+
 void e3g_comm_init(int *argc, char ***argv)
 {
+    if (!launched())
+        return;
     int inited = 0;
     MPI_Initialized(&inited);
     if (!inited)

@@ -11,8 +11,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
-/* Starts MPI when built with it and started by mpirun (harmless for a plain start: one rank).
- * Call once, first thing in main. */
+/* Starts MPI when built with it and started by mpirun (its environment says so); a plain start
+ * is one rank without MPI. Call once, first thing in main. */
 void e3g_comm_init(int *argc, char ***argv);
 /* Ends MPI (after a barrier); a no-op without it or when init was not called. */
 void e3g_comm_finalize(void);

@@ -46,7 +46,8 @@ static void usage(FILE *fp)
           "replaces it only when it was made with another configuration (the driver's mode).\n"
           "SIGINT/SIGTERM write a checkpoint and exit 130. E3G_THREADS sets the thread count (results do not\n"
           "depend on it). Under `mpirun -n N e3g-train ...` the N processes split each batch and\n"
-          "give the same outputs as one process (rank 0 writes them).\n",
+          "give the same outputs as one process (rank 0 writes them); SIGUSR1 to mpirun stops\n"
+          "them gracefully (mpirun ends the job on SIGTERM: it resumes from the last checkpoint).\n",
           fp);
 }
 
@@ -155,6 +156,7 @@ static int run(int argc, char **argv)
         goto done;
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);
+    signal(SIGUSR1, on_signal);   /* mpirun forwards SIGUSR1 to the ranks (SIGTERM ends the job) */
     rc = e3g_fit_run(fit, &stop_flag, &err);
     if (rc == 0) {
         e3g_fit_eval ev;
