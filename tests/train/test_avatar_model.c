@@ -118,8 +118,16 @@ static void test_pose_backward_fd(void **state)
     /* Gaussians of every part, every channel. */
     int checked = 0;
     double worst = 0;
-    for (int t = 0; t < 40; t++) {
-        int64_t i = (int64_t)(t_urand(&r) * n);
+    /* Three Gaussians of each part (body: volume weights; face and hands: triangle weights). */
+    int64_t picks[12];
+    int np = 0;
+    for (int part = 0; part < 4; part++)
+        for (int64_t i = 0, got = 0; i < n && got < 3; i++)
+            if (g_dense->anchor_part[i] == part && t_urand(&r) < 0.01)
+                picks[np++] = i, got++;
+    assert_int_equal(np, 12);
+    for (int t = 0; t < np; t++) {
+        int64_t i = picks[t];
         for (int ch = 0; ch < E3G_AM_CHANNELS; ch++) {
             float *v = &smp.v[(int64_t)ch * n + i], v0 = *v;
             double h = 1e-3, L[2];
