@@ -52,13 +52,29 @@ int e3g_knn_query_self(const e3g_knn *t, int k, int32_t *idx, double *d2, e3g_er
 
 /* For every point of pts (n x 3), its k nearest OTHER points, the same rows as
  * e3g_knn_query_self over the same points (bit for bit: same double formula, same (d2, index)
- * order), found with a uniform grid (counting-sorted cells, rings searched outward until the ring's
- * lower bound exceeds the k-th distance) built in this call: for point sets that move every call
+ * order), found with a uniform grid (counting-sorted cubic cells, each query searching the block of cells
+ * around its own, widened until the distance to the block's boundary exceeds the k-th distance)
+ * built in this call: for point sets that move every call
  * (posed Gaussians), where building a BVH costs more than the queries. Parallel, deterministic.
  * 1 <= k <= 8, n >= 1 (rows of points with fewer than k others end with idx -1, d2 INFINITY).
  * Errors: bad k or n, non-finite coordinates (naming the point). */
 int e3g_knn_self_grid(const double *pts, int64_t n, int k, int32_t *idx, double *d2,
                       e3g_err *err);
+
+/* The grid's scratch, kept between calls so that repeated calls (every training step) reuse
+ * their pages instead of touching fresh ones; grown to the largest n seen. One per thread at a
+ * time. e3g_knn_self_grid keeps one per calling thread itself (never freed). */
+typedef struct e3g_knn_grid_ws e3g_knn_grid_ws;
+e3g_knn_grid_ws *e3g_knn_grid_ws_new(void);
+void e3g_knn_grid_ws_free(e3g_knn_grid_ws *ws);
+
+/* e3g_knn_self_grid with the scratch of ws; idx may be NULL too (only d2 wanted). The float
+ * variant takes the points to double exactly: the same rows as e3g_knn_self_grid over the
+ * doubles of pts. */
+int e3g_knn_self_grid_ws(e3g_knn_grid_ws *ws, const double *pts, int64_t n, int k,
+                         int32_t *idx, double *d2, e3g_err *err);
+int e3g_knn_self_grid_wsf(e3g_knn_grid_ws *ws, const float *pts, int64_t n, int k,
+                          int32_t *idx, double *d2, e3g_err *err);
 
 /* ---- closest point on triangles ------------------------------------------------------------- */
 

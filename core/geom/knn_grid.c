@@ -1,12 +1,16 @@
 /* knn_grid.c — exact k nearest OTHER points of a point set by a uniform grid built per call
  * (knn.h, e3g_knn_self_grid): for point sets that move every call (posed Gaussians), where an
- * Embree BVH costs more to build than the queries. The grid is one of columns: square cells over
- * the two axes across the box's longest one, each column's points sorted along that axis by
- * (coordinate, index). A query searches rings of columns outward from its own, in each column
- * walking both ways from its own coordinate until the distance along the axis alone exceeds its
- * k-th best, and stops once a conservative lower bound of the next ring does. Candidates are
- * measured with knn.c's double formula and ranked by (squared distance, index), so rows equal
- * e3g_knn_query_self's bit for bit, for any thread count.
+ * Embree BVH costs more to build than the queries. Two grids answer:
+ * - the cell grid (most sets): cubic cells about as big as the neighbourhoods, points
+ *   counting-sorted by cell, queries answered cell by cell against the 3 x 3 x 3 block around
+ *   the cell (gathered once per cell), exact when the k-th distance is below the distance to the
+ *   block's boundary, else searched in wider blocks until it is; its arrays live in a workspace
+ *   kept between calls (first touches of fresh pages are what building costs most);
+ * - the column grid (sets whose cells would hold many points, e.g. clusters of duplicates):
+ *   square columns across the box's longest axis, each sorted along it by (coordinate, index),
+ *   searched ring by ring outward, runs of equal coordinates skipped.
+ * Both measure candidates with knn.c's double formula and rank them by (squared distance,
+ * index), so rows equal e3g_knn_query_self's bit for bit, for any thread count.
  * Not here: queries from points outside the set, k > 8. */
 #include "knn.h"
 #include "threads.h"
@@ -42,6 +46,8 @@ typedef struct grid {
     int32_t *id;      /* n: the original index of each sorted point */
     void *block;      /* p, xs, id and the build's scratch in one allocation (below) */
 } grid;
+
+/* ==== the column grid ========================================================================== */
 
 /* ---- building ------------------------------------------------------------------------------- */
 
@@ -414,6 +420,7 @@ typedef struct grid_job {
     int k;
     int32_t *idx;
     double *d2;
+    const uint8_t *only; /* if not NULL, only the points i with only[i] */
 } grid_job;
 
 /* Queries in sorted order (neighbouring queries share columns in cache); each writes its own
@@ -428,6 +435,7 @@ static void grid_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
     for (int64_t s = begin; s < end; s++) {
         const double *q = g->p + 3 * s;
         int32_t self = g->id[s];
+        if (J->only && !J->only[self]) continue;
         int64_t cq[3] = {0, 0, 0};
         cq[g->u] = coord_of(g, g->u, q[g->u]);
         cq[g->v] = coord_of(g, g->v, q[g->v]);
@@ -439,30 +447,558 @@ static void grid_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
             }
             scan_ring(g, cq, q, self, r, cur, &b);
         }
-        int32_t *ri = J->idx + (int64_t)self * J->k;
+        int32_t *ri = J->idx ? J->idx + (int64_t)self * J->k : NULL;
         double *rd = J->d2 ? J->d2 + (int64_t)self * J->k : NULL;
         for (int j = 0; j < J->k; j++) {
-            ri[j] = j < b.count ? b.idx[j] : -1;
+            if (ri) ri[j] = j < b.count ? b.idx[j] : -1;
             if (rd) rd[j] = j < b.count ? b.d2[j] : INFINITY;
         }
     }
 }
 
-int e3g_knn_self_grid(const double *pts, int64_t n, int k, int32_t *idx, double *d2,
-                      e3g_err *err)
+/* The column grid's rows for the points i with only[i] (all if only is NULL): the path for
+ * clustered points. */
+static int column_self(const double *pts, int64_t n, int k, int32_t *idx, double *d2,
+                       const uint8_t *only, e3g_err *err)
 {
-    if (k < 1 || k > GRID_MAX_K)
-        return e3g_fail(err, "knn grid: k = %d: expected 1..%d", k, GRID_MAX_K);
-    if (n < 1 || n > INT32_MAX)
-        return e3g_fail(err, "knn grid: expected 1..2^31-1 points, got %lld", (long long)n);
     grid g;
     memset(&g, 0, sizeof g);
     if (build(&g, pts, n, err) != 0) {
         grid_free(&g);
         return -1;
     }
-    grid_job J = {&g, k, idx, d2};
+    grid_job J = {&g, k, idx, d2, only};
     e3g_parallel_for(n, QUERY_CHUNK, grid_chunk, &J);
     grid_free(&g);
     return 0;
+}
+
+
+/* ==== the cell grid ============================================================================
+ * Cubic cells of edge h over the box, the points counting-sorted by column (cells over the two
+ * axes across the longest one, s) and within a column by (cell along s, index): a column's cells
+ * are consecutive runs, and the 3 cells along s of a 3 x 3 x 3 block are one run of each of the
+ * 9 neighbouring columns. Queries go cell by cell: the block's points are gathered once
+ * (coordinates apart, so the distances vectorise) and each point of the cell measured against
+ * them with knn.c's formula. The k best there are the answer when the k-th squared distance is
+ * strictly below that of the block's boundary (less the tolerance: `beyond`); otherwise (a sparse
+ * neighbourhood) blocks of half-width r are searched, r grown until the same bound holds.
+ * Densities vary (a body's hands and face against its trunk), so there are two grids: a coarse
+ * one sized for the sparse parts answers the cells whose blocks hold few points, and a fine one
+ * (edge / FINE_RATIO, built only when needed) the points of the others. */
+
+#define CELL_CHUNK 1024      /* sorted points per query chunk */
+#define CAND_MAX 256         /* gathered block points; larger blocks are searched in place */
+/* The coarse edge: a first grid of about CELLS_PER_POINT cubes per point (at most
+ * ESTIMATE_CUBES_PER_POINT) measures the mean occupancy of its occupied cubes; the edge is set so
+ * that occupied cells hold about COARSE_POINTS_PER_CELL, as if the points lay on a surface
+ * (occupancy ~ h^2) when they crowd, in a volume (~ h^3) when they spread. Coarse cells whose
+ * block holds more than ROUTE_POINTS go to the fine grid. */
+#define ESTIMATE_CUBES_PER_POINT 8.0
+#define COARSE_POINTS_PER_CELL 3.0
+#define ROUTE_POINTS 64
+#define FINE_RATIO 3.0
+/* Points whose fine cells are crowded (sum over cells of count^2 above HEAVY_PER_POINT n:
+ * clusters, duplicates) go to the column grid, whose runs of equal coordinates keep them near
+ * n log n. */
+#define HEAVY_PER_POINT 64.0
+#define MAX_S_CELLS_PER_POINT 8.0
+
+typedef struct grid_mem {
+    int64_t cap, cap_starts;
+    void *block;     /* the per-point arrays, one allocation */
+    int32_t *starts; /* column starts, then the counting sort's starts along s */
+} grid_mem;
+
+struct e3g_knn_grid_ws {
+    grid_mem mem[2]; /* coarse, fine */
+    int64_t cap_words, cap_flags;
+    uint64_t *bits;  /* the occupancy bitmap of the edge estimate */
+    uint8_t *fine;   /* per point: answered by the fine grid */
+};
+
+e3g_knn_grid_ws *e3g_knn_grid_ws_new(void)
+{
+    return e3g_calloc(1, sizeof(e3g_knn_grid_ws));
+}
+
+void e3g_knn_grid_ws_free(e3g_knn_grid_ws *ws)
+{
+    if (!ws) return;
+    for (int i = 0; i < 2; i++) {
+        free(ws->mem[i].block);
+        free(ws->mem[i].starts);
+    }
+    free(ws->bits);
+    free(ws->fine);
+    free(ws);
+}
+
+/* Grows *buf (*cap elements of size) to at least want, contents not kept. */
+static void *reserve(void *buf, int64_t *cap, int64_t want, size_t size)
+{
+    if (want <= *cap) return buf;
+    free(buf);
+    *cap = want + want / 8;
+    return e3g_malloc((size_t)*cap * size);
+}
+
+/* The input points, double or float (taken to double exactly). */
+typedef struct src {
+    const double *d;
+    const float *f;
+} src;
+
+static inline double src_at(const src *in, int64_t i)
+{
+    return in->d ? in->d[i] : (double)in->f[i];
+}
+
+typedef struct cgrid {
+    int64_t n;
+    int s, u, v;       /* the column axis (longest extent) and the axes across it */
+    int64_t dims[3];   /* cells along each axis */
+    int64_t ncols;     /* dims[u] x dims[v] */
+    double lo[3], ext[3];
+    double h, inv, tol;
+    int32_t *colstart; /* ncols + 1: column c holds sorted positions colstart[c]..[c + 1] */
+    double *p;         /* n x 3, sorted by (column, cell along s, index) */
+    int32_t *id;       /* n: original index of each sorted point */
+    int32_t *cs;       /* n: its cell along s */
+    int32_t *col;      /* n: its column */
+} cgrid;
+
+/* The cell of x along an axis of a grid starting at lo with 1 / edge inv and dims cells
+ * (rounding may put a point one cell off: the tolerance covers it). */
+static inline int64_t cell_at(double x, double lo, double inv, int64_t dims)
+{
+    double t = (x - lo) * inv;
+    if (!(t >= 1)) return 0;
+    return t < (double)dims ? (int64_t)t : dims - 1;
+}
+
+static int64_t cells_along(double ext, double h, int64_t max)
+{
+    double c = ceil(ext / h);
+    return c >= 1 ? (c < (double)max ? (int64_t)c : max) : 1;
+}
+
+/* The box, the axes and the tolerance; errors on non-finite coordinates. */
+static int cgrid_box(cgrid *g, const src *in, int64_t n, e3g_err *err)
+{
+    double hi[3], maxabs = 0, maxext = 0;
+    for (int a = 0; a < 3; a++) g->lo[a] = hi[a] = src_at(in, a);
+    for (int64_t i = 0; i < n; i++)
+        for (int a = 0; a < 3; a++) {
+            double x = src_at(in, 3 * i + a);
+            if (!isfinite(x))
+                return e3g_fail(err, "knn grid: point %lld: expected finite coordinates",
+                                (long long)i);
+            if (x < g->lo[a]) g->lo[a] = x;
+            if (x > hi[a]) hi[a] = x;
+        }
+    g->n = n;
+    g->s = 0;
+    for (int a = 0; a < 3; a++) {
+        g->ext[a] = hi[a] - g->lo[a];
+        if (g->ext[a] > g->ext[g->s]) g->s = a;
+        maxext = fmax(maxext, g->ext[a]);
+        maxabs = fmax(maxabs, fmax(fabs(g->lo[a]), fabs(hi[a])));
+    }
+    g->u = g->s == 0 ? 1 : 0;
+    g->v = g->s == 2 ? 1 : 2;
+    g->tol = 1e-13 * (maxabs + maxext) + 1e-300; /* as the column grid's */
+    return 0;
+}
+
+/* The coarse edge (COARSE_POINTS_PER_CELL): occupancy of a first grid, counted in a bitmap. */
+static double estimate_edge(const cgrid *g, e3g_knn_grid_ws *ws, const src *in)
+{
+    int64_t n = g->n, d[3];
+    double cap = ESTIMATE_CUBES_PER_POINT * (double)n + 64;
+    double h = fmax(cell_edge(g->ext, CELLS_PER_POINT * (double)n), 1e-290);
+    for (;;) {
+        double total = 1;
+        for (int a = 0; a < 3; a++) {
+            d[a] = cells_along(g->ext[a], h, (int64_t)cap + 1);
+            total *= (double)d[a];
+        }
+        if (total <= cap) break;
+        h *= fmax(1.01, cbrt(total / cap));
+    }
+    int64_t words = (d[0] * d[1] * d[2] + 63) / 64;
+    ws->bits = reserve(ws->bits, &ws->cap_words, words, sizeof *ws->bits);
+    uint64_t *bits = ws->bits;
+    memset(bits, 0, (size_t)words * sizeof *bits);
+    double inv = 1.0 / h;
+    int64_t occupied = 0;
+    for (int64_t i = 0; i < n; i++) {
+        int64_t c = cell_at(src_at(in, 3 * i), g->lo[0], inv, d[0]) +
+                    d[0] * (cell_at(src_at(in, 3 * i + 1), g->lo[1], inv, d[1]) +
+                            d[1] * cell_at(src_at(in, 3 * i + 2), g->lo[2], inv, d[2]));
+        uint64_t bit = (uint64_t)1 << (c & 63);
+        occupied += !(bits[c >> 6] & bit);
+        bits[c >> 6] |= bit;
+    }
+    double occ = (double)n / (double)occupied, t = COARSE_POINTS_PER_CELL;
+    return occ > t ? h * sqrt(t / occ) : h * cbrt(t / occ);
+}
+
+/* Lays out the grid of edge at least h (grown until the columns and the cells along s fit) in
+ * mem and sorts the points into it: counting sorts by cell along s, then (stable) by column, so
+ * by (column, cell along s, index). Returns the sum over cells of count^2. */
+static double cgrid_layout(cgrid *g, grid_mem *mem, const src *in, double h)
+{
+    int64_t n = g->n;
+    h = fmax(h, 1e-290);
+    double colcap = fmin(MAX_COLS_PER_POINT * (double)n + 64, (double)MAX_COLS);
+    double scap = MAX_S_CELLS_PER_POINT * (double)n + 64;
+    for (;;) {
+        for (int a = 0; a < 3; a++) g->dims[a] = cells_along(g->ext[a], h, MAX_COLS);
+        double cols = (double)g->dims[g->u] * (double)g->dims[g->v];
+        double over = fmax(sqrt(cols / colcap), (double)g->dims[g->s] / scap);
+        if (over <= 1) break;
+        h *= fmax(1.01, over);
+    }
+    g->h = h;
+    g->inv = 1.0 / h;
+    g->ncols = g->dims[g->u] * g->dims[g->v];
+    mem->block = reserve(mem->block, &mem->cap, n, 3 * sizeof(double) + 6 * sizeof(int32_t));
+    mem->starts = reserve(mem->starts, &mem->cap_starts, g->ncols + 1 + g->dims[g->s],
+                          sizeof(int32_t));
+    size_t cap = (size_t)mem->cap;
+    g->p = mem->block;
+    g->id = (int32_t *)(g->p + 3 * cap);
+    g->cs = g->id + cap;
+    g->col = g->cs + cap;
+    int32_t *col_of = g->col + cap, *cs_of = col_of + cap, *tmp = cs_of + cap;
+    g->colstart = mem->starts;
+    int32_t *cstart = g->colstart, *sstart = cstart + g->ncols + 1;
+    memset(cstart, 0, (size_t)(g->ncols + 1 + g->dims[g->s]) * sizeof *cstart);
+    const int u = g->u, v = g->v, s = g->s;
+    for (int64_t i = 0; i < n; i++) {
+        int64_t c = cell_at(src_at(in, 3 * i + v), g->lo[v], g->inv, g->dims[v]) * g->dims[u] +
+                    cell_at(src_at(in, 3 * i + u), g->lo[u], g->inv, g->dims[u]);
+        int64_t z = cell_at(src_at(in, 3 * i + s), g->lo[s], g->inv, g->dims[s]);
+        col_of[i] = (int32_t)c;
+        cs_of[i] = (int32_t)z;
+        cstart[c + 1]++;
+        sstart[z]++;
+    }
+    int32_t sum = 0;
+    for (int64_t z = 0; z < g->dims[s]; z++) {
+        int32_t m = sstart[z];
+        sstart[z] = sum;
+        sum += m;
+    }
+    sum = 0;
+    for (int64_t c = 0; c < g->ncols; c++) {
+        int32_t m = cstart[c + 1];
+        cstart[c + 1] = sum; /* the start of column c: runs to its end in the scatter */
+        sum += m;
+    }
+    for (int64_t i = 0; i < n; i++) tmp[sstart[cs_of[i]]++] = (int32_t)i;
+    for (int64_t t = 0; t < n; t++) {
+        int32_t i = tmp[t], c = col_of[i];
+        int32_t j = cstart[c + 1]++;
+        for (int a = 0; a < 3; a++) g->p[3 * (int64_t)j + a] = src_at(in, 3 * (int64_t)i + a);
+        g->id[j] = i;
+        g->cs[j] = cs_of[i];
+        g->col[j] = c;
+    }
+    /* now cstart[c + 1] is the end of column c, cstart[0] = 0: the column starts */
+    double heavy = 0;
+    for (int64_t j = 0, b = 0; j <= n; j++)
+        if (j == n || g->col[j] != g->col[b] || g->cs[j] != g->cs[b]) {
+            heavy += (double)(j - b) * (double)(j - b);
+            b = j;
+        }
+    return heavy;
+}
+
+/* ---- cell grid queries ---------------------------------------------------------------------- */
+
+static inline void take(double d2, int32_t i, best *b)
+{
+    if (b->count == b->k && !before(d2, i, b->d2[b->k - 1], b->idx[b->k - 1])) return;
+    int l = b->count < b->k ? b->count++ : b->k - 1;
+    for (; l > 0 && before(d2, i, b->d2[l - 1], b->idx[l - 1]); l--) {
+        b->d2[l] = b->d2[l - 1];
+        b->idx[l] = b->idx[l - 1];
+    }
+    b->d2[l] = d2;
+    b->idx[l] = i;
+}
+
+/* Whether the k best within the block of half-width r around the query's cell cq are its
+ * answer: a point outside lies in a cell beyond one of the block's faces, so at least that
+ * face's distance (less the tolerance) away; the k-th best must be strictly below it (beyond).
+ * A block with no cells outside it holds every point. */
+static int block_exact(const cgrid *g, const double q[3], const int64_t cq[3], int64_t r,
+                       double w)
+{
+    double gap = INFINITY;
+    for (int a = 0; a < 3; a++) {
+        if (cq[a] - r - 1 >= 0) {
+            double t = q[a] - (g->lo[a] + (double)(cq[a] - r) * g->h);
+            gap = t < gap ? t : gap;
+        }
+        if (cq[a] + r + 1 <= g->dims[a] - 1) {
+            double t = (g->lo[a] + (double)(cq[a] + r + 1) * g->h) - q[a];
+            gap = t < gap ? t : gap;
+        }
+    }
+    if (gap == INFINITY) return 1;
+    gap -= g->tol;
+    return beyond(gap > 0 ? gap * gap : 0.0, w);
+}
+
+/* The first of sorted positions [lo, hi) whose cell along s is >= z. */
+static int32_t cs_search(const int32_t *cs, int32_t lo, int32_t hi, int64_t z)
+{
+    while (lo < hi) {
+        int32_t mid = lo + (hi - lo) / 2;
+        if (cs[mid] < z) lo = mid + 1;
+        else hi = mid;
+    }
+    return lo;
+}
+
+/* A lower bound of |x - q| along axis a for the points of cell c, q being in cell cq. */
+static inline double cell_gap(const cgrid *g, int a, int64_t c, int64_t cq, double q)
+{
+    double gap = c < cq   ? q - (g->lo[a] + (double)(c + 1) * g->h)
+                 : c > cq ? (g->lo[a] + (double)c * g->h) - q
+                          : 0.0;
+    return gap > g->tol ? gap - g->tol : 0.0;
+}
+
+/* The k best of q (original index self) within the block of half-width r, from scratch;
+ * columns wholly beyond the k-th best so far are skipped. */
+static void block_search(const cgrid *g, const double q[3], int32_t self, const int64_t cq[3],
+                         int64_t r, best *b)
+{
+    const int u = g->u, v = g->v, s = g->s;
+    b->count = 0;
+    int64_t u0 = cq[u] - r < 0 ? 0 : cq[u] - r;
+    int64_t u1 = cq[u] + r >= g->dims[u] ? g->dims[u] - 1 : cq[u] + r;
+    int64_t v0 = cq[v] - r < 0 ? 0 : cq[v] - r;
+    int64_t v1 = cq[v] + r >= g->dims[v] ? g->dims[v] - 1 : cq[v] + r;
+    for (int64_t y = v0; y <= v1; y++) {
+        double gv = cell_gap(g, v, y, cq[v], q[v]);
+        if (beyond(gv * gv, worst(b))) continue;
+        for (int64_t x = u0; x <= u1; x++) {
+            double gu = cell_gap(g, u, x, cq[u], q[u]);
+            if (beyond(gu * gu + gv * gv, worst(b))) continue;
+            int64_t c = y * g->dims[u] + x;
+            int32_t lo = g->colstart[c], hi = g->colstart[c + 1];
+            if (lo == hi) continue;
+            int32_t a = cs_search(g->cs, lo, hi, cq[s] - r);
+            int32_t e = cs_search(g->cs, a, hi, cq[s] + r + 1);
+            for (int32_t j = a; j < e; j++) {
+                if (g->id[j] == self) continue;
+                const double *p = g->p + 3 * (int64_t)j;
+                double dx = p[0] - q[0], dy = p[1] - q[1], dz = p[2] - q[2];
+                take(dx * dx + dy * dy + dz * dz, g->id[j], b);
+            }
+        }
+    }
+}
+
+/* Grows the block from half-width 1 (whose k best b holds) until its bound proves them. */
+static void widen(const cgrid *g, const double q[3], int32_t self, const int64_t cq[3], best *b)
+{
+    int64_t maxdim = g->dims[0];
+    for (int a = 1; a < 3; a++)
+        if (g->dims[a] > maxdim) maxdim = g->dims[a];
+    for (int64_t r = 1; r < maxdim && !block_exact(g, q, cq, r, worst(b));) {
+        int64_t next = 2 * r;
+        if (b->count == b->k) {
+            /* every point within the k-th distance lies within this many cells */
+            double need = ceil((sqrt(worst(b)) + 2 * g->tol) * g->inv) + 2;
+            next = need > (double)r ? (need < (double)maxdim ? (int64_t)need : maxdim) : r + 1;
+        }
+        r = next < maxdim ? next : maxdim; /* a block of half-width maxdim holds every cell */
+        block_search(g, q, self, cq, r, b);
+    }
+}
+
+typedef struct cell_job {
+    const cgrid *g;
+    int k;
+    int32_t *idx;
+    double *d2;
+    uint8_t *fine;  /* per point: coarse pass writes whether routed; fine pass reads it */
+    int coarse;     /* 1: the coarse pass, 0: the fine pass */
+    const cgrid *backup; /* the fine pass: the coarse grid, for points the fine block fails */
+} cell_job;
+
+static void write_row(const cell_job *J, int32_t self, const best *b)
+{
+    int32_t *ri = J->idx ? J->idx + (int64_t)self * J->k : NULL;
+    double *rd = J->d2 ? J->d2 + (int64_t)self * J->k : NULL;
+    for (int j = 0; j < J->k; j++) {
+        if (ri) ri[j] = j < b->count ? b->idx[j] : -1;
+        if (rd) rd[j] = j < b->count ? b->d2[j] : INFINITY;
+    }
+}
+
+/* The cells that start in sorted positions [begin, end), in order: the 9 neighbouring columns'
+ * runs of cells cs - 1 .. cs + 1 found by cursors that only move forward along a column. The
+ * coarse pass routes cells whose block holds more than ROUTE_POINTS to the fine grid; the fine
+ * pass answers only the routed points. */
+static void cell_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
+{
+    (void)chunk;
+    const cell_job *J = ctx;
+    const cgrid *g = J->g;
+    const int u = g->u, v = g->v, s = g->s;
+    double cx[CAND_MAX], cy[CAND_MAX], cz[CAND_MAX], dd[CAND_MAX];
+    int32_t cid[CAND_MAX], cur[9], stop[9], run_b[9], run_e[9];
+    int64_t colq = -1;
+    int64_t j = begin;
+    while (j > 0 && j < end && g->col[j] == g->col[j - 1] && g->cs[j] == g->cs[j - 1]) j++;
+    for (int64_t next; j < end; j = next) {
+        int64_t c = g->col[j], z = g->cs[j];
+        int any = J->coarse || J->fine[g->id[j]];
+        for (next = j + 1; next < g->n && g->col[next] == c && g->cs[next] == z; next++)
+            any |= J->coarse || J->fine[g->id[next]];
+        if (!any) continue;
+        int64_t cq[3];
+        cq[u] = c % g->dims[u];
+        cq[v] = c / g->dims[u];
+        cq[s] = z;
+        if (c != colq) {
+            colq = c;
+            for (int t = 0; t < 9; t++) {
+                int64_t x = cq[u] + t % 3 - 1, y = cq[v] + t / 3 - 1;
+                if (x < 0 || x >= g->dims[u] || y < 0 || y >= g->dims[v]) {
+                    cur[t] = stop[t] = 0;
+                } else {
+                    cur[t] = g->colstart[y * g->dims[u] + x];
+                    stop[t] = g->colstart[y * g->dims[u] + x + 1];
+                }
+            }
+        }
+        int m = 0;
+        for (int t = 0; t < 9; t++) {
+            int32_t a = cur[t];
+            while (a < stop[t] && g->cs[a] < z - 1) a++;
+            cur[t] = a;
+            int32_t e = a;
+            while (e < stop[t] && g->cs[e] <= z + 1) e++;
+            run_b[t] = a;
+            run_e[t] = e;
+            m += e - a;
+        }
+        if (J->coarse) {
+            uint8_t route = m > ROUTE_POINTS;
+            for (int64_t i = j; i < next; i++) J->fine[g->id[i]] = route;
+            if (route) continue;
+        }
+        if (m <= CAND_MAX) {
+            m = 0;
+            for (int t = 0; t < 9; t++)
+                for (int32_t a = run_b[t]; a < run_e[t]; a++, m++) {
+                    const double *p = g->p + 3 * (int64_t)a;
+                    cx[m] = p[0];
+                    cy[m] = p[1];
+                    cz[m] = p[2];
+                    cid[m] = g->id[a];
+                }
+        }
+        for (int64_t i = j; i < next; i++) {
+            int32_t self = g->id[i];
+            if (!J->coarse && !J->fine[self]) continue;
+            const double *q = g->p + 3 * i;
+            best b;
+            b.k = J->k;
+            b.count = 0;
+            if (m <= CAND_MAX) {
+                const double qx = q[0], qy = q[1], qz = q[2];
+                for (int t = 0; t < m; t++) {
+                    double dx = cx[t] - qx, dy = cy[t] - qy, dz = cz[t] - qz;
+                    dd[t] = dx * dx + dy * dy + dz * dz;
+                }
+                double w = INFINITY;
+                for (int t = 0; t < m; t++)
+                    if (dd[t] <= w && cid[t] != self) {
+                        take(dd[t], cid[t], &b);
+                        w = worst(&b);
+                    }
+            } else {
+                block_search(g, q, self, cq, 1, &b);
+            }
+            if (J->backup && !block_exact(g, q, cq, 1, worst(&b))) {
+                /* a sparse neighbour of a crowded part: a coarse block */
+                const cgrid *c = J->backup;
+                int64_t cc[3];
+                for (int a = 0; a < 3; a++) cc[a] = cell_at(q[a], c->lo[a], c->inv, c->dims[a]);
+                block_search(c, q, self, cc, 1, &b);
+                widen(c, q, self, cc, &b);
+            } else {
+                widen(g, q, self, cq, &b);
+            }
+            write_row(J, self, &b);
+        }
+    }
+}
+
+static int self_grid(e3g_knn_grid_ws *ws, const src *in, int64_t n, int k, int32_t *idx,
+                     double *d2, e3g_err *err)
+{
+    if (k < 1 || k > GRID_MAX_K)
+        return e3g_fail(err, "knn grid: k = %d: expected 1..%d", k, GRID_MAX_K);
+    if (n < 1 || n > INT32_MAX)
+        return e3g_fail(err, "knn grid: expected 1..2^31-1 points, got %lld", (long long)n);
+    cgrid g;
+    memset(&g, 0, sizeof g);
+    if (cgrid_box(&g, in, n, err) != 0) return -1;
+    ws->fine = reserve(ws->fine, &ws->cap_flags, n, 1);
+    cgrid f = g;
+    cgrid_layout(&g, &ws->mem[0], in, estimate_edge(&g, ws, in));
+    cell_job J = {&g, k, idx, d2, ws->fine, 1, NULL};
+    e3g_parallel_for(n, CELL_CHUNK, cell_chunk, &J);
+    int64_t routed = 0;
+    for (int64_t i = 0; i < n; i++) routed += ws->fine[i];
+    if (routed == 0) return 0;
+    double heavy = cgrid_layout(&f, &ws->mem[1], in, g.h / FINE_RATIO);
+    if (heavy > HEAVY_PER_POINT * (double)n) {
+        if (in->d) return column_self(in->d, n, k, idx, d2, ws->fine, err);
+        double *p = e3g_malloc((size_t)n * 3 * sizeof *p);
+        for (int64_t i = 0; i < 3 * n; i++) p[i] = in->f[i];
+        int rc = column_self(p, n, k, idx, d2, ws->fine, err);
+        free(p);
+        return rc;
+    }
+    J.g = &f;
+    J.coarse = 0;
+    J.backup = &g;
+    e3g_parallel_for(n, CELL_CHUNK, cell_chunk, &J);
+    return 0;
+}
+
+int e3g_knn_self_grid_ws(e3g_knn_grid_ws *ws, const double *pts, int64_t n, int k,
+                         int32_t *idx, double *d2, e3g_err *err)
+{
+    src in = {pts, NULL};
+    return self_grid(ws, &in, n, k, idx, d2, err);
+}
+
+int e3g_knn_self_grid_wsf(e3g_knn_grid_ws *ws, const float *pts, int64_t n, int k,
+                          int32_t *idx, double *d2, e3g_err *err)
+{
+    src in = {NULL, pts};
+    return self_grid(ws, &in, n, k, idx, d2, err);
+}
+
+/* One workspace per calling thread, kept for its next call (never freed: about 100 bytes per
+ * point of the largest call). */
+static _Thread_local e3g_knn_grid_ws *tls_ws;
+
+int e3g_knn_self_grid(const double *pts, int64_t n, int k, int32_t *idx, double *d2,
+                      e3g_err *err)
+{
+    if (!tls_ws) tls_ws = e3g_knn_grid_ws_new();
+    return e3g_knn_self_grid_ws(tls_ws, pts, n, k, idx, d2, err);
 }
