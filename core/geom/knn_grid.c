@@ -479,28 +479,28 @@ static int column_self(const double *pts, int64_t n, int k, int32_t *idx, double
  * axes across the longest one, s) and within a column by (cell along s, index): a column's cells
  * are consecutive runs, and the 3 cells along s of a 3 x 3 x 3 block are one run of each of the
  * 9 neighbouring columns. Queries go cell by cell: the block's points are gathered once
- * (coordinates apart, so the distances vectorise) and each point of the cell measured against
- * them with knn.c's formula. The k best there are the answer when the k-th squared distance is
- * strictly below that of the block's boundary (less the tolerance: `beyond`); otherwise (a sparse
- * neighbourhood) blocks of half-width r are searched, r grown until the same bound holds.
- * Densities vary (a body's hands and face against its trunk), so there are two grids: a coarse
- * one sized for the sparse parts answers the cells whose blocks hold few points, and a fine one
- * (edge / FINE_RATIO, built only when needed) the points of the others. */
+ * (coordinates apart) and each point of the cell measured against them with knn.c's formula.
+ * The k best within a region are the answer when the k-th squared distance is strictly below
+ * that of the region's boundary, less the tolerance (`beyond`).
+ * Densities vary (a body's hands and face against its trunk), so h is sized for the sparse
+ * parts and a crowded block is refined: its gathered points bucketed into a local grid of
+ * 3R x 3R x 3R cells (R = 2..4 from the block's count), each query searching the (2r + 1)^3 local
+ * cells around its own (r = 1, 2), then the whole block; a query the block does not prove (a
+ * sparse neighbourhood) searches blocks of half-width r in the grid, r grown until it does. */
 
-#define CELL_CHUNK 1024      /* sorted points per query chunk */
-#define CAND_MAX 256         /* gathered block points; larger blocks are searched in place */
-/* The coarse edge: a first grid of about CELLS_PER_POINT cubes per point (at most
+#define CELL_CHUNK 1024   /* sorted points per query chunk */
+#define CAND_MAX 1024     /* gathered block points; larger blocks are searched in place */
+#define SMALL_BLOCK 40    /* blocks of at most this many points are scanned whole per query */
+#define FINE_POINTS_PER_CELL 2.5 /* the local grid's aim, for points on a surface */
+#define MAX_R 4
+/* The edge: a first grid of about CELLS_PER_POINT cubes per point (at most
  * ESTIMATE_CUBES_PER_POINT) measures the mean occupancy of its occupied cubes; the edge is set so
- * that occupied cells hold about COARSE_POINTS_PER_CELL, as if the points lay on a surface
- * (occupancy ~ h^2) when they crowd, in a volume (~ h^3) when they spread. Coarse cells whose
- * block holds more than ROUTE_POINTS go to the fine grid. */
+ * that occupied cells hold about POINTS_PER_CELL, as if the points lay on a surface
+ * (occupancy ~ h^2) when they crowd, in a volume (~ h^3) when they spread. */
 #define ESTIMATE_CUBES_PER_POINT 8.0
-#define COARSE_POINTS_PER_CELL 3.0
-#define ROUTE_POINTS 64
-#define FINE_RATIO 3.0
-/* Points whose fine cells are crowded (sum over cells of count^2 above HEAVY_PER_POINT n:
- * clusters, duplicates) go to the column grid, whose runs of equal coordinates keep them near
- * n log n. */
+#define POINTS_PER_CELL 3.0
+/* Crowded cells (sum over cells of count^2 above HEAVY_PER_POINT n: clusters, duplicates) send
+ * the set to the column grid, whose runs of equal coordinates keep them near n log n. */
 #define HEAVY_PER_POINT 64.0
 #define MAX_S_CELLS_PER_POINT 8.0
 
@@ -511,10 +511,9 @@ typedef struct grid_mem {
 } grid_mem;
 
 struct e3g_knn_grid_ws {
-    grid_mem mem[2]; /* coarse, fine */
-    int64_t cap_words, cap_flags;
+    grid_mem mem;
+    int64_t cap_words;
     uint64_t *bits;  /* the occupancy bitmap of the edge estimate */
-    uint8_t *fine;   /* per point: answered by the fine grid */
 };
 
 e3g_knn_grid_ws *e3g_knn_grid_ws_new(void)
@@ -525,12 +524,9 @@ e3g_knn_grid_ws *e3g_knn_grid_ws_new(void)
 void e3g_knn_grid_ws_free(e3g_knn_grid_ws *ws)
 {
     if (!ws) return;
-    for (int i = 0; i < 2; i++) {
-        free(ws->mem[i].block);
-        free(ws->mem[i].starts);
-    }
+    free(ws->mem.block);
+    free(ws->mem.starts);
     free(ws->bits);
-    free(ws->fine);
     free(ws);
 }
 
@@ -611,7 +607,7 @@ static int cgrid_box(cgrid *g, const src *in, int64_t n, e3g_err *err)
     return 0;
 }
 
-/* The coarse edge (COARSE_POINTS_PER_CELL): occupancy of a first grid, counted in a bitmap. */
+/* The edge (POINTS_PER_CELL): occupancy of a first grid, counted in a bitmap. */
 static double estimate_edge(const cgrid *g, e3g_knn_grid_ws *ws, const src *in)
 {
     int64_t n = g->n, d[3];
@@ -640,7 +636,7 @@ static double estimate_edge(const cgrid *g, e3g_knn_grid_ws *ws, const src *in)
         occupied += !(bits[c >> 6] & bit);
         bits[c >> 6] |= bit;
     }
-    double occ = (double)n / (double)occupied, t = COARSE_POINTS_PER_CELL;
+    double occ = (double)n / (double)occupied, t = POINTS_PER_CELL;
     return occ > t ? h * sqrt(t / occ) : h * cbrt(t / occ);
 }
 
@@ -828,9 +824,6 @@ typedef struct cell_job {
     int k;
     int32_t *idx;
     double *d2;
-    uint8_t *fine;  /* per point: coarse pass writes whether routed; fine pass reads it */
-    int coarse;     /* 1: the coarse pass, 0: the fine pass */
-    const cgrid *backup; /* the fine pass: the coarse grid, for points the fine block fails */
 } cell_job;
 
 static void write_row(const cell_job *J, int32_t self, const best *b)
@@ -843,27 +836,141 @@ static void write_row(const cell_job *J, int32_t self, const best *b)
     }
 }
 
+/* A block's points: gathered (c*), then bucketed by local cell (b*, local grid below). */
+typedef struct block {
+    int m;
+    double cx[CAND_MAX], cy[CAND_MAX], cz[CAND_MAX], dd[CAND_MAX];
+    int32_t cid[CAND_MAX];
+    uint16_t key[CAND_MAX];
+    double bx[CAND_MAX], by[CAND_MAX], bz[CAND_MAX];
+    int32_t bid[CAND_MAX];
+    int32_t start[27 * MAX_R * MAX_R * MAX_R + 1];
+    /* the local grid: L = 3R cells per axis from o (the block's low corner), edge hf */
+    int L;
+    double o[3], hf, invf;
+} block;
+
+static inline int local_cell(double x, double o, double inv, int L)
+{
+    double t = (x - o) * inv;
+    if (!(t >= 1)) return 0;
+    return t < (double)L ? (int)t : L - 1;
+}
+
+/* Buckets the gathered points into the local grid of 3R cells per axis over the block of cell
+ * cq. */
+static void refine(const cgrid *g, const int64_t cq[3], int R, block *B)
+{
+    int L = 3 * R, nb = L * L * L;
+    B->L = L;
+    B->hf = g->h / R;
+    B->invf = 1.0 / B->hf;
+    for (int a = 0; a < 3; a++) B->o[a] = g->lo[a] + (double)(cq[a] - 1) * g->h;
+    memset(B->start, 0, (size_t)(nb + 1) * sizeof *B->start);
+    for (int t = 0; t < B->m; t++) {
+        int x = local_cell(B->cx[t], B->o[0], B->invf, L);
+        int y = local_cell(B->cy[t], B->o[1], B->invf, L);
+        int z = local_cell(B->cz[t], B->o[2], B->invf, L);
+        int key = (z * L + y) * L + x;
+        B->key[t] = (uint16_t)key;
+        B->start[key + 1]++;
+    }
+    int32_t sum = 0;
+    for (int c = 0; c < nb; c++) {
+        int32_t m = B->start[c + 1];
+        B->start[c + 1] = sum;
+        sum += m;
+    }
+    for (int t = 0; t < B->m; t++) {
+        int32_t j = B->start[B->key[t] + 1]++;
+        B->bx[j] = B->cx[t];
+        B->by[j] = B->cy[t];
+        B->bz[j] = B->cz[t];
+        B->bid[j] = B->cid[t];
+    }
+}
+
+/* The k best of q among the local cells within r of its local cell f, from scratch. */
+static void local_search(const block *B, const double q[3], int32_t self, const int f[3], int r,
+                         best *b)
+{
+    int L = B->L;
+    b->count = 0;
+    double w = INFINITY;
+    int x0 = f[0] - r < 0 ? 0 : f[0] - r, x1 = f[0] + r >= L ? L - 1 : f[0] + r;
+    int y0 = f[1] - r < 0 ? 0 : f[1] - r, y1 = f[1] + r >= L ? L - 1 : f[1] + r;
+    int z0 = f[2] - r < 0 ? 0 : f[2] - r, z1 = f[2] + r >= L ? L - 1 : f[2] + r;
+    for (int z = z0; z <= z1; z++)
+        for (int y = y0; y <= y1; y++) {
+            int row = (z * L + y) * L;
+            for (int32_t t = B->start[row + x0], e = B->start[row + x1 + 1]; t < e; t++) {
+                double dx = B->bx[t] - q[0], dy = B->by[t] - q[1], dz = B->bz[t] - q[2];
+                double d2 = dx * dx + dy * dy + dz * dz;
+                if (d2 <= w && B->bid[t] != self) {
+                    take(d2, B->bid[t], b);
+                    w = worst(b);
+                }
+            }
+        }
+}
+
+/* Whether the local region within r of f proves the k best: its faces, or where it reaches the
+ * block's edge the block's own (the cells beyond it, if any). */
+static int local_exact(const cgrid *g, const block *B, const double q[3], const int64_t cq[3],
+                       const int f[3], int r, double w)
+{
+    double gap = INFINITY;
+    for (int a = 0; a < 3; a++) {
+        double lo = f[a] - r - 1 >= 0   ? B->o[a] + (double)(f[a] - r) * B->hf
+                    : cq[a] - 2 >= 0    ? B->o[a]
+                                        : -INFINITY;
+        double hi = f[a] + r + 1 < B->L ? B->o[a] + (double)(f[a] + r + 1) * B->hf
+                    : cq[a] + 2 < g->dims[a] ? g->lo[a] + (double)(cq[a] + 2) * g->h
+                                             : INFINITY;
+        double t = q[a] - lo;
+        gap = t < gap ? t : gap;
+        t = hi - q[a];
+        gap = t < gap ? t : gap;
+    }
+    if (gap == INFINITY) return 1;
+    gap -= g->tol;
+    return beyond(gap > 0 ? gap * gap : 0.0, w);
+}
+
+/* The k best of q among all the gathered points. */
+static void scan_block(block *B, const double q[3], int32_t self, best *b)
+{
+    const double qx = q[0], qy = q[1], qz = q[2];
+    const int m = B->m;
+    for (int t = 0; t < m; t++) {
+        double dx = B->cx[t] - qx, dy = B->cy[t] - qy, dz = B->cz[t] - qz;
+        B->dd[t] = dx * dx + dy * dy + dz * dz;
+    }
+    b->count = 0;
+    double w = INFINITY;
+    for (int t = 0; t < m; t++)
+        if (B->dd[t] <= w && B->cid[t] != self) {
+            take(B->dd[t], B->cid[t], b);
+            w = worst(b);
+        }
+}
+
 /* The cells that start in sorted positions [begin, end), in order: the 9 neighbouring columns'
- * runs of cells cs - 1 .. cs + 1 found by cursors that only move forward along a column. The
- * coarse pass routes cells whose block holds more than ROUTE_POINTS to the fine grid; the fine
- * pass answers only the routed points. */
+ * runs of cells cs - 1 .. cs + 1 found by cursors that only move forward along a column. */
 static void cell_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
 {
     (void)chunk;
     const cell_job *J = ctx;
     const cgrid *g = J->g;
     const int u = g->u, v = g->v, s = g->s;
-    double cx[CAND_MAX], cy[CAND_MAX], cz[CAND_MAX], dd[CAND_MAX];
-    int32_t cid[CAND_MAX], cur[9], stop[9], run_b[9], run_e[9];
+    block B;
+    int32_t cur[9], stop[9], run_b[9], run_e[9];
     int64_t colq = -1;
     int64_t j = begin;
     while (j > 0 && j < end && g->col[j] == g->col[j - 1] && g->cs[j] == g->cs[j - 1]) j++;
     for (int64_t next; j < end; j = next) {
         int64_t c = g->col[j], z = g->cs[j];
-        int any = J->coarse || J->fine[g->id[j]];
-        for (next = j + 1; next < g->n && g->col[next] == c && g->cs[next] == z; next++)
-            any |= J->coarse || J->fine[g->id[next]];
-        if (!any) continue;
+        for (next = j + 1; next < g->n && g->col[next] == c && g->cs[next] == z; next++) {}
         int64_t cq[3];
         cq[u] = c % g->dims[u];
         cq[v] = c / g->dims[u];
@@ -891,52 +998,43 @@ static void cell_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
             run_e[t] = e;
             m += e - a;
         }
-        if (J->coarse) {
-            uint8_t route = m > ROUTE_POINTS;
-            for (int64_t i = j; i < next; i++) J->fine[g->id[i]] = route;
-            if (route) continue;
-        }
+        int R = 0; /* 0: points searched in place; 1: the block scanned whole; else refined */
         if (m <= CAND_MAX) {
-            m = 0;
+            B.m = 0;
             for (int t = 0; t < 9; t++)
-                for (int32_t a = run_b[t]; a < run_e[t]; a++, m++) {
+                for (int32_t a = run_b[t]; a < run_e[t]; a++, B.m++) {
                     const double *p = g->p + 3 * (int64_t)a;
-                    cx[m] = p[0];
-                    cy[m] = p[1];
-                    cz[m] = p[2];
-                    cid[m] = g->id[a];
+                    B.cx[B.m] = p[0];
+                    B.cy[B.m] = p[1];
+                    B.cz[B.m] = p[2];
+                    B.cid[B.m] = g->id[a];
                 }
+            R = 1;
+            if (m > SMALL_BLOCK) {
+                /* about m / 9 points a cell of the block's surface: local cells of R^2 less */
+                R = (int)lround(sqrt((double)m / (9 * FINE_POINTS_PER_CELL)));
+                R = R < 2 ? 2 : R > MAX_R ? MAX_R : R;
+                refine(g, cq, R, &B);
+            }
         }
         for (int64_t i = j; i < next; i++) {
             int32_t self = g->id[i];
-            if (!J->coarse && !J->fine[self]) continue;
             const double *q = g->p + 3 * i;
             best b;
             b.k = J->k;
             b.count = 0;
-            if (m <= CAND_MAX) {
-                const double qx = q[0], qy = q[1], qz = q[2];
-                for (int t = 0; t < m; t++) {
-                    double dx = cx[t] - qx, dy = cy[t] - qy, dz = cz[t] - qz;
-                    dd[t] = dx * dx + dy * dy + dz * dz;
+            int done = 0;
+            if (R >= 2) {
+                int f[3];
+                for (int a = 0; a < 3; a++) f[a] = local_cell(q[a], B.o[a], B.invf, B.L);
+                for (int r = 1; r <= 2 && !done; r++) {
+                    local_search(&B, q, self, f, r, &b);
+                    done = local_exact(g, &B, q, cq, f, r, worst(&b));
                 }
-                double w = INFINITY;
-                for (int t = 0; t < m; t++)
-                    if (dd[t] <= w && cid[t] != self) {
-                        take(dd[t], cid[t], &b);
-                        w = worst(&b);
-                    }
-            } else {
-                block_search(g, q, self, cq, 1, &b);
             }
-            if (J->backup && !block_exact(g, q, cq, 1, worst(&b))) {
-                /* a sparse neighbour of a crowded part: a coarse block */
-                const cgrid *c = J->backup;
-                int64_t cc[3];
-                for (int a = 0; a < 3; a++) cc[a] = cell_at(q[a], c->lo[a], c->inv, c->dims[a]);
-                block_search(c, q, self, cc, 1, &b);
-                widen(c, q, self, cc, &b);
-            } else {
+            if (!done) {
+                if (R >= 1) scan_block(&B, q, self, &b);
+                else block_search(g, q, self, cq, 1, &b);
                 widen(g, q, self, cq, &b);
             }
             write_row(J, self, &b);
@@ -954,26 +1052,16 @@ static int self_grid(e3g_knn_grid_ws *ws, const src *in, int64_t n, int k, int32
     cgrid g;
     memset(&g, 0, sizeof g);
     if (cgrid_box(&g, in, n, err) != 0) return -1;
-    ws->fine = reserve(ws->fine, &ws->cap_flags, n, 1);
-    cgrid f = g;
-    cgrid_layout(&g, &ws->mem[0], in, estimate_edge(&g, ws, in));
-    cell_job J = {&g, k, idx, d2, ws->fine, 1, NULL};
-    e3g_parallel_for(n, CELL_CHUNK, cell_chunk, &J);
-    int64_t routed = 0;
-    for (int64_t i = 0; i < n; i++) routed += ws->fine[i];
-    if (routed == 0) return 0;
-    double heavy = cgrid_layout(&f, &ws->mem[1], in, g.h / FINE_RATIO);
+    double heavy = cgrid_layout(&g, &ws->mem, in, estimate_edge(&g, ws, in));
     if (heavy > HEAVY_PER_POINT * (double)n) {
-        if (in->d) return column_self(in->d, n, k, idx, d2, ws->fine, err);
+        if (in->d) return column_self(in->d, n, k, idx, d2, NULL, err);
         double *p = e3g_malloc((size_t)n * 3 * sizeof *p);
         for (int64_t i = 0; i < 3 * n; i++) p[i] = in->f[i];
-        int rc = column_self(p, n, k, idx, d2, ws->fine, err);
+        int rc = column_self(p, n, k, idx, d2, NULL, err);
         free(p);
         return rc;
     }
-    J.g = &f;
-    J.coarse = 0;
-    J.backup = &g;
+    cell_job J = {&g, k, idx, d2};
     e3g_parallel_for(n, CELL_CHUNK, cell_chunk, &J);
     return 0;
 }
@@ -992,7 +1080,7 @@ int e3g_knn_self_grid_wsf(e3g_knn_grid_ws *ws, const float *pts, int64_t n, int 
     return self_grid(ws, &in, n, k, idx, d2, err);
 }
 
-/* One workspace per calling thread, kept for its next call (never freed: about 100 bytes per
+/* One workspace per calling thread, kept for its next call (never freed: about 60 bytes per
  * point of the largest call). */
 static _Thread_local e3g_knn_grid_ws *tls_ws;
 
