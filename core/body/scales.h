@@ -20,9 +20,10 @@ int e3g_initial_scales(e3g_embree *dev, const double *pos, int64_t n, double *sc
 /* The reference's base scales of posed Gaussians (simple_knn distCUDA2, recomputed at every
  * render): per centre d2 = max(mean squared distance to its 3 nearest OTHER centres,
  * E3G_POSED_SCALE_MIN_D2), scale[g] = sqrt(d2) (a constant: no gradient flows through it).
- * Positions are taken to double and searched with e3g_knn_self_grid (exact, ties to the lower
- * index, bit-identical for any thread count). n >= 4. Errors: n, non-finite positions (naming
- * the Gaussian). */
+ * Positions are taken to double and searched with the grid KNN (e3g_knn_self_grid_wsf: exact,
+ * ties to the lower index, bit-identical for any thread count), whose workspace and rows are kept
+ * per calling thread for the next call. n >= 4. Errors: n, non-finite positions (naming the
+ * Gaussian). */
 #define E3G_POSED_SCALE_MIN_D2 1e-7
 int e3g_posed_scales(const float *pos, int64_t n, float *scale, e3g_err *err);
 

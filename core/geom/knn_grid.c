@@ -490,9 +490,12 @@ static int column_self(const double *pts, int64_t n, int k, int32_t *idx, double
 
 #define CELL_CHUNK 1024   /* sorted points per query chunk */
 #define CAND_MAX 1024     /* gathered block points; larger blocks are searched in place */
-#define SMALL_BLOCK 40    /* blocks of at most this many points are scanned whole per query */
-#define FINE_POINTS_PER_CELL 2.5 /* the local grid's aim, for points on a surface */
+/* Blocks of at most SMALL_BLOCK points are scanned whole per query, up to REFINE_MID refined
+ * with R = 2, larger ones with R = 4. */
+#define SMALL_BLOCK 64
+#define REFINE_MID 200
 #define MAX_R 4
+#define SUB 4 /* the sub-cells (along each axis) each point's place in its cell is kept in */
 /* The edge: a first grid of about CELLS_PER_POINT cubes per point (at most
  * ESTIMATE_CUBES_PER_POINT) measures the mean occupancy of its occupied cubes; the edge is set so
  * that occupied cells hold about POINTS_PER_CELL, as if the points lay on a surface
@@ -562,6 +565,7 @@ typedef struct cgrid {
     int32_t *id;       /* n: original index of each sorted point */
     int32_t *cs;       /* n: its cell along s */
     int32_t *col;      /* n: its column */
+    uint8_t *sub;      /* n: its quarter of its cell along each axis a, 2 bits at 2a */
 } cgrid;
 
 /* The cell of x along an axis of a grid starting at lo with 1 / edge inv and dims cells
@@ -659,7 +663,7 @@ static double cgrid_layout(cgrid *g, grid_mem *mem, const src *in, double h)
     g->h = h;
     g->inv = 1.0 / h;
     g->ncols = g->dims[g->u] * g->dims[g->v];
-    mem->block = reserve(mem->block, &mem->cap, n, 3 * sizeof(double) + 6 * sizeof(int32_t));
+    mem->block = reserve(mem->block, &mem->cap, n, 3 * sizeof(double) + 6 * sizeof(int32_t) + 1);
     mem->starts = reserve(mem->starts, &mem->cap_starts, g->ncols + 1 + g->dims[g->s],
                           sizeof(int32_t));
     size_t cap = (size_t)mem->cap;
@@ -668,6 +672,7 @@ static double cgrid_layout(cgrid *g, grid_mem *mem, const src *in, double h)
     g->cs = g->id + cap;
     g->col = g->cs + cap;
     int32_t *col_of = g->col + cap, *cs_of = col_of + cap, *tmp = cs_of + cap;
+    g->sub = (uint8_t *)(tmp + cap);
     g->colstart = mem->starts;
     int32_t *cstart = g->colstart, *sstart = cstart + g->ncols + 1;
     memset(cstart, 0, (size_t)(g->ncols + 1 + g->dims[g->s]) * sizeof *cstart);
@@ -701,6 +706,18 @@ static double cgrid_layout(cgrid *g, grid_mem *mem, const src *in, double h)
         g->id[j] = i;
         g->cs[j] = cs_of[i];
         g->col[j] = c;
+        int64_t cell[3];
+        cell[u] = c % g->dims[u];
+        cell[v] = c / g->dims[u];
+        cell[s] = cs_of[i];
+        unsigned sub = 0;
+        for (int a = 0; a < 3; a++) {
+            double t = ((g->p[3 * (int64_t)j + a] - g->lo[a]) * g->inv - (double)cell[a]) * SUB;
+            t = t < 0 ? 0 : t;
+            t = t > SUB - 1 ? SUB - 1 : t;
+            sub |= (unsigned)t << (2 * a);
+        }
+        g->sub[j] = (uint8_t)sub;
     }
     /* now cstart[c + 1] is the end of column c, cstart[0] = 0: the column starts */
     double heavy = 0;
@@ -836,72 +853,85 @@ static void write_row(const cell_job *J, int32_t self, const best *b)
     }
 }
 
-/* A block's points: gathered (c*), then bucketed by local cell (b*, local grid below). */
+/* A refined block: its points near its centre cell bucketed by fine cell. The block's fine
+ * cells: 3R per axis (R = 2 or 4: a point's is its cell's offset in the block times R plus its
+ * sub-cell, SUB / R of them a fine cell) from o, its low corner, edge hf; the local grid keeps
+ * those within 2 of the centre cell's (R .. 2R - 1): fine indices R - 2 .. 2R + 1, L = R + 4
+ * per axis, all that searches of radius 1 and 2 from the centre cell's points reach. */
 typedef struct block {
-    int m;
-    double cx[CAND_MAX], cy[CAND_MAX], cz[CAND_MAX], dd[CAND_MAX];
-    int32_t cid[CAND_MAX];
-    uint16_t key[CAND_MAX];
+    int R, L;
+    double o[3], hf;
     double bx[CAND_MAX], by[CAND_MAX], bz[CAND_MAX];
     int32_t bid[CAND_MAX];
-    int32_t start[27 * MAX_R * MAX_R * MAX_R + 1];
-    /* the local grid: L = 3R cells per axis from o (the block's low corner), edge hf */
-    int L;
-    double o[3], hf, invf;
+    int16_t key[CAND_MAX];
+    int32_t pos[CAND_MAX];
+    int32_t start[(MAX_R + 4) * (MAX_R + 4) * (MAX_R + 4) + 1];
 } block;
 
-static inline int local_cell(double x, double o, double inv, int L)
+/* The fine cell of sorted point j along axis a, its cell being at offset off in the block. */
+static inline __attribute__((always_inline)) int fine_of(const cgrid *g, int32_t j, int a, int off, int R)
 {
-    double t = (x - o) * inv;
-    if (!(t >= 1)) return 0;
-    return t < (double)L ? (int)t : L - 1;
+    int sub = (g->sub[j] >> (2 * a)) & 3;
+    return off * R + (R == SUB ? sub : sub >> 1);
 }
 
-/* Buckets the gathered points into the local grid of 3R cells per axis over the block of cell
- * cq. */
-static void refine(const cgrid *g, const int64_t cq[3], int R, block *B)
+/* Buckets the points of the block of cell cq (the 9 runs) near its centre into the local grid. */
+static inline __attribute__((always_inline)) void refine_r(const cgrid *g, const int64_t cq[3],
+                                                           const int32_t run_b[9],
+                                                           const int32_t run_e[9], const int R,
+                                                           block *B)
 {
-    int L = 3 * R, nb = L * L * L;
+    const int L = R + 4, nb = L * L * L, off = R - 2;
+    const int u = g->u, v = g->v, s = g->s;
+    B->R = R;
     B->L = L;
     B->hf = g->h / R;
-    B->invf = 1.0 / B->hf;
     for (int a = 0; a < 3; a++) B->o[a] = g->lo[a] + (double)(cq[a] - 1) * g->h;
     memset(B->start, 0, (size_t)(nb + 1) * sizeof *B->start);
-    for (int t = 0; t < B->m; t++) {
-        int x = local_cell(B->cx[t], B->o[0], B->invf, L);
-        int y = local_cell(B->cy[t], B->o[1], B->invf, L);
-        int z = local_cell(B->cz[t], B->o[2], B->invf, L);
-        int key = (z * L + y) * L + x;
-        B->key[t] = (uint16_t)key;
-        B->start[key + 1]++;
+    int m = 0;
+    for (int t = 0; t < 9; t++) {
+        int offs[3];
+        offs[u] = t % 3;
+        offs[v] = t / 3;
+        for (int32_t a = run_b[t]; a < run_e[t]; a++) {
+            offs[s] = (int)(g->cs[a] - cq[s]) + 1;
+            unsigned x = (unsigned)(fine_of(g, a, 0, offs[0], R) - off);
+            unsigned y = (unsigned)(fine_of(g, a, 1, offs[1], R) - off);
+            unsigned z = (unsigned)(fine_of(g, a, 2, offs[2], R) - off);
+            if (x >= (unsigned)L || y >= (unsigned)L || z >= (unsigned)L) continue;
+            int key = (int)((z * L + y) * L + x);
+            B->key[m] = (int16_t)key;
+            B->pos[m++] = a;
+            B->start[key + 1]++;
+        }
     }
     int32_t sum = 0;
     for (int c = 0; c < nb; c++) {
-        int32_t m = B->start[c + 1];
+        int32_t k = B->start[c + 1];
         B->start[c + 1] = sum;
-        sum += m;
+        sum += k;
     }
-    for (int t = 0; t < B->m; t++) {
+    for (int t = 0; t < m; t++) {
         int32_t j = B->start[B->key[t] + 1]++;
-        B->bx[j] = B->cx[t];
-        B->by[j] = B->cy[t];
-        B->bz[j] = B->cz[t];
-        B->bid[j] = B->cid[t];
+        const double *p = g->p + 3 * (int64_t)B->pos[t];
+        B->bx[j] = p[0];
+        B->by[j] = p[1];
+        B->bz[j] = p[2];
+        B->bid[j] = g->id[B->pos[t]];
     }
 }
 
-/* The k best of q among the local cells within r of its local cell f, from scratch. */
+/* The k best of q among the fine cells within r <= 2 of its fine cell f (in R .. 2R - 1), from
+ * scratch. */
 static void local_search(const block *B, const double q[3], int32_t self, const int f[3], int r,
                          best *b)
 {
-    int L = B->L;
+    const int L = B->L, off = B->R - 2;
     b->count = 0;
     double w = INFINITY;
-    int x0 = f[0] - r < 0 ? 0 : f[0] - r, x1 = f[0] + r >= L ? L - 1 : f[0] + r;
-    int y0 = f[1] - r < 0 ? 0 : f[1] - r, y1 = f[1] + r >= L ? L - 1 : f[1] + r;
-    int z0 = f[2] - r < 0 ? 0 : f[2] - r, z1 = f[2] + r >= L ? L - 1 : f[2] + r;
-    for (int z = z0; z <= z1; z++)
-        for (int y = y0; y <= y1; y++) {
+    int x0 = f[0] - r - off, x1 = f[0] + r - off;
+    for (int z = f[2] - r - off; z <= f[2] + r - off; z++)
+        for (int y = f[1] - r - off; y <= f[1] + r - off; y++) {
             int row = (z * L + y) * L;
             for (int32_t t = B->start[row + x0], e = B->start[row + x1 + 1]; t < e; t++) {
                 double dx = B->bx[t] - q[0], dy = B->by[t] - q[1], dz = B->bz[t] - q[2];
@@ -924,7 +954,7 @@ static int local_exact(const cgrid *g, const block *B, const double q[3], const 
         double lo = f[a] - r - 1 >= 0   ? B->o[a] + (double)(f[a] - r) * B->hf
                     : cq[a] - 2 >= 0    ? B->o[a]
                                         : -INFINITY;
-        double hi = f[a] + r + 1 < B->L ? B->o[a] + (double)(f[a] + r + 1) * B->hf
+        double hi = f[a] + r + 1 < 3 * B->R ? B->o[a] + (double)(f[a] + r + 1) * B->hf
                     : cq[a] + 2 < g->dims[a] ? g->lo[a] + (double)(cq[a] + 2) * g->h
                                              : INFINITY;
         double t = q[a] - lo;
@@ -937,30 +967,37 @@ static int local_exact(const cgrid *g, const block *B, const double q[3], const 
     return beyond(gap > 0 ? gap * gap : 0.0, w);
 }
 
-/* The k best of q among all the gathered points. */
-static void scan_block(block *B, const double q[3], int32_t self, best *b)
+/* The k best of q among the points of the 9 runs. */
+static void refine(const cgrid *g, const int64_t cq[3], const int32_t run_b[9],
+                   const int32_t run_e[9], int R, block *B)
+{
+    if (R == 2) refine_r(g, cq, run_b, run_e, 2, B);
+    else refine_r(g, cq, run_b, run_e, SUB, B);
+}
+
+static inline void scan_runs(const cgrid *g, const int32_t run_b[9], const int32_t run_e[9],
+                             const double q[3], int32_t self, best *b)
 {
     const double qx = q[0], qy = q[1], qz = q[2];
-    const int m = B->m;
-    for (int t = 0; t < m; t++) {
-        double dx = B->cx[t] - qx, dy = B->cy[t] - qy, dz = B->cz[t] - qz;
-        B->dd[t] = dx * dx + dy * dy + dz * dz;
-    }
     b->count = 0;
     double w = INFINITY;
-    for (int t = 0; t < m; t++)
-        if (B->dd[t] <= w && B->cid[t] != self) {
-            take(B->dd[t], B->cid[t], b);
-            w = worst(b);
+    for (int t = 0; t < 9; t++)
+        for (int32_t a = run_b[t]; a < run_e[t]; a++) {
+            const double *p = g->p + 3 * (int64_t)a;
+            double dx = p[0] - qx, dy = p[1] - qy, dz = p[2] - qz;
+            double d2 = dx * dx + dy * dy + dz * dz;
+            if (d2 <= w && g->id[a] != self) {
+                take(d2, g->id[a], b);
+                w = worst(b);
+            }
         }
 }
 
 /* The cells that start in sorted positions [begin, end), in order: the 9 neighbouring columns'
  * runs of cells cs - 1 .. cs + 1 found by cursors that only move forward along a column. */
-static void cell_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
+static inline __attribute__((always_inline)) void cells(const cell_job *J, int64_t begin,
+                                                         int64_t end, const int k)
 {
-    (void)chunk;
-    const cell_job *J = ctx;
     const cgrid *g = J->g;
     const int u = g->u, v = g->v, s = g->s;
     block B;
@@ -998,48 +1035,38 @@ static void cell_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
             run_e[t] = e;
             m += e - a;
         }
-        int R = 0; /* 0: points searched in place; 1: the block scanned whole; else refined */
-        if (m <= CAND_MAX) {
-            B.m = 0;
-            for (int t = 0; t < 9; t++)
-                for (int32_t a = run_b[t]; a < run_e[t]; a++, B.m++) {
-                    const double *p = g->p + 3 * (int64_t)a;
-                    B.cx[B.m] = p[0];
-                    B.cy[B.m] = p[1];
-                    B.cz[B.m] = p[2];
-                    B.cid[B.m] = g->id[a];
-                }
-            R = 1;
-            if (m > SMALL_BLOCK) {
-                /* about m / 9 points a cell of the block's surface: local cells of R^2 less */
-                R = (int)lround(sqrt((double)m / (9 * FINE_POINTS_PER_CELL)));
-                R = R < 2 ? 2 : R > MAX_R ? MAX_R : R;
-                refine(g, cq, R, &B);
-            }
-        }
+        int R = m <= SMALL_BLOCK ? 1 : m <= REFINE_MID ? 2 : SUB;
+        if (R > 1 && m <= CAND_MAX) refine(g, cq, run_b, run_e, R, &B);
         for (int64_t i = j; i < next; i++) {
             int32_t self = g->id[i];
             const double *q = g->p + 3 * i;
             best b;
-            b.k = J->k;
+            b.k = k;
             b.count = 0;
             int done = 0;
-            if (R >= 2) {
+            if (R > 1 && m <= CAND_MAX) {
                 int f[3];
-                for (int a = 0; a < 3; a++) f[a] = local_cell(q[a], B.o[a], B.invf, B.L);
+                for (int a = 0; a < 3; a++) f[a] = fine_of(g, (int32_t)i, a, 1, R);
                 for (int r = 1; r <= 2 && !done; r++) {
                     local_search(&B, q, self, f, r, &b);
                     done = local_exact(g, &B, q, cq, f, r, worst(&b));
                 }
             }
             if (!done) {
-                if (R >= 1) scan_block(&B, q, self, &b);
-                else block_search(g, q, self, cq, 1, &b);
+                scan_runs(g, run_b, run_e, q, self, &b);
                 widen(g, q, self, cq, &b);
             }
             write_row(J, self, &b);
         }
     }
+}
+
+static void cell_chunk(void *ctx, int64_t begin, int64_t end, int64_t chunk)
+{
+    (void)chunk;
+    const cell_job *J = ctx;
+    if (J->k == 3) cells(J, begin, end, 3); /* the posed scales' k, its loops unrolled */
+    else cells(J, begin, end, J->k);
 }
 
 static int self_grid(e3g_knn_grid_ws *ws, const src *in, int64_t n, int k, int32_t *idx,

@@ -1,8 +1,9 @@
 /* test_knn.c — unit tests of core/geom/knn.c and knn_grid.c: k nearest and closest point on
  * triangles equal brute force exactly (random sets with ties and duplicates, the synthetic body),
  * the single query equals the batch, the grid's self rows equal the Embree ones bit for bit
- * (random, lattice, clustered, planar, linear, identical and tiny sets, the body's anchors, k =
- * 1..8, 1 and 2 threads), analytic closest points, and the input errors. */
+ * (random, lattice, clustered, planar, linear, identical and tiny sets, densities 1 : 400 on a
+ * sphere with lone points, the body's anchors, k = 1..8, 1 and 2 threads), the workspace and float
+ * variants, analytic closest points, and the input errors. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -185,6 +186,92 @@ static void test_grid_degenerate(void **state)
     free(p);
 }
 
+/* Densities varying on one surface: a sphere with a dense cap (22 x the rest), a band between
+ * (3 x) and lone points off it; a plane with a patch 90 x denser (blocks too crowded to gather).
+ * Crowded blocks are refined both ways or searched in place, sparse queries widened, lone ones
+ * from no neighbour at all; the rows still equal the Embree ones. */
+static void test_grid_varying_density(void **state)
+{
+    (void)state;
+    int n = 6000;
+    double *p = malloc(sizeof(double) * 3 * n);
+    for (int i = 0; i < n; i++) {
+        double z = i < 1500 ? t_urange(&g_rng, 0.97, 1) : i < 2500 ? t_urange(&g_rng, 0.8, 0.97)
+                                                                   : t_urange(&g_rng, -1, 1);
+        double phi = t_urange(&g_rng, 0, 2 * M_PI), r = sqrt(fmax(0, 1 - z * z));
+        p[3 * i] = r * cos(phi);
+        p[3 * i + 1] = r * sin(phi);
+        p[3 * i + 2] = z;
+    }
+    for (int i = 0; i < 5; i++) /* lone points far off the sphere */
+        for (int c = 0; c < 3; c++) p[3 * (n - 1 - i) + c] = (c == i % 3 ? 3.0 + i : 0.1 * i);
+    check_grid(p, n);
+    free(p);
+    n = 19500;
+    p = malloc(sizeof(double) * 3 * n);
+    for (int i = 0; i < n; i++) {
+        int patch = i % 13 == 5; /* 1500 points */
+        p[3 * i] = patch ? t_urange(&g_rng, 0.5, 0.512) : t_urange(&g_rng, 0, 1);
+        p[3 * i + 1] = patch ? t_urange(&g_rng, 0.2, 0.212) : t_urange(&g_rng, 0, 1);
+        p[3 * i + 2] = -0.25;
+    }
+    check_grid(p, n);
+    free(p);
+}
+
+/* The workspace variants: one workspace through sets of different sizes gives the rows of the
+ * plain call (idx may be NULL), and the float variant those of the plain call over the floats'
+ * doubles. */
+static void test_grid_workspace(void **state)
+{
+    (void)state;
+    e3g_err err = {{0}};
+    int sizes[3] = {3000, 50, 5000};
+    e3g_knn_grid_ws *ws = e3g_knn_grid_ws_new();
+    for (int r = 0; r < 3; r++) {
+        int n = sizes[r], k = 3;
+        float *pf = malloc(sizeof(float) * 3 * n);
+        double *p = malloc(sizeof(double) * 3 * n);
+        for (int i = 0; i < n; i++) { /* a wavy sheet */
+            double x = t_urange(&g_rng, -1, 1), y = t_urange(&g_rng, -1, 1);
+            pf[3 * i] = (float)x;
+            pf[3 * i + 1] = (float)y;
+            pf[3 * i + 2] = (float)(0.2 * sin(4 * x) * cos(3 * y));
+        }
+        for (int i = 0; i < 3 * n; i++) p[i] = pf[i];
+        int32_t *ai = malloc(sizeof(int32_t) * n * k), *bi = malloc(sizeof(int32_t) * n * k);
+        double *ad = malloc(sizeof(double) * n * k), *bd = malloc(sizeof(double) * n * k);
+        double *cd = malloc(sizeof(double) * n * k);
+        assert_int_equal(e3g_knn_self_grid(p, n, k, ai, ad, &err), 0);
+        assert_int_equal(e3g_knn_self_grid_ws(ws, p, n, k, bi, bd, &err), 0);
+        assert_memory_equal(ai, bi, sizeof(int32_t) * n * k);
+        assert_memory_equal(ad, bd, sizeof(double) * n * k);
+        assert_int_equal(e3g_knn_self_grid_wsf(ws, pf, n, k, NULL, cd, &err), 0);
+        assert_memory_equal(ad, cd, sizeof(double) * n * k);
+        /* and the brute force, on a subset */
+        for (int i = 0; i < n; i += 17) {
+            int32_t ti[3];
+            double td[3];
+            t_brute_knn(p, n, p + 3 * i, k, i, ti, td);
+            assert_memory_equal(ai + k * i, ti, sizeof ti);
+            assert_memory_equal(ad + k * i, td, sizeof td);
+        }
+        free(pf);
+        free(p);
+        free(ai);
+        free(bi);
+        free(ad);
+        free(bd);
+        free(cd);
+    }
+    float bad[6] = {0, 0, 0, 1, INFINITY, 0};
+    double d2[6];
+    assert_int_equal(e3g_knn_self_grid_wsf(ws, bad, 2, 1, NULL, d2, &err), -1);
+    assert_non_null(strstr(err.msg, "point 1"));
+    e3g_knn_grid_ws_free(ws);
+    e3g_knn_grid_ws_free(NULL);
+}
+
 static void test_grid_errors(void **state)
 {
     (void)state;
@@ -306,6 +393,8 @@ int main(void)
         cmocka_unit_test(test_knn_errors),
         cmocka_unit_test(test_grid_random),
         cmocka_unit_test(test_grid_degenerate),
+        cmocka_unit_test(test_grid_varying_density),
+        cmocka_unit_test(test_grid_workspace),
         cmocka_unit_test(test_grid_errors),
         cmocka_unit_test(test_closest_analytic),
         cmocka_unit_test(test_closest_random),
