@@ -2,7 +2,8 @@
  * to the three brute-force nearest neighbours (with knn's self query checked on the way), the
  * two-point case and the too-few-points error; the posed base scales equal an O(n^2) double
  * computation of the reference formula (sqrt(max(mean of the 3 nearest squared distances,
- * 1e-7))), the floor active on duplicates, and their input errors. */
+ * 1e-7))), the floor active on duplicates, repeated calls of changing sizes and densities (the
+ * kept workspace), and their input errors. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -113,11 +114,39 @@ static void test_posed_scales(void **state)
     free(scale);
 }
 
+/* Repeated calls (the kept workspace and rows grown, reused and outgrown): a sheet with a dense
+ * patch (refined blocks), then a smaller set, then a larger one, each equal to the brute force. */
+static void test_posed_scales_repeated(void **state)
+{
+    (void)state;
+    int sizes[3] = {3000, 500, 4000};
+    e3g_err err = {{0}};
+    for (int r = 0; r < 3; r++) {
+        int n = sizes[r];
+        float *pos = malloc(sizeof(float) * 3 * n), *scale = malloc(sizeof(float) * n);
+        for (int i = 0; i < n; i++) {
+            double w = i % 3 ? 1.0 : 0.05; /* a third of them in a patch 400 x denser */
+            double x = t_urange(&g_rng, 0, w), y = t_urange(&g_rng, 0, w);
+            pos[3 * i] = (float)x;
+            pos[3 * i + 1] = (float)y;
+            pos[3 * i + 2] = (float)(0.1 * sin(3 * x + 2 * y));
+        }
+        assert_int_equal(e3g_posed_scales(pos, n, scale, &err), 0);
+        for (int i = 0; i < n; i++) {
+            double want = brute_posed_scale(pos, n, i);
+            assert_true(scale[i] == (float)want);
+        }
+        free(pos);
+        free(scale);
+    }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_knn_self_and_scales),
         cmocka_unit_test(test_posed_scales),
+        cmocka_unit_test(test_posed_scales_repeated),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
