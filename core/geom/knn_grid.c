@@ -1001,7 +1001,7 @@ static inline __attribute__((always_inline)) void cells(const cell_job *J, int64
     const cgrid *g = J->g;
     const int u = g->u, v = g->v, s = g->s;
     block B;
-    int32_t cur[9], stop[9], run_b[9], run_e[9];
+    int32_t cur[9], ecur[9], stop[9], run_b[9], run_e[9];
     int64_t colq = -1;
     int64_t j = begin;
     while (j > 0 && j < end && g->col[j] == g->col[j - 1] && g->cs[j] == g->cs[j - 1]) j++;
@@ -1017,20 +1017,22 @@ static inline __attribute__((always_inline)) void cells(const cell_job *J, int64
             for (int t = 0; t < 9; t++) {
                 int64_t x = cq[u] + t % 3 - 1, y = cq[v] + t / 3 - 1;
                 if (x < 0 || x >= g->dims[u] || y < 0 || y >= g->dims[v]) {
-                    cur[t] = stop[t] = 0;
+                    cur[t] = ecur[t] = stop[t] = 0;
                 } else {
-                    cur[t] = g->colstart[y * g->dims[u] + x];
+                    cur[t] = ecur[t] = g->colstart[y * g->dims[u] + x];
                     stop[t] = g->colstart[y * g->dims[u] + x + 1];
                 }
             }
         }
         int m = 0;
         for (int t = 0; t < 9; t++) {
+            /* both ends only move forward as z grows along the column */
             int32_t a = cur[t];
             while (a < stop[t] && g->cs[a] < z - 1) a++;
             cur[t] = a;
-            int32_t e = a;
+            int32_t e = ecur[t] > a ? ecur[t] : a;
             while (e < stop[t] && g->cs[e] <= z + 1) e++;
+            ecur[t] = e;
             run_b[t] = a;
             run_e[t] = e;
             m += e - a;

@@ -1,10 +1,12 @@
 /* bench_bake.c — speed of the bake library on the synthetic body (dense level 1): KNN queries/s
  * for 100k and 300k points sampled on the body surface, k = 3 (all points against the others,
  * as the initial scales) and k = 10, and k = 3 by the per-call grid (knn_grid.c, build included)
- * against the Embree query with its build; the posed base scales on the dense anchors; the full skinning volume bake (16x64x64 voxels, K = 10, over
+ * against the Embree query with its build; the posed base scales on the dense anchors (and the
+ * Embree build and query on them, for the ratio); the full skinning volume bake (16x64x64 voxels, K = 10, over
  * the dense vertices); closest point on the dense mesh; the UV map. Each against a brute force
  * timed on a subset of the same queries in the same run (ratio = brute time per query / indexed
- * time per query). Best of E3G_BENCH_REPS (default 3) repetitions.
+ * time per query). Best of E3G_BENCH_REPS (default 3) repetitions; E3G_BENCH_ONLY=knn runs only
+ * the 100k KNN and posed-scale figures.
  * Prints one `name: value unit` line per figure. */
 #include "knn.h"
 #include "log.h"
@@ -227,6 +229,23 @@ static void bench_posed_scales(const e3g_dense *d)
         best = fmin(best, e3g_now() - t0);
     }
     printf("posed_scales_%dk: %.1f ms\n", d->nf / 1000, 1e3 * best);
+    /* the same search by Embree (build and query, k = 3) for the ratio */
+    double *p = malloc(sizeof(double) * 3 * d->nf), ebest = INFINITY;
+    double *d2 = malloc(sizeof(double) * 3 * d->nf);
+    int32_t *idx = malloc(sizeof(int32_t) * 3 * d->nf);
+    for (int64_t i = 0; i < 3 * (int64_t)d->nf; i++) p[i] = pos[i];
+    for (int r = 0; r < g_reps; r++) {
+        double t0 = e3g_now();
+        e3g_knn *t = e3g_knn_new(NULL, p, d->nf, &err);
+        e3g_knn_query_self(t, 3, idx, d2, &err);
+        ebest = fmin(ebest, e3g_now() - t0);
+        e3g_knn_free(t);
+    }
+    printf("posed_scales_%dk_embree: %.1f ms\n", d->nf / 1000, 1e3 * ebest);
+    printf("posed_scales_speedup: %.1f x\n", ebest / best);
+    free(p);
+    free(d2);
+    free(idx);
     free(pos);
     free(scale);
 }
@@ -250,11 +269,16 @@ int main(void)
         return 1;
     }
     printf("threads: %d threads\n", e3g_threads_get());
+    /* E3G_BENCH_ONLY=knn: only the 100k KNN figures and the posed scales */
+    const char *only = getenv("E3G_BENCH_ONLY");
+    int all = !only || strcmp(only, "knn") != 0;
     bench_knn(d, 100000);
-    bench_knn(d, 300000);
-    bench_volume(d);
-    bench_closest(d);
-    bench_uvmap_scales(d);
+    if (all) {
+        bench_knn(d, 300000);
+        bench_volume(d);
+        bench_closest(d);
+        bench_uvmap_scales(d);
+    }
     bench_posed_scales(d);
     e3g_dense_free(d);
     e3g_body_free(b);
