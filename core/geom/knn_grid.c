@@ -3,9 +3,10 @@
  * Embree BVH costs more to build than the queries. Two grids answer:
  * - the cell grid (most sets): cubic cells about as big as the neighbourhoods, points
  *   counting-sorted by cell, queries answered cell by cell against the 3 x 3 x 3 block around
- *   the cell (gathered once per cell), exact when the k-th distance is below the distance to the
- *   block's boundary, else searched in wider blocks until it is; its arrays live in a workspace
- *   kept between calls (first touches of fresh pages are what building costs most);
+ *   the cell (crowded blocks refined into finer local cells), exact when the k-th distance is
+ *   below the distance to the searched region's boundary, else searched in wider blocks until
+ *   it is; its arrays live in a workspace kept between calls (first touches of fresh pages cost
+ *   more than the search);
  * - the column grid (sets whose cells would hold many points, e.g. clusters of duplicates):
  *   square columns across the box's longest axis, each sorted along it by (coordinate, index),
  *   searched ring by ring outward, runs of equal coordinates skipped.
@@ -478,21 +479,23 @@ static int column_self(const double *pts, int64_t n, int k, int32_t *idx, double
  * Cubic cells of edge h over the box, the points counting-sorted by column (cells over the two
  * axes across the longest one, s) and within a column by (cell along s, index): a column's cells
  * are consecutive runs, and the 3 cells along s of a 3 x 3 x 3 block are one run of each of the
- * 9 neighbouring columns. Queries go cell by cell: the block's points are gathered once
- * (coordinates apart) and each point of the cell measured against them with knn.c's formula.
- * The k best within a region are the answer when the k-th squared distance is strictly below
- * that of the region's boundary, less the tolerance (`beyond`).
+ * 9 neighbouring columns. Queries go cell by cell: the block's 9 runs are found once and each
+ * point of the cell measured against their points with knn.c's formula (the centre column
+ * first, so the k-th best falls early). The k best within a region are the answer when the
+ * k-th squared distance is strictly below that of the region's boundary, less the tolerance
+ * (`beyond`).
  * Densities vary (a body's hands and face against its trunk), so h is sized for the sparse
- * parts and a crowded block is refined: its gathered points bucketed into a local grid of
- * 3R x 3R x 3R cells (R = 2..4 from the block's count), each query searching the (2r + 1)^3 local
- * cells around its own (r = 1, 2), then the whole block; a query the block does not prove (a
- * sparse neighbourhood) searches blocks of half-width r in the grid, r grown until it does. */
+ * parts and a crowded block is refined: its points near the centre cell bucketed into a local
+ * grid of fine cells (edge h / R, R = 2 or 4 from the block's count, from sub-cells kept per
+ * point), each query searching the (2r + 1)^3 fine cells around its own (r = 1, 2), then the
+ * whole block; a query the block does not prove (a sparse neighbourhood) searches blocks of
+ * half-width r in the grid, r grown until it does. */
 
 #define CELL_CHUNK 1024   /* sorted points per query chunk */
-#define CAND_MAX 1024     /* gathered block points; larger blocks are searched in place */
+#define CAND_MAX 1024     /* points a refined block holds; larger blocks are scanned whole */
 /* Blocks of at most SMALL_BLOCK points are scanned whole per query, up to REFINE_MID refined
  * with R = 2, larger ones with R = 4. */
-#define SMALL_BLOCK 64
+#define SMALL_BLOCK 96
 #define REFINE_MID 200
 #define MAX_R 4
 #define SUB 4 /* the sub-cells (along each axis) each point's place in its cell is kept in */
@@ -501,7 +504,7 @@ static int column_self(const double *pts, int64_t n, int k, int32_t *idx, double
  * that occupied cells hold about POINTS_PER_CELL, as if the points lay on a surface
  * (occupancy ~ h^2) when they crowd, in a volume (~ h^3) when they spread. */
 #define ESTIMATE_CUBES_PER_POINT 8.0
-#define POINTS_PER_CELL 3.0
+#define POINTS_PER_CELL 4.0
 /* Crowded cells (sum over cells of count^2 above HEAVY_PER_POINT n: clusters, duplicates) send
  * the set to the column grid, whose runs of equal coordinates keep them near n log n. */
 #define HEAVY_PER_POINT 64.0
@@ -929,19 +932,22 @@ static void local_search(const block *B, const double q[3], int32_t self, const 
     const int L = B->L, off = B->R - 2;
     b->count = 0;
     double w = INFINITY;
-    int x0 = f[0] - r - off, x1 = f[0] + r - off;
-    for (int z = f[2] - r - off; z <= f[2] + r - off; z++)
-        for (int y = f[1] - r - off; y <= f[1] + r - off; y++) {
-            int row = (z * L + y) * L;
-            for (int32_t t = B->start[row + x0], e = B->start[row + x1 + 1]; t < e; t++) {
-                double dx = B->bx[t] - q[0], dy = B->by[t] - q[1], dz = B->bz[t] - q[2];
-                double d2 = dx * dx + dy * dy + dz * dz;
-                if (d2 <= w && B->bid[t] != self) {
-                    take(d2, B->bid[t], b);
-                    w = worst(b);
-                }
+    int x0 = f[0] - r - off, x1 = f[0] + r - off, side = 2 * r + 1;
+    for (int o = 0; o < side * side; o++) {
+        /* r = 1: the centre row first, then its sides, then the corners (as scan_runs) */
+        static const int order[9] = {4, 1, 3, 5, 7, 0, 2, 6, 8};
+        int rc = r == 1 ? order[o] : o;
+        int z = f[2] - r - off + rc / side, y = f[1] - r - off + rc % side;
+        int row = (z * L + y) * L;
+        for (int32_t t = B->start[row + x0], e = B->start[row + x1 + 1]; t < e; t++) {
+            double dx = B->bx[t] - q[0], dy = B->by[t] - q[1], dz = B->bz[t] - q[2];
+            double d2 = dx * dx + dy * dy + dz * dz;
+            if (d2 <= w && B->bid[t] != self) {
+                take(d2, B->bid[t], b);
+                w = worst(b);
             }
         }
+    }
 }
 
 /* Whether the local region within r of f proves the k best: its faces, or where it reaches the
@@ -979,10 +985,13 @@ static inline void scan_runs(const cgrid *g, const int32_t run_b[9], const int32
                              const double q[3], int32_t self, best *b)
 {
     const double qx = q[0], qy = q[1], qz = q[2];
+    /* the centre column first, then its sides, then the corners: the k-th best falls early and
+     * fewer points are taken in */
+    static const int order[9] = {4, 1, 3, 5, 7, 0, 2, 6, 8};
     b->count = 0;
     double w = INFINITY;
-    for (int t = 0; t < 9; t++)
-        for (int32_t a = run_b[t]; a < run_e[t]; a++) {
+    for (int o = 0; o < 9; o++)
+        for (int32_t a = run_b[order[o]], e = run_e[order[o]]; a < e; a++) {
             const double *p = g->p + 3 * (int64_t)a;
             double dx = p[0] - qx, dy = p[1] - qy, dz = p[2] - qz;
             double d2 = dx * dx + dy * dy + dz * dz;
