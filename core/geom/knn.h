@@ -52,10 +52,11 @@ int e3g_knn_query_self(const e3g_knn *t, int k, int32_t *idx, double *d2, e3g_er
 
 /* For every point of pts (n x 3), its k nearest OTHER points, the same rows as
  * e3g_knn_query_self over the same points (bit for bit: same double formula, same (d2, index)
- * order), found with a uniform grid (counting-sorted cubic cells, each query searching the block of cells
- * around its own, widened until the distance to the block's boundary exceeds the k-th distance)
- * built in this call: for point sets that move every call
- * (posed Gaussians), where building a BVH costs more than the queries. Parallel, deterministic.
+ * order), found with a uniform grid built in this call (counting-sorted cubic cells, crowded
+ * blocks refined; each query searching the 3 x 3 x 3 cells around its own, widened until the
+ * distance to the searched region's boundary exceeds the k-th distance; sets of crowded
+ * duplicates go to a column grid): for point sets that move every call (posed Gaussians), where
+ * building a BVH costs more than the queries. Parallel, deterministic.
  * 1 <= k <= 8, n >= 1 (rows of points with fewer than k others end with idx -1, d2 INFINITY).
  * Errors: bad k or n, non-finite coordinates (naming the point). */
 int e3g_knn_self_grid(const double *pts, int64_t n, int k, int32_t *idx, double *d2,

@@ -48,7 +48,7 @@ typedef struct grid {
     void *block;      /* p, xs, id and the build's scratch in one allocation (below) */
 } grid;
 
-/* ==== the column grid ========================================================================== */
+/* ==== the column grid ======================================================================== */
 
 /* ---- building ------------------------------------------------------------------------------- */
 
@@ -872,7 +872,8 @@ typedef struct block {
 } block;
 
 /* The fine cell of sorted point j along axis a, its cell being at offset off in the block. */
-static inline __attribute__((always_inline)) int fine_of(const cgrid *g, int32_t j, int a, int off, int R)
+static inline __attribute__((always_inline)) int fine_of(const cgrid *g, int32_t j, int a,
+                                                         int off, int R)
 {
     int sub = (g->sub[j] >> (2 * a)) & 3;
     return off * R + (R == SUB ? sub : sub >> 1);

@@ -2,8 +2,8 @@
  * for 100k and 300k points sampled on the body surface, k = 3 (all points against the others,
  * as the initial scales) and k = 10, and k = 3 by the per-call grid (knn_grid.c, build included)
  * against the Embree query with its build; the posed base scales on the dense anchors (and the
- * Embree build and query on them, for the ratio); the full skinning volume bake (16x64x64 voxels, K = 10, over
- * the dense vertices); closest point on the dense mesh; the UV map. Each against a brute force
+ * Embree build and query on them, for the ratio); the full skinning volume bake (16x64x64
+ * voxels, K = 10, over the dense vertices); closest point on the dense mesh; the UV map. Each against a brute force
  * timed on a subset of the same queries in the same run (ratio = brute time per query / indexed
  * time per query). Best of E3G_BENCH_REPS (default 3) repetitions; E3G_BENCH_ONLY=knn runs only
  * the 100k KNN and posed-scale figures.
