@@ -1019,7 +1019,7 @@ static int write_plot(e3g_fit *f, e3g_err *err)
     return rc;
 }
 
-/* fit/<id>.png: rows of held-out ground truth | render (and the novel pose's first view). */
+/* fit/<id>.png: rows of held-out ground truth | render (and one of the novel pose). */
 static int write_fit_image(e3g_fit *f, int i, e3g_err *err)
 {
     const e3g_subject *sub = &f->in.subjects->s[i];
@@ -1036,8 +1036,10 @@ static int write_fit_image(e3g_fit *f, int i, e3g_err *err)
         if (e3g_deform_pose_prepare(f->am->def, &s->pose, &dp, err) != 0 ||
             e3g_am_pose(f->am, &f->attrs, &dp, &f->posed, err) != 0)
             goto done;
+        /* The novel pose from its second held-out camera (a side view shows a bent knee). */
+        int skip = pass ? 1 : 0;
         for (int v = 0; v < s->nviews && rows < maxr; v++) {
-            if (!pass && !s->heldout[v])
+            if (!s->heldout[v] || (pass && skip-- > 0))
                 continue;
             if (!pass && rows >= f->c.fit_image_views)
                 break;
