@@ -192,7 +192,8 @@ static e3g_hash128 hash_from_bytes(const double *b)
     return h;
 }
 
-/* Reads the previous run's seconds-per-iteration column from metrics.csv (for its rows). */
+/* Reads the previous run's timing column (iterations per second) from metrics.csv, for its
+ * rows. */
 static void read_old_seconds(e3g_fit *f)
 {
     char path[4096];
@@ -205,7 +206,8 @@ static void read_old_seconds(e3g_fit *f)
     while (fgets(line, sizeof line, fp)) {
         if (r >= 0 && r < f->nrows) {
             char *last = strrchr(line, ',');
-            f->seconds[r] = last ? strtod(last + 1, NULL) : NAN;
+            double rate = last ? strtod(last + 1, NULL) : 0.0; /* iterations per second */
+            f->seconds[r] = rate > 0 ? 1.0 / rate : NAN;
         }
         r++;
     }
@@ -960,16 +962,16 @@ static int write_metrics(e3g_fit *f, e3g_err *err)
     char *buf = e3g_malloc(cap);
     for (int k = 0; k < M_COLS; k++)
         len += (size_t)snprintf(buf + len, cap - len, "%s,", metric_names[k]);
-    len += (size_t)snprintf(buf + len, cap - len, "seconds\n");
+    len += (size_t)snprintf(buf + len, cap - len, "iterations_per_s\n");
     for (int64_t r = 0; r < f->nrows; r++) {
         const double *row = f->rows + r * M_COLS;
         len += (size_t)snprintf(buf + len, cap - len, "%lld", (long long)row[M_ITER]);
         for (int k = 1; k < M_COLS; k++)
             len += (size_t)(isnan(row[k]) ? snprintf(buf + len, cap - len, ",")
                                           : snprintf(buf + len, cap - len, ",%.9g", row[k]));
-        len += (size_t)(isnan(f->seconds[r]) ? snprintf(buf + len, cap - len, ",\n")
-                                             : snprintf(buf + len, cap - len, ",%.4f\n",
-                                                        f->seconds[r]));
+        len += (size_t)(isnan(f->seconds[r]) || f->seconds[r] <= 0
+                            ? snprintf(buf + len, cap - len, ",\n")
+                            : snprintf(buf + len, cap - len, ",%.4f\n", 1.0 / f->seconds[r]));
     }
     char path[4096];
     path_in(f, "metrics.csv", path, sizeof path);
