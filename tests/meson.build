@@ -102,6 +102,7 @@ unit_tests = {
   'train/test_avatar_model' : [train_dep, bake_dep, testsynth_dep],
   'train/test_codecache' : [codecache_dep, testartifact_dep],
   'train/test_plot' : [plot_dep, testartifact_dep],
+  'train/test_diffusion' : [train_dep],
   'core/io/test_array_checks' : [io_dep],
 }
 if cmocka_dep.found()
