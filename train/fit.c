@@ -161,18 +161,11 @@ static int save_checkpoint(e3g_fit *f, e3g_err *err)
     int64_t one = 1, sixteen = 16, shape[2] = {f->nrows, M_COLS};
     double it = (double)f->iter;
     e3g_npz_add_f64(z, "train.iteration", E3G_I8, &it, 1, &one);
-    uint8_t fp[32];
-    for (int k = 0; k < 8; k++) {
-        fp[k] = (uint8_t)(f->fingerprint.hi >> (56 - 8 * k));
-        fp[8 + k] = (uint8_t)(f->fingerprint.lo >> (56 - 8 * k));
-        fp[16 + k] = (uint8_t)(ch.hi >> (56 - 8 * k));
-        fp[24 + k] = (uint8_t)(ch.lo >> (56 - 8 * k));
-    }
-    double fpd[32];
-    for (int k = 0; k < 32; k++)
-        fpd[k] = fp[k];
-    e3g_npz_add_f64(z, "train.fingerprint", E3G_U1, fpd, 1, &sixteen);
-    e3g_npz_add_f64(z, "train.codes_hash", E3G_U1, fpd + 16, 1, &sixteen);
+    uint8_t fp[16], chb[16];
+    e3g_hash_pack(f->fingerprint, fp);
+    e3g_hash_pack(ch, chb);
+    e3g_npz_add_u8(z, "train.fingerprint", fp, 1, &sixteen);
+    e3g_npz_add_u8(z, "train.codes_hash", chb, 1, &sixteen);
     if (f->nrows > 0)
         e3g_npz_add_f64(z, "train.metrics", E3G_F8, f->rows, 2, shape);
     int rc = e3g_npz_save(z, kpath, 1, err);
@@ -180,16 +173,6 @@ static int save_checkpoint(e3g_fit *f, e3g_err *err)
     if (rc == 0 && rename(next, cpath) != 0)
         rc = e3g_fail(err, "%s: cannot rename to %s", next, cpath);
     return rc;
-}
-
-static e3g_hash128 hash_from_bytes(const double *b)
-{
-    e3g_hash128 h = {0, 0};
-    for (int k = 0; k < 8; k++) {
-        h.hi = h.hi << 8 | (uint64_t)b[k];
-        h.lo = h.lo << 8 | (uint64_t)b[8 + k];
-    }
-    return h;
 }
 
 /* Reads the previous run's timing column (iterations per second) from metrics.csv, for its
@@ -223,6 +206,15 @@ static void grow_rows(e3g_fit *f, int64_t need)
     f->seconds = e3g_realloc(f->seconds, (size_t)f->caprows * sizeof *f->seconds);
 }
 
+/* A 16-byte hash array as fetched (|u1 values 0..255 in int32). */
+static e3g_hash128 stored_hash(const int32_t *v)
+{
+    uint8_t b[16];
+    for (int k = 0; k < 16; k++)
+        b[k] = (uint8_t)v[k];
+    return e3g_hash_unpack(b);
+}
+
 static int load_checkpoint(e3g_fit *f, const char **ids, e3g_err *err)
 {
     char kpath[3100], cpath[3100], next[3200];
@@ -234,12 +226,13 @@ static int load_checkpoint(e3g_fit *f, const char **ids, e3g_err *err)
         return e3g_failwrap(err, "cannot resume (remove %s, or run with --restart)", f->dir);
     int rc = -1;
     int64_t one = 1, sixteen = 16, *it = NULL;
-    double *fp = NULL, *chb = NULL, *rows = NULL;
+    int32_t *fp = NULL, *chb = NULL;
+    double *rows = NULL;
     if (e3g_npz_get_i64(z, "train.iteration", 1, &one, &it, err) != 0 ||
-        e3g_npz_get_f64(z, "train.fingerprint", 1, &sixteen, &fp, err) != 0 ||
-        e3g_npz_get_f64(z, "train.codes_hash", 1, &sixteen, &chb, err) != 0)
+        e3g_npz_get_i32(z, "train.fingerprint", 1, &sixteen, &fp, err) != 0 ||
+        e3g_npz_get_i32(z, "train.codes_hash", 1, &sixteen, &chb, err) != 0)
         goto done;
-    if (!e3g_hash_eq(hash_from_bytes(fp), f->fingerprint)) {
+    if (!e3g_hash_eq(stored_hash(fp), f->fingerprint)) {
         e3g_fail(err, "%s: key 'train.fingerprint': made with another [train] configuration, "
                  "seed, template or subject list; it is left as it is (remove it, or run with "
                  "--restart to start over)", kpath);
@@ -252,7 +245,7 @@ static int load_checkpoint(e3g_fit *f, const char **ids, e3g_err *err)
     }
     /* The codes that belong to this checkpoint: codes.npz, or codes.npz.next after a kill
      * between the checkpoint's write and the rename. */
-    e3g_hash128 want = hash_from_bytes(chb), have;
+    e3g_hash128 want = stored_hash(chb), have;
     const char *use = NULL;
     if (e3g_file_exists(cpath) && e3g_hash_file(cpath, &have, err) == 0 && e3g_hash_eq(have, want))
         use = cpath;
@@ -265,8 +258,6 @@ static int load_checkpoint(e3g_fit *f, const char **ids, e3g_err *err)
         goto done;
     }
     e3g_codecache *cc = NULL;
-    int64_t numel = 0;
-    (void)numel;
     if (e3g_codecache_load(use, f->in.subjects->count, ids, f->c.code_channels, f->c.code_size,
                            f->c.code_size, &cc, err) != 0)
         goto done;

@@ -115,3 +115,21 @@ int e3g_hash_eq(e3g_hash128 a, e3g_hash128 b)
 {
     return a.hi == b.hi && a.lo == b.lo;
 }
+
+void e3g_hash_pack(e3g_hash128 h, uint8_t out[16])
+{
+    for (int i = 0; i < 8; i++) {
+        out[i] = (uint8_t)(h.hi >> (56 - 8 * i));
+        out[8 + i] = (uint8_t)(h.lo >> (56 - 8 * i));
+    }
+}
+
+e3g_hash128 e3g_hash_unpack(const uint8_t in[16])
+{
+    e3g_hash128 h = {0, 0};
+    for (int i = 0; i < 8; i++) {
+        h.hi = h.hi << 8 | in[i];
+        h.lo = h.lo << 8 | in[8 + i];
+    }
+    return h;
+}

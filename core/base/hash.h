@@ -12,6 +12,10 @@ int e3g_hash_file(const char *path, e3g_hash128 *out, e3g_err *err); /* streams 
 void e3g_hash_hex(e3g_hash128 h, char out[33]);
 int e3g_hash_from_hex(const char *hex, e3g_hash128 *out);
 int e3g_hash_eq(e3g_hash128 a, e3g_hash128 b);
+/* The 16-byte form artifacts store (hi then lo, each big-endian: the bytes in order read as the
+ * hex string of e3g_hash_hex), and back. */
+void e3g_hash_pack(e3g_hash128 h, uint8_t out[16]);
+e3g_hash128 e3g_hash_unpack(const uint8_t in[16]);
 
 /* Streaming hasher. */
 typedef struct e3g_hasher e3g_hasher;

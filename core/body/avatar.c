@@ -65,26 +65,6 @@ int e3g_avatar_check(const e3g_avatar *a, const char *path, e3g_err *err)
     return 0;
 }
 
-/* The hash as the file stores it: hi then lo, each big-endian, so the 16 bytes read in order are
- * the hex string of e3g_hash_hex. */
-static void hash_to_bytes(e3g_hash128 h, uint8_t b[HASH_BYTES])
-{
-    for (int i = 0; i < 8; i++) {
-        b[i] = (uint8_t)(h.hi >> (56 - 8 * i));
-        b[8 + i] = (uint8_t)(h.lo >> (56 - 8 * i));
-    }
-}
-
-static e3g_hash128 hash_from_bytes(const uint8_t b[HASH_BYTES])
-{
-    e3g_hash128 h = {0, 0};
-    for (int i = 0; i < 8; i++) {
-        h.hi = h.hi << 8 | b[i];
-        h.lo = h.lo << 8 | b[8 + i];
-    }
-    return h;
-}
-
 /* Adds a float32 array copied from data under name. */
 static void add_f32(e3g_npz *z, const char *name, const float *data, int ndim,
                     const int64_t *shape)
@@ -101,7 +81,7 @@ int e3g_avatar_to_npz(const e3g_avatar *a, e3g_npz **out, e3g_err *err)
     if (e3g_avatar_check(a, "avatar", err)) return -1;
     int64_t sc[3] = {a->c, a->h, a->w}, s3[2] = {a->n, 3}, s1[1] = {a->n}, sh[1] = {HASH_BYTES};
     uint8_t hash[HASH_BYTES];
-    hash_to_bytes(a->template_hash, hash);
+    e3g_hash_pack(a->template_hash, hash);
     e3g_npz *z = e3g_npz_new();
     add_f32(z, "code", a->code, 3, sc);
     add_f32(z, "position", a->position, 2, s3);
@@ -157,7 +137,7 @@ int e3g_avatar_from_npz(const e3g_npz *z, const char *path, const e3g_hash128 *e
         goto fail;
     uint8_t bytes[HASH_BYTES];
     for (int i = 0; i < HASH_BYTES; i++) bytes[i] = (uint8_t)hash[i]; /* |u1: 0..255 */
-    a->template_hash = hash_from_bytes(bytes);
+    a->template_hash = e3g_hash_unpack(bytes);
     if (e3g_avatar_check(a, path, err)) goto fail;
     if (expect_n > 0 && N != expect_n) {
         e3g_fail(err, "%s: array 'position': %lld Gaussians, expected %lld (one per anchor of "

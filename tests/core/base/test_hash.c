@@ -158,6 +158,23 @@ static void test_hash_hex(void **state)
     assert_int_equal(e3g_hash_from_hex("", &h), -1);
 }
 
+/* The 16-byte form: the bytes in order are the hex string's, and unpack inverts pack. */
+static void test_hash_pack(void **state)
+{
+    (void)state;
+    e3g_hash128 h = {0x0123456789abcdefull, 0xfedcba9876543210ull};
+    uint8_t b[16];
+    e3g_hash_pack(h, b);
+    char hex[33], from_bytes[33];
+    e3g_hash_hex(h, hex);
+    for (int i = 0; i < 16; i++)
+        snprintf(from_bytes + 2 * i, 3, "%02x", b[i]);
+    assert_string_equal(from_bytes, hex);
+    assert_int_equal(b[0], 0x01);
+    assert_int_equal(b[15], 0x10);
+    assert_true(e3g_hash_eq(e3g_hash_unpack(b), h));
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -165,6 +182,7 @@ int main(void)
         cmocka_unit_test(test_hash_streaming),
         cmocka_unit_test(test_hash_file),
         cmocka_unit_test(test_hash_hex),
+        cmocka_unit_test(test_hash_pack),
     };
     return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }
