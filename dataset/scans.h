@@ -20,7 +20,7 @@
 #include "fsutil.h"
 #include "mesh.h"
 
-#define E3G_SCANS_NPARAMS 123
+#define E3G_SCANS_NPARAMS E3G_POSE_NPARAMS /* 123 */
 #define E3G_SCANS_HAND_PCA 12
 #define E3G_SCANS_NBETAS 10
 #define E3G_SCANS_NEXPR 10

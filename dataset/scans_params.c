@@ -245,20 +245,9 @@ void e3g_scan_params_pack(const e3g_scan_params *p, double out[E3G_SCANS_NPARAMS
 
 void e3g_scan_params_to_pose(const e3g_scan_params *p, e3g_pose_params *pose)
 {
-    e3g_pose_params_zero(pose);
-    memcpy(pose->betas, p->betas, sizeof p->betas);
-    pose->n_betas = 10;
-    memcpy(pose->expression, p->expression, sizeof p->expression);
-    pose->n_expression = 10;
-    memcpy(pose->global_orient, p->global_orient, sizeof p->global_orient);
-    memcpy(pose->body_pose, p->body_pose, sizeof p->body_pose);
-    memcpy(pose->jaw_pose, p->jaw_pose, sizeof p->jaw_pose);
-    memcpy(pose->leye_pose, p->leye_pose, sizeof p->leye_pose);
-    memcpy(pose->reye_pose, p->reye_pose, sizeof p->reye_pose);
-    memcpy(pose->left_hand_pose, p->left_hand_pose, sizeof p->left_hand_pose);
-    memcpy(pose->right_hand_pose, p->right_hand_pose, sizeof p->right_hand_pose);
-    pose->hand_pca = E3G_SCANS_HAND_PCA;
-    memcpy(pose->transl, p->transl, sizeof p->transl);
+    double flat[E3G_SCANS_NPARAMS];
+    e3g_scan_params_pack(p, flat);
+    e3g_pose_params_from_123(flat, pose); /* the one reader of the 123 numbers (core/body) */
 }
 
 static json_t *numbers(const double *x, int n)

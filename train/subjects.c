@@ -11,22 +11,15 @@
 #include <stdlib.h>
 #include <string.h>
 
-static int read_params(const e3g_viewset *vs, const char *dir, e3g_pose_params *p, e3g_err *err)
+/* The subject's parameters: e3g_viewset_load has checked that smplx.params_123 holds 123 finite
+ * numbers. */
+static void read_params(const e3g_viewset *vs, e3g_pose_params *p)
 {
-    const json_t *a = vs->smplx ? json_object_get(vs->smplx, "params_123") : NULL;
-    if (!json_is_array(a) || json_array_size(a) != E3G_POSE_NPARAMS)
-        return e3g_fail(err, "%s/cameras.json: key 'smplx.params_123': expected an array of %d "
-                        "numbers", dir, E3G_POSE_NPARAMS);
+    const json_t *a = json_object_get(vs->smplx, "params_123");
     double v[E3G_POSE_NPARAMS];
-    for (int i = 0; i < E3G_POSE_NPARAMS; i++) {
-        const json_t *x = json_array_get(a, (size_t)i);
-        if (!json_is_number(x) || !isfinite(json_number_value(x)))
-            return e3g_fail(err, "%s/cameras.json: key 'smplx.params_123': entry %d is not a "
-                            "finite number", dir, i);
-        v[i] = json_number_value(x);
-    }
+    for (int i = 0; i < E3G_POSE_NPARAMS; i++)
+        v[i] = json_number_value(json_array_get(a, (size_t)i));
     e3g_pose_params_from_123(v, p);
-    return 0;
 }
 
 static void mark_heldout(const e3g_viewset *vs, int holdout, int *held)
@@ -70,8 +63,7 @@ static int load_one(const char *views_dir, const char *name, int holdout, e3g_su
                  vs->count, holdout);
         goto done;
     }
-    if (read_params(vs, dir, &s->pose, err) != 0)
-        goto done;
+    read_params(vs, &s->pose);
     snprintf(s->id, sizeof s->id, "%s", name);
     s->nviews = vs->count;
     s->cams = e3g_calloc((size_t)vs->count, sizeof *s->cams);
