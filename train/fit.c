@@ -127,6 +127,9 @@ struct e3g_fit {
     int nbatch;
     int (*views)[64];              /* views drawn per batch item */
     e3g_deform_pose *dps;          /* per training subject, prepared once (its pose is fixed) */
+    const e3g_subject **novel;     /* per training subject: itself in the novel pose, or NULL */
+    e3g_deform_pose *ndps;         /* per training subject: the novel pose, prepared once */
+    int64_t n_hands, n_face;       /* Gaussians of the hands and of the face (offset means) */
     e3g_fit_times t;
     double loss_sum[4];            /* this iteration: pixel mse, offset, image term, total */
     /* mpi: ranks (comm.h). This rank processes batch items [b0, b1) (contiguous blocks, see
@@ -338,11 +341,24 @@ e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const ch
     if (c->vgg_path[0] && !(f->vgg = e3g_vgg_load(c->vgg_path, err)))
         goto fail;
     f->dps = e3g_calloc((size_t)subs->count, sizeof *f->dps);
-    for (int i = 0; i < subs->count; i++)
-        if (e3g_deform_pose_prepare(f->am->def, &subs->s[i].pose, &f->dps[i], err) != 0) {
+    f->ndps = e3g_calloc((size_t)subs->count, sizeof *f->ndps);
+    f->novel = e3g_calloc((size_t)subs->count, sizeof *f->novel);
+    for (int i = 0; i < subs->count; i++) {
+        for (int j = 0; in->novel && j < in->novel->count && !f->novel[i]; j++)
+            if (!strcmp(in->novel->s[j].id, subs->s[i].id))
+                f->novel[i] = &in->novel->s[j];
+        if (e3g_deform_pose_prepare(f->am->def, &subs->s[i].pose, &f->dps[i], err) != 0 ||
+            (f->novel[i] &&
+             e3g_deform_pose_prepare(f->am->def, &f->novel[i]->pose, &f->ndps[i], err) != 0)) {
             e3g_failwrap(err, "subject %s", subs->s[i].id);
             goto fail;
         }
+    }
+    for (int64_t i = 0; i < f->am->n; i++) {
+        int p = in->dense->anchor_part[i];
+        f->n_hands += p == E3G_PART_LHAND || p == E3G_PART_RHAND;
+        f->n_face += p == E3G_PART_FACE;
+    }
     f->g = e3g_nn_graph_create(0);
     f->g2 = e3g_nn_graph_create(0);
     f->ws = e3g_splat_ws_new();
@@ -386,9 +402,11 @@ void e3g_fit_free(e3g_fit *f)
 {
     if (!f)
         return;
-    for (int i = 0; f->dps && i < f->in.subjects->count; i++)
+    for (int i = 0; f->dps && i < f->in.subjects->count; i++) {
         e3g_deform_pose_release(&f->dps[i]);
-    free(f->dps);
+        e3g_deform_pose_release(&f->ndps[i]);
+    }
+    free(f->dps), free(f->ndps), free(f->novel);
     e3g_am_free(f->am);
     e3g_nn_adam_free(f->adam);
     e3g_codecache_free(f->cc);
@@ -610,12 +628,7 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
     double count = (double)B * per * f->npix * 3;
     double cpix = 3.0 * kk * wpix / count;
     /* offset regulariser: mean over all, plus over hands, plus over face (B x N_sel x 3) */
-    int64_t nh = 0, nf = 0;
-    for (int64_t i = 0; i < n; i++) {
-        int p = am->dense->anchor_part[i];
-        nh += p == E3G_PART_LHAND || p == E3G_PART_RHAND;
-        nf += p == E3G_PART_FACE;
-    }
+    int64_t nh = f->n_hands, nf = f->n_face;
     /* mpi: per-item loss partials (pixel, offset, image), combined in item order below */
     double *lp = e3g_calloc((size_t)B * 3, sizeof *lp), *lall = e3g_calloc((size_t)B * 3,
                                                                            sizeof *lall);
@@ -834,71 +847,53 @@ static double image_psnr(const e3g_fit *f)
     return mse > 0 ? 10.0 * log10(1.0 / mse) : 100.0;
 }
 
-/* Renders the avatar in f->attrs posed as `pose` from view v of `set`'s subject `sub` into
- * f->img and its ground truth into f->gt. */
+/* Renders the posed avatar in f->posed from view v of `set`'s subject `sub` into f->img and
+ * its ground truth into f->gt. */
 static int render_view(e3g_fit *f, const e3g_subjects *set, const e3g_subject *sub, int v,
-                       const e3g_deform_pose *dp, e3g_err *err)
+                       e3g_err *err)
 {
-    (void)dp;
     if (e3g_splat_forward(f->ws, &sub->cams[v], f->posed.g, WHITE, f->img, NULL, NULL, err) != 0)
         return -1;
     e3g_subject_image(set, sub, v, f->gt);
     return 0;
 }
 
-static const e3g_subject *novel_of(const e3g_fit *f, const char *id)
-{
-    if (!f->in.novel)
-        return NULL;
-    for (int i = 0; i < f->in.novel->count; i++)
-        if (!strcmp(f->in.novel->s[i].id, id))
-            return &f->in.novel->s[i];
-    return NULL;
-}
-
-/* Metrics of subject i (decoded into f->attrs): held-out views of its own pose, and all views
- * of its novel pose. */
+/* Metrics of subject i (decoded into f->attrs): held-out views of its own pose, and of its novel
+ * pose from the same held-out cameras. */
 static int eval_subject(e3g_fit *f, int i, double *psnr, double *ssim, double *npsnr,
                         double *nssim, e3g_err *err)
 {
-    const e3g_subject *sub = &f->in.subjects->s[i];
-    e3g_deform_pose dp = {0};
-    int rc = -1, nv = 0;
+    const e3g_subject *sub = &f->in.subjects->s[i], *nov = f->novel[i];
+    int nv = 0;
     *psnr = *ssim = 0;
-    if (e3g_deform_pose_prepare(f->am->def, &sub->pose, &dp, err) != 0 ||
-        e3g_am_pose(f->am, &f->attrs, &dp, &f->posed, err) != 0)
-        goto done;
+    if (e3g_am_pose(f->am, &f->attrs, &f->dps[i], &f->posed, err) != 0)
+        goto fail;
     for (int v = 0; v < sub->nviews; v++) {
         if (!sub->heldout[v])
             continue;
-        if (render_view(f, f->in.subjects, sub, v, &dp, err) != 0)
-            goto done;
+        if (render_view(f, f->in.subjects, sub, v, err) != 0)
+            goto fail;
         *psnr += image_psnr(f), *ssim += image_ssim(f), nv++;
     }
     *psnr /= nv, *ssim /= nv;
     *npsnr = *nssim = NAN;
-    const e3g_subject *nov = novel_of(f, sub->id);
     if (nov) {
-        e3g_deform_pose_release(&dp);
-        if (e3g_deform_pose_prepare(f->am->def, &nov->pose, &dp, err) != 0 ||
-            e3g_am_pose(f->am, &f->attrs, &dp, &f->posed, err) != 0)
-            goto done;
-        /* The novel pose is seen from the held-out cameras (the same grid positions). */
+        if (e3g_am_pose(f->am, &f->attrs, &f->ndps[i], &f->posed, err) != 0)
+            goto fail;
         *npsnr = *nssim = 0;
         int nn = 0;
         for (int v = 0; v < nov->nviews; v++) {
             if (!nov->heldout[v])
                 continue;
-            if (render_view(f, f->in.novel, nov, v, &dp, err) != 0)
-                goto done;
+            if (render_view(f, f->in.novel, nov, v, err) != 0)
+                goto fail;
             *npsnr += image_psnr(f), *nssim += image_ssim(f), nn++;
         }
         *npsnr /= nn, *nssim /= nn;
     }
-    rc = 0;
-done:
-    e3g_deform_pose_release(&dp);
-    return rc == 0 ? 0 : e3g_failwrap(err, "evaluating %s", sub->id);
+    return 0;
+fail:
+    return e3g_failwrap(err, "evaluating %s", sub->id);
 }
 
 int e3g_fit_final_eval(e3g_fit *f, e3g_fit_eval *ev, e3g_err *err)
@@ -1015,19 +1010,15 @@ static int write_plot(e3g_fit *f, e3g_err *err)
 /* fit/<id>.png: rows of held-out ground truth | render (and one of the novel pose). */
 static int write_fit_image(e3g_fit *f, int i, e3g_err *err)
 {
-    const e3g_subject *sub = &f->in.subjects->s[i];
-    const e3g_subject *nov = novel_of(f, sub->id);
+    const e3g_subject *sub = &f->in.subjects->s[i], *nov = f->novel[i];
     int S = f->S, rows = 0, maxr = f->c.fit_image_views + (nov ? 1 : 0);
     float *sheet = e3g_malloc((size_t)maxr * S * 2 * S * 3 * sizeof(float));
-    e3g_deform_pose dp = {0};
     int rc = -1;
     for (int pass = 0; pass < 2; pass++) {
         const e3g_subject *s = pass ? nov : sub;
         if (!s)
             break;
-        e3g_deform_pose_release(&dp);
-        if (e3g_deform_pose_prepare(f->am->def, &s->pose, &dp, err) != 0 ||
-            e3g_am_pose(f->am, &f->attrs, &dp, &f->posed, err) != 0)
+        if (e3g_am_pose(f->am, &f->attrs, pass ? &f->ndps[i] : &f->dps[i], &f->posed, err) != 0)
             goto done;
         /* The novel pose from its second held-out camera (a side view shows a bent knee). */
         int skip = pass ? 1 : 0;
@@ -1036,7 +1027,7 @@ static int write_fit_image(e3g_fit *f, int i, e3g_err *err)
                 continue;
             if (!pass && rows >= f->c.fit_image_views)
                 break;
-            if (render_view(f, pass ? f->in.novel : f->in.subjects, s, v, &dp, err) != 0)
+            if (render_view(f, pass ? f->in.novel : f->in.subjects, s, v, err) != 0)
                 goto done;
             for (int y = 0; y < S; y++)
                 for (int x = 0; x < S; x++)
@@ -1056,7 +1047,6 @@ static int write_fit_image(e3g_fit *f, int i, e3g_err *err)
     snprintf(path, sizeof path, "%s/fit/%s.png", f->dir, sub->id);
     rc = rows > 0 ? e3g_image_write(path, sheet, 2 * S, rows * S, 3, err) : 0;
 done:
-    e3g_deform_pose_release(&dp);
     free(sheet);
     return rc;
 }
