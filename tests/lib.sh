@@ -37,6 +37,23 @@ same_tree() {
     for f in $(files "$1"); do cmp -s "$1/$f" "$2/$f" || { echo "# differs: $f"; return 1; }; done
 }
 
+# t_dataset CFG W: the stage programs body, subdiv, bake, scans and views run on CFG into the
+# work folder W, as the driver would (log in prep.log). TRAIN_INPUTS then holds e3g-train's
+# input options for that data set.
+t_dataset() {
+    b="$E3G_BUILD_ROOT"
+    TRAIN_INPUTS="--config $1 --model $2/body/model.npz --dense $2/subdiv/dense.npz \
+--volume $2/bake/skin_volume.npz --anchors $2/bake/anchors.npz --views $2/views"
+    "$b/body/e3g-body" --config "$1" --out "$2/body/model.npz" >prep.log 2>&1 &&
+    "$b/subdiv/e3g-subdiv" --config "$1" --model "$2/body/model.npz" \
+        --out "$2/subdiv/dense.npz" >>prep.log 2>&1 &&
+    "$b/bake/e3g-bake" --config "$1" --dense "$2/subdiv/dense.npz" --out-dir "$2/bake" \
+        >>prep.log 2>&1 &&
+    "$b/dataset/e3g-scans" --config "$1" --model "$2/body/model.npz" --out-dir "$2/scans" \
+        >>prep.log 2>&1 &&
+    "$b/dataset/e3g-views" --config "$1" --scans "$2/scans" --out "$2/views" >>prep.log 2>&1
+}
+
 # The last lines: a count and the exit status.
 t_end() {
     echo "# $((count - fails))/$count checks passed"

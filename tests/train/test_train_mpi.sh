@@ -45,19 +45,13 @@ checkpoint_every = 3
 fit_image_views = 1
 INI
 W=w
-"$B/body/e3g-body" --config tiny.ini --out $W/body/model.npz >prep.log 2>&1 &&
-"$B/subdiv/e3g-subdiv" --config tiny.ini --model $W/body/model.npz --out $W/subdiv/dense.npz >>prep.log 2>&1 &&
-"$B/bake/e3g-bake" --config tiny.ini --dense $W/subdiv/dense.npz --out-dir $W/bake >>prep.log 2>&1 &&
-"$B/dataset/e3g-scans" --config tiny.ini --model $W/body/model.npz --out-dir $W/scans >>prep.log 2>&1 &&
-"$B/dataset/e3g-views" --config tiny.ini --scans $W/scans --out $W/views >>prep.log 2>&1
+t_dataset tiny.ini $W
 check "the tiny data set is made" test -f $W/views/s0002/cameras.json || show prep.log
 
-ARGS="--config tiny.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz \
---volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views"
 # shellcheck disable=SC2086
-one() { out=$1; shift; "$TRAIN" $ARGS --out "$out" "$@"; }
+one() { out=$1; shift; "$TRAIN" $TRAIN_INPUTS --out "$out" "$@"; }
 # shellcheck disable=SC2086
-two() { out=$1; shift; mpirun -n 2 --oversubscribe "$TRAIN" $ARGS --out "$out" "$@"; }
+two() { out=$1; shift; mpirun -n 2 --oversubscribe "$TRAIN" $TRAIN_INPUTS --out "$out" "$@"; }
 
 one a >a.log 2>&1
 check "1 process: 6 iterations succeed" test $? -eq 0 || show a.log

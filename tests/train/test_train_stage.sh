@@ -37,20 +37,12 @@ fit_image_views = 1
 INI
 W=w
 MIN_PSNR=16  # measured 18.8 (2 subjects) and 17.4 (one) on this machine
-"$B/body/e3g-body" --config tiny.ini --out $W/body/model.npz >prep.log 2>&1 &&
-"$B/subdiv/e3g-subdiv" --config tiny.ini --model $W/body/model.npz --out $W/subdiv/dense.npz >>prep.log 2>&1 &&
-"$B/bake/e3g-bake" --config tiny.ini --dense $W/subdiv/dense.npz --out-dir $W/bake >>prep.log 2>&1 &&
-"$B/dataset/e3g-scans" --config tiny.ini --model $W/body/model.npz --out-dir $W/scans >>prep.log 2>&1 &&
-"$B/dataset/e3g-views" --config tiny.ini --scans $W/scans --out $W/views >>prep.log 2>&1
+t_dataset tiny.ini $W
 check "the tiny data set is made" test -f $W/views/s0001/cameras.json || show prep.log
 
 TRAIN="$B/train/e3g-train"
-train() { # train OUT [args...]
-    out=$1; shift
-    "$TRAIN" --config tiny.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz \
-        --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views \
-        --out "$out" "$@"
-}
+# shellcheck disable=SC2086
+train() { out=$1; shift; "$TRAIN" $TRAIN_INPUTS --out "$out" "$@"; }
 
 train a >a.log 2>&1
 check "a 20-iteration fit succeeds" test $? -eq 0 || show a.log
@@ -73,9 +65,7 @@ assert np.all(np.abs(z['code']) <= 2)
 
 # One subject alone (BatchNorm over a batch of one), 20 iterations.
 sed 's/^batch = 2/batch = 2\nmax_subjects = 1/' tiny.ini > one.ini
-"$TRAIN" --config one.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz \
-    --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views \
-    --out one >one.log 2>&1
+train one --config one.ini >one.log 2>&1
 psnr1=$(sed -n 's/.*done in .*held-out PSNR \([0-9.]*\) dB.*/\1/p' one.log)
 echo "# one subject, 20 iterations: held-out PSNR $psnr1 dB"
 check "one subject: held-out PSNR after 20 iterations is at least $MIN_PSNR dB (got $psnr1)" \
@@ -99,9 +89,8 @@ for f in checkpoint.npz codes.npz fit/s0000.npz; do
 done
 
 # SIGTERM: a checkpoint, exit 130, and a resume from it.
-"$TRAIN" --config tiny.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz \
-    --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views \
-    --out e --iterations 1000 >e.log 2>&1 &
+# shellcheck disable=SC2086
+"$TRAIN" $TRAIN_INPUTS --out e --iterations 1000 >e.log 2>&1 &   # not through train(): $! is it
 pid=$!
 i=0; while [ ! -f e/checkpoint.npz ] && [ $i -lt 600 ]; do sleep 0.5; i=$((i + 1)); done
 kill -TERM $pid; wait $pid; rc=$?
@@ -114,9 +103,7 @@ check "after SIGTERM: the rerun resumes and finishes" \
 # A mismatched configuration, a corrupt checkpoint, a corrupt code cache: errors, files untouched.
 cp a/checkpoint.npz saved.npz
 sed 's/^batch = 2/batch = 1/' tiny.ini > other.ini
-"$TRAIN" --config other.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz \
-    --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views --out a \
-    --iterations 40 >m.log 2>&1
+train a --config other.ini --iterations 40 >m.log 2>&1
 check "another configuration: exit 1" test $? -eq 1
 check "another configuration: the message names the checkpoint and the key" \
     grep -q "a/checkpoint.npz: key 'train.fingerprint'" m.log
