@@ -33,6 +33,48 @@
 #define MAX_COLS_PER_POINT 2.0
 #define MAX_COLS ((int64_t)1 << 28)
 
+/* Points as given: double, or float converted exactly. */
+typedef struct src {
+    const double *d;
+    const float *f;
+} src;
+
+static inline double src_at(const src *in, int64_t i)
+{
+    return in->d ? in->d[i] : (double)in->f[i];
+}
+
+/* The box both grids start from: the lower corner lo and extents ext, the axis s of the longest
+ * extent and the two others u, v, and tol, a bound on the error of a cell edge lo + c h and of
+ * the assignment floor((x - lo) / h) (a few ulps of the coordinates' magnitude; a thousand times
+ * that keeps the bounds conservative). Errors on non-finite coordinates. */
+static int box_of(const src *in, int64_t n, double lo[3], double ext[3], int *s, int *u, int *v,
+                  double *tol, e3g_err *err)
+{
+    double hi[3], maxabs = 0, maxext = 0;
+    for (int a = 0; a < 3; a++) lo[a] = hi[a] = src_at(in, a);
+    for (int64_t i = 0; i < n; i++)
+        for (int a = 0; a < 3; a++) {
+            double x = src_at(in, 3 * i + a);
+            if (!isfinite(x))
+                return e3g_fail(err, "knn grid: point %lld: expected finite coordinates",
+                                (long long)i);
+            if (x < lo[a]) lo[a] = x;
+            if (x > hi[a]) hi[a] = x;
+        }
+    *s = 0;
+    for (int a = 0; a < 3; a++) {
+        ext[a] = hi[a] - lo[a];
+        if (ext[a] > ext[*s]) *s = a;
+        maxext = fmax(maxext, ext[a]);
+        maxabs = fmax(maxabs, fmax(fabs(lo[a]), fabs(hi[a])));
+    }
+    *u = *s == 0 ? 1 : 0;
+    *v = *s == 2 ? 1 : 2;
+    *tol = 1e-13 * (maxabs + maxext) + 1e-300;
+    return 0;
+}
+
 typedef struct grid {
     int64_t n;
     int s, u, v;      /* the sorting axis (longest extent) and the column axes */
@@ -202,29 +244,9 @@ static double occupancy(const grid *g)
 
 static int build(grid *g, const double *pts, int64_t n, e3g_err *err)
 {
-    double hi[3], maxabs = 0, maxext = 0;
-    for (int a = 0; a < 3; a++) g->lo[a] = hi[a] = pts[a];
-    for (int64_t i = 0; i < n; i++)
-        for (int a = 0; a < 3; a++) {
-            double x = pts[3 * i + a];
-            if (!isfinite(x))
-                return e3g_fail(err, "knn grid: point %lld: expected finite coordinates",
-                                (long long)i);
-            if (x < g->lo[a]) g->lo[a] = x;
-            if (x > hi[a]) hi[a] = x;
-        }
-    g->s = 0;
-    for (int a = 0; a < 3; a++) {
-        g->ext[a] = hi[a] - g->lo[a];
-        if (g->ext[a] > g->ext[g->s]) g->s = a;
-        maxext = fmax(maxext, g->ext[a]);
-        maxabs = fmax(maxabs, fmax(fabs(g->lo[a]), fabs(hi[a])));
-    }
-    g->u = g->s == 0 ? 1 : 0;
-    g->v = g->s == 2 ? 1 : 2;
-    /* The edges lo + c h and the assignment floor((x - lo) / h) each err by a few ulps of the
-     * coordinates' magnitude; a thousand times that keeps the bounds conservative. */
-    g->tol = 1e-13 * (maxabs + maxext) + 1e-300;
+    src in = {pts, NULL};
+    if (box_of(&in, n, g->lo, g->ext, &g->s, &g->u, &g->v, &g->tol, err) != 0)
+        return -1;
     g->n = n;
     double cap = fmin(MAX_COLS_PER_POINT * (double)n + 64, (double)MAX_COLS);
     plan(g, cell_edge(g->ext, CELLS_PER_POINT * (double)n), cap);
@@ -546,16 +568,6 @@ static void *reserve(void *buf, int64_t *cap, int64_t want, size_t size)
 }
 
 /* The input points, double or float (taken to double exactly). */
-typedef struct src {
-    const double *d;
-    const float *f;
-} src;
-
-static inline double src_at(const src *in, int64_t i)
-{
-    return in->d ? in->d[i] : (double)in->f[i];
-}
-
 typedef struct cgrid {
     int64_t n;
     int s, u, v;       /* the column axis (longest extent) and the axes across it */
@@ -584,34 +596,6 @@ static int64_t cells_along(double ext, double h, int64_t max)
 {
     double c = ceil(ext / h);
     return c >= 1 ? (c < (double)max ? (int64_t)c : max) : 1;
-}
-
-/* The box, the axes and the tolerance; errors on non-finite coordinates. */
-static int cgrid_box(cgrid *g, const src *in, int64_t n, e3g_err *err)
-{
-    double hi[3], maxabs = 0, maxext = 0;
-    for (int a = 0; a < 3; a++) g->lo[a] = hi[a] = src_at(in, a);
-    for (int64_t i = 0; i < n; i++)
-        for (int a = 0; a < 3; a++) {
-            double x = src_at(in, 3 * i + a);
-            if (!isfinite(x))
-                return e3g_fail(err, "knn grid: point %lld: expected finite coordinates",
-                                (long long)i);
-            if (x < g->lo[a]) g->lo[a] = x;
-            if (x > hi[a]) hi[a] = x;
-        }
-    g->n = n;
-    g->s = 0;
-    for (int a = 0; a < 3; a++) {
-        g->ext[a] = hi[a] - g->lo[a];
-        if (g->ext[a] > g->ext[g->s]) g->s = a;
-        maxext = fmax(maxext, g->ext[a]);
-        maxabs = fmax(maxabs, fmax(fabs(g->lo[a]), fabs(hi[a])));
-    }
-    g->u = g->s == 0 ? 1 : 0;
-    g->v = g->s == 2 ? 1 : 2;
-    g->tol = 1e-13 * (maxabs + maxext) + 1e-300; /* as the column grid's */
-    return 0;
 }
 
 /* The edge (POINTS_PER_CELL): occupancy of a first grid, counted in a bitmap. */
@@ -1090,7 +1074,8 @@ static int self_grid(e3g_knn_grid_ws *ws, const src *in, int64_t n, int k, int32
         return e3g_fail(err, "knn grid: expected 1..2^31-1 points, got %lld", (long long)n);
     cgrid g;
     memset(&g, 0, sizeof g);
-    if (cgrid_box(&g, in, n, err) != 0) return -1;
+    if (box_of(in, n, g.lo, g.ext, &g.s, &g.u, &g.v, &g.tol, err) != 0) return -1;
+    g.n = n;
     double heavy = cgrid_layout(&g, &ws->mem, in, estimate_edge(&g, ws, in));
     if (heavy > HEAVY_PER_POINT * (double)n) {
         if (in->d) return column_self(in->d, n, k, idx, d2, NULL, err);
