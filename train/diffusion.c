@@ -110,7 +110,7 @@ void e3g_diffusion_draw(e3g_diffusion_rng *r, const e3g_diffusion *d, int n_item
 {
     for (int b = 0; b < n_items; b++) {
         /* floor(u T) with u a 53-bit uniform in [0, 1): uniform up to 2^-53 relative bias. */
-        double u = (double)(e3g_splitmix64(&r->state) >> 11) * 0x1.0p-53;
+        double u = e3g_splitmix_unit(&r->state);
         int tb = (int)(u * d->T);
         t[b] = tb < d->T ? tb : d->T - 1;
     }

@@ -442,7 +442,6 @@ static uint64_t stream(const e3g_fit *f, int64_t iter, uint64_t purpose, uint64_
     return s;
 }
 
-static double uniform01(uint64_t *s) { return (e3g_splitmix64(s) >> 11) * 0x1.0p-53; }
 
 static void shuffle(int *a, int n, uint64_t *s)
 {
@@ -538,8 +537,8 @@ static double image_term(e3g_fit *f, double weight, uint64_t *rs, e3g_err *err)
         /* The reference's crop at 1024^2 (rows r + 20 .. +512, r ~ U{0..255}; columns
          * c = 256 + 256/3 N(0,1) clipped to [0, 512]), scaled to this resolution. */
         cs = S / 2;
-        y0 = (int)(uniform01(rs) * (S / 4 + 1)) + S * 20 / 1024;
-        double u1 = uniform01(rs), u2 = uniform01(rs);
+        y0 = (int)(e3g_splitmix_unit(rs) * (S / 4 + 1)) + S * 20 / 1024;
+        double u1 = e3g_splitmix_unit(rs), u2 = e3g_splitmix_unit(rs);
         double nrm = sqrt(-2.0 * log(u1 > 0 ? u1 : 1e-300)) * cos(2 * M_PI * u2);
         x0 = (int)(S / 4.0 + S / 12.0 * nrm);
         x0 = x0 < 0 ? 0 : x0 > S - cs ? S - cs : x0;

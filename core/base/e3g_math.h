@@ -17,6 +17,12 @@ static inline uint64_t e3g_splitmix64(uint64_t *state)
     return z ^ (z >> 31);
 }
 
+/* A uniform double in [0, 1) from the top 53 bits of the next splitmix64 value. */
+static inline double e3g_splitmix_unit(uint64_t *state)
+{
+    return (double)(e3g_splitmix64(state) >> 11) * 0x1.0p-53;
+}
+
 /* Smooth step from 0 (x <= a) to 1 (x >= b), 3t^2 - 2t^3 between; a > b gives the falling step. */
 static inline double e3g_smoothstep(double a, double b, double x)
 {

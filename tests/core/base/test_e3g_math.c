@@ -16,6 +16,10 @@ static void test_math(void **state)
     assert_true(e3g_splitmix64(&s) == 0xE220A8397B1DCDAFull);
     assert_true(e3g_splitmix64(&s) == 0x6E789E6AA1B965F4ull);
     assert_true(s == 2 * 0x9E3779B97F4A7C15ull);
+    /* The unit draw: the first value's top 53 bits over 2^53, in [0, 1). */
+    s = 0;
+    assert_true(e3g_splitmix_unit(&s) == (double)(0xE220A8397B1DCDAFull >> 11) / 9007199254740992.0);
+    assert_true(e3g_splitmix_unit(&s) < 1.0);
     assert_true(e3g_smoothstep(0, 1, -1) == 0.0);
     assert_true(e3g_smoothstep(0, 1, 2) == 1.0);
     assert_true(e3g_smoothstep(0, 1, 0.5) == 0.5);
