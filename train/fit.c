@@ -33,6 +33,57 @@ static float get_float(const e3g_config *cfg, const char *key)
     return (float)e3g_config_float(cfg, "train", key);
 }
 
+/* A space-separated list of up to 8 numbers of [train] key. */
+static int number_list(const e3g_config *cfg, const char *key, float *out, int *n, e3g_err *err)
+{
+    const char *s = e3g_config_str(cfg, "train", key);
+    *n = 0;
+    for (;;) {
+        while (*s == ' ' || *s == '\t' || *s == ',')
+            s++;
+        if (!*s)
+            break;
+        char *end;
+        double v = strtod(s, &end);
+        if (end == s || !(v > 0) || v > 4096 || *n == 8)
+            return e3g_fail(err, "[train] %s = '%s': expected 1 to 8 positive numbers separated "
+                            "by spaces", key, e3g_config_str(cfg, "train", key));
+        out[(*n)++] = (float)v;
+        s = end;
+    }
+    return 0;
+}
+
+/* The UNet of the prior from the [train] unet_* keys: on the codes (code_channels in and out,
+ * code_size^2), scale-shift norm and middle attention as the reference. */
+static int unet_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err)
+{
+    e3g_unet_config *u = &c->unet;
+    memset(u, 0, sizeof *u);
+    float att[8];
+    int na;
+    if (number_list(cfg, "unet_mult", u->mult, &u->nlevels, err) != 0 ||
+        number_list(cfg, "unet_attention", att, &na, err) != 0)
+        return -1;
+    if (u->nlevels == 0)
+        return e3g_fail(err, "[train] unet_mult: expected at least one level");
+    for (int k = 0; k < na; k++) {
+        u->attn_res[k] = (int)att[k];
+        if ((float)u->attn_res[k] != att[k])
+            return e3g_fail(err, "[train] unet_attention = '%s': expected whole numbers of "
+                            "pixels", e3g_config_str(cfg, "train", "unet_attention"));
+    }
+    u->nattn = na;
+    u->in_channels = u->out_channels = c->code_channels;
+    u->base_channels = (int)e3g_config_int(cfg, "train", "unet_base");
+    u->num_res_blocks = (int)e3g_config_int(cfg, "train", "unet_blocks");
+    u->image_size = c->code_size;
+    u->heads = (int)e3g_config_int(cfg, "train", "unet_heads");
+    u->groups = (int)e3g_config_int(cfg, "train", "unet_groups");
+    u->scale_shift = 1, u->mid_attention = 1, u->group = 0;
+    return 0;
+}
+
 int e3g_fit_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err)
 {
     memset(c, 0, sizeof *c);
@@ -64,6 +115,17 @@ int e3g_fit_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err)
     get_int(cfg, "checkpoint_every", &c->checkpoint_every);
     get_int(cfg, "fit_image_views", &c->fit_image_views);
     c->seed = (uint64_t)e3g_config_int(cfg, "pipeline", "seed");
+    c->prior = e3g_config_bool(cfg, "train", "prior");
+    c->unet_lr = get_float(cfg, "unet_lr");
+    get_int(cfg, "diffusion_T", &c->diffusion_T);
+    c->beta_start = get_float(cfg, "beta_start");
+    c->beta_end = get_float(cfg, "beta_end");
+    c->diffusion_weight = get_float(cfg, "diffusion_weight");
+    c->ema_kimg = get_float(cfg, "ema_kimg");
+    c->ema_rampup = get_float(cfg, "ema_rampup");
+    get_int(cfg, "prior_iterations", &c->prior_iterations);
+    if (unet_config_from(cfg, c, err) != 0)
+        return -1;
     if (c->code_channels % 2)
         return e3g_fail(err, "[train] code_channels = %d: expected an even number (half "
                         "geometry, half appearance)", c->code_channels);
@@ -82,6 +144,7 @@ static e3g_hash128 config_fingerprint(const e3g_fit_config *c, const e3g_fit_inp
 {
     e3g_fit_config k = *c;
     k.iterations = 0, k.eval_every = 0, k.checkpoint_every = 0, k.fit_image_views = 0;
+    k.prior_iterations = 0;
     e3g_hasher *h = e3g_hasher_new();
     e3g_hasher_update(h, &k, sizeof k);
     e3g_hasher_update(h, &in->template_hash, sizeof in->template_hash);

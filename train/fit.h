@@ -19,6 +19,7 @@
 #define E3G_TRAIN_FIT_H
 
 #include "avatar_model.h"
+#include "nn_unet.h"
 #include "codecache.h"
 #include "config.h"
 #include "e3g.h"
@@ -40,6 +41,14 @@ typedef struct e3g_fit_config {
     int eval_every, checkpoint_every;
     int fit_image_views;       /* held-out views shown in train/fit/<id>.png */
     uint64_t seed;
+    /* the diffusion prior (reference §6-§7) */
+    int prior;                 /* 0: fitting only (no UNet) */
+    e3g_unet_config unet;      /* in/out = code_channels, image_size = code_size */
+    float unet_lr;             /* 1e-4 */
+    int diffusion_T; float beta_start, beta_end;    /* 1000, 1e-4, 2e-2 */
+    float diffusion_weight;    /* 20 (x 0.5 x sqrt(a (1 - a))) */
+    float ema_kimg, ema_rampup;                      /* 4, 0.05 */
+    int prior_iterations;      /* diffusion-only iterations after the fitting loop */
 } e3g_fit_config;
 
 /* The [train] section (and [pipeline] seed) of a validated config. */
