@@ -61,6 +61,27 @@ void e3g_am_free(e3g_am *m)
     free(m);
 }
 
+e3g_nn_tensor *e3g_am_decode_code(e3g_nn_graph *g, const e3g_am *m, e3g_nn_tensor *code,
+                                  int training)
+{
+    if (!code)
+        return NULL;
+    if (code->c != m->c || code->h != m->h || code->w != m->w)
+        return e3g_nn_graph_fail(g, "avatar model: code (%d,%d,%d,%d), expected (B,%d,%d,%d)",
+                                 code->n, code->c, code->h, code->w, m->c, m->h, m->w);
+    e3g_nn_tensor *go[2], *ao[2];
+    if (e3g_decoder_forward(g, m->geo, e3g_nn_split(g, code, 0, m->c / 2), training, go) != 0 ||
+        e3g_decoder_forward(g, m->app, e3g_nn_split(g, code, m->c / 2, m->c), training, ao) != 0)
+        return NULL;
+    e3g_nn_tensor *maps = e3g_nn_concat(g, e3g_nn_concat(g, go[0], go[1]), ao[0]);
+    e3g_nn_tensor *grid = e3g_nn_tensor_new(g, code->n, 1, (int)m->n, 2);
+    if (!maps || !grid)
+        return NULL;
+    for (int b = 0; b < code->n; b++)
+        memcpy(grid->v + (int64_t)b * m->n * 2, m->grid, (size_t)m->n * 2 * sizeof *m->grid);
+    return e3g_nn_grid_sample(g, maps, grid);
+}
+
 e3g_nn_tensor *e3g_am_decode(e3g_nn_graph *g, const e3g_am *m, e3g_nn_tensor *raw, int training,
                              int update_stats, e3g_nn_tensor **code_out)
 {
@@ -72,18 +93,7 @@ e3g_nn_tensor *e3g_am_decode(e3g_nn_graph *g, const e3g_am *m, e3g_nn_tensor *ra
     e3g_nn_tensor *code = e3g_nn_norm_tanh(g, raw, &m->nt, update_stats);
     if (code_out)
         *code_out = code;
-    e3g_nn_tensor *go[2], *ao[2];
-    if (!code || e3g_decoder_forward(g, m->geo, e3g_nn_split(g, code, 0, m->c / 2), training,
-                                     go) != 0 ||
-        e3g_decoder_forward(g, m->app, e3g_nn_split(g, code, m->c / 2, m->c), training, ao) != 0)
-        return NULL;
-    e3g_nn_tensor *maps = e3g_nn_concat(g, e3g_nn_concat(g, go[0], go[1]), ao[0]);
-    e3g_nn_tensor *grid = e3g_nn_tensor_new(g, raw->n, 1, (int)m->n, 2);
-    if (!maps || !grid)
-        return NULL;
-    for (int b = 0; b < raw->n; b++)
-        memcpy(grid->v + (int64_t)b * m->n * 2, m->grid, (size_t)m->n * 2 * sizeof *m->grid);
-    return e3g_nn_grid_sample(g, maps, grid);
+    return e3g_am_decode_code(g, m, code, training);
 }
 
 void e3g_am_attrs_alloc(e3g_am_attrs *a, int64_t n)

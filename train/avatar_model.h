@@ -41,6 +41,9 @@ void e3g_am_free(e3g_am *m);
  * activated code is stored in *code when code is non-NULL. NULL on error (graph message). */
 e3g_nn_tensor *e3g_am_decode(e3g_nn_graph *g, const e3g_am *m, e3g_nn_tensor *raw, int training,
                              int update_stats, e3g_nn_tensor **code);
+/* The same from an activated code (B, c, h, w) (what the diffusion prior models and samples). */
+e3g_nn_tensor *e3g_am_decode_code(e3g_nn_graph *g, const e3g_am *m, e3g_nn_tensor *code,
+                                  int training);
 
 /* Per-Gaussian canonical attributes of one item. */
 typedef struct e3g_am_attrs {
