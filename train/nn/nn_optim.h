@@ -46,6 +46,8 @@ typedef struct e3g_nn_ema e3g_nn_ema;
 /* Shadow copies of the parameters whose group bit is set in group_mask (e.g. 1 << UNET_GROUP). */
 e3g_nn_ema *e3g_nn_ema_create(e3g_nn_params *P, unsigned group_mask, float decay);
 void e3g_nn_ema_free(e3g_nn_ema *e);
+/* The decay of the next updates (schedules such as the EMA ramp-up of mmgen). */
+void e3g_nn_ema_set_decay(e3g_nn_ema *e, float decay);
 /* shadow = decay * shadow + (1 - decay) * param. */
 void e3g_nn_ema_update(e3g_nn_ema *e);
 /* Exchanges the shadow and live values (call again to swap back): to evaluate the EMA model.
@@ -58,6 +60,13 @@ void e3g_nn_checkpoint_to_npz(e3g_npz *z, const e3g_nn_params *P, const e3g_nn_a
                               const e3g_nn_ema *ema);
 int e3g_nn_checkpoint_from_npz(const e3g_npz *z, e3g_nn_params *P, e3g_nn_adam *adam,
                                e3g_nn_ema *ema, e3g_err *err);
+
+/* The same with every key prefixed by ns (two parameter sets with their own optimisers in one
+ * file: "prior." + "adam.step", ...). */
+void e3g_nn_checkpoint_to_npz_ns(e3g_npz *z, const char *ns, const e3g_nn_params *P,
+                                 const e3g_nn_adam *adam, const e3g_nn_ema *ema);
+int e3g_nn_checkpoint_from_npz_ns(const e3g_npz *z, const char *ns, e3g_nn_params *P,
+                                  e3g_nn_adam *adam, e3g_nn_ema *ema, e3g_err *err);
 
 /* Writes atomically. adam and ema may be NULL. */
 int e3g_nn_checkpoint_save(const char *path, const e3g_nn_params *P, const e3g_nn_adam *adam,

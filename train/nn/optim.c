@@ -169,6 +169,8 @@ void e3g_nn_ema_free(e3g_nn_ema *e)
     free(e);
 }
 
+void e3g_nn_ema_set_decay(e3g_nn_ema *e, float decay) { e->decay = decay; }
+
 void e3g_nn_ema_update(e3g_nn_ema *e)
 {
     for (int i = 0; i < e->n; i++) {
@@ -218,26 +220,40 @@ static void put(e3g_npz *z, const char *prefix, const char *name, const e3g_nn_t
     e3g_npz_take(z, &a);
 }
 
-void e3g_nn_checkpoint_to_npz(e3g_npz *z, const e3g_nn_params *P, const e3g_nn_adam *adam,
-                              const e3g_nn_ema *ema)
+/* ns + prefix: the key of an entry (ns "" for the plain layout). */
+static const char *key_in(char *buf, size_t n, const char *ns, const char *prefix)
 {
+    snprintf(buf, n, "%s%s", ns, prefix);
+    return buf;
+}
+
+void e3g_nn_checkpoint_to_npz_ns(e3g_npz *z, const char *ns, const e3g_nn_params *P,
+                                 const e3g_nn_adam *adam, const e3g_nn_ema *ema)
+{
+    char k0[64], k1[64], k2[64], k3[64];
     for (int i = 0; i < e3g_nn_params_count(P); i++) {
         const char *name = e3g_nn_params_name(P, i);
         const e3g_nn_tensor *t = e3g_nn_params_tensor(P, i);
-        put(z, "", name, t, t->v);
+        put(z, key_in(k0, sizeof k0, ns, ""), name, t, t->v);
         if (adam && i < adam->n && adam->m[i]) {
-            put(z, "adam.m.", name, t, adam->m[i]);
-            put(z, "adam.v.", name, t, adam->v[i]);
+            put(z, key_in(k1, sizeof k1, ns, "adam.m."), name, t, adam->m[i]);
+            put(z, key_in(k2, sizeof k2, ns, "adam.v."), name, t, adam->v[i]);
         }
         if (ema && i < ema->n && ema->shadow[i])
-            put(z, "ema.", name, t, ema->shadow[i]);
+            put(z, key_in(k3, sizeof k3, ns, "ema."), name, t, ema->shadow[i]);
     }
     if (adam) {
         /* int64 is not among the add helpers; the step count fits a double exactly. */
         double step = (double)adam->step;
         int64_t one = 1;
-        e3g_npz_add_f64(z, "adam.step", E3G_I8, &step, 1, &one);
+        e3g_npz_add_f64(z, key_in(k0, sizeof k0, ns, "adam.step"), E3G_I8, &step, 1, &one);
     }
+}
+
+void e3g_nn_checkpoint_to_npz(e3g_npz *z, const e3g_nn_params *P, const e3g_nn_adam *adam,
+                              const e3g_nn_ema *ema)
+{
+    e3g_nn_checkpoint_to_npz_ns(z, "", P, adam, ema);
 }
 
 int e3g_nn_checkpoint_save(const char *path, const e3g_nn_params *P, const e3g_nn_adam *adam,
@@ -278,6 +294,15 @@ int e3g_nn_checkpoint_load(const char *path, e3g_nn_params *P, e3g_nn_adam *adam
 int e3g_nn_checkpoint_from_npz(const e3g_npz *z, e3g_nn_params *P, e3g_nn_adam *adam,
                                e3g_nn_ema *ema, e3g_err *err)
 {
+    return e3g_nn_checkpoint_from_npz_ns(z, "", P, adam, ema, err);
+}
+
+int e3g_nn_checkpoint_from_npz_ns(const e3g_npz *z, const char *ns, e3g_nn_params *P,
+                                  e3g_nn_adam *adam, e3g_nn_ema *ema, e3g_err *err)
+{
+    char k0[64], k1[64], k2[64], k3[64];
+    key_in(k0, sizeof k0, ns, ""), key_in(k1, sizeof k1, ns, "adam.m.");
+    key_in(k2, sizeof k2, ns, "adam.v."), key_in(k3, sizeof k3, ns, "ema.");
     if (adam)
         adam_cover(adam);
     int n = e3g_nn_params_count(P), rc = -1;
@@ -287,16 +312,17 @@ int e3g_nn_checkpoint_from_npz(const e3g_npz *z, e3g_nn_params *P, e3g_nn_adam *
     for (int i = 0; i < n; i++) {
         const char *name = e3g_nn_params_name(P, i);
         const e3g_nn_tensor *t = e3g_nn_params_tensor(P, i);
-        if (!(bufs[4 * i] = fetch(z, "", name, t, err)))
+        if (!(bufs[4 * i] = fetch(z, k0, name, t, err)))
             goto done;
-        if (adam && adam->m[i] && (!(bufs[4 * i + 1] = fetch(z, "adam.m.", name, t, err)) ||
-                                   !(bufs[4 * i + 2] = fetch(z, "adam.v.", name, t, err))))
+        if (adam && adam->m[i] && (!(bufs[4 * i + 1] = fetch(z, k1, name, t, err)) ||
+                                   !(bufs[4 * i + 2] = fetch(z, k2, name, t, err))))
             goto done;
-        if (ema && i < ema->n && ema->shadow[i] && !(bufs[4 * i + 3] = fetch(z, "ema.", name, t, err)))
+        if (ema && i < ema->n && ema->shadow[i] && !(bufs[4 * i + 3] = fetch(z, k3, name, t, err)))
             goto done;
     }
     int64_t one = 1;
-    if (adam && e3g_npz_get_i64(z, "adam.step", 1, &one, &step, err) != 0)
+    char ks[80];
+    if (adam && e3g_npz_get_i64(z, key_in(ks, sizeof ks, ns, "adam.step"), 1, &one, &step, err) != 0)
         goto done;
     for (int i = 0; i < n; i++) {
         e3g_nn_tensor *t = e3g_nn_params_tensor(P, i);
