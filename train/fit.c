@@ -11,6 +11,7 @@
 #include "log.h"
 #include "nn_optim.h"
 #include "e3g_math.h"
+#include "model.h"
 #include "perceptual.h"
 #include "plot.h"
 #include "splat.h"
@@ -155,10 +156,11 @@ static e3g_hash128 config_fingerprint(const e3g_fit_config *c, const e3g_fit_inp
 
 /* ------------------------------------------------------------------ state */
 
-enum { M_ITER, M_LOSS, M_PIXEL, M_OFFSET, M_IMAGE, M_PSNR, M_SSIM, M_NPSNR, M_NSSIM, M_COLS };
+enum { M_ITER, M_LOSS, M_PIXEL, M_OFFSET, M_IMAGE, M_PSNR, M_SSIM, M_NPSNR, M_NSSIM, M_DIFF,
+       M_COLS };
 static const char *const metric_names[M_COLS] = {
     "iteration", "loss", "pixel_mse", "offset", "image_term", "heldout_psnr", "heldout_ssim",
-    "novel_psnr", "novel_ssim",
+    "novel_psnr", "novel_ssim", "diffusion_loss",
 };
 
 struct e3g_fit {
@@ -200,6 +202,19 @@ struct e3g_fit {
     int rank, nranks, b0, b1;
     int *counts, *gcounts;
     float *gbuf;
+    /* the prior (c.prior; reference §6-§7): the UNet, its Adam, the EMA copies of UNet and
+     * decoders, the schedule; gd: the codes' activation, gu: one item's diffusion loss;
+     * prior: the diffusion gradient on the raw codes (batch x numel, rows of this rank's items);
+     * urow: per-item UNet gradients (batch x unumel) combined in item order. */
+    e3g_nn_params *up;
+    e3g_unet *unet;
+    e3g_nn_adam *uadam;
+    e3g_nn_ema *ema_unet, *ema_dec;
+    e3g_diffusion sched;
+    e3g_nn_graph *gd, *gu;
+    float *prior, *urow, *urow_all, *eps;
+    int64_t unumel;
+    double dloss;                  /* this iteration's diffusion loss (NaN without a prior) */
 };
 
 static void path_in(const e3g_fit *f, const char *name, char *out, size_t n)
@@ -223,7 +238,9 @@ static int save_checkpoint(e3g_fit *f, e3g_err *err)
     if (e3g_codecache_save(f->cc, next, err) != 0 || e3g_hash_file(next, &ch, err) != 0)
         return -1;
     e3g_npz *z = e3g_npz_new();
-    e3g_nn_checkpoint_to_npz(z, f->am->P, f->adam, NULL);
+    e3g_nn_checkpoint_to_npz(z, f->am->P, f->adam, f->ema_dec);
+    if (f->unet)
+        e3g_nn_checkpoint_to_npz_ns(z, "prior.", f->up, f->uadam, f->ema_unet);
     int64_t one = 1, sixteen = 16, shape[2] = {f->nrows, M_COLS};
     double it = (double)f->iter;
     e3g_npz_add_f64(z, "train.iteration", E3G_I8, &it, 1, &one);
@@ -238,6 +255,17 @@ static int save_checkpoint(e3g_fit *f, e3g_err *err)
     e3g_npz_free(z);
     if (rc == 0 && rename(next, cpath) != 0)
         rc = e3g_fail(err, "%s: cannot rename to %s", next, cpath);
+    /* model.npz: the EMA decoders and UNet, what e3g-sample reads (model.h) */
+    if (rc == 0) {
+        char mpath[3100];
+        path_in(f, "model.npz", mpath, sizeof mpath);
+        if (f->ema_dec)
+            e3g_nn_ema_swap(f->ema_dec), e3g_nn_ema_swap(f->ema_unet);
+        rc = e3g_model_save(mpath, f->am->P, f->unet ? f->up : NULL, f->iter,
+                            f->in.template_hash, f->fingerprint, err);
+        if (f->ema_dec)
+            e3g_nn_ema_swap(f->ema_dec), e3g_nn_ema_swap(f->ema_unet);
+    }
     return rc;
 }
 
@@ -327,7 +355,9 @@ static int load_checkpoint(e3g_fit *f, const char **ids, e3g_err *err)
     if (e3g_codecache_load(use, f->in.subjects->count, ids, f->c.code_channels, f->c.code_size,
                            f->c.code_size, &cc, err) != 0)
         goto done;
-    if (e3g_nn_checkpoint_from_npz(z, f->am->P, f->adam, NULL, err) != 0) {
+    if (e3g_nn_checkpoint_from_npz(z, f->am->P, f->adam, f->ema_dec, err) != 0 ||
+        (f->unet &&
+         e3g_nn_checkpoint_from_npz_ns(z, "prior.", f->up, f->uadam, f->ema_unet, err) != 0)) {
         e3g_codecache_free(cc);
         e3g_failwrap(err, "%s", kpath);
         goto done;
@@ -361,6 +391,28 @@ done:
 
 /* ------------------------------------------------------------------ setup */
 
+/* The prior's state: UNet (parameters from the run's seed), its Adam (lr set per iteration),
+ * the EMA copies of UNet and decoders (decay set per iteration: the ramp-up), the schedule. */
+static int prior_new(e3g_fit *f, e3g_err *err)
+{
+    const e3g_fit_config *c = &f->c;
+    if (e3g_diffusion_schedule_init(&f->sched, c->diffusion_T, c->beta_start, c->beta_end) != 0)
+        return e3g_fail(err, "[train] diffusion_T = %d, beta_start = %g, beta_end = %g: expected "
+                        "betas in (0, 1)", c->diffusion_T, c->beta_start, c->beta_end);
+    f->up = e3g_nn_params_create(c->seed ^ 0x756e6574ull);   /* "unet" */
+    if (!(f->unet = e3g_unet_create(f->up, "unet", &c->unet, err)))
+        return e3g_failwrap(err, "[train] unet_*");
+    e3g_nn_adam_config ac;
+    e3g_nn_adam_config_default(&ac);
+    f->uadam = e3g_nn_adam_create(f->up, &ac);
+    f->ema_unet = e3g_nn_ema_create(f->up, 1u << c->unet.group, 0.0f);
+    f->ema_dec = e3g_nn_ema_create(f->am->P, 1u << E3G_AM_DECODER_GROUP, 0.0f);
+    f->unumel = e3g_nn_params_numel(f->up, c->unet.group);
+    f->gd = e3g_nn_graph_create(0);
+    f->gu = e3g_nn_graph_create(0);
+    return 0;
+}
+
 e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const char *out_dir,
                      int restart, e3g_err *err)
 {
@@ -379,6 +431,8 @@ e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const ch
     e3g_nn_adam_config ac;
     e3g_nn_adam_config_default(&ac);
     f->adam = e3g_nn_adam_create(f->am->P, &ac);
+    if (c->prior && prior_new(f, err) != 0)
+        goto fail;
     const char **ids = e3g_malloc((size_t)subs->count * sizeof *ids);
     for (int i = 0; i < subs->count; i++)
         ids[i] = subs->s[i].id;
@@ -455,6 +509,13 @@ e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const ch
     f->counts = e3g_malloc((size_t)f->nranks * sizeof *f->counts);
     f->gcounts = e3g_malloc((size_t)f->nranks * sizeof *f->gcounts);
     f->gbuf = e3g_malloc((size_t)c->batch * numel * sizeof(float));
+    if (f->unet) {
+        f->prior = e3g_calloc((size_t)c->batch * numel, sizeof(float));
+        f->urow = e3g_malloc((size_t)c->batch * f->unumel * sizeof(float));
+        f->urow_all = f->nranks > 1 ? e3g_malloc((size_t)c->batch * f->unumel * sizeof(float))
+                                    : NULL;
+        f->eps = e3g_malloc((size_t)numel * sizeof(float));
+    }
     return f;
 fail:
     e3g_fit_free(f);
@@ -488,6 +549,14 @@ void e3g_fit_free(e3g_fit *f)
     free(f->seed), free(f->codes), free(f->m), free(f->v), free(f->steps), free(f->batch);
     free(f->views);
     free(f->counts), free(f->gcounts), free(f->gbuf);
+    e3g_unet_free(f->unet);
+    e3g_nn_adam_free(f->uadam);
+    e3g_nn_ema_free(f->ema_unet);
+    e3g_nn_ema_free(f->ema_dec);
+    e3g_nn_params_free(f->up);
+    e3g_nn_graph_free(f->gd);
+    e3g_nn_graph_free(f->gu);
+    free(f->prior), free(f->urow), free(f->urow_all), free(f->eps);
     free(f);
 }
 
@@ -658,6 +727,136 @@ static void weights_at(const e3g_fit *f, int64_t iter, double *pix, double *off,
     *per = f->vgg ? f->c.perceptual_weight * h : f->c.dssim_weight;
 }
 
+/* The learning-rate factor of iteration it shared by decoder and UNet: mmcv's linear warm-up
+ * from warmup_ratio, then x decoder_decay from decoder_decay_at. */
+static double lr_factor(const e3g_fit *f, int64_t it)
+{
+    const e3g_fit_config *c = &f->c;
+    double k = 1.0;
+    if (c->warmup > 0 && it < c->warmup)
+        k *= 1.0 - (1.0 - (double)it / c->warmup) * (1.0 - c->warmup_ratio);
+    if (c->decoder_decay_at > 0 && it >= c->decoder_decay_at)
+        k *= c->decoder_decay;
+    return k;
+}
+
+/* Step 2 of the reference iteration (§6): the diffusion loss (§7) on the batch's activated codes,
+ * the UNet's Adam step, and the gradient on the raw codes kept in f->prior (every code step of
+ * the iteration adds it). The activation runs on the batch (its running statistics are updated
+ * when update_stats); the UNet runs one item at a time so its gradient is a per-item partial:
+ * the rows of every rank are combined in item order, and N ranks give the bits of one. Each
+ * item's t and noise come from a stream of (seed, iteration, subject). */
+static int diffusion_step(e3g_fit *f, int update_stats, e3g_err *err)
+{
+    e3g_am *am = f->am;
+    int64_t numel = e3g_codecache_numel(f->cc), un = f->unumel;
+    int B = f->nbatch, b0 = f->b0, nloc = f->b1 - f->b0, nt = nloc > 0 ? nloc : 1;
+    double t0 = e3g_now();
+    e3g_nn_graph *gd = f->gd, *gu = f->gu;
+    e3g_nn_graph_reset(gd);
+    e3g_nn_graph_set_gather(gd, f->nranks > 1 ? graph_gather : NULL, f, nt, nloc, B);
+    e3g_nn_tensor *raw = e3g_nn_tensor_zeros(gd, nt, am->c, am->h, am->w);
+    e3g_nn_tensor *code = raw ? (raw->needs_grad = 1,
+                                 memcpy(raw->v, f->codes + (int64_t)b0 * numel,
+                                        (size_t)nloc * numel * sizeof(float)),
+                                 e3g_nn_norm_tanh(gd, raw, &am->nt, update_stats))
+                              : NULL;
+    float *dcode = e3g_calloc((size_t)nt * numel, sizeof *dcode);
+    double *lp = e3g_calloc((size_t)B * 2, sizeof *lp), *lall = lp + B;
+    int rc = -1;
+    if (!code) {
+        e3g_fail(err, "diffusion: %s", e3g_nn_graph_error(gd));
+        goto done;
+    }
+    float scale = 1.0f / (float)B;   /* the loss is a mean over the batch */
+    for (int b = b0; b < b0 + nloc; b++) {
+        e3g_nn_graph_reset(gu);
+        e3g_nn_tensor *x0 = e3g_nn_tensor_new(gu, 1, am->c, am->h, am->w);
+        if (!x0) {
+            e3g_fail(err, "diffusion: %s", e3g_nn_graph_error(gu));
+            goto done;
+        }
+        x0->needs_grad = 1;
+        memcpy(x0->v, code->v + (int64_t)(b - b0) * numel, (size_t)numel * sizeof(float));
+        int t;
+        e3g_diffusion_rng r;
+        e3g_diffusion_rng_seed(&r, stream(f, f->iter, 20, (uint64_t)f->batch[b]));
+        e3g_diffusion_draw(&r, &f->sched, 1, numel, &t, f->eps);
+        e3g_nn_tensor *loss = e3g_nn_affine(gu, e3g_diffusion_loss(gu, &f->sched, f->unet, x0,
+                                                                   &t, f->eps), scale, 0.0f);
+        e3g_nn_params_zero_grad(f->up);
+        if (!loss || e3g_nn_backward(gu, loss, err) != 0) {
+            e3g_fail(err, "diffusion: %s", e3g_nn_graph_error(gu));
+            goto done;
+        }
+        memcpy(dcode + (int64_t)(b - b0) * numel, x0->g, (size_t)numel * sizeof(float));
+        float *row = f->urow + (int64_t)(b - b0) * un;
+        for (int i = 0, o = 0; i < e3g_nn_params_count(f->up); i++) {
+            const e3g_nn_tensor *p = e3g_nn_params_tensor(f->up, i);
+            if (e3g_nn_params_group(f->up, i) != f->c.unet.group)
+                continue;
+            memcpy(row + o, p->g, (size_t)e3g_nn_numel(p) * sizeof(float));
+            o += (int)e3g_nn_numel(p);
+        }
+        lp[b] = loss->v[0];
+    }
+    /* mpi: every rank's per-item rows, then the sum in item order on every rank */
+    const float *rows = f->urow;
+    if (f->nranks > 1) {
+        gather_rows_f32(f, f->counts, f->urow, un, f->urow_all);
+        rows = f->urow_all;
+    }
+    for (int i = 0, o = 0; i < e3g_nn_params_count(f->up); i++) {
+        e3g_nn_tensor *p = e3g_nn_params_tensor(f->up, i);
+        if (e3g_nn_params_group(f->up, i) != f->c.unet.group)
+            continue;
+        int64_t k = e3g_nn_numel(p);
+        memcpy(p->g, rows + o, (size_t)k * sizeof(float));
+        for (int b = 1; b < B; b++) {
+            const float *src = rows + (int64_t)b * un + o;
+            for (int64_t j = 0; j < k; j++)
+                p->g[j] += src[j];
+        }
+        o += (int)k;
+    }
+    e3g_nn_adam_set_lr(f->uadam, f->c.unet.group,
+                       (float)(f->c.unet_lr * lr_factor(f, f->iter)));
+    e3g_nn_adam_step(f->uadam);
+    /* the gradient on the raw codes through the activation */
+    if (e3g_nn_backward_seed(gd, code, dcode, err) != 0 || e3g_nn_graph_error(gd)[0]) {
+        e3g_fail(err, "diffusion: %s", e3g_nn_graph_error(gd));
+        goto done;
+    }
+    memcpy(f->prior + (int64_t)b0 * numel, raw->g, (size_t)nloc * numel * sizeof(float));
+    gather_rows_f64(f, f->counts, lp + b0, 1, lall);
+    f->dloss = 0;
+    for (int b = 0; b < B; b++)
+        f->dloss += lall[b];
+    rc = 0;
+done:
+    free(dcode), free(lp);
+    e3g_nn_graph_set_gather(gd, NULL, NULL, 0, 0, 0);
+    f->t.prior += e3g_now() - t0;
+    return rc;
+}
+
+/* The EMA of UNet and decoders after iteration f->iter (mmgen's ramp-up: items seen
+ * n = (iter + 1) x batch, half-life n_h = min(1000 ema_kimg, ema_rampup x n) items,
+ * decay 0.5^(batch / n_h)). Buffers (BatchNorm and code statistics) are not averaged: the EMA
+ * model uses the live ones. */
+static void ema_step(e3g_fit *f)
+{
+    const e3g_fit_config *c = &f->c;
+    double n = (double)(f->iter + 1) * c->batch, nh = 1000.0 * c->ema_kimg;
+    if (c->ema_rampup > 0 && c->ema_rampup * n < nh)
+        nh = c->ema_rampup * n;
+    float beta = (float)pow(0.5, c->batch / (nh > 1e-8 ? nh : 1e-8));
+    e3g_nn_ema_set_decay(f->ema_unet, beta);
+    e3g_nn_ema_set_decay(f->ema_dec, beta);
+    e3g_nn_ema_update(f->ema_unet);
+    e3g_nn_ema_update(f->ema_dec);
+}
+
 /* One code step (final: also the decoder): decode the batch, render views group, k, k + G, ...
  * of every subject, backpropagate, step the optimisers. */
 static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err *err)
@@ -784,17 +983,16 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
     float clr = c->code_lr_switch > 0 && it >= c->code_lr_switch ? c->code_lr_late : c->code_lr;
     for (int b = b0; b < b0 + nloc; b++) {
         int64_t o = (int64_t)b * numel;
-        /* prior_grad (the diffusion term) joins here when it exists; this stage has none */
-        e3g_nn_adam_update(f->codes + o, raw->g + (o - (int64_t)b0 * numel), f->m + o, f->v + o,
-                           numel, f->steps[b], clr, 0.9f, 0.999f, 1e-8f);
+        float *gr = raw->g + (o - (int64_t)b0 * numel);
+        if (f->unet) /* the stale diffusion gradient joins every code step (reference §6) */
+            for (int64_t j = 0; j < numel; j++)
+                gr[j] += f->prior[o + j];
+        e3g_nn_adam_update(f->codes + o, gr, f->m + o, f->v + o, numel, f->steps[b], clr, 0.9f,
+                           0.999f, 1e-8f);
         f->steps[b]++;
     }
     if (final) {
-        double lr = c->decoder_lr;
-        if (c->warmup > 0 && it < c->warmup)
-            lr *= 1.0 - (1.0 - (double)it / c->warmup) * (1.0 - c->warmup_ratio);
-        if (c->decoder_decay_at > 0 && it >= c->decoder_decay_at)
-            lr *= c->decoder_decay;
+        double lr = c->decoder_lr * lr_factor(f, it);
         e3g_nn_adam_set_lr(f->adam, E3G_AM_DECODER_GROUP, (float)lr);
         e3g_nn_adam_step(f->adam);
     }
@@ -826,12 +1024,28 @@ int e3g_fit_iteration(e3g_fit *f, e3g_fit_times *t, e3g_err *err)
         e3g_codecache_get(f->cc, f->batch[b], f->codes + o, f->m + o, f->v + o);
         f->steps[b] = f->cc->step[f->batch[b]];
     }
+    /* Past [train] iterations: the prior alone on the fitted codes (prior_iterations), which
+     * leaves codes, decoders and the code statistics as they are. */
+    int prior_only = f->iter >= f->c.iterations;
+    f->dloss = NAN;
+    if (f->unet && diffusion_step(f, !prior_only, err) != 0)
+        return -1;
+    if (prior_only) {
+        ema_step(f);
+        f->t.total = e3g_now() - t0;
+        if (t)
+            *t = f->t;
+        return 0;
+    }
     int inner = f->c.inner_switch > 0 && f->iter >= f->c.inner_switch ? f->c.inner_steps_late
                                                                        : f->c.inner_steps;
+    /* The code statistics are updated once per iteration: by the diffusion step with a prior,
+     * else by the first code step. */
+    int upd = !f->unet;
     for (int k = 0; k < inner; k++)
-        if (code_step(f, k, 0, k == 0, err) != 0)
+        if (code_step(f, k, 0, upd && k == 0, err) != 0)
             return -1;
-    if (code_step(f, f->c.view_groups - 1, 1, inner == 0, err) != 0)
+    if (code_step(f, f->c.view_groups - 1, 1, upd && inner == 0, err) != 0)
         return -1;
     if (f->nranks > 1) { /* mpi: every rank's updated items, so every cache stays identical */
         float *arr[3] = {f->codes, f->m, f->v};
@@ -852,6 +1066,8 @@ int e3g_fit_iteration(e3g_fit *f, e3g_fit_times *t, e3g_err *err)
         e3g_codecache_put(f->cc, f->batch[b], f->codes + o, f->m + o, f->v + o);
         f->cc->step[f->batch[b]] = f->steps[b];
     }
+    if (f->unet)
+        ema_step(f);
     f->t.total = e3g_now() - t0;
     if (t)
         *t = f->t;
@@ -1033,14 +1249,14 @@ static int write_plot(e3g_fit *f, e3g_err *err)
     int64_t n = f->nrows;
     if (n < 1)
         return 0;
-    double *x = e3g_malloc((size_t)n * sizeof *x), *ys[4];
-    for (int k = 0; k < 4; k++)
+    double *x = e3g_malloc((size_t)n * sizeof *x), *ys[5];
+    for (int k = 0; k < 5; k++)
         ys[k] = e3g_malloc((size_t)n * sizeof *ys[k]);
     for (int64_t r = 0; r < n; r++) {
         const double *row = f->rows + r * M_COLS;
         x[r] = row[M_ITER];
         ys[0][r] = row[M_LOSS], ys[1][r] = row[M_PIXEL], ys[2][r] = row[M_PSNR];
-        ys[3][r] = row[M_NPSNR];
+        ys[3][r] = row[M_NPSNR], ys[4][r] = row[M_DIFF];
     }
     /* PSNR is evaluated every eval_every iterations: straight lines between the evaluations. */
     for (int k = 2; k < 4; k++) {
@@ -1053,18 +1269,21 @@ static int write_plot(e3g_fit *f, e3g_err *err)
             prev = r;
         }
     }
-    e3g_plot_series se[4] = {
+    e3g_plot_series se[5] = {
         {"loss", ys[0], 0},
         {"pixel mse", ys[1], 0},
         {"held-out psnr (dB)", ys[2], 1},
-        {"novel-pose psnr (dB)", ys[3], 1},
     };
+    int ns = 3;
+    if (f->in.novel)
+        se[ns++] = (e3g_plot_series){"novel-pose psnr (dB)", ys[3], 1};
+    if (f->unet)
+        se[ns++] = (e3g_plot_series){"diffusion loss", ys[4], 0};
     char path[4096];
     path_in(f, "loss.png", path, sizeof path);
-    int ns = f->in.novel ? 4 : 3;
     int rc = e3g_plot_write(path, 960, 540, "e3g-train", x, (int)n, se, ns, 1, err);
     free(x);
-    for (int k = 0; k < 4; k++)
+    for (int k = 0; k < 5; k++)
         free(ys[k]);
     return rc;
 }
@@ -1145,13 +1364,15 @@ int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err)
     int main_rank = f->rank == 0;   /* mpi: only rank 0 writes files */
     if (main_rank && e3g_mkdirs(f->dir, err) != 0)
         return -1;
-    e3g_progress *pr = e3g_progress_begin("iterations", c->iterations);
+    /* the fitting iterations, then (with a prior) the prior-only ones */
+    int64_t total = c->iterations + (f->unet ? c->prior_iterations : 0);
+    e3g_progress *pr = e3g_progress_begin("iterations", total);
     double last_psnr = NAN;   /* for the progress line */
     for (int64_t r = 0; r < f->nrows; r++)
         if (!isnan(f->rows[r * M_COLS + M_PSNR]))
             last_psnr = f->rows[r * M_COLS + M_PSNR];
-    e3g_progress_add(pr, f->iter < c->iterations ? f->iter : c->iterations);
-    while (f->iter < c->iterations) {
+    e3g_progress_add(pr, f->iter < total ? f->iter : total);
+    while (f->iter < total) {
         int stopping = stop && *stop;
         e3g_comm_bcast(&stopping, sizeof stopping, 0);   /* mpi: rank 0's flag decides */
         if (stopping) {
@@ -1171,14 +1392,20 @@ int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err)
         grow_rows(f, f->nrows + 1);
         double *row = f->rows + f->nrows * M_COLS;
         row[M_ITER] = (double)f->iter;
-        row[M_LOSS] = f->loss_sum[3], row[M_PIXEL] = f->loss_sum[0];
-        row[M_OFFSET] = f->loss_sum[1], row[M_IMAGE] = f->loss_sum[2];
-        for (int k = M_PSNR; k < M_COLS; k++)
+        int fitting = f->iter <= c->iterations;
+        for (int k = M_LOSS; k < M_COLS; k++)
             row[k] = NAN;
-        int last = f->iter == c->iterations;
-        /* Rows hold evaluations at multiples of eval_every only (or at the end when eval_every
-         * is 0), so a run stopped early and resumed has the same history. */
-        if (c->eval_every > 0 ? f->iter % c->eval_every == 0 : last) {
+        if (fitting) {
+            row[M_LOSS] = f->loss_sum[3], row[M_PIXEL] = f->loss_sum[0];
+            row[M_OFFSET] = f->loss_sum[1], row[M_IMAGE] = f->loss_sum[2];
+        }
+        row[M_DIFF] = f->dloss;
+        int last = f->iter == total;
+        /* Rows hold evaluations at multiples of eval_every only (or at the end of the fitting
+         * when eval_every is 0), so a run stopped early and resumed has the same history; the
+         * prior-only iterations change no avatar and are not evaluated. */
+        if (fitting &&
+            (c->eval_every > 0 ? f->iter % c->eval_every == 0 : f->iter == c->iterations)) {
             e3g_fit_eval ev;
             if (e3g_fit_evaluate(f, &ev, err) != 0) {
                 e3g_progress_end(pr);
@@ -1197,10 +1424,16 @@ int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err)
         f->nrows++;
         if (!isnan(row[M_PSNR]))
             last_psnr = row[M_PSNR];
-        if (isnan(last_psnr))
-            e3g_progress_note(pr, "loss %.4f", row[M_LOSS]);
+        char dl[64] = "";
+        if (f->unet)
+            snprintf(dl, sizeof dl, ", diffusion %.4f", row[M_DIFF]);
+        if (!fitting)
+            e3g_progress_note(pr, "prior only%s", dl);
+        else if (isnan(last_psnr))
+            e3g_progress_note(pr, "loss %.4f%s", row[M_LOSS], dl);
         else
-            e3g_progress_note(pr, "loss %.4f, held-out PSNR %.2f dB", row[M_LOSS], last_psnr);
+            e3g_progress_note(pr, "loss %.4f, held-out PSNR %.2f dB%s", row[M_LOSS], last_psnr,
+                              dl);
         e3g_progress_add(pr, 1);
         if (main_rank &&
             ((c->checkpoint_every > 0 && f->iter % c->checkpoint_every == 0) || last)) {

@@ -80,7 +80,7 @@ int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err);
 
 /* Timings of the last iteration's parts, seconds (for the benchmark and the logs). */
 typedef struct e3g_fit_times {
-    double decode, deform, render_fwd, render_bwd, decoder_bwd, optim, total;
+    double decode, deform, render_fwd, render_bwd, decoder_bwd, optim, prior, total;
 } e3g_fit_times;
 /* One iteration without writing anything (benchmark). */
 int e3g_fit_iteration(e3g_fit *f, e3g_fit_times *t, e3g_err *err);

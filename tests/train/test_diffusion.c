@@ -261,6 +261,63 @@ static void test_ddim_point_mass(void **state)
     assert_int_equal(e3g_diffusion_ddim(&D, 0, B, N / B, 42, point_vpred, &p, y, &err), -1);
 }
 
+/* The exact denoiser of a Gaussian data set x0 ~ N(mu, sigma^2) per element: with
+ * z = x_t - sqrt(a) mu and s^2 = a sigma^2 + 1 - a, E[x0 | x_t] = mu + sqrt(a) sigma^2 z / s^2,
+ * E[eps | x_t] = sqrt(1 - a) z / s^2, so v = sqrt(a) E[eps] - sqrt(1 - a) E[x0]. */
+typedef struct {
+    double mu, sigma;
+} gaussian;
+
+static int gaussian_vpred(void *ctx, const float *x_t, int n_items, const int *t, float *v_out,
+                          e3g_err *err)
+{
+    (void)err;
+    const gaussian *q = ctx;
+    int per = N / n_items;
+    for (int i = 0; i < N; i++) {
+        double a = D.alphas_cumprod[t[i / per]], s2 = a * q->sigma * q->sigma + 1 - a;
+        double z = x_t[i] - sqrt(a) * q->mu;
+        double x0 = q->mu + sqrt(a) * q->sigma * q->sigma * z / s2, e = sqrt(1 - a) * z / s2;
+        v_out[i] = (float)(sqrt(a) * e - sqrt(1 - a) * x0);
+    }
+    return 0;
+}
+
+static void test_ddim_gaussian(void **state)
+{
+    (void)state;
+    /* Each DDIM step with the exact denoiser is affine in z: z' = z (sqrt(a a') sigma^2 +
+     * sqrt((1 - a)(1 - a'))) / s^2, so the sample is mu + x_T k with k the product over the
+     * 50 steps (computed here in double from the schedule alone). The clamp never acts: the
+     * data stay within mu +- 5 sigma < 2. And the product is close to sigma (DDIM approximates
+     * the probability-flow ODE, which maps N(0, 1) onto N(mu, sigma^2) exactly). */
+    static float x[N], xT[N];
+    e3g_err err;
+    gaussian q = {.mu = 0.3, .sigma = 0.3};
+    assert_int_equal(e3g_diffusion_ddim(&D, 50, B, N / B, 5, gaussian_vpred, &q, x, &err), 0);
+    e3g_diffusion_rng r;
+    e3g_diffusion_rng_seed(&r, 5);
+    e3g_diffusion_rng_normal(&r, N, xT);
+    double k = 1.0, s2 = q.sigma * q.sigma;
+    for (int t = 999; t >= 0; t -= 20) {
+        double a = D.alphas_cumprod[t], ap = t - 20 >= 0 ? D.alphas_cumprod[t - 20] : 1.0;
+        k *= (sqrt(a * ap) * s2 + sqrt((1 - a) * (1 - ap))) / (a * s2 + 1 - a);
+    }
+    double dmax = 0.0, m = 0.0, v = 0.0;
+    for (int i = 0; i < N; i++) {
+        dmax = fmax(dmax, fabs(x[i] - (q.mu + xT[i] * k)));
+        m += x[i];
+    }
+    m /= N;
+    for (int i = 0; i < N; i++)
+        v += (x[i] - m) * (x[i] - m);
+    v /= N - 1;
+    print_message("ddim gaussian: max error %.3g against the affine map (k %.6f, sigma %.2f); "
+                  "sample mean %.4f, std %.4f\n", dmax, k, q.sigma, m, sqrt(v));
+    assert_true(dmax < 2e-5);
+    assert_true(fabs(k - q.sigma) < 0.02 * q.sigma);
+}
+
 static void test_ddim_determinism(void **state)
 {
     (void)state;
@@ -328,6 +385,7 @@ int main(void)
         cmocka_unit_test(test_loss_grad_zero_unet),
         cmocka_unit_test(test_loss_grad_fd),
         cmocka_unit_test(test_ddim_point_mass),
+        cmocka_unit_test(test_ddim_gaussian),
         cmocka_unit_test(test_ddim_determinism),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
