@@ -16,7 +16,7 @@ plot_dep = declare_dependency(link_with : plot_lib, include_directories : includ
 # the avatar model and the fitting loop. Add a module by adding its file to train_sources.
 # comm.c: the process group of `mpirun -n N e3g-train` (MPI when meson finds one; without it the
 # same calls for one process, so the build and the tests need no MPI).
-train_sources = files('perceptual.c', 'subjects.c', 'avatar_model.c', 'fit.c', 'comm.c', 'diffusion.c', 'model.c')
+train_sources = files('perceptual.c', 'subjects.c', 'avatar_model.c', 'fit.c', 'comm.c', 'diffusion.c', 'model.c', 'inception.c', 'fid.c')
 train_deps = [nn_dep, io_dep, body_dep, splat_dep, image_dep, camera_dep, codecache_dep, plot_dep]
 mpi_dep = dependency('mpi', language : 'c', required : false)
 train_c_args = []
