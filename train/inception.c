@@ -327,16 +327,16 @@ static int weight_keys(void)
 
 static int check_no_extra(const e3g_npz *z, const char *path, e3g_err *err)
 {
-    /* Every conv key has been fetched by now, so an entry is extra when it is not ignorable and
-     * the count of non-ignored entries exceeds the table's: find which one. */
+    /* Every key of the table has been fetched by now, so there is an extra entry exactly when
+     * the entries not ignored outnumber the table's keys: then find which one. */
     int used = 0;
     for (int j = 0; j < z->count; j++)
         used += !ignored_key(z->arrays[j].name);
     if (used == weight_keys() && z->skipped_count == 0)
         return 0;
-    for (int j = 0; j < z->skipped_count; j++)
+    if (z->skipped_count)
         return e3g_fail(err, "%s: unexpected object array '%s' (expected the float weights of "
-                        "the FID Inception-v3)", path, z->skipped[j]);
+                        "the FID Inception-v3)", path, z->skipped[0]);
     for (int j = 0; j < z->count; j++) {
         const char *key = z->arrays[j].name;
         if (ignored_key(key))
@@ -418,11 +418,10 @@ static void valid_cols(int W, int wo, int s, int p, int kx, int *lo, int *hi)
 
 /* Rows [oy0, oy1) of the column matrix of a kh x kw convolution: row (ci, ky, kx), column the
  * output pixel. */
-static void im2col(const conv *cv, const act *x, int ho, int wo, int oy0, int oy1, float *col)
+static void im2col(const conv *cv, const act *x, int wo, int oy0, int oy1, float *col)
 {
     const conv_spec *s = cv->spec;
     int pc = (oy1 - oy0) * wo;
-    (void)ho;
     for (int ci = 0; ci < cv->cin; ci++)
         for (int ky = 0; ky < s->kh; ky++)
             for (int kx = 0; kx < s->kw; kx++) {
@@ -471,7 +470,7 @@ static void conv_forward(const conv *cv, const act *x, act *y, int c0)
         float *col = e3g_malloc((size_t)cv->K * hb * wo * sizeof(float));
         for (int oy0 = 0; oy0 < ho; oy0 += hb) {
             int oy1 = oy0 + hb < ho ? oy0 + hb : ho, pc = (oy1 - oy0) * wo;
-            im2col(cv, x, ho, wo, oy0, oy1, col);
+            im2col(cv, x, wo, oy0, oy1, col);
             cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, cv->cout, pc, cv->K, 1.0f,
                         cv->w, cv->K, col, pc, 0.0f, out + (size_t)oy0 * wo, hw);
         }
