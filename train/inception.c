@@ -147,7 +147,7 @@ typedef struct {
 
 struct e3g_inception {
     conv *convs[NBLOCKS];       /* per block, net_spec[i].nconv each */
-    int cin[NBLOCKS], cout[NBLOCKS];
+    int cout[NBLOCKS];          /* output channels per block */
     int dim;
 };
 
@@ -265,7 +265,8 @@ static int load_conv(const e3g_npz *z, const char *path, const block_spec *b, co
     return rc;
 }
 
-/* Block i reading cin channels: its convs, chained inside the block; *cout its output channels. */
+/* Block i reading cin channels: its convs, chained inside the block; net->cout[i] gets its
+ * output channels (the concatenated slices, plus the input's for a stride-2 max pool branch). */
 static int load_block(e3g_inception *net, const e3g_npz *z, const char *path, int i, int cin,
                       const char *prev, e3g_err *err)
 {
@@ -292,7 +293,6 @@ static int load_block(e3g_inception *net, const e3g_npz *z, const char *path, in
         if (c->out)
             cout += net->convs[i][k].cout;
     }
-    net->cin[i] = cin;
     net->cout[i] = cout;
     return 0;
 }
