@@ -46,7 +46,7 @@ train() { out=$1; shift; "$TRAIN" $TRAIN_INPUTS --out "$out" "$@"; }
 
 train a >a.log 2>&1
 check "a 20-iteration fit succeeds" test $? -eq 0 || show a.log
-for f in checkpoint.npz codes.npz metrics.csv loss.png fit/s0000.npz fit/s0001.npz \
+for f in checkpoint.npz codes.npz model.npz metrics.csv loss.png fit/s0000.npz fit/s0001.npz \
          fit/s0000.png fit/s0001.png; do
     check "it writes $f" test -s a/$f
 done
@@ -62,6 +62,46 @@ assert list(z.keys()) == ['code', 'position', 'opacity', 'rgb', 'scale_factor', 
 assert z['code'].shape == (32, 32, 32) and z['position'].shape[1] == 3
 assert np.all(np.abs(z['code']) <= 2)
 "
+check "the prior: a finite, positive diffusion loss every iteration" \
+    "$PY" -c "
+import csv
+r = list(csv.DictReader(open('a/metrics.csv')))
+d = [float(x['diffusion_loss']) for x in r]
+import math
+assert len(d) == 20 and all(math.isfinite(x) and x > 0 for x in d), d
+"
+check "model.npz holds the EMA decoders and UNet, and the checkpoint the UNet's Adam and EMA" \
+    "$PY" -c "
+import numpy as np
+m = np.load('a/model.npz'); c = np.load('a/checkpoint.npz')
+u = [k for k in m.keys() if k.startswith('unet.')]
+assert len(u) > 20 and 'code.running' in m and int(m['model.iteration']) == 20, list(m.keys())[:5]
+assert all('prior.' + k in c and 'prior.ema.' + k in c and 'prior.adam.m.' + k in c for k in u)
+assert int(c['prior.adam.step']) == 20 and int(c['adam.step']) == 20
+# the EMA copies: model.npz holds them, the checkpoint the live weights
+k = u[-1]
+assert np.array_equal(m[k], c['prior.ema.' + k]) and not np.array_equal(m[k], c['prior.' + k])
+"
+
+# Prior-only iterations after the fitting: a finished run resumes into them (prior_iterations
+# is not part of the configuration's fingerprint); codes and avatars stay as they were.
+cp -r a p && cp tiny.ini pi.ini && echo "prior_iterations = 4" >> pi.ini
+train p --config pi.ini >p.log 2>&1
+check "prior_iterations: the finished run resumes and runs 4 prior-only iterations" \
+    sh -c "grep -q 'resuming from p/checkpoint.npz at iteration 20' p.log && \
+           test \$(wc -l < p/metrics.csv) -eq 25" || show p.log
+check "prior_iterations: codes and avatar files unchanged, the UNet changed" "$PY" -c "
+import numpy as np, csv
+for f in ['codes.npz', 'fit/s0000.npz']:
+    a, b = np.load('a/' + f), np.load('p/' + f)
+    assert all(np.array_equal(a[k], b[k]) for k in a.keys()), f
+r = list(csv.DictReader(open('p/metrics.csv')))[-4:]
+assert all(x['loss'] == '' and float(x['diffusion_loss']) > 0 for x in r), r
+ma, mp = np.load('a/model.npz'), np.load('p/model.npz')
+assert int(mp['model.iteration']) == 24
+k = [k for k in ma.keys() if k.startswith('unet.')][-1]
+assert not np.array_equal(ma[k], mp[k]), k
+"
 
 # One subject alone (BatchNorm over a batch of one), 20 iterations.
 sed 's/^batch = 2/batch = 2\nmax_subjects = 1/' tiny.ini > one.ini
@@ -76,15 +116,15 @@ check "one subject: only fit/s0000.npz is written" sh -c "test -f one/fit/s0000.
 train b --iterations 7 >b1.log 2>&1 && train b --iterations 14 >b2.log 2>&1 && train b >b3.log 2>&1
 check "the resumed runs succeed" test $? -eq 0 || show b3.log
 check "the resumed run says it resumed" grep -q "resuming from b/checkpoint.npz at iteration 14" b3.log
-for f in checkpoint.npz codes.npz fit/s0000.npz fit/s0001.npz; do
+for f in checkpoint.npz codes.npz model.npz fit/s0000.npz fit/s0001.npz; do
     check "resumed and uninterrupted runs: $f byte-identical" cmp -s a/$f b/$f
 done
 check "metrics.csv identical but for the timing column" \
-    sh -c "cut -d, -f1-9 a/metrics.csv > a.m; cut -d, -f1-9 b/metrics.csv > b.m; cmp -s a.m b.m"
+    sh -c "cut -d, -f1-10 a/metrics.csv > a.m; cut -d, -f1-10 b/metrics.csv > b.m; cmp -s a.m b.m"
 
 E3G_THREADS=1 train c --iterations 4 >c.log 2>&1
 E3G_THREADS=2 train d --iterations 4 >d.log 2>&1
-for f in checkpoint.npz codes.npz fit/s0000.npz; do
+for f in checkpoint.npz codes.npz model.npz fit/s0000.npz; do
     check "1 and 2 threads: $f byte-identical" cmp -s c/$f d/$f
 done
 
