@@ -31,3 +31,14 @@ train_dep = declare_dependency(link_with : e3g_train,
                                dependencies : train_deps)
 e3g_train_exe = executable('e3g-train', 'train_main.c', dependencies : train_dep)
 stage_programs += {'e3g-train' : e3g_train_exe}
+
+# e3g-sample: avatars drawn from the prior of train/model.npz and the memorisation measures
+# (train/sample.h), on the evaluation renderer (render_eval.h); a library of its own so that the
+# unit tests link it and train_sources stays as it is.
+sample_lib = static_library('e3g_sample', files('render_eval.c', 'sample.c'),
+                            dependencies : train_dep)
+sample_dep = declare_dependency(link_with : sample_lib,
+                                include_directories : include_directories('.'),
+                                dependencies : train_dep)
+e3g_sample_exe = executable('e3g-sample', 'sample_main.c', dependencies : sample_dep)
+stage_programs += {'e3g-sample' : e3g_sample_exe}

@@ -178,5 +178,27 @@ const e3g_cfg_key e3g_config_schema[] = {
     {"train", "prior_iterations", E3G_CFG_INT, "0", 0, 100000000, NULL,
      "diffusion-only iterations on the fitted codes after the fitting loop (0: none; paper: 0)"},
 
+    /* [sample] — e3g-sample, and the held-out subjects of the heldout_scans / heldout_views stages */
+    {"sample", "count", E3G_CFG_INT, "8", 1, 4096, NULL,
+     "avatars drawn from the prior (sample/0000.npz, ...)"},
+    {"sample", "seed", E3G_CFG_INT, "0", 0, INT_MAX31, NULL,
+     "seed of the samples' noise, with [pipeline] seed; sample k is the same for any count"},
+    {"sample", "steps", E3G_CFG_INT, "50", 1, 4096, NULL,
+     "DDIM steps (eta 0) at timesteps T-1, T-1-T/steps, ...; paper: 50"},
+    {"sample", "heldout_subjects", E3G_CFG_INT, "6", 1, 100000, NULL,
+     "synthetic subjects never trained on (scans_heldout/), for the memorisation measure"},
+    {"sample", "heldout_seed", E3G_CFG_INT, "1000", 1, INT_MAX31, NULL,
+     "the held-out subjects are made with seed [pipeline] seed + this (mod 2^31 - 1)"},
+    {"sample", "measure_views", E3G_CFG_INT, "4", 1, 99, NULL,
+     "views per reference subject (spread in azimuth) in the nearest-subject PSNR/SSIM"},
+    {"sample", "sheet_views", E3G_CFG_INT, "6", 1, 99, NULL,
+     "columns of sample/contact_sheet.png (spread in azimuth); also the spread and IoU views"},
+    {"sample", "pose", E3G_CFG_STRING, "", 0, 0, NULL,
+     "pose JSON of the contact sheet; empty = the pose and shape of the first training subject"},
+    {"sample", "betas", E3G_CFG_STRING, "", 0, 0, NULL,
+     "up to 10 shape coefficients of the contact sheet's body, space-separated; empty = the pose's"},
+    {"sample", "inception", E3G_CFG_STRING, "", 0, 0, NULL,
+     "Inception weights .npz for FID/KID against the training images (not integrated yet: keep empty)"},
+
     {NULL, NULL, 0, NULL, 0, 0, NULL, NULL},
 };
