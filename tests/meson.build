@@ -104,6 +104,7 @@ unit_tests = {
   'train/test_plot' : [plot_dep, testartifact_dep],
   'train/test_diffusion' : [train_dep],
   'core/io/test_array_checks' : [io_dep],
+  'train/test_sample' : [sample_dep, bake_dep, testsynth_dep],
 }
 if cmocka_dep.found()
   foreach path, deps : unit_tests
@@ -113,6 +114,10 @@ if cmocka_dep.found()
     test(name, exe, suite : 'unit', env : test_env, timeout : 300, is_parallel : false)
   endforeach
 endif
+
+# A helper of the sample stage test (not a test): a model.npz of random weights.
+sample_mkmodel_exe = executable('test_sample_mkmodel', 'train/test_sample_mkmodel.c',
+                                dependencies : train_dep)
 
 # Stage tests: shell scripts that run the built programs (helpers in tests/lib.sh).
 stage_tests = {
@@ -132,6 +137,9 @@ stage_tests = {
   'train_mpi' : ['train/test_train_mpi.sh', 900,
                  [e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe, e3g_views_exe,
                   e3g_train_exe]],
+  'sample_stage' : ['train/test_sample_stage.sh', 300,
+                    [e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe, e3g_views_exe,
+                     e3g_sample_exe, sample_mkmodel_exe]],
 }
 foreach name, t : stage_tests
   test(name, find_program(t[0]), suite : 'stage', env : test_env, timeout : t[1],
