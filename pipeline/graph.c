@@ -102,6 +102,32 @@ const e3g_stage e3g_stages[] = {
         .shard_flag = "--shard", .final_flag = "--contact-sheet-only",
     },
     {
+        /* Synthetic subjects never trained on, for the memorisation measure of the sample
+         * stage: [sample] heldout_subjects of them from the generator of scans with the seed
+         * [pipeline] seed + [sample] heldout_seed. Always synthetic: with [scans] source =
+         * thuman2 the same scans would come back. */
+        .name = "heldout_scans", .program = "e3g-scans", .section = "scans",
+        .shared_keys = {"pipeline.seed", "sample.heldout_subjects", "sample.heldout_seed"},
+        .inputs = {
+            {.path = "body/model.npz", .flag = "--model", .from = "body"},
+        },
+        .outputs = {
+            {.path = "scans_heldout", .is_dir = 1, .flag = "--out-dir"},
+        },
+        .build_argv = e3g_argv_heldout_scans,
+    },
+    {
+        .name = "heldout_views", .program = "e3g-views", .section = "views",
+        .inputs = {
+            {.path = "scans_heldout", .is_dir = 1, .flag = "--scans", .from = "heldout_scans"},
+        },
+        .outputs = {
+            {.path = "views_heldout", .is_dir = 1, .flag = "--out"},
+        },
+        .build_argv = e3g_argv_standard,
+        .shard_flag = "--shard", .final_flag = "--contact-sheet-only",
+    },
+    {
         /* Resumable: a killed run goes on from train/'s checkpoint; a completed one whose
          * inputs or [train] changed starts over in an emptied train/ (--restart-stale: the
          * program itself starts over when the checkpoint is from another configuration). */
@@ -122,6 +148,28 @@ const e3g_stage e3g_stages[] = {
         },
         .build_argv = e3g_argv_train,
         .launcher = e3g_launcher_mpi,
+    },
+    {
+        /* New avatars from the prior of train/model.npz and the memorisation measures against
+         * the training subjects (views/) and the held-out ones (views_heldout/). It reads the
+         * [train] section too (the model's shapes), whose changes reach it through train/. */
+        .name = "sample", .program = "e3g-sample", .section = "sample",
+        .shared_keys = {"pipeline.seed"},
+        .inputs = {
+            {.path = "body/model.npz", .flag = "--model", .from = "body"},
+            {.path = "subdiv/dense.npz", .flag = "--dense", .from = "subdiv"},
+            {.path = "bake/skin_volume.npz", .flag = "--volume", .from = "bake"},
+            {.path = "bake/anchors.npz", .flag = "--anchors", .from = "bake"},
+            {.path = "train", .is_dir = 1, .flag = "--train", .from = "train"},
+            {.path = "views", .is_dir = 1, .flag = "--views", .from = "views"},
+            {.path = "views_heldout", .is_dir = 1, .flag = "--heldout-views",
+             .from = "heldout_views"},
+        },
+        .external = {"pose", "inception"},
+        .outputs = {
+            {.path = "sample", .is_dir = 1, .flag = "--out"},
+        },
+        .build_argv = e3g_argv_standard,
     },
 };
 const int e3g_num_stages = (int)E3G_ARRAY_LEN(e3g_stages);
@@ -199,6 +247,27 @@ int e3g_argv_novel_scans(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av
         return -1;
     e3g_argv_add(av, "--pose");
     e3g_argv_add(av, e3g_config_str(p->cfg, "train", "novel_pose"));
+    return 0;
+}
+
+int e3g_argv_heldout_scans(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av,
+                           e3g_err *err)
+{
+    if (e3g_argv_standard(s, p, av, err) != 0)
+        return -1;
+    /* seeds stay within [0, 2^31 - 1) ([pipeline] seed's range) */
+    int64_t seed = (e3g_config_int(p->cfg, "pipeline", "seed") +
+                    e3g_config_int(p->cfg, "sample", "heldout_seed")) % 2147483647;
+    char num[32];
+    e3g_argv_add(av, "--source");
+    e3g_argv_add(av, "synthetic");
+    snprintf(num, sizeof num, "%lld", (long long)seed);
+    e3g_argv_add(av, "--seed");
+    e3g_argv_add(av, num);
+    snprintf(num, sizeof num, "%lld", (long long)e3g_config_int(p->cfg, "sample",
+                                                                "heldout_subjects"));
+    e3g_argv_add(av, "--subjects");
+    e3g_argv_add(av, num);
     return 0;
 }
 

@@ -88,6 +88,10 @@ int e3g_argv_standard(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e
 /* The argument builders of the stages that add to the standard ones. */
 int e3g_argv_novel_scans(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e3g_err *err);
 int e3g_argv_train(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e3g_err *err);
+/* The standard arguments, then --source synthetic --seed ([pipeline] seed + [sample]
+ * heldout_seed, mod 2^31 - 1) --subjects [sample] heldout_subjects. */
+int e3g_argv_heldout_scans(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av,
+                           e3g_err *err);
 /* Launcher: `mpirun -n RANKS` when [section] ranks > 1 (mpirun looked up on PATH; fails when
  * it is not there), else none. */
 int e3g_launcher_mpi(const e3g_stage *s, const e3g_pipeline *p, e3g_argv *av, e3g_err *err);

@@ -5,7 +5,9 @@
 # resume, while a completed one whose [train] changed starts over in an emptied train/; the
 # novel-pose stages are off without [train] novel_pose (status says so, train gets no
 # --novel-views) and on with a pose file, whose content is stamped; [train] ranks > 1 runs
-# train under mpirun. Env: E3G_BUILD_ROOT, E3G_SOURCE_ROOT (set by meson test).
+# train under mpirun; the held-out stages (e3g-scans with another seed, e3g-views) and sample run
+# with the right flags after train and heldout_views, and a [sample] change reruns only what
+# reads it. Env: E3G_BUILD_ROOT, E3G_SOURCE_ROOT (set by meson test).
 
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin driver_stages
@@ -14,6 +16,18 @@ mkdir bin logs mpi
 for p in e3g-body e3g-subdiv e3g-bake e3g-scans e3g-views e3g-train; do
     ln -s "$SRC/tests/pipeline/fake_stage.sh" bin/$p
 done
+# A stand-in e3g-sample: records its arguments as fake_stage.sh does and writes its --out folder.
+cat >bin/e3g-sample <<'EOF'
+#!/bin/sh
+if [ "${1:-}" = "--version" ]; then echo "e3g-sample (fake) 1"; exit 0; fi
+echo "$*" >"$FAKE_LOG/e3g-sample.argv"
+echo "e3g-sample $*" >>"$FAKE_LOG/calls.log"
+while [ $# -gt 0 ]; do
+    if [ "$1" = --out ]; then mkdir -p "$2" && echo e3g-sample >"$2/out.txt"; fi
+    shift
+done
+EOF
+chmod +x bin/e3g-sample
 export E3G_BIN_DIR="$T/bin" FAKE_LOG="$T/logs"
 W=work-tiny
 set_key() {
@@ -26,6 +40,8 @@ set_key() {
 # Line number in run.log of the first line matching a pattern (0 if none).
 at() { n=$(grep -n "$1" run.log | head -1 | cut -d: -f1); echo "${n:-0}"; }
 after() { [ "$(at "$1")" -gt 0 ] && [ "$(at "$1")" -gt "$(at "$2")" ] && [ "$(at "$2")" -gt 0 ]; }
+# The stage's logged command line is exactly this (program name, not path).
+argv_is_line() { grep -q "^e3gen: $1: running $2\$" run.log || { echo "# $1: $(grep "^e3gen: $1: running" run.log)"; return 1; }; }
 argv_is() { [ "$(cat logs/$1.argv)" = "$2" ] || { echo "# $1 got: $(cat logs/$1.argv)"; return 1; }; }
 
 # (a) First run, -j 4: train after bake and views, with the standard flags.
@@ -35,6 +51,14 @@ check "train started after views finished" after '^e3gen: train: running' '^e3ge
 check "train argv: inputs, --out, --restart-stale, no --novel-views" argv_is e3g-train \
     "--config cfg.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views --out $W/train --restart-stale"
 check "train wrote its output and stamp" test -f $W/train/avatar.txt -a -f $W/.e3gen/train.stamp
+check "heldout_scans argv: synthetic subjects of seed [pipeline] seed + heldout_seed" argv_is_line \
+    heldout_scans "e3g-scans --config cfg.ini --model $W/body/model.npz --out-dir $W/scans_heldout --source synthetic --seed 1000 --subjects 6"
+check "heldout_views renders scans_heldout" grep -q "^e3gen: heldout_views: running e3g-views --config cfg.ini --scans $W/scans_heldout --out $W/views_heldout" run.log
+check "sample started after train finished" after '^e3gen: sample: running' '^e3gen: train: done'
+check "sample started after heldout_views finished" after '^e3gen: sample: running' '^e3gen: heldout_views: done'
+check "sample argv: inputs and --out" argv_is e3g-sample \
+    "--config cfg.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --train $W/train --views $W/views --heldout-views $W/views_heldout --out $W/sample"
+check "sample wrote its output and stamp" test -f $W/sample/out.txt -a -f $W/.e3gen/sample.stamp
 
 # (c) Novel stages off with an empty novel_pose.
 check "novel stages did not run" sh -c "! grep -q '^e3gen: novel_' run.log"
@@ -44,6 +68,19 @@ check "status: novel_views off" grep -q '^novel_views  *off (\[train\] novel_pos
 check "status: train fresh" grep -q '^train  *fresh$' status.log
 run cfg.ini
 check "second run runs nothing" sh -c "! grep -q ': running' run.log"
+check "status: heldout and sample stages fresh" sh -c "grep -q '^heldout_scans  *fresh$' status.log &&
+    grep -q '^heldout_views  *fresh$' status.log && grep -q '^sample  *fresh$' status.log"
+printf '[sample]\ncount = 3\nheldout_subjects = 6\n' >>cfg.ini
+run cfg.ini
+check "a [sample] change reruns sample alone" sh -c "grep -q '^e3gen: sample: running' run.log &&
+    test \$(grep -c ': running' run.log) -eq 1"
+set_key cfg.ini sample heldout_subjects 2
+run cfg.ini
+# (The stand-in e3g-scans writes the same for any --subjects: heldout_views is cut off early.)
+check "[sample] heldout_subjects reruns heldout_scans with --subjects 2, and sample" sh -c "
+    grep -q -- '^e3gen: heldout_scans: running .* --subjects 2$' run.log &&
+    grep -q '^e3gen: sample: running' run.log && ! grep -q '^e3gen: train: running' run.log" ||
+    show run.log
 run cfg.ini --only novel_scans
 check "--only on an off stage fails" [ $? != 0 ]
 check "--only error names the empty key" grep -q 'novel_scans is off because \[train\] novel_pose is empty' run.log
