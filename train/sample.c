@@ -76,11 +76,19 @@ uint64_t e3g_sample_seed(const e3g_sample_config *c, int k)
 
 /* ------------------------------------------------------------------ sampling */
 
-int e3g_sample_code(const e3g_model *m, int steps, uint64_t seed, float *code, e3g_err *err)
+/* A model without a prior cannot be sampled. */
+static int check_prior(const e3g_model *m, e3g_err *err)
 {
     if (!m->unet)
         return e3g_fail(err, "the model has no diffusion UNet (the run trained no prior: [train] "
                         "prior = false): nothing to sample from");
+    return 0;
+}
+
+int e3g_sample_code(const e3g_model *m, int steps, uint64_t seed, float *code, e3g_err *err)
+{
+    if (check_prior(m, err) != 0)
+        return -1;
     const e3g_unet_config *u = e3g_unet_get_config(m->unet);
     if (u->in_channels != m->am->c || u->image_size != m->am->h || m->am->h != m->am->w)
         return e3g_fail(err, "the UNet models %d x %d^2 codes, the decoders read %d x %d x %d",
@@ -487,6 +495,8 @@ int e3g_sample_run(const e3g_sample_config *c, const e3g_sample_inputs *in, cons
     if (ho && (ho->width != tr->width || ho->height != tr->height))
         return e3g_fail(err, "held-out views are %d x %d, training views %d x %d: expected one "
                         "size", ho->width, ho->height, tr->width, tr->height);
+    if (check_prior(in->model, err) != 0)
+        return -1;
     sample_state st = {0};
     const e3g_subject *s0 = &tr->s[0];
     int64_t npix = (int64_t)tr->width * tr->height;
