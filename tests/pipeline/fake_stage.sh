@@ -33,7 +33,7 @@ while [ $# -gt 0 ]; do
     case "$prog:$flag" in
         e3g-body:--out|e3g-subdiv:--out|e3g-bake:--anchors|e3g-bake:--volume-out|e3g-bake:--uvmap)
             out_file "$1"; shift ;;
-        e3g-body:--preview|e3g-scans:--out-dir|e3g-views:--out)
+        e3g-body:--preview|e3g-scans:--out-dir|e3g-views:--out|e3g-sample:--out)
             out_dir "$1"; shift ;;
         e3g-train:--out)
             out=$1; shift ;;
