@@ -6,7 +6,9 @@
 
 #include "avatar.h"
 #include "e3g_math.h"
+#include "fid.h"
 #include "fsutil.h"
+#include "inception.h"
 #include "image.h"
 #include "json_util.h"
 #include "log.h"
@@ -53,14 +55,7 @@ int e3g_sample_config_from(const e3g_config *cfg, e3g_sample_config *c, e3g_err 
     snprintf(c->pose, sizeof c->pose, "%s", e3g_config_str(cfg, "sample", "pose"));
     if (parse_betas(e3g_config_str(cfg, "sample", "betas"), c->betas, &c->nbetas, err) != 0)
         return -1;
-    /* FID / KID against the training images: train/inception.h and train/fid.h
-     * (e3g_inception_load / _features, e3g_fid, e3g_kid) are not integrated yet. INTEGRATION
-     * POINT: load the network here, compute features of the sheet renders and of the training
-     * images in e3g_sample_run (see "FID / KID" there) and fill "fid" / "kid" of metrics.json. */
-    const char *inc = e3g_config_str(cfg, "sample", "inception");
-    if (*inc)
-        return e3g_fail(err, "[sample] inception = '%s': FID / KID are not integrated into "
-                        "e3g-sample yet; leave the key empty", inc);
+    snprintf(c->inception, sizeof c->inception, "%s", e3g_config_str(cfg, "sample", "inception"));
     return 0;
 }
 
@@ -305,9 +300,15 @@ static json_t *means_json(const sample_row *rows, int n, int heldout)
     return o;
 }
 
+/* FID and KID of the samples (without [sample] inception: NaN, reported as null). */
+typedef struct fid_result {
+    double fid, kid, kid_std;
+    int ngen, nreal;
+} fid_result;
+
 static int write_metrics(const e3g_sample_config *c, const e3g_sample_inputs *in,
                          const sample_row *rows, double pairwise, int nsheet, int nmeasure,
-                         const char *path, e3g_err *err)
+                         const fid_result *fr, const char *path, e3g_err *err)
 {
     const e3g_subjects *tr = in->train, *ho = in->heldout;
     int n = c->count, persons = 0;
@@ -335,9 +336,11 @@ static int write_metrics(const e3g_sample_config *c, const e3g_sample_inputs *in
     json_object_set_new(root, "silhouette_iou_mean", num(iou));
     json_object_set_new(root, "person_iou_threshold", json_real(E3G_SAMPLE_IOU_PERSON));
     json_object_set_new(root, "person_fraction", json_real((double)persons / n));
-    /* FID / KID: not integrated yet (e3g_sample_config_from refuses [sample] inception) */
-    json_object_set_new(root, "fid", json_null());
-    json_object_set_new(root, "kid", json_null());
+    json_object_set_new(root, "fid", num(fr->fid));
+    json_object_set_new(root, "kid", num(fr->kid));
+    json_object_set_new(root, "kid_std", num(fr->kid_std));
+    json_object_set_new(root, "fid_generated_images", json_integer(fr->ngen));
+    json_object_set_new(root, "fid_real_images", json_integer(fr->nreal));
     json_t *arr = json_array();
     for (int k = 0; k < n; k++) {
         const sample_row *r = &rows[k];
@@ -457,9 +460,59 @@ static int draw_one(const e3g_sample_config *c, const e3g_sample_inputs *in, sam
     return 0;
 }
 
+/* FID and KID (paper §4: Inception features of rendered images against the data's): the samples'
+ * contact-sheet renders against every training subject's images from the same camera indices,
+ * through the FID Inception-v3 of [sample] inception. KID: 100 subsets of up to 1000. */
+static int fid_kid(const e3g_sample_config *c, const e3g_sample_inputs *in, const sample_state *st,
+                   fid_result *fr, e3g_err *err)
+{
+    fr->fid = fr->kid = fr->kid_std = NAN;
+    fr->ngen = fr->nreal = 0;
+    if (!c->inception[0])
+        return 0;
+    e3g_inception *net = e3g_inception_load(c->inception, err);
+    if (!net)
+        return e3g_failwrap(err, "[sample] inception");
+    const e3g_subjects *tr = in->train;
+    int d = e3g_inception_dim(net), W = tr->width, H = tr->height, rc = -1;
+    int ng = c->count * st->nsheet, nr = tr->count * st->nsheet;
+    double *fg = e3g_malloc((size_t)ng * d * sizeof *fg), *fq = e3g_malloc((size_t)nr * d * sizeof *fq);
+    float *img = e3g_malloc((size_t)W * H * 3 * sizeof *img);
+    e3g_progress *pr = e3g_progress_begin("inception images", ng + nr);
+    for (int k = 0; k < ng; k++) {
+        for (int64_t p = 0; p < (int64_t)W * H * 3; p++) {
+            float x = st->imgs[k][p];
+            img[p] = x < 0 ? 0 : x > 1 ? 1 : x;
+        }
+        if (e3g_inception_features(net, img, 1, H, W, fg + (int64_t)k * d, err) != 0)
+            goto done;
+        e3g_progress_add(pr, 1);
+    }
+    for (int j = 0; j < tr->count; j++)
+        for (int v = 0; v < st->nsheet; v++) {
+            e3g_subject_image(tr, &tr->s[j], st->sheet_idx[v], img);
+            if (e3g_inception_features(net, img, 1, H, W,
+                                       fq + ((int64_t)j * st->nsheet + v) * d, err) != 0)
+                goto done;
+            e3g_progress_add(pr, 1);
+        }
+    fr->fid = e3g_fid(fg, ng, fq, nr, d, err);
+    if (isnan(fr->fid) ||
+        e3g_kid(fg, ng, fq, nr, d, 100, 1000, c->pipeline_seed ^ c->seed, &fr->kid, &fr->kid_std,
+                err) != 0)
+        goto done;
+    fr->ngen = ng, fr->nreal = nr;
+    rc = 0;
+done:
+    e3g_progress_end(pr);
+    e3g_inception_free(net);
+    free(fg), free(fq), free(img);
+    return rc ? e3g_failwrap(err, "FID / KID") : 0;
+}
+
 static int write_outputs(const e3g_sample_config *c, const e3g_sample_inputs *in,
                          const sample_state *st, double pairwise, int nmeasure,
-                         const char *out_dir, e3g_err *err)
+                         const fid_result *fr, const char *out_dir, e3g_err *err)
 {
     const e3g_subjects *tr = in->train;
     int W = tr->width, H = tr->height, nsv = st->nsheet;
@@ -483,7 +536,7 @@ static int write_outputs(const e3g_sample_config *c, const e3g_sample_inputs *in
     free(sheet);
     snprintf(path, sizeof path, "%s/metrics.json", out_dir);
     if (rc == 0)
-        rc = write_metrics(c, in, st->rows, pairwise, nsv, nmeasure, path, err);
+        rc = write_metrics(c, in, st->rows, pairwise, nsv, nmeasure, fr, path, err);
     return rc;
 }
 
@@ -543,12 +596,18 @@ int e3g_sample_run(const e3g_sample_config *c, const e3g_sample_inputs *in, cons
         e3g_progress_add(pr, 1);
     }
     e3g_progress_end(pr);
-    /* FID / KID (not integrated yet): features of st.imgs and of the training images here. */
     double pairwise = e3g_sample_pairwise_psnr((const float *const *)st.imgs, c->count,
                                                st.nsheet, npix * 3);
-    if (write_outputs(c, in, &st, pairwise, nmeasure, out_dir, err) != 0)
+    fid_result fr;
+    if (fid_kid(c, in, &st, &fr, err) != 0 ||
+        write_outputs(c, in, &st, pairwise, nmeasure, &fr, out_dir, err) != 0)
         goto done;
     log_figures(c, in, st.rows, pairwise);
+    if (c->inception[0])
+        e3g_info("FID %.3f, KID %.5f +- %.5f (%d generated images, %d real)", fr.fid, fr.kid,
+                 fr.kid_std, fr.ngen, fr.nreal);
+    else
+        e3g_info("FID / KID: not computed (no [sample] inception weights)");
     rc = 0;
 done:
     state_free(&st, c, in);

@@ -13,7 +13,9 @@
  *     views; the fraction of samples at IoU >= 0.8.
  * Sample k's noise comes from a seed of ([pipeline] seed, [sample] seed, k) alone, so it is the
  * same whatever the count; everything is bit-identical for any thread count.
- * Not here: FID / KID (train/fid.h, integrated by the lead: see e3g_sample_config_from),
+ * FID / KID (with [sample] inception): the contact-sheet renders of the samples against the
+ * training subjects' images from the same camera indices, through train/inception.h, fid.h.
+ * Not here:
  * option parsing (sample_main.c). */
 #ifndef E3G_TRAIN_SAMPLE_H
 #define E3G_TRAIN_SAMPLE_H
@@ -38,10 +40,10 @@ typedef struct e3g_sample_config {
     double betas[10];       /* the sheet body's shape, when nbetas > 0 */
     int nbetas;
     int max_subjects;       /* [train] max_subjects: the training subjects the model saw */
+    char inception[4096];   /* FID Inception-v3 weights .npz (train/inception.h); empty: no FID */
 } e3g_sample_config;
 
-/* The [sample] section (and [pipeline] seed, [train] max_subjects) of a validated config. A set
- * [sample] inception is an error until FID / KID are integrated. */
+/* The [sample] section (and [pipeline] seed, [train] max_subjects) of a validated config. */
 int e3g_sample_config_from(const e3g_config *cfg, e3g_sample_config *c, e3g_err *err);
 
 /* The noise seed of sample k. */

@@ -318,9 +318,8 @@ static void test_config(void **state)
     assert_non_null(strstr(err.msg, "[sample] betas = '1 x'"));
     e3g_config_free(cfg);
     assert_int_equal(e3g_config_parse("[sample]\ninception = inc.npz\n", "c.ini", &cfg, &err), 0);
-    assert_int_equal(e3g_sample_config_from(cfg, &c, &err), -1);
-    assert_non_null(strstr(err.msg, "[sample] inception = 'inc.npz'"));
-    assert_non_null(strstr(err.msg, "not integrated"));
+    assert_int_equal(e3g_sample_config_from(cfg, &c, &err), 0);
+    assert_string_equal(c.inception, "inc.npz");
     e3g_config_free(cfg);
 }
 

@@ -1,12 +1,12 @@
 #!/bin/sh
 # test_sample_stage.sh — e3g-sample end to end on a tiny data set (2 training and 2 held-out
-# synthetic subjects, 6 views of 64^2) and a model.npz of random weights made by the helper
-# test_sample_mkmodel (until e3g-train writes one, the model's weights are random: this checks
-# the mechanics, not the quality): every output is written and reads back in the avatar layout;
-# metrics.json holds its fields with sane values; sample k is the same bits for any --count and
-# for 1 or 2 threads; --seed changes the samples; bad inputs (no model.npz, a model of another
-# [train] configuration, a model without a prior, [sample] inception set) exit non-zero with a
-# message naming the file and key, and write nothing.
+# synthetic subjects, 6 views of 64^2) and the model.npz of a 4-iteration e3g-train run (far
+# from trained: this checks the mechanics, not the quality): every output is written and reads
+# back in the avatar layout; metrics.json holds its fields with sane values; sample k is the
+# same bits for any --count and for 1 or 2 threads; --seed changes the samples; FID / KID with
+# the test Inception network; bad inputs (no model.npz, a model of another [train]
+# configuration, a model without a prior, a missing [sample] inception file) exit non-zero with
+# a message naming the file and key, and write nothing.
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin sample
 B="${E3G_BUILD_ROOT:?}"
@@ -31,6 +31,9 @@ resolution = 64
 sheet_identities = 0
 [train]
 code_size = 16
+holdout_views = 1
+eval_every = 0
+checkpoint_every = 0
 unet_base = 16
 unet_mult = 1 2
 unet_attention = 8
@@ -54,8 +57,9 @@ MODEL_INPUTS="--model $W/body/model.npz --dense $W/subdiv/dense.npz \
 --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz"
 mkdir -p $W/train
 # shellcheck disable=SC2086
-"$B/tests/test_sample_mkmodel" --config tiny.ini $MODEL_INPUTS --out $W/train/model.npz >mk.log 2>&1
-check "the helper writes a model.npz" test -s $W/train/model.npz || show mk.log
+"$B/train/e3g-train" --config tiny.ini $MODEL_INPUTS --views $W/views --out $W/train \
+    --iterations 4 >mk.log 2>&1
+check "a 4-iteration training writes train/model.npz" test -s $W/train/model.npz || show mk.log
 
 SAMPLE="$B/train/e3g-sample"
 # shellcheck disable=SC2086
@@ -89,7 +93,7 @@ import json, math
 m = json.load(open('a/metrics.json'))
 assert m['count'] == 3 and len(m['samples']) == 3 and m['training_subjects'] == 2
 assert m['heldout_subjects'] == 2 and m['measure_views'] == 3 and m['sheet_views'] == 3
-assert m['model_iteration'] == 7 and m['ddim_steps'] == 50
+assert m['model_iteration'] == 4 and m['ddim_steps'] == 50
 for key in ('nearest_training', 'nearest_heldout'):
     assert 5 < m[key]['psnr_mean'] < 60 and 0 < m[key]['ssim_mean'] <= 1, m[key]
 gap = m['nearest_training']['psnr_mean'] - m['nearest_heldout']['psnr_mean']
@@ -151,10 +155,22 @@ check "[train] prior = false: exit 1, no UNet to sample with" \
 check "[train] prior = false: nothing written" test ! -e h
 { cat tiny.ini; printf 'inception = inception.npz\n'; } > inception.ini
 sample i --config inception.ini >i.log 2>&1
-check "[sample] inception set: exit 1, FID/KID not integrated yet" \
-    sh -c "test $? -eq 1 && grep -q \"\[sample\] inception = 'inception.npz': FID / KID are not integrated\" i.log" ||
-    show i.log
-check "[sample] inception set: nothing written" test ! -e i
+check "[sample] inception names a missing file: exit 1 naming it" \
+    sh -c "test $? -eq 1 && grep -q 'inception.npz' i.log" || show i.log
+check "[sample] inception names a missing file: nothing written" test ! -e i
+# FID / KID with the test network (the width/16 random Inception of tests/fixtures/inception)
+{ cat tiny.ini; printf 'inception = %s\n' "$SRC/tests/fixtures/inception/inception_tiny.npz"; } \
+    > fid.ini
+sample f --config fid.ini >f.log 2>&1
+check "[sample] inception: FID and KID computed and logged" \
+    sh -c "test $? -eq 0 && grep -q 'FID [0-9.]*, KID' f.log" || show f.log
+check "[sample] inception: metrics.json holds finite FID >= 0 and KID over 3 x 3 vs 2 x 3 images" "$PY" -c "
+import json, math
+m = json.load(open('f/metrics.json'))
+assert math.isfinite(m['fid']) and m['fid'] >= 0 and math.isfinite(m['kid']), m
+assert m['fid_generated_images'] == 9 and m['fid_real_images'] == 6, m
+assert json.load(open('a/metrics.json'))['fid'] is None
+"
 "$SAMPLE" --config tiny.ini $MODEL_INPUTS --views $W/views --out j >j.log 2>&1
 check "no --train: usage error, exit 2" test $? -eq 2
 "$SAMPLE" --config tiny.ini $MODEL_INPUTS --train $W/train --views $W/views --out j --count 0 \

@@ -37,6 +37,11 @@ resolution = 64
 sheet_identities = 0
 [train]
 code_size = 32
+unet_base = 16
+unet_mult = 1 2
+unet_attention = 16
+unet_heads = 2
+unet_groups = 8
 batch = 2
 iterations = 6
 holdout_views = 1

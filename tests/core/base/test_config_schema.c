@@ -116,6 +116,8 @@ static const mirror mirrors[] = {
     {"dataset/e3g-views", "--elevations", "views", "elevations", "--scans /nonexistent --out /nonexistent/v --ids a"},
     {"dataset/e3g-views", "--resolution", "views", "resolution", "--scans /nonexistent --out /nonexistent/v --ids a"},
     {"train/e3g-train", "--iterations", "train", "iterations", "--model /nonexistent.npz --dense /nonexistent.npz --volume /nonexistent.npz --anchors /nonexistent.npz --views /nonexistent --out /nonexistent/t"},
+    {"train/e3g-sample", "--seed", "sample", "seed", "--model /nonexistent.npz --dense /nonexistent.npz --volume /nonexistent.npz --anchors /nonexistent.npz --train /nonexistent --views /nonexistent --out /nonexistent/s"},
+    {"train/e3g-sample", "--count", "sample", "count", "--model /nonexistent.npz --dense /nonexistent.npz --volume /nonexistent.npz --anchors /nonexistent.npz --train /nonexistent --views /nonexistent --out /nonexistent/s"},
 };
 
 /* Runs PROG ARGS OPT VALUE; the exit status, and stderr into err. */
