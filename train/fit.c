@@ -768,7 +768,8 @@ static int diffusion_step(e3g_fit *f, int update_stats, e3g_err *err)
         e3g_fail(err, "diffusion: %s", e3g_nn_graph_error(gd));
         goto done;
     }
-    float scale = 1.0f / (float)B;   /* the loss is a mean over the batch */
+    /* the loss is a mean over the batch; diffusion_loss carries the reference's scale 20 */
+    float scale = (float)(f->c.diffusion_weight / 20.0) / (float)B;
     for (int b = b0; b < b0 + nloc; b++) {
         e3g_nn_graph_reset(gu);
         e3g_nn_tensor *x0 = e3g_nn_tensor_new(gu, 1, am->c, am->h, am->w);
