@@ -118,6 +118,7 @@ int e3g_fit_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err)
     c->seed = (uint64_t)e3g_config_int(cfg, "pipeline", "seed");
     c->prior = e3g_config_bool(cfg, "train", "prior");
     c->unet_lr = get_float(cfg, "unet_lr");
+    get_int(cfg, "unet_warmup", &c->unet_warmup);
     get_int(cfg, "diffusion_T", &c->diffusion_T);
     c->beta_start = get_float(cfg, "beta_start");
     c->beta_end = get_float(cfg, "beta_end");
@@ -727,14 +728,14 @@ static void weights_at(const e3g_fit *f, int64_t iter, double *pix, double *off,
     *per = f->vgg ? f->c.perceptual_weight * h : f->c.dssim_weight;
 }
 
-/* The learning-rate factor of iteration it shared by decoder and UNet: mmcv's linear warm-up
- * from warmup_ratio, then x decoder_decay from decoder_decay_at. */
-static double lr_factor(const e3g_fit *f, int64_t it)
+/* The learning-rate factor of iteration it for decoder and UNet: mmcv's linear warm-up over
+ * warmup iterations from warmup_ratio, then x decoder_decay from decoder_decay_at. */
+static double lr_factor(const e3g_fit *f, int64_t it, int warmup)
 {
     const e3g_fit_config *c = &f->c;
     double k = 1.0;
-    if (c->warmup > 0 && it < c->warmup)
-        k *= 1.0 - (1.0 - (double)it / c->warmup) * (1.0 - c->warmup_ratio);
+    if (warmup > 0 && it < warmup)
+        k *= 1.0 - (1.0 - (double)it / warmup) * (1.0 - c->warmup_ratio);
     if (c->decoder_decay_at > 0 && it >= c->decoder_decay_at)
         k *= c->decoder_decay;
     return k;
@@ -821,7 +822,7 @@ static int diffusion_step(e3g_fit *f, int update_stats, e3g_err *err)
         o += (int)k;
     }
     e3g_nn_adam_set_lr(f->uadam, f->c.unet.group,
-                       (float)(f->c.unet_lr * lr_factor(f, f->iter)));
+                       (float)(f->c.unet_lr * lr_factor(f, f->iter, f->c.unet_warmup)));
     e3g_nn_adam_step(f->uadam);
     /* the gradient on the raw codes through the activation */
     if (e3g_nn_backward_seed(gd, code, dcode, err) != 0 || e3g_nn_graph_error(gd)[0]) {
@@ -993,7 +994,7 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
         f->steps[b]++;
     }
     if (final) {
-        double lr = c->decoder_lr * lr_factor(f, it);
+        double lr = c->decoder_lr * lr_factor(f, it, c->warmup);
         e3g_nn_adam_set_lr(f->adam, E3G_AM_DECODER_GROUP, (float)lr);
         e3g_nn_adam_step(f->adam);
     }

@@ -45,6 +45,7 @@ typedef struct e3g_fit_config {
     int prior;                 /* 0: fitting only (no UNet) */
     e3g_unet_config unet;      /* in/out = code_channels, image_size = code_size */
     float unet_lr;             /* 1e-4 */
+    int unet_warmup;           /* 500 */
     int diffusion_T; float beta_start, beta_end;    /* 1000, 1e-4, 2e-2 */
     float diffusion_weight;    /* 20 (x 0.5 x sqrt(a (1 - a))) */
     float ema_kimg, ema_rampup;                      /* 4, 0.05 */
