@@ -104,6 +104,7 @@ unit_tests = {
   'train/test_plot' : [plot_dep, testartifact_dep],
   'train/test_diffusion' : [train_dep],
   'core/io/test_array_checks' : [io_dep],
+  'train/nn/test_nn_fast' : [nn_dep],
 }
 if cmocka_dep.found()
   foreach path, deps : unit_tests

@@ -132,6 +132,7 @@ static void *arena_take(e3g_nn_graph *g, size_t bytes, int raw)
 }
 
 void *nn_alloc(e3g_nn_graph *g, size_t bytes) { return arena_take(g, bytes, 0); }
+void *nn_alloc_raw(e3g_nn_graph *g, size_t bytes) { return arena_take(g, bytes, 1); }
 
 float *e3g_nn_scratch(e3g_nn_graph *g, int64_t count)
 {

@@ -99,7 +99,8 @@ int e3g_nn_backward_multi(e3g_nn_graph *g, int count, e3g_nn_tensor *const *ts,
  * Every op returns a new arena tensor, or NULL (error recorded in the graph). */
 
 /* x (N,Cin,H,W), w (Cout,Cin,k,k), b (Cout,1,1,1) or NULL. Zero padding. im2col + sgemm, 1x1
- * stride-1 unpadded convolutions go straight to sgemm. */
+ * stride-1 unpadded convolutions go straight to sgemm, 3x3 stride-1 pad-1 ones through Winograd
+ * F(4x4, 3x3) (fewer multiplications; low bits differ from im2col). */
 e3g_nn_tensor *e3g_nn_conv2d(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tensor *w,
                              e3g_nn_tensor *b, int stride, int pad);
 /* x (N,In,1,1), w (Out,In,1,1), b (Out,1,1,1) or NULL -> (N,Out,1,1). */

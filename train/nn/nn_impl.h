@@ -46,6 +46,8 @@ struct e3g_nn_graph {
 e3g_nn_tensor *nn_fail(e3g_nn_graph *g, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 /* Aligned, zeroed arena memory. */
 void *nn_alloc(e3g_nn_graph *g, size_t bytes);
+/* Aligned arena memory left uninitialised, for buffers an op overwrites in full. */
+void *nn_alloc_raw(e3g_nn_graph *g, size_t bytes);
 /* An output tensor whose needs_grad is the OR of the inputs'. */
 e3g_nn_tensor *nn_out(e3g_nn_graph *g, int n, int c, int h, int w, e3g_nn_tensor *a,
                       e3g_nn_tensor *b, e3g_nn_tensor *c2);
@@ -75,5 +77,13 @@ float *nn_workspace(int slot, size_t floats);
 /* Test-only hook (ops_conv.c): target output pixels per conv work item, so the tests can force
  * many small bands; cols <= 0 restores the default 2048. */
 void e3g_nn_set_conv_band_cols_for_tests(int cols);
+
+/* ops_winograd.c: the 3x3 stride-1 pad-1 convolution by Winograd F(4x4, 3x3), which conv2d
+ * takes when nn_conv_winograd_applies; band_cols: target output pixels per work item. Inputs
+ * checked by conv2d. The test-only hook turns it off (on 0) to compare with im2col. */
+int nn_conv_winograd_applies(const e3g_nn_tensor *x, const e3g_nn_tensor *w, int stride, int pad);
+e3g_nn_tensor *nn_conv3x3_winograd(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tensor *w,
+                                   e3g_nn_tensor *b, int band_cols);
+void e3g_nn_set_conv_winograd_for_tests(int on);
 
 #endif

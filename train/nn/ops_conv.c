@@ -1,5 +1,6 @@
 /* ops_conv.c — conv2d (k x k, stride, zero padding) through im2col + OpenBLAS sgemm, the 1x1
- * case straight through sgemm, and linear. Work is split into (image, band of output rows)
+ * case straight through sgemm, and linear; 3x3 stride-1 pad-1 convolutions go to Winograd
+ * (ops_winograd.c). Work is split into (image, band of output rows)
  * items whose size depends on the shapes only; each item builds its own im2col slice in a
  * per-thread workspace. Backward scatters into the input gradient in two passes (even bands, then
  * odd bands) so neighbouring bands, which share input rows, never write at the same time; weight
@@ -263,6 +264,8 @@ e3g_nn_tensor *e3g_nn_conv2d(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tensor *w
     if (b && (b->n != w->n || e3g_nn_numel(b) != w->n))
         return nn_fail(g, "nn conv2d: bias (%d,%d,%d,%d): expected (%d,1,1,1)", b->n, b->c,
                        b->h, b->w, w->n);
+    if (nn_conv_winograd_applies(x, w, stride, pad))
+        return nn_conv3x3_winograd(g, x, w, b, conv_band_cols);
     conv_ctx c = {.x = x, .w = w, .b = b, .cin = x->c, .h = x->h, .wd = x->w, .cout = w->n,
                   .k = w->h, .s = stride, .p = pad};
     c.ho = (x->h + 2 * pad - c.k) / stride + 1;

@@ -1,0 +1,139 @@
+/* test_nn_fast.c — train/nn's fast paths against the plain ones they replace: the Winograd 3x3
+ * convolution against im2col (forward, input, weight and bias gradients, several band sizes,
+ * borders of every remainder mod 4), each bit-identical for 1 and 2 threads. The finite-difference
+ * checks of every op, fast paths included, are in test_nn.c. Shapes are small for ASan runs. */
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <setjmp.h>
+#include <cmocka.h>
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "nn.h"
+#include "nn_impl.h"
+#include "threads.h"
+
+static uint64_t rng_state = 777;
+
+static float frand(void) /* U(-1, 1) */
+{
+    rng_state = rng_state * 6364136223846793005ull + 1442695040888963407ull;
+    return (float)((double)(rng_state >> 40) / (double)(1ull << 24) * 2.0 - 1.0);
+}
+
+static e3g_nn_tensor *leaf(e3g_nn_params *P, const char *name, int n, int c, int h, int w)
+{
+    e3g_err err;
+    e3g_nn_tensor *t = e3g_nn_param(P, name, n, c, h, w, 0, E3G_NN_INIT_ZERO, 0, &err);
+    assert_non_null(t);
+    for (int64_t i = 0; i < e3g_nn_numel(t); i++)
+        t->v[i] = frand();
+    return t;
+}
+
+static float *copy_of(const float *v, int64_t n)
+{
+    float *c = malloc((size_t)n * sizeof *c);
+    memcpy(c, v, (size_t)n * sizeof *c);
+    return c;
+}
+
+/* max |a - b| / max(1, max |b|) */
+static double rel_err(const float *a, const float *b, int64_t n)
+{
+    double d = 0.0, m = 1.0;
+    for (int64_t i = 0; i < n; i++) {
+        d = fmax(d, fabs((double)a[i] - b[i]));
+        m = fmax(m, fabs((double)b[i]));
+    }
+    return d / m;
+}
+
+/* ------------------------------------------------------------------ Winograd vs im2col */
+
+typedef struct {
+    float *y, *dx, *dw, *db;
+} conv_result;
+
+static conv_result conv_run(e3g_nn_tensor *x, e3g_nn_tensor *w, e3g_nn_tensor *b,
+                            const float *seed, int winograd, int band_cols, int threads)
+{
+    e3g_threads_set(threads);
+    e3g_nn_set_conv_winograd_for_tests(winograd);
+    e3g_nn_set_conv_band_cols_for_tests(band_cols);
+    e3g_nn_graph *g = e3g_nn_graph_create(0);
+    memset(x->g, 0, (size_t)e3g_nn_numel(x) * sizeof(float));
+    memset(w->g, 0, (size_t)e3g_nn_numel(w) * sizeof(float));
+    memset(b->g, 0, (size_t)e3g_nn_numel(b) * sizeof(float));
+    e3g_nn_tensor *y = e3g_nn_conv2d(g, x, w, b, 1, 1);
+    assert_non_null(y);
+    e3g_err err;
+    assert_int_equal(e3g_nn_backward_seed(g, y, seed, &err), 0);
+    conv_result r = {copy_of(y->v, e3g_nn_numel(y)), copy_of(x->g, e3g_nn_numel(x)),
+                     copy_of(w->g, e3g_nn_numel(w)), copy_of(b->g, e3g_nn_numel(b))};
+    e3g_nn_graph_free(g);
+    e3g_nn_set_conv_band_cols_for_tests(0);
+    e3g_nn_set_conv_winograd_for_tests(1);
+    e3g_threads_set(0);
+    return r;
+}
+
+static void conv_result_free(conv_result *r)
+{
+    free(r->y), free(r->dx), free(r->dw), free(r->db);
+}
+
+static void winograd_case(int n, int cin, int h, int wd, int cout, int band_cols)
+{
+    e3g_nn_params *P = e3g_nn_params_create(1);
+    e3g_nn_tensor *x = leaf(P, "x", n, cin, h, wd), *w = leaf(P, "w", cout, cin, 3, 3);
+    e3g_nn_tensor *b = leaf(P, "b", cout, 1, 1, 1);
+    int64_t ny = (int64_t)n * cout * h * wd;
+    float *seed = malloc((size_t)ny * sizeof *seed);
+    for (int64_t i = 0; i < ny; i++)
+        seed[i] = frand();
+    /* x, w, b are parameters: their g arrays belong to the store and receive the gradients */
+    conv_result ref = conv_run(x, w, b, seed, 0, 0, 1);
+    conv_result fast = conv_run(x, w, b, seed, 1, band_cols, 1);
+    conv_result fast2 = conv_run(x, w, b, seed, 1, band_cols, 2);
+    /* F(4x4, 3x3) in float32: transform constants up to 8 and 1/24 cost a few ulps per sum of
+     * 9 * cin products; 2e-5 of the largest magnitude is ~150 ulps of it. */
+    const double tol = 2e-5;
+    double ey = rel_err(fast.y, ref.y, ny);
+    double ex = rel_err(fast.dx, ref.dx, e3g_nn_numel(x));
+    double ew = rel_err(fast.dw, ref.dw, e3g_nn_numel(w));
+    double eb = rel_err(fast.db, ref.db, e3g_nn_numel(b));
+    if (ey > tol || ex > tol || ew > tol || eb > tol)
+        fail_msg("winograd n%d cin%d %dx%d cout%d bands %d: relative errors y %.3g dx %.3g "
+                 "dw %.3g db %.3g > %.3g", n, cin, h, wd, cout, band_cols, ey, ex, ew, eb, tol);
+    assert_memory_equal(fast.y, fast2.y, (size_t)ny * sizeof(float));
+    assert_memory_equal(fast.dx, fast2.dx, (size_t)e3g_nn_numel(x) * sizeof(float));
+    assert_memory_equal(fast.dw, fast2.dw, (size_t)e3g_nn_numel(w) * sizeof(float));
+    assert_memory_equal(fast.db, fast2.db, (size_t)e3g_nn_numel(b) * sizeof(float));
+    conv_result_free(&ref), conv_result_free(&fast), conv_result_free(&fast2);
+    free(seed);
+    e3g_nn_params_free(P);
+}
+
+static void test_winograd_vs_im2col(void **state)
+{
+    (void)state;
+    winograd_case(2, 5, 13, 10, 7, 0);    /* remainders 1 and 2 of the 4x4 tiles */
+    winograd_case(2, 5, 13, 10, 7, 16);   /* one tile row per band */
+    winograd_case(1, 3, 2, 3, 4, 0);      /* smaller than one tile */
+    winograd_case(3, 16, 8, 8, 16, 0);
+    winograd_case(2, 4, 11, 7, 3, 40);    /* remainder 3, bands of several rows */
+    winograd_case(1, 33, 16, 16, 20, 64); /* channel runs not a multiple of 16 */
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_winograd_vs_im2col),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
