@@ -4,7 +4,11 @@
  * `small`, `paper` and default configurations. The default UNet is taken to be `small` (the
  * train stage's config does not exist yet). Prints `name: value unit` lines.
  * E3G_BENCH_REPS overrides the repetitions; E3G_BENCH_PARTS picks parts (a comma list of conv,
- * small, default, paper; all by default). The paper step is timed once after one untimed step. */
+ * small, default, paper; all by default). The paper step is timed once after one untimed step.
+ * Right after our small and paper steps, the PyTorch twin of the same UNet and step
+ * (tests/bench/torch_unet.py, found through $E3G_TORCH_UNET, $E3G_SOURCE_ROOT or this file's
+ * path) runs in a child with the same thread count: its step time and peak memory are printed
+ * beside ours with the speed-up, or one `skipped` line where python3 or torch is absent. */
 #include "log.h"
 #include "nn.h"
 #include "nn_optim.h"
@@ -16,6 +20,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/resource.h>
+#include <unistd.h>
 
 static int reps(int dflt)
 {
@@ -90,7 +95,8 @@ static void bench_conv(const char *name, int N, int cin, int cout, int k, int S,
     e3g_nn_params_free(P);
 }
 
-static void bench_unet(const char *name, const e3g_unet_config *c, int batch, int steps)
+/* One UNet training step, best of `steps` after one untimed step; returns the best in ms. */
+static double bench_unet(const char *name, const e3g_unet_config *c, int batch, int steps)
 {
     e3g_err err;
     e3g_nn_params *P = e3g_nn_params_create(1);
@@ -144,6 +150,83 @@ static void bench_unet(const char *name, const e3g_unet_config *c, int batch, in
     e3g_nn_adam_free(opt);
     e3g_unet_free(u);
     e3g_nn_params_free(P);
+    return best * 1e3;
+}
+
+/* tests/bench/torch_unet.py: $E3G_TORCH_UNET, else under $E3G_SOURCE_ROOT, else next to this
+ * file, whose path the compiler gives relative to the build root (two folders above the
+ * executable, build/tests/bench/bench_nn) or absolute. */
+static void torch_script(char *out, size_t cap)
+{
+    const char *env = getenv("E3G_TORCH_UNET"), *root = getenv("E3G_SOURCE_ROOT");
+    if (env && *env) {
+        snprintf(out, cap, "%s", env);
+        return;
+    }
+    if (root && *root) {
+        snprintf(out, cap, "%s/tests/bench/torch_unet.py", root);
+        return;
+    }
+    char file[1024];
+    snprintf(file, sizeof file, "%s", __FILE__);
+    char *slash = strrchr(file, '/');
+    if (slash)
+        slash[1] = 0;
+    else
+        file[0] = 0;
+    if (file[0] == '/') {
+        snprintf(out, cap, "%storch_unet.py", file);
+        return;
+    }
+    char exe[1024];
+    ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 1);
+    exe[n > 0 ? n : 0] = 0;
+    for (int up = 0; up < 3; up++) {   /* bench_nn, bench, tests */
+        char *s = strrchr(exe, '/');
+        if (s)
+            *s = 0;
+    }
+    snprintf(out, cap, "%s/%storch_unet.py", exe[0] ? exe : ".", file);
+}
+
+/* The same step in PyTorch (tests/bench/torch_unet.py run by /usr/bin/python3 in a child, right
+ * after ours), its figures passed through, and our speed-up over it; one `skipped` line where
+ * python or torch is absent. */
+static void bench_torch(const char *name, int batch, int steps, double ours_ms)
+{
+    char script[2048], cmd[4096], line[512];
+    torch_script(script, sizeof script);
+    if (access(script, R_OK) != 0 || access("/usr/bin/python3", X_OK) != 0) {
+        printf("torch_unet_%s: skipped (no %s or no /usr/bin/python3)\n", name, script);
+        return;
+    }
+    snprintf(cmd, sizeof cmd, "/usr/bin/python3 '%s' --config %s --batch %d --reps %d "
+             "--threads %d 2>&1", script, name, batch, steps, e3g_threads_get());
+    fflush(stdout);
+    FILE *p = popen(cmd, "r");
+    if (!p) {
+        printf("torch_unet_%s: skipped (cannot start /usr/bin/python3)\n", name);
+        return;
+    }
+    double torch_ms = -1.0;
+    char key[128], last[512] = "";
+    snprintf(key, sizeof key, "torch_unet_%s_step: ", name);
+    while (fgets(line, sizeof line, p)) {
+        if (strncmp(line, "torch_unet_", 11) == 0)
+            fputs(line, stdout);
+        else
+            snprintf(last, sizeof last, "%s", line);
+        if (strncmp(line, key, strlen(key)) == 0)
+            torch_ms = atof(line + strlen(key));
+    }
+    int rc = pclose(p);
+    if (torch_ms <= 0.0) {
+        last[strcspn(last, "\n")] = 0;
+        printf("torch_unet_%s: skipped (python exit %d: %s)\n", name, rc, last);
+        return;
+    }
+    printf("unet_%s_speedup_vs_torch: %.2f x\n", name, torch_ms / ours_ms);
+    fflush(stdout);
 }
 
 static int want(const char *part)
@@ -168,11 +251,11 @@ int main(void)
     e3g_unet_config c;
     e3g_unet_config_small(&c);
     if (want("small"))
-        bench_unet("small", &c, 4, r);
+        bench_torch("small", 4, r, bench_unet("small", &c, 4, r));
     if (want("default"))
         bench_unet("default", &c, 4, r);   /* default = small until the train config exists */
     e3g_unet_config_paper(&c);
     if (want("paper"))
-        bench_unet("paper", &c, 1, 1);
+        bench_torch("paper", 1, 1, bench_unet("paper", &c, 1, 1));
     return 0;
 }
