@@ -20,6 +20,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/resource.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 static int reps(int dflt)
@@ -222,7 +223,8 @@ static void bench_torch(const char *name, int batch, int steps, double ours_ms)
     int rc = pclose(p);
     if (torch_ms <= 0.0) {
         last[strcspn(last, "\n")] = 0;
-        printf("torch_unet_%s: skipped (python exit %d: %s)\n", name, rc, last);
+        printf("torch_unet_%s: skipped (python exit %d: %s)\n", name,
+               WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, last);
         return;
     }
     printf("unet_%s_speedup_vs_torch: %.2f x\n", name, torch_ms / ours_ms);

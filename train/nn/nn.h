@@ -110,6 +110,14 @@ e3g_nn_tensor *e3g_nn_linear(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tensor *w
 /* GroupNorm over (C/groups, H, W) per item; gamma, beta (C,1,1,1) or NULL. */
 e3g_nn_tensor *e3g_nn_group_norm(e3g_nn_graph *g, e3g_nn_tensor *x, int groups,
                                  e3g_nn_tensor *gamma, e3g_nn_tensor *beta, float eps);
+/* GroupNorm, scale-shift and SiLU in one op (the UNet's norm layers):
+ * y = act((GN(x) * gamma + beta) * (1 + scale) + shift), [scale | shift] = ss (N, 2C, 1, 1) per
+ * item and channel (NULL: scale 0, shift 0), act SiLU when silu != 0, else the identity. The
+ * same values as group_norm, mul, add and silu in turn up to rounding, with one output tensor
+ * instead of four: backward recomputes the normalised values from x. */
+e3g_nn_tensor *e3g_nn_group_norm_act(e3g_nn_graph *g, e3g_nn_tensor *x, int groups,
+                                     e3g_nn_tensor *gamma, e3g_nn_tensor *beta, float eps,
+                                     e3g_nn_tensor *ss, int silu);
 /* BatchNorm over (N, H, W) per channel. training: batch statistics (biased variance normalises,
  * the running variance takes the unbiased one, as PyTorch), running stats updated with momentum
  * when the graph records; eval: running statistics. running_* are (C,1,1,1) buffers. */

@@ -339,3 +339,170 @@ e3g_nn_tensor *e3g_nn_batch_norm(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tenso
         nd->ptr = c;
     return c->y;
 }
+
+/* ------------------------------------------------------------------ fused GroupNorm, scale-shift,
+ * SiLU (the UNet's norm layers): per (item, group) chunk, one pass for the statistics and one
+ * for the output; backward recomputes the normalised values from x and the saved statistics
+ * (two passes, the group's pre-activation gradients kept in a per-thread workspace), so none of
+ * the three intermediate tensors of the separate ops, nor their gradients, exists. */
+
+typedef struct {
+    e3g_nn_tensor *x, *gm, *bt, *ss, *y;
+    int groups, cpg, silu;
+    int64_t hw;
+    float eps;
+    float *mean, *rstd;   /* N * groups */
+    double *pg, *pb;      /* backward: per (item, channel) partials of the gamma, beta gradients */
+} gna_ctx;
+
+/* The per-channel factors of chunk i: z = x * a + b before the activation; sc, u0 = 1 + scale
+ * and the affine of x -> gamma * xhat + beta as (ua, ub). */
+typedef struct {
+    float a, b, sc, ua, ub;
+} gna_chan;
+
+static gna_chan gna_channel(const gna_ctx *c, int n, int ch, float mu, float rs)
+{
+    int C = c->x->c;
+    float ga = c->gm ? c->gm->v[ch] : 1.0f, be = c->bt ? c->bt->v[ch] : 0.0f;
+    float sc = c->ss ? 1.0f + c->ss->v[(int64_t)n * 2 * C + ch] : 1.0f;
+    float sh = c->ss ? c->ss->v[(int64_t)n * 2 * C + C + ch] : 0.0f;
+    gna_chan k;
+    k.ua = rs * ga, k.ub = be - mu * k.ua;
+    k.sc = sc;
+    k.a = k.ua * sc, k.b = k.ub * sc + sh;
+    return k;
+}
+
+static void gna_fwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    gna_ctx *c = vc;
+    int64_t m = c->cpg * c->hw;
+    for (int64_t i = i0; i < i1; i++) {
+        const float *x = c->x->v + i * m;
+        float *y = c->y->v + i * m;
+        double s = 0.0, s2 = 0.0;
+        for (int64_t j = 0; j < m; j++)
+            s += x[j];
+        double mu = s / (double)m;
+        for (int64_t j = 0; j < m; j++)
+            s2 += (x[j] - mu) * (x[j] - mu);
+        float rs = (float)(1.0 / sqrt(s2 / (double)m + c->eps));
+        c->mean[i] = (float)mu, c->rstd[i] = rs;
+        int n = (int)(i / c->groups), cbase = (int)(i % c->groups) * c->cpg;
+        for (int k = 0; k < c->cpg; k++) {
+            gna_chan f = gna_channel(c, n, cbase + k, (float)mu, rs);
+            const float *xr = x + k * c->hw;
+            float *yr = y + k * c->hw;
+            if (c->silu)
+                for (int64_t j = 0; j < c->hw; j++) {
+                    float z = xr[j] * f.a + f.b;
+                    yr[j] = z / (1.0f + expf(-z));
+                }
+            else
+                for (int64_t j = 0; j < c->hw; j++)
+                    yr[j] = xr[j] * f.a + f.b;
+        }
+    }
+}
+
+static void gna_bwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    gna_ctx *c = vc;
+    int C = c->x->c;
+    int64_t m = c->cpg * c->hw;
+    float *dxh = nn_workspace(0, (size_t)m);   /* gradient of xhat */
+    for (int64_t i = i0; i < i1; i++) {
+        const float *x = c->x->v + i * m, *dy = c->y->g + i * m;
+        float mu = c->mean[i], rs = c->rstd[i];
+        int n = (int)(i / c->groups), cbase = (int)(i % c->groups) * c->cpg;
+        double sd = 0.0, sdx = 0.0;   /* sums of dxhat and dxhat * xhat over the group */
+        for (int k = 0; k < c->cpg; k++) {
+            int ch = cbase + k;
+            gna_chan f = gna_channel(c, n, ch, mu, rs);
+            float ga = c->gm ? c->gm->v[ch] : 1.0f;
+            double sz = 0.0, szu = 0.0, sdu = 0.0, sdux = 0.0, skd = 0.0, skdx = 0.0;
+            for (int64_t j = k * c->hw; j < (k + 1) * c->hw; j++) {
+                float xh = (x[j] - mu) * rs, u = x[j] * f.ua + f.ub, dz = dy[j];
+                if (c->silu) {
+                    float z = x[j] * f.a + f.b, sg = 1.0f / (1.0f + expf(-z));
+                    dz *= sg * (1.0f + z * (1.0f - sg));
+                }
+                float du = dz * f.sc, d = du * ga;
+                sz += dz, szu += (double)dz * u;
+                sdu += du, sdux += (double)du * xh;
+                skd += d, skdx += (double)d * xh;
+                dxh[j] = d;
+            }
+            sd += skd, sdx += skdx;
+            if (c->ss && c->ss->g) {
+                c->ss->g[(int64_t)n * 2 * C + ch] += (float)szu;
+                c->ss->g[(int64_t)n * 2 * C + C + ch] += (float)sz;
+            }
+            c->pg[(int64_t)n * C + ch] = sdux;
+            c->pb[(int64_t)n * C + ch] = sdu;
+        }
+        if (c->x->g) {
+            float *dx = c->x->g + i * m, a = (float)(sd / m), b = (float)(sdx / m);
+            for (int64_t j = 0; j < m; j++) {
+                float xh = (x[j] - mu) * rs;
+                dx[j] += rs * (dxh[j] - a - xh * b);
+            }
+        }
+    }
+}
+
+static void gna_backward(e3g_nn_graph *g, nn_node *nd)
+{
+    gna_ctx *c = (gna_ctx *)nd->ptr;
+    int N = c->x->n, C = c->x->c;
+    nn_grad(g, c->x);
+    if (c->ss)
+        nn_grad(g, c->ss);
+    c->pg = nn_alloc_raw(g, (size_t)N * C * sizeof(double));
+    c->pb = nn_alloc_raw(g, (size_t)N * C * sizeof(double));
+    e3g_parallel_for((int64_t)N * c->groups, 1, gna_bwd, c);
+    float *dg = c->gm ? nn_grad(g, c->gm) : NULL, *db = c->bt ? nn_grad(g, c->bt) : NULL;
+    for (int ch = 0; ch < C; ch++) {   /* items in order */
+        double sg = 0.0, sb = 0.0;
+        for (int n = 0; n < N; n++)
+            sg += c->pg[(int64_t)n * C + ch], sb += c->pb[(int64_t)n * C + ch];
+        if (dg)
+            dg[ch] += (float)sg;
+        if (db)
+            db[ch] += (float)sb;
+    }
+}
+
+e3g_nn_tensor *e3g_nn_group_norm_act(e3g_nn_graph *g, e3g_nn_tensor *x, int groups,
+                                     e3g_nn_tensor *gamma, e3g_nn_tensor *beta, float eps,
+                                     e3g_nn_tensor *ss, int silu)
+{
+    if (!x)
+        return nn_fail(g, "nn group_norm_act: missing input");
+    if (groups < 1 || x->c % groups)
+        return nn_fail(g, "nn group_norm_act: %d channels in %d groups: expected a divisor",
+                       x->c, groups);
+    if ((gamma && e3g_nn_numel(gamma) != x->c) || (beta && e3g_nn_numel(beta) != x->c))
+        return nn_fail(g, "nn group_norm_act: gamma/beta: expected %d values", x->c);
+    if (ss && (ss->n != x->n || ss->c != 2 * x->c || ss->h != 1 || ss->w != 1))
+        return nn_fail(g, "nn group_norm_act: scale-shift (%d,%d,%d,%d): expected (%d,%d,1,1)",
+                       ss->n, ss->c, ss->h, ss->w, x->n, 2 * x->c);
+    gna_ctx *c = nn_alloc(g, sizeof *c);
+    *c = (gna_ctx){.x = x, .gm = gamma, .bt = beta, .ss = ss, .groups = groups,
+                   .cpg = x->c / groups, .silu = silu != 0, .hw = (int64_t)x->h * x->w,
+                   .eps = eps};
+    c->y = nn_out(g, x->n, x->c, x->h, x->w, x, gamma, beta);
+    if (!c->y)
+        return NULL;
+    c->y->needs_grad |= ss && ss->needs_grad;
+    c->mean = e3g_nn_scratch(g, (int64_t)x->n * groups);
+    c->rstd = e3g_nn_scratch(g, (int64_t)x->n * groups);
+    e3g_parallel_for((int64_t)x->n * groups, 1, gna_fwd, c);
+    nn_node *nd = nn_record(g, gna_backward, c->y, x, gamma, beta);
+    if (nd)
+        nd->ptr = c;
+    return c->y;
+}

@@ -249,18 +249,15 @@ static e3g_nn_tensor *res_forward(e3g_nn_graph *g, const e3g_unet *u, const res_
                                   e3g_nn_tensor *x, e3g_nn_tensor *emb_act)
 {
     int G = u->c.groups;
-    e3g_nn_tensor *h = e3g_nn_silu(g, e3g_nn_group_norm(g, x, G, r->norm1.w, r->norm1.b, GN_EPS));
+    e3g_nn_tensor *h = e3g_nn_group_norm_act(g, x, G, r->norm1.w, r->norm1.b, GN_EPS, NULL, 1);
     h = e3g_nn_conv2d(g, h, r->conv1.w, r->conv1.b, 1, 1);
     e3g_nn_tensor *e = e3g_nn_linear(g, emb_act, r->emb.w, r->emb.b);
-    if (u->c.scale_shift) {
-        e3g_nn_tensor *scale = e3g_nn_split(g, e, 0, r->cout);
-        e3g_nn_tensor *shift = e3g_nn_split(g, e, r->cout, 2 * r->cout);
-        h = e3g_nn_group_norm(g, h, G, r->norm2.w, r->norm2.b, GN_EPS);
-        h = e3g_nn_add(g, e3g_nn_mul(g, h, e3g_nn_affine(g, scale, 1.0f, 1.0f)), shift);
-    } else {
-        h = e3g_nn_group_norm(g, e3g_nn_add(g, h, e), G, r->norm2.w, r->norm2.b, GN_EPS);
-    }
-    h = e3g_nn_conv2d(g, e3g_nn_silu(g, h), r->conv2.w, r->conv2.b, 1, 1); /* dropout 0 */
+    if (u->c.scale_shift)   /* e = [scale | shift]: GN(h) * (1 + scale) + shift, then SiLU */
+        h = e3g_nn_group_norm_act(g, h, G, r->norm2.w, r->norm2.b, GN_EPS, e, 1);
+    else
+        h = e3g_nn_group_norm_act(g, e3g_nn_add(g, h, e), G, r->norm2.w, r->norm2.b, GN_EPS,
+                                  NULL, 1);
+    h = e3g_nn_conv2d(g, h, r->conv2.w, r->conv2.b, 1, 1); /* dropout 0 */
     e3g_nn_tensor *skip = r->skip.w ? e3g_nn_conv2d(g, x, r->skip.w, r->skip.b, 1, 0) : x;
     return e3g_nn_add(g, skip, h);
 }
@@ -320,7 +317,7 @@ e3g_nn_tensor *e3g_unet_forward(e3g_nn_graph *g, const e3g_unet *u, e3g_nn_tenso
             if (b->resample.w)
                 h = e3g_nn_conv2d(g, e3g_nn_upsample2(g, h), b->resample.w, b->resample.b, 1, 1);
         }
-    h = e3g_nn_silu(g, e3g_nn_group_norm(g, h, c->groups, u->out_norm.w, u->out_norm.b, GN_EPS));
+    h = e3g_nn_group_norm_act(g, h, c->groups, u->out_norm.w, u->out_norm.b, GN_EPS, NULL, 1);
     return e3g_nn_conv2d(g, h, u->out_conv.w, u->out_conv.b, 1, 1);
 }
 

@@ -189,6 +189,12 @@ static e3g_nn_tensor *f_gn(e3g_nn_graph *g, e3g_nn_tensor **in, void *ctx)
     return e3g_nn_group_norm(g, in[0], 2, in[1], in[2], 1e-5f);
 }
 
+/* in: x, gamma, beta, ss (N, 2C, 1, 1); ctx: int silu */
+static e3g_nn_tensor *f_gn_act(e3g_nn_graph *g, e3g_nn_tensor **in, void *ctx)
+{
+    return e3g_nn_group_norm_act(g, in[0], 2, in[1], in[2], 1e-5f, in[3], *(int *)ctx);
+}
+
 typedef struct {
     e3g_nn_tensor *rm, *rv;
     int training;
@@ -211,6 +217,12 @@ static void test_linear_norm_grad(void **state)
     e3g_nn_tensor *gn[3] = {leaf(P, "gx", 2, 4, 3, 3, -1, 1), leaf(P, "gg", 4, 1, 1, 1, 0.5f, 1.5f),
                             leaf(P, "gb", 4, 1, 1, 1, -1, 1)};
     gradcheck("group_norm", f_gn, NULL, gn, 3, 1e-2f, 2e-3, 2e-2);
+    e3g_nn_tensor *gna[4] = {leaf(P, "ax", 2, 4, 3, 3, -1, 1), leaf(P, "ag", 4, 1, 1, 1, 0.5f, 1.5f),
+                             leaf(P, "ab", 4, 1, 1, 1, -1, 1), leaf(P, "as", 2, 8, 1, 1, -1, 1)};
+    int silu = 1;
+    gradcheck("group_norm_act silu", f_gn_act, &silu, gna, 4, 1e-2f, 2e-3, 2e-2);
+    silu = 0;
+    gradcheck("group_norm_act", f_gn_act, &silu, gna, 4, 1e-2f, 2e-3, 2e-2);
     {   /* forward: group 1 of item 1 (channels 2, 3) normalised by its own mean and variance */
         e3g_nn_graph *g = e3g_nn_graph_create(0);
         e3g_nn_tensor *y = f_gn(g, gn, NULL);

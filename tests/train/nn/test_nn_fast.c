@@ -1,6 +1,7 @@
 /* test_nn_fast.c — train/nn's fast paths against the plain ones they replace: the Winograd 3x3
  * convolution against im2col (forward, input, weight and bias gradients, several band sizes,
- * borders of every remainder mod 4), each bit-identical for 1 and 2 threads. The finite-difference
+ * borders of every remainder mod 4), each bit-identical for 1 and 2 threads; the fused GroupNorm +
+ * scale-shift + SiLU against group_norm, mul, add and silu in turn (values and all gradients). The finite-difference
  * checks of every op, fast paths included, are in test_nn.c. Shapes are small for ASan runs. */
 #include <stdarg.h>
 #include <stddef.h>
@@ -130,10 +131,75 @@ static void test_winograd_vs_im2col(void **state)
     winograd_case(1, 33, 16, 16, 20, 64); /* channel runs not a multiple of 16 */
 }
 
+/* ------------------------------------------------------------------ fused GroupNorm + scale-shift
+ * + SiLU against group_norm, mul, add and silu in turn */
+
+static e3g_nn_tensor *gn_act_composed(e3g_nn_graph *g, e3g_nn_tensor *x, int groups,
+                                      e3g_nn_tensor *ga, e3g_nn_tensor *be, e3g_nn_tensor *ss,
+                                      int silu)
+{
+    e3g_nn_tensor *h = e3g_nn_group_norm(g, x, groups, ga, be, 1e-5f);
+    if (ss) {
+        e3g_nn_tensor *scale = e3g_nn_split(g, ss, 0, x->c), *shift = e3g_nn_split(g, ss, x->c, 2 * x->c);
+        h = e3g_nn_add(g, e3g_nn_mul(g, h, e3g_nn_affine(g, scale, 1.0f, 1.0f)), shift);
+    }
+    return silu ? e3g_nn_silu(g, h) : h;
+}
+
+static void gn_act_case(int n, int c, int h, int w, int groups, int with_ss, int silu)
+{
+    e3g_nn_params *P = e3g_nn_params_create(1);
+    e3g_nn_tensor *in[4] = {leaf(P, "x", n, c, h, w), leaf(P, "g", c, 1, 1, 1),
+                            leaf(P, "b", c, 1, 1, 1), leaf(P, "ss", n, 2 * c, 1, 1)};
+    for (int64_t i = 0; i < e3g_nn_numel(in[0]); i++)
+        in[0]->v[i] = 3.0f * in[0]->v[i] + 0.5f;   /* a mean and a spread of their own */
+    int64_t ny = (int64_t)n * c * h * w;
+    float *seed = malloc((size_t)ny * sizeof *seed);
+    for (int64_t i = 0; i < ny; i++)
+        seed[i] = frand();
+    float *res[2][5];
+    int64_t len[5] = {ny, e3g_nn_numel(in[0]), c, c, 2LL * n * c};
+    for (int fused = 0; fused < 2; fused++) {
+        for (int k = 0; k < 4; k++)
+            memset(in[k]->g, 0, (size_t)e3g_nn_numel(in[k]) * sizeof(float));
+        e3g_nn_graph *g = e3g_nn_graph_create(0);
+        e3g_nn_tensor *ss = with_ss ? in[3] : NULL;
+        e3g_nn_tensor *y = fused ? e3g_nn_group_norm_act(g, in[0], groups, in[1], in[2], 1e-5f, ss, silu)
+                                 : gn_act_composed(g, in[0], groups, in[1], in[2], ss, silu);
+        assert_non_null(y);
+        e3g_err err;
+        assert_int_equal(e3g_nn_backward_seed(g, y, seed, &err), 0);
+        res[fused][0] = copy_of(y->v, ny);
+        for (int k = 0; k < 4; k++)
+            res[fused][k + 1] = copy_of(in[k]->g, len[k + 1]);
+        e3g_nn_graph_free(g);
+    }
+    const char *what[5] = {"y", "dx", "dgamma", "dbeta", "dss"};
+    for (int k = 0; k < 5; k++) {
+        double e = rel_err(res[1][k], res[0][k], len[k]);
+        if (e > 1e-5)
+            fail_msg("group_norm_act %dx%dx%dx%d ss %d silu %d: %s relative error %.3g > 1e-5", n,
+                     c, h, w, with_ss, silu, what[k], e);
+        free(res[0][k]), free(res[1][k]);
+    }
+    free(seed);
+    e3g_nn_params_free(P);
+}
+
+static void test_group_norm_act_vs_composed(void **state)
+{
+    (void)state;
+    gn_act_case(2, 64, 8, 8, 32, 1, 1);   /* the UNet's scale-shift norm */
+    gn_act_case(3, 64, 5, 7, 32, 0, 1);   /* norm1, out.norm */
+    gn_act_case(2, 12, 4, 4, 3, 1, 0);
+    gn_act_case(1, 8, 6, 6, 4, 0, 0);     /* plain GroupNorm */
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_winograd_vs_im2col),
+        cmocka_unit_test(test_group_norm_act_vs_composed),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
