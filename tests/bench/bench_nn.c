@@ -37,6 +37,16 @@ static void fill(float *v, int64_t n, uint64_t seed)
     }
 }
 
+/* CPU seconds of all threads so far: on a shared machine the step's CPU time varies less than
+ * its wall time. */
+static double cpu_s(void)
+{
+    struct rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    return (double)(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) +
+           1e-6 * (double)(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
+}
+
 static double maxrss_mib(void)
 {
     struct rusage ru;
@@ -112,11 +122,11 @@ static double bench_unet(const char *name, const e3g_unet_config *c, int batch, 
     e3g_nn_adam *opt = e3g_nn_adam_create(P, &ac);
     e3g_nn_graph *g = e3g_nn_graph_create(0);
     int S = c->image_size;
-    double best = 1e30;
+    double best = 1e30, best_cpu = 1e30;
     size_t peak = 0;
     int regrow = 0;
     for (int i = 0; i <= steps; i++) {   /* step 0 plans the arena and is not timed */
-        double t = e3g_now();
+        double t = e3g_now(), cpu = cpu_s();
         e3g_nn_graph_reset(g);
         regrow += i > 1 && e3g_nn_graph_grew(g);
         e3g_nn_tensor *x = e3g_nn_tensor_new(g, batch, c->in_channels, S, S);
@@ -132,9 +142,11 @@ static double bench_unet(const char *name, const e3g_unet_config *c, int batch, 
             exit(1);
         }
         e3g_nn_adam_step(opt);
-        t = e3g_now() - t;
+        t = e3g_now() - t, cpu = cpu_s() - cpu;
         if (i > 0 && t < best)
             best = t;
+        if (i > 0 && cpu < best_cpu)
+            best_cpu = cpu;
         if (e3g_nn_graph_peak(g) > peak)
             peak = e3g_nn_graph_peak(g);
     }
@@ -143,6 +155,7 @@ static double bench_unet(const char *name, const e3g_unet_config *c, int batch, 
     double params = (double)e3g_nn_params_numel(P, -1);
     printf("unet_%s_params: %.2f M\n", name, params * 1e-6);
     printf("unet_%s_step: %.0f ms\n", name, best * 1e3);
+    printf("unet_%s_step_cpu: %.0f ms\n", name, best_cpu * 1e3);
     printf("unet_%s_peak_mem: %.0f MiB\n", name, (double)peak / (1 << 20));
     printf("unet_%s_maxrss: %.0f MiB\n", name, maxrss_mib());
     printf("unet_%s_arena_regrowths: %d count\n", name, regrow);
