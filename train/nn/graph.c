@@ -53,6 +53,8 @@ void e3g_nn_graph_free(e3g_nn_graph *g)
         free(g->extra[i].mem);
     free(g->extra);
     free(g->nodes);
+    for (int i = 0; i < NN_OP_SCRATCH_SLOTS; i++)
+        free(g->op_scratch[i]);
     free(g);
 }
 
@@ -133,6 +135,16 @@ static void *arena_take(e3g_nn_graph *g, size_t bytes, int raw)
 
 void *nn_alloc(e3g_nn_graph *g, size_t bytes) { return arena_take(g, bytes, 0); }
 void *nn_alloc_raw(e3g_nn_graph *g, size_t bytes) { return arena_take(g, bytes, 1); }
+
+float *nn_op_scratch(e3g_nn_graph *g, int slot, size_t floats)
+{
+    if (g->op_cap[slot] < floats) {
+        free(g->op_scratch[slot]);
+        g->op_scratch[slot] = e3g_malloc(floats * sizeof(float));
+        g->op_cap[slot] = floats;
+    }
+    return g->op_scratch[slot];
+}
 
 float *e3g_nn_scratch(e3g_nn_graph *g, int64_t count)
 {

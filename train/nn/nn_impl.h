@@ -22,6 +22,8 @@ struct nn_node {
     const void *ptr;
 };
 
+#define NN_OP_SCRATCH_SLOTS 2
+
 typedef struct nn_block {
     char *mem;
     size_t cap, used;
@@ -39,6 +41,8 @@ struct e3g_nn_graph {
     e3g_nn_gather_fn gather;    /* e3g_nn_graph_set_gather */
     void *gather_ctx;
     int gather_items, gather_local, gather_total;
+    float *op_scratch[NN_OP_SCRATCH_SLOTS];   /* nn_op_scratch */
+    size_t op_cap[NN_OP_SCRATCH_SLOTS];
     char err[1024];
 };
 
@@ -65,6 +69,13 @@ const double *nn_items_gather(e3g_nn_graph *g, const double *part, int items, in
                               int *total);
 /* sum[j] = rows[0][j] + rows[1][j] + ... in item order, in double. */
 void nn_items_sum(const double *rows, int total, int64_t len, double *sum);
+
+/* Scratch of one op call, shared by its threads: slot 0..NN_OP_SCRATCH_SLOTS-1, at least
+ * `floats` floats, contents undefined, valid until the next call with that slot (ops run one
+ * at a time, forward and backward alike). Outside the arena: big transient buffers (the
+ * Winograd transforms of a whole batch) would otherwise stay allocated for the whole step.
+ * Grown on first use, so a repeated step allocates nothing. */
+float *nn_op_scratch(e3g_nn_graph *g, int slot, size_t floats);
 
 /* Per-thread scratch that persists between calls (grown on first use, so a repeated step
  * allocates nothing): slot 0..3, at least `floats` floats, contents undefined. For work inside a

@@ -19,6 +19,15 @@
 
 #define WT 36 /* transformed tile: 6 x 6 */
 
+/* The transforms are compiled twice, for AVX2 and for the baseline, and the loader picks one
+ * (GCC's target_clones). No FMA in either (ISO C mode leaves contraction off), so both give the
+ * same bits. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define NN_SIMD_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define NN_SIMD_CLONES
+#endif
+
 static int winograd_on = 1;
 
 void e3g_nn_set_conv_winograd_for_tests(int on) { winograd_on = on; }
@@ -34,13 +43,16 @@ typedef struct {
     int cin, cout, h, wd;
     int tw, th;          /* tiles per row, tile rows */
     int rb, nb;          /* tile rows per band, bands per image */
+    int Timg;            /* tiles per image */
+    size_t Tall;         /* tiles of the batch */
+    float *V, *D, *M;    /* transformed data: 36 x channels x Tall (op scratch) */
     const float *U;      /* transformed kernel: 36 x rows x cols */
     /* one application: src (n, cs, h, wd) -> dst (n, cd, h, wd) with U 36 x cd x cs */
     const float *src;
     float *dst;
     int cs, cd, accumulate;
     const float *bias;
-    float *dU_part;      /* weight grad: items x 36 x cout x cin */
+    float *dU_part;      /* weight grad: images x 36 x cout x cin */
     const float *dy;
 } wino_ctx;
 
@@ -110,6 +122,26 @@ static inline void gt6(const double *e, int s, double *w, int ws)
  * plane apart (planes of a power-of-two size would all fall in one cache set). */
 #define NB 16
 
+/* Lanes [n, NB) of rows[0..count) set to 0 (a short run's unused lanes, computed, never
+ * stored). */
+static inline void zero_lanes(float (*rows)[NB], int count, int n)
+{
+    for (int e = 0; e < count && n < NB; e++)
+        for (int q = n; q < NB; q++)
+            rows[e][q] = 0.0f;
+}
+
+/* n <= NB floats. A full run is a fixed-size copy, which compiles to vector moves (a copy of
+ * variable length becomes `rep movs`, slow to start and slower still when unaligned). */
+static inline void copy_run(float *restrict dst, const float *restrict src, int n)
+{
+    if (n == NB)
+        __builtin_memcpy(dst, src, NB * sizeof(float));
+    else
+        for (int q = 0; q < n; q++)
+            dst[q] = src[q];
+}
+
 /* ------------------------------------------------------------------ kernel transform */
 
 /* U[e][r][c] = G k G^T for the kernel k of (row r, column c): k = w[r][c] (forward), or
@@ -120,7 +152,7 @@ typedef struct {
     int rows, cols, flip;
 } kt_ctx;
 
-static void kernel_transform(void *vk, int64_t r0, int64_t r1, int64_t ci)
+NN_SIMD_CLONES static void kernel_transform(void *vk, int64_t r0, int64_t r1, int64_t ci)
 {
     (void)ci;
     kt_ctx *k = vk;
@@ -128,7 +160,8 @@ static void kernel_transform(void *vk, int64_t r0, int64_t r1, int64_t ci)
     for (int64_t r = r0; r < r1; r++)
         for (int c0 = 0; c0 < k->cols; c0 += NB) {
             int nc = k->cols - c0 < NB ? k->cols - c0 : NB;
-            float g[9][NB] = {{0}}, t[18][NB], u[WT][NB];
+            float g[9][NB], t[18][NB], u[WT][NB];
+            zero_lanes(g, 9, nc);
             for (int q = 0; q < nc; q++) {
                 int c = c0 + q;
                 const float *src = k->flip ? k->w + ((size_t)c * k->rows + r) * 9
@@ -143,8 +176,7 @@ static void kernel_transform(void *vk, int64_t r0, int64_t r1, int64_t ci)
                 for (int q = 0; q < NB; q++)
                     g3(&t[3 * i][q], NB, &u[6 * i][q], NB);
             for (int e = 0; e < WT; e++)
-                memcpy(k->U + e * plane + (size_t)r * k->cols + c0, u[e],
-                       (size_t)nc * sizeof(float));
+                copy_run(k->U + e * plane + (size_t)r * k->cols + c0, u[e], nc);
         }
 }
 
@@ -157,96 +189,117 @@ static float *transform_kernel(e3g_nn_graph *g, const float *w, int rows, int co
 
 /* ------------------------------------------------------------------ data transforms */
 
-/* d[6 * i + j][q] = pixel (y0 + i, x0 + j) of plane p (h x wd) for i < ny, j < nx; zero
- * outside the plane. */
-static inline void load_patch(const float *p, int h, int wd, int y0, int x0, int ny, int nx,
-                              float (*d)[NB], int q)
-{
-    if (y0 >= 0 && x0 >= 0 && y0 + ny <= h && x0 + nx <= wd) {
-        for (int i = 0; i < ny; i++)
-            for (int j = 0; j < nx; j++)
-                d[6 * i + j][q] = p[(size_t)(y0 + i) * wd + x0 + j];
-        return;
-    }
-    for (int i = 0; i < ny; i++) {
-        int yy = y0 + i;
-        for (int j = 0; j < nx; j++) {
-            int xx = x0 + j;
-            d[6 * i + j][q] = yy >= 0 && yy < h && xx >= 0 && xx < wd ? p[(size_t)yy * wd + xx]
-                                                                       : 0.0f;
-        }
-    }
-}
-
 /* The band's tiles: t = (ty - ty0) * tw + tx for tile rows [ty0, ty0 + T / tw). */
 typedef struct {
     int h, wd, tw, ty0, T;
 } tiles;
 
-/* V[e][ch][t] = (B^T d B)_e for the 6x6 input patches of the tiles. The transforms run on NB
- * tiles at once (the inner loops over q), which the compiler turns into vector code. */
-static void input_transform(const float *src, int C, const tiles *tl, float *V)
+/* Rows 4 ty - 1 + i (i < 6; zero outside the plane) of plane p, each padded with zero columns
+ * on both sides to Wp = 4 tw + 2 floats (padded column 0 is input column -1), transformed along
+ * y: r[k][xp] = (B^T rows)_k. Contiguous loops, vector code. */
+static inline void rows_bt(const float *p, int h, int wd, int ty, int Wp, float *in, float *r)
 {
-    size_t plane = (size_t)C * tl->T;
+    for (int i = 0; i < 6; i++) {
+        int iy = 4 * ty - 1 + i;
+        float *row = in + (size_t)i * Wp;
+        if (iy < 0 || iy >= h) {
+            for (int x = 0; x < Wp; x++)
+                row[x] = 0.0f;
+            continue;
+        }
+        row[0] = 0.0f;
+        const float *pr = p + (size_t)iy * wd;
+        for (int x = 0; x < wd; x++)   /* not memcpy: `rep movs` to an unaligned row is slow */
+            row[x + 1] = pr[x];
+        for (int x = wd + 1; x < Wp; x++)
+            row[x] = 0.0f;
+    }
+    for (int x = 0; x < Wp; x++)
+        bt6(in + x, Wp, r + x, Wp);
+}
+
+/* V[e][ch][col + t] (rows of ld floats) = (B^T d B)_e for the 6x6 input patches of the tiles:
+ * per tile row, the y transform of whole rows (rows_bt), then the x transform per tile, in
+ * runs of NB tiles staged in buf. */
+NN_SIMD_CLONES static void input_transform(const float *src, int C, const tiles *tl, float *V, size_t ld,
+                            size_t col)
+{
+    size_t plane = (size_t)C * ld;
+    int tw = tl->tw, Wp = 4 * tw + 2, nrows = tl->T / tw;
+    float *in = nn_workspace(2, (size_t)12 * Wp), *r = in + (size_t)6 * Wp;
     for (int ch = 0; ch < C; ch++) {
         const float *p = src + (size_t)ch * tl->h * tl->wd;
-        for (int t0 = 0; t0 < tl->T; t0 += NB) {
-            int nt = tl->T - t0 < NB ? tl->T - t0 : NB;
-            float d[WT][NB] = {{0}}, t[WT][NB], v[WT][NB];
-            for (int q = 0; q < nt; q++) {
-                int ty = tl->ty0 + (t0 + q) / tl->tw, tx = (t0 + q) % tl->tw;
-                load_patch(p, tl->h, tl->wd, 4 * ty - 1, 4 * tx - 1, 6, 6, d, q);
+        for (int ty = tl->ty0; ty < tl->ty0 + nrows; ty++) {
+            rows_bt(p, tl->h, tl->wd, ty, Wp, in, r);
+            for (int tx0 = 0; tx0 < tw; tx0 += NB) {
+                int nt = tw - tx0 < NB ? tw - tx0 : NB;
+                float buf[WT][NB];
+                for (int q = 0; q < nt; q++) {
+                    const float *rq = r + 4 * (tx0 + q);
+                    for (int k = 0; k < 6; k++)
+                        bt6(rq + (size_t)k * Wp, 1, &buf[6 * k][q], NB);
+                }
+                size_t at = (size_t)ch * ld + col + (size_t)(ty - tl->ty0) * tw + tx0;
+                for (int e = 0; e < WT; e++)
+                    copy_run(V + e * plane + at, buf[e], nt);
             }
-            for (int j = 0; j < 6; j++)
-                for (int q = 0; q < NB; q++)
-                    bt6(&d[j][q], 6 * NB, &t[j][q], 6 * NB);
-            for (int i = 0; i < 6; i++)
-                for (int q = 0; q < NB; q++)
-                    bt6(&t[6 * i][q], NB, &v[6 * i][q], NB);
-            for (int e = 0; e < WT; e++)
-                memcpy(V + e * plane + (size_t)ch * tl->T + t0, v[e], (size_t)nt * sizeof(float));
         }
     }
 }
 
-/* D[e][ch][t] = (A dY A^T)_e for the 4x4 output-gradient tiles. */
-static void grad_transform(const float *dy, int C, const tiles *tl, float *D)
+/* D[e][ch][col + t] = (A dY A^T)_e for the 4x4 output-gradient tiles: the y transform of whole
+ * rows, then the x transform per tile. */
+NN_SIMD_CLONES static void grad_transform(const float *dy, int C, const tiles *tl, float *D, size_t ld,
+                           size_t col)
 {
-    size_t plane = (size_t)C * tl->T;
+    size_t plane = (size_t)C * ld;
+    int tw = tl->tw, Wp = 4 * tw, nrows = tl->T / tw;
+    float *in = nn_workspace(2, (size_t)10 * Wp), *r = in + (size_t)4 * Wp;
     for (int ch = 0; ch < C; ch++) {
         const float *p = dy + (size_t)ch * tl->h * tl->wd;
-        for (int t0 = 0; t0 < tl->T; t0 += NB) {
-            int nt = tl->T - t0 < NB ? tl->T - t0 : NB;
-            float d[WT][NB] = {{0}}, t[24][NB], v[WT][NB];
-            for (int q = 0; q < nt; q++) {
-                int ty = tl->ty0 + (t0 + q) / tl->tw, tx = (t0 + q) % tl->tw;
-                load_patch(p, tl->h, tl->wd, 4 * ty, 4 * tx, 4, 4, d, q); /* 6-wide layout */
+        for (int ty = tl->ty0; ty < tl->ty0 + nrows; ty++) {
+            for (int i = 0; i < 4; i++) {
+                int iy = 4 * ty + i;
+                float *row = in + (size_t)i * Wp;
+                int nx = iy < tl->h ? tl->wd : 0;
+                const float *pr = p + (size_t)iy * tl->wd;
+                for (int x = 0; x < nx; x++)
+                    row[x] = pr[x];
+                for (int x = nx; x < Wp; x++)
+                    row[x] = 0.0f;
             }
-            for (int j = 0; j < 4; j++)           /* t (6 x 4) = A dY */
-                for (int q = 0; q < NB; q++)
-                    a4(&d[j][q], 6 * NB, &t[j][q], 4 * NB);
-            for (int i = 0; i < 6; i++)
-                for (int q = 0; q < NB; q++)
-                    a4(&t[4 * i][q], NB, &v[6 * i][q], NB);
-            for (int e = 0; e < WT; e++)
-                memcpy(D + e * plane + (size_t)ch * tl->T + t0, v[e], (size_t)nt * sizeof(float));
+            for (int x = 0; x < Wp; x++)
+                a4(in + x, Wp, r + x, Wp);
+            for (int tx0 = 0; tx0 < tw; tx0 += NB) {
+                int nt = tw - tx0 < NB ? tw - tx0 : NB;
+                float buf[WT][NB];
+                for (int q = 0; q < nt; q++) {
+                    const float *rq = r + 4 * (tx0 + q);
+                    for (int k = 0; k < 6; k++)
+                        a4(rq + (size_t)k * Wp, 1, &buf[6 * k][q], NB);
+                }
+                size_t at = (size_t)ch * ld + col + (size_t)(ty - tl->ty0) * tw + tx0;
+                for (int e = 0; e < WT; e++)
+                    copy_run(D + e * plane + at, buf[e], nt);
+            }
         }
     }
 }
 
-/* dst tiles (+)= A^T M A (+ bias), cropped to the plane. */
-static void output_transform(const float *M, int C, const tiles *tl, const float *bias,
-                             int accumulate, float *dst)
+/* dst tiles (+)= A^T M A (+ bias) for M[e][ch][col + t], cropped to the plane. */
+NN_SIMD_CLONES static void output_transform(const float *M, int C, const tiles *tl, size_t ld, size_t col,
+                             const float *bias, int accumulate, float *dst)
 {
-    size_t plane = (size_t)C * tl->T;
+    size_t plane = (size_t)C * ld;
     int h = tl->h, wd = tl->wd;
     for (int ch = 0; ch < C; ch++) {
         float *p = dst + (size_t)ch * h * wd, bo = bias ? bias[ch] : 0.0f;
         for (int t0 = 0; t0 < tl->T; t0 += NB) {
             int nt = tl->T - t0 < NB ? tl->T - t0 : NB;
-            float m[WT][NB] = {{0}}, t[24][NB], o[16][NB];
+            float m[WT][NB], t[24][NB], o[16][NB];
+            zero_lanes(m, WT, nt);
             for (int e = 0; e < WT; e++)
-                memcpy(m[e], M + e * plane + (size_t)ch * tl->T + t0, (size_t)nt * sizeof(float));
+                copy_run(m[e], M + e * plane + (size_t)ch * ld + col + t0, nt);
             for (int j = 0; j < 6; j++)           /* t (4 x 6) = A^T m */
                 for (int q = 0; q < NB; q++)
                     at6(&m[j][q], 6 * NB, &t[j][q], 6 * NB);
@@ -270,59 +323,96 @@ static void output_transform(const float *M, int C, const tiles *tl, const float
     }
 }
 
-/* ------------------------------------------------------------------ work items */
+/* ------------------------------------------------------------------ work items
+ * Three phases, each a parallel loop of items fixed by the shapes: the data transforms per
+ * (image, band of tile rows) into one buffer for the whole batch (tile t of image n in column
+ * n * Timg + t), the products per transformed element e (one sgemm over all tiles: no partial
+ * sums, so nothing depends on the split) or per (image, e) for the weight gradient, and the
+ * output transform per (image, band). */
 
-static tiles band_tiles(const wino_ctx *c, int64_t it, int *n)
+static tiles band_tiles(const wino_ctx *c, int64_t it, int *n, size_t *col)
 {
     *n = (int)(it / c->nb);
     int ty0 = (int)(it % c->nb) * c->rb, ty1 = ty0 + c->rb < c->th ? ty0 + c->rb : c->th;
+    *col = (size_t)*n * c->Timg + (size_t)ty0 * c->tw;
     return (tiles){c->h, c->wd, c->tw, ty0, (ty1 - ty0) * c->tw};
 }
 
-/* One application src -> dst (the forward, or the input gradient). */
-static void apply_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
+static void input_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
     (void)ci;
     const wino_ctx *c = vc;
-    size_t hw = (size_t)c->h * c->wd;
+    size_t hw = (size_t)c->h * c->wd, col;
     for (int64_t it = i0; it < i1; it++) {
         int n;
-        tiles tl = band_tiles(c, it, &n);
-        int T = tl.T;
-        float *V = nn_workspace(0, (size_t)WT * c->cs * T);
-        float *M = nn_workspace(1, (size_t)WT * c->cd * T);
-        input_transform(c->src + n * c->cs * hw, c->cs, &tl, V);
-        for (int e = 0; e < WT; e++)
-            cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, c->cd, T, c->cs, 1.0f,
-                        c->U + (size_t)e * c->cd * c->cs, c->cs, V + (size_t)e * c->cs * T, T,
-                        0.0f, M + (size_t)e * c->cd * T, T);
-        output_transform(M, c->cd, &tl, c->bias, c->accumulate, c->dst + n * c->cd * hw);
+        tiles tl = band_tiles(c, it, &n, &col);
+        input_transform(c->src + n * c->cs * hw, c->cs, &tl, c->V, c->Tall, col);
     }
 }
 
-/* The weight gradient's partial of one item, in the transformed domain. */
+static void grad_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    const wino_ctx *c = vc;
+    size_t hw = (size_t)c->h * c->wd, col;
+    for (int64_t it = i0; it < i1; it++) {
+        int n;
+        tiles tl = band_tiles(c, it, &n, &col);
+        grad_transform(c->dy + n * c->cout * hw, c->cout, &tl, c->D, c->Tall, col);
+    }
+}
+
+static void output_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    const wino_ctx *c = vc;
+    size_t hw = (size_t)c->h * c->wd, col;
+    for (int64_t it = i0; it < i1; it++) {
+        int n;
+        tiles tl = band_tiles(c, it, &n, &col);
+        output_transform(c->M, c->cd, &tl, c->Tall, col, c->bias, c->accumulate,
+                         c->dst + n * c->cd * hw);
+    }
+}
+
+/* M[e] (cd x Tall) = U[e] (cd x cs) V[e] (cs x Tall). */
+static void product_item(void *vc, int64_t e0, int64_t e1, int64_t ci)
+{
+    (void)ci;
+    const wino_ctx *c = vc;
+    for (int64_t e = e0; e < e1; e++)
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, c->cd, (int)c->Tall, c->cs, 1.0f,
+                    c->U + (size_t)e * c->cd * c->cs, c->cs, c->V + (size_t)e * c->cs * c->Tall,
+                    (int)c->Tall, 0.0f, c->M + (size_t)e * c->cd * c->Tall, (int)c->Tall);
+}
+
+/* dU[n][e] (cout x cin) = D[e] V[e]^T over image n's tiles. */
 static void dweight_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
     (void)ci;
     const wino_ctx *c = vc;
-    size_t hw = (size_t)c->h * c->wd, part = (size_t)WT * c->cout * c->cin;
+    size_t pairs = (size_t)c->cout * c->cin;
     for (int64_t it = i0; it < i1; it++) {
-        int n;
-        tiles tl = band_tiles(c, it, &n);
-        int T = tl.T;
-        float *V = nn_workspace(0, (size_t)WT * c->cin * T);
-        float *D = nn_workspace(1, (size_t)WT * c->cout * T);
-        input_transform(c->x->v + n * c->cin * hw, c->cin, &tl, V);
-        grad_transform(c->dy + n * c->cout * hw, c->cout, &tl, D);
-        float *out = c->dU_part + (size_t)it * part;
-        for (int e = 0; e < WT; e++)
-            cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, c->cout, c->cin, T, 1.0f,
-                        D + (size_t)e * c->cout * T, T, V + (size_t)e * c->cin * T, T, 0.0f,
-                        out + (size_t)e * c->cout * c->cin, c->cin);
+        size_t n = (size_t)(it / WT), e = (size_t)(it % WT), col = n * c->Timg;
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, c->cout, c->cin, c->Timg, 1.0f,
+                    c->D + e * c->cout * c->Tall + col, (int)c->Tall,
+                    c->V + e * c->cin * c->Tall + col, (int)c->Tall, 0.0f,
+                    c->dU_part + (n * WT + e) * pairs, c->cin);
     }
 }
 
-/* Per image: the bands' partials summed in band order, then dw = G^T dU G, in double. */
+/* One application src -> dst (the forward, or the input gradient). */
+static void apply(e3g_nn_graph *g, wino_ctx *c)
+{
+    int64_t items = (int64_t)c->y->n * c->nb;
+    c->V = nn_op_scratch(g, 0, (size_t)WT * c->cs * c->Tall);
+    c->M = nn_op_scratch(g, 1, (size_t)WT * c->cd * c->Tall);
+    e3g_parallel_for(items, 1, input_item, c);
+    e3g_parallel_for(WT, 1, product_item, c);
+    e3g_parallel_for(items, 1, output_item, c);
+}
+
+/* Per image: dw = G^T dU G, in double. */
 typedef struct {
     const wino_ctx *c;
     double *img_part;          /* images x cout*cin*9 */
@@ -330,7 +420,7 @@ typedef struct {
     int total;
 } wred_ctx;
 
-static void dweight_image(void *vr, int64_t p0, int64_t p1, int64_t ci)
+NN_SIMD_CLONES static void dweight_image(void *vr, int64_t p0, int64_t p1, int64_t ci)
 {
     (void)ci;
     wred_ctx *r = vr;
@@ -341,13 +431,10 @@ static void dweight_image(void *vr, int64_t p0, int64_t p1, int64_t ci)
         for (int64_t q0 = p0; q0 < p1; q0 += NB) {
             int nq = p1 - q0 < NB ? (int)(p1 - q0) : NB;
             double acc[WT][NB];
-            memset(acc, 0, sizeof acc);
-            for (int band = 0; band < c->nb; band++) {
-                const float *src = c->dU_part + ((size_t)n * c->nb + band) * part + q0;
-                for (int k = 0; k < WT; k++)
-                    for (int q = 0; q < nq; q++)
-                        acc[k][q] += src[(size_t)k * pairs + q];
-            }
+            const float *src = c->dU_part + (size_t)n * part + q0;
+            for (int k = 0; k < WT; k++)
+                for (int q = 0; q < NB; q++)
+                    acc[k][q] = q < nq ? src[(size_t)k * pairs + q] : 0.0;
             double t[18][NB], w[9][NB];
             for (int j = 0; j < 6; j++)                /* t (3 x 6) = G^T e */
                 for (int q = 0; q < NB; q++)
@@ -402,17 +489,22 @@ static void wino_backward(e3g_nn_graph *g, nn_node *nd)
     c.dy = c.y->g;
     float *dx = nn_grad(g, c.x);
     if (nn_grad(g, c.w)) {
-        c.dU_part = nn_alloc_raw(g, (size_t)items * WT * c.cout * c.cin * sizeof(float));
-        e3g_parallel_for(items, 1, dweight_item, &c);
+        c.src = c.x->v, c.cs = c.cin;
+        c.V = nn_op_scratch(g, 0, (size_t)WT * c.cin * c.Tall);
+        c.D = nn_op_scratch(g, 1, (size_t)WT * c.cout * c.Tall);
+        e3g_parallel_for(items, 1, input_item, &c);
+        e3g_parallel_for(items, 1, grad_item, &c);
+        c.dU_part = nn_alloc_raw(g, (size_t)c.y->n * WT * c.cout * c.cin * sizeof(float));
+        e3g_parallel_for((int64_t)c.y->n * WT, 1, dweight_item, &c);
         int64_t L = (int64_t)c.cout * c.cin * 9;
-        wred_ctx r = {&c, nn_alloc(g, (size_t)c.y->n * L * sizeof(double)), NULL, 0};
+        wred_ctx r = {&c, nn_alloc_raw(g, (size_t)c.y->n * L * sizeof(double)), NULL, 0};
         e3g_parallel_for((int64_t)c.cout * c.cin, 256, dweight_image, &r);
         if (!(r.rows = nn_items_gather(g, r.img_part, c.y->n, L, &r.total)))
             return; /* the error is in the graph */
         e3g_parallel_for(L, 4096, dweight_reduce, &r);
     }
     if (c.b && nn_grad(g, c.b)) {
-        bred_ctx r = {&c, nn_alloc(g, (size_t)c.y->n * c.cout * sizeof(double))};
+        bred_ctx r = {&c, nn_alloc_raw(g, (size_t)c.y->n * c.cout * sizeof(double))};
         e3g_parallel_for(c.cout, 1, dbias_image, &r);
         int total;
         const double *rows = nn_items_gather(g, r.img_part, c.y->n, c.cout, &total);
@@ -428,7 +520,7 @@ static void wino_backward(e3g_nn_graph *g, nn_node *nd)
         c.src = c.dy, c.cs = c.cout;
         c.dst = dx, c.cd = c.cin;
         c.accumulate = 1, c.bias = NULL;
-        e3g_parallel_for(items, 1, apply_item, &c);
+        apply(g, &c);
     }
 }
 
@@ -444,6 +536,8 @@ e3g_nn_tensor *nn_conv3x3_winograd(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_ten
     if (c.rb > c.th)
         c.rb = c.th;
     c.nb = (c.th + c.rb - 1) / c.rb;
+    c.Timg = c.tw * c.th;
+    c.Tall = (size_t)x->n * c.Timg;
     c.y = nn_out(g, x->n, c.cout, x->h, x->w, x, w, b);
     if (!c.y)
         return NULL;
@@ -451,7 +545,7 @@ e3g_nn_tensor *nn_conv3x3_winograd(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_ten
     f.U = transform_kernel(g, w->v, c.cout, c.cin, 0);
     f.src = x->v, f.cs = c.cin, f.dst = c.y->v, f.cd = c.cout;
     f.bias = b ? b->v : NULL;
-    e3g_parallel_for((int64_t)x->n * c.nb, 1, apply_item, &f);
+    apply(g, &f);
     nn_node *nd = nn_record(g, wino_backward, c.y, x, w, b);
     if (nd) {
         wino_ctx *saved = nn_alloc(g, sizeof c);
