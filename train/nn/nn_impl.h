@@ -97,4 +97,8 @@ e3g_nn_tensor *nn_conv3x3_winograd(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_ten
                                    e3g_nn_tensor *b, int band_cols);
 void e3g_nn_set_conv_winograd_for_tests(int on);
 
+/* Test-only hook (ops_attn.c): 1 computes attention the plain way, keeping the T x T softmax
+ * of every head for backward; 0 (the default) in blocks with memory linear in the tokens. */
+void e3g_nn_set_attention_naive_for_tests(int on);
+
 #endif

@@ -364,6 +364,9 @@ static void test_attention_temb_grad(void **state)
     e3g_nn_params *P = e3g_nn_params_create(1);
     e3g_nn_tensor *qkv = leaf(P, "qkv", 2, 12, 3, 3, -1.5f, 1.5f);
     gradcheck("attention", f_attn, NULL, &qkv, 1, 1e-2f, 1e-3, 1e-2);
+    /* 143 tokens: two blocks of queries and of keys with the online softmax between them */
+    e3g_nn_tensor *qkv2 = leaf(P, "qkv2", 1, 12, 13, 11, -1.5f, 1.5f);
+    gradcheck("attention blocks", f_attn, NULL, &qkv2, 1, 1e-2f, 1e-3, 1e-2);
     /* Against a direct evaluation of softmax(q.k / sqrt(d)) v for one query. */
     e3g_nn_graph *g = e3g_nn_graph_create(0);
     e3g_nn_tensor *y = e3g_nn_attention(g, qkv, 2);

@@ -1,7 +1,9 @@
 /* test_nn_fast.c — train/nn's fast paths against the plain ones they replace: the Winograd 3x3
  * convolution against im2col (forward, input, weight and bias gradients, several band sizes,
  * borders of every remainder mod 4), each bit-identical for 1 and 2 threads; the fused GroupNorm +
- * scale-shift + SiLU against group_norm, mul, add and silu in turn (values and all gradients). The finite-difference
+ * scale-shift + SiLU against group_norm, mul, add and silu in turn (values and all gradients);
+ * the blocked (flash) attention against the plain one (values, gradients, thread count, and
+ * arena memory linear in the tokens). The finite-difference
  * checks of every op, fast paths included, are in test_nn.c. Shapes are small for ASan runs. */
 #include <stdarg.h>
 #include <stddef.h>
@@ -195,11 +197,80 @@ static void test_group_norm_act_vs_composed(void **state)
     gn_act_case(1, 8, 6, 6, 4, 0, 0);     /* plain GroupNorm */
 }
 
+/* ------------------------------------------------------------------ blocked attention against
+ * the plain one that keeps the T x T softmax */
+
+typedef struct {
+    float *y, *dqkv;
+    size_t used;   /* arena bytes after the forward */
+} attn_result;
+
+static attn_result attn_run(e3g_nn_tensor *qkv, int heads, const float *seed, int naive,
+                            int threads)
+{
+    e3g_threads_set(threads);
+    e3g_nn_set_attention_naive_for_tests(naive);
+    memset(qkv->g, 0, (size_t)e3g_nn_numel(qkv) * sizeof(float));
+    e3g_nn_graph *g = e3g_nn_graph_create(0);
+    size_t before = e3g_nn_graph_used(g);
+    e3g_nn_tensor *y = e3g_nn_attention(g, qkv, heads);
+    assert_non_null(y);
+    attn_result r = {.used = e3g_nn_graph_used(g) - before};
+    e3g_err err;
+    assert_int_equal(e3g_nn_backward_seed(g, y, seed, &err), 0);
+    r.y = copy_of(y->v, e3g_nn_numel(y));
+    r.dqkv = copy_of(qkv->g, e3g_nn_numel(qkv));
+    e3g_nn_graph_free(g);
+    e3g_nn_set_attention_naive_for_tests(0);
+    e3g_threads_set(0);
+    return r;
+}
+
+static void attn_case(int n, int c, int h, int w, int heads, float amp)
+{
+    e3g_nn_params *P = e3g_nn_params_create(1);
+    e3g_nn_tensor *qkv = leaf(P, "qkv", n, 3 * c, h, w);
+    for (int64_t i = 0; i < e3g_nn_numel(qkv); i++)
+        qkv->v[i] *= amp;   /* larger logits: the online softmax's rescaling matters */
+    int64_t ny = (int64_t)n * c * h * w, T = (int64_t)h * w;
+    float *seed = malloc((size_t)ny * sizeof *seed);
+    for (int64_t i = 0; i < ny; i++)
+        seed[i] = frand();
+    attn_result ref = attn_run(qkv, heads, seed, 1, 1);
+    attn_result fast = attn_run(qkv, heads, seed, 0, 1);
+    attn_result fast2 = attn_run(qkv, heads, seed, 0, 2);
+    double ey = rel_err(fast.y, ref.y, ny), eg = rel_err(fast.dqkv, ref.dqkv, 3 * ny);
+    if (ey > 1e-5 || eg > 1e-5)
+        fail_msg("attention %dx%dx%dx%d heads %d: relative errors y %.3g dqkv %.3g > 1e-5", n, c,
+                 h, w, heads, ey, eg);
+    assert_memory_equal(fast.y, fast2.y, (size_t)ny * sizeof(float));
+    assert_memory_equal(fast.dqkv, fast2.dqkv, (size_t)(3 * ny) * sizeof(float));
+    /* The plain forward keeps n * heads * T^2 floats; the blocked one the output and T
+     * log-sum-exps per head. */
+    size_t linear = (size_t)(ny + (int64_t)n * heads * T) * sizeof(float) + 4096;
+    if (fast.used > linear)
+        fail_msg("attention T %lld: blocked forward used %zu arena bytes, expected <= %zu",
+                 (long long)T, fast.used, linear);
+    assert_true(ref.used > (size_t)n * heads * T * T * sizeof(float));
+    free(ref.y), free(ref.dqkv), free(fast.y), free(fast.dqkv), free(fast2.y), free(fast2.dqkv);
+    free(seed);
+    e3g_nn_params_free(P);
+}
+
+static void test_attention_blocked_vs_plain(void **state)
+{
+    (void)state;
+    attn_case(2, 8, 3, 3, 2, 1.0f);      /* one block */
+    attn_case(1, 8, 13, 23, 2, 3.0f);    /* 299 tokens: 3 x 3 blocks, remainders */
+    attn_case(2, 16, 16, 16, 4, 2.0f);   /* the small UNet's 16 x 16 level */
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_winograd_vs_im2col),
         cmocka_unit_test(test_group_norm_act_vs_composed),
+        cmocka_unit_test(test_attention_blocked_vs_plain),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
