@@ -229,19 +229,19 @@ static void conv_backward(e3g_nn_graph *g, nn_node *nd)
     conv_ctx c = *(const conv_ctx *)nd->ptr;
     int64_t items = (int64_t)c.y->n * c.nb;
     nn_grad(g, c.x);
-    c.dw_part = nn_grad(g, c.w) ? e3g_nn_scratch(g, items * c.cout * c.K) : NULL;
+    c.dw_part = nn_grad(g, c.w) ? nn_alloc_raw(g, (size_t)(items * c.cout * c.K) * sizeof(float)) : NULL;
     for (c.parity = 0; c.parity < 2; c.parity++)
         e3g_parallel_for(items, 1, conv_bwd_item, &c);
     int64_t L = (int64_t)c.cout * c.K;
     if (c.dw_part) {
-        reduce_ctx r = {&c, nn_alloc(g, (size_t)c.y->n * L * sizeof(double)), NULL, 0};
+        reduce_ctx r = {&c, nn_alloc_raw(g, (size_t)c.y->n * L * sizeof(double)), NULL, 0};
         e3g_parallel_for(L, 4096, conv_image_dw, &r);
         if (!(r.rows = nn_items_gather(g, r.img_part, c.y->n, L, &r.total)))
             return; /* the error is in the graph */
         e3g_parallel_for(L, 4096, conv_reduce_dw, &r);
     }
     if (c.b && nn_grad(g, c.b)) {
-        reduce_ctx r = {&c, nn_alloc(g, (size_t)c.y->n * c.cout * sizeof(double)), NULL, 0};
+        reduce_ctx r = {&c, nn_alloc_raw(g, (size_t)c.y->n * c.cout * sizeof(double)), NULL, 0};
         e3g_parallel_for(c.cout, 1, conv_image_db, &r);
         if (!(r.rows = nn_items_gather(g, r.img_part, c.y->n, c.cout, &r.total)))
             return;
