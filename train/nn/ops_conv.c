@@ -229,7 +229,8 @@ static void conv_backward(e3g_nn_graph *g, nn_node *nd)
     conv_ctx c = *(const conv_ctx *)nd->ptr;
     int64_t items = (int64_t)c.y->n * c.nb;
     nn_grad(g, c.x);
-    c.dw_part = nn_grad(g, c.w) ? nn_alloc_raw(g, (size_t)(items * c.cout * c.K) * sizeof(float)) : NULL;
+    c.dw_part = nn_grad(g, c.w)
+                    ? nn_alloc_raw(g, (size_t)(items * c.cout * c.K) * sizeof(float)) : NULL;
     for (c.parity = 0; c.parity < 2; c.parity++)
         e3g_parallel_for(items, 1, conv_bwd_item, &c);
     int64_t L = (int64_t)c.cout * c.K;
