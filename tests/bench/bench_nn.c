@@ -4,7 +4,8 @@
  * `small`, `paper` and default configurations. The default UNet is taken to be `small` (the
  * train stage's config does not exist yet). Prints `name: value unit` lines.
  * E3G_BENCH_REPS overrides the repetitions; E3G_BENCH_PARTS picks parts (a comma list of conv,
- * small, default, paper; all by default). The paper step is timed once after one untimed step.
+ * small, default, paper; all by default). The paper step is timed twice after one untimed step
+ * (the first timed step also pays for touching the arena it planned).
  * Right after our small and paper steps, the PyTorch twin of the same UNet and step
  * (tests/bench/torch_unet.py, found through $E3G_TORCH_UNET, $E3G_SOURCE_ROOT or this file's
  * path) runs in a child with the same thread count: its step time and peak memory are printed
@@ -271,6 +272,6 @@ int main(void)
         bench_unet("default", &c, 4, r);   /* default = small until the train config exists */
     e3g_unet_config_paper(&c);
     if (want("paper"))
-        bench_torch("paper", 1, 1, bench_unet("paper", &c, 1, 1));
+        bench_torch("paper", 1, 2, bench_unet("paper", &c, 1, 2));
     return 0;
 }

@@ -22,7 +22,7 @@ struct nn_node {
     const void *ptr;
 };
 
-#define NN_OP_SCRATCH_SLOTS 2
+#define NN_OP_SCRATCH_SLOTS 4
 
 typedef struct nn_block {
     char *mem;

@@ -45,14 +45,14 @@ typedef struct {
     int rb, nb;          /* tile rows per band, bands per image */
     int Timg;            /* tiles per image */
     size_t Tall;         /* tiles of the batch */
-    float *V, *D, *M;    /* transformed data: 36 x channels x Tall (op scratch) */
+    float *V, *D, *M;    /* transformed data: 36 x channels x Tall (op scratch 0, 1) */
     const float *U;      /* transformed kernel: 36 x rows x cols */
     /* one application: src (n, cs, h, wd) -> dst (n, cd, h, wd) with U 36 x cd x cs */
     const float *src;
     float *dst;
     int cs, cd, accumulate;
     const float *bias;
-    float *dU_part;      /* weight grad: images x 36 x cout x cin */
+    float *dU_part;      /* weight grad: images x 36 x cout x cin (op scratch 3) */
     const float *dy;
 } wino_ctx;
 
@@ -180,9 +180,10 @@ NN_SIMD_CLONES static void kernel_transform(void *vk, int64_t r0, int64_t r1, in
         }
 }
 
+/* Into op scratch slot 2: 36 x the kernel's size would otherwise stay in the arena all step. */
 static float *transform_kernel(e3g_nn_graph *g, const float *w, int rows, int cols, int flip)
 {
-    kt_ctx k = {w, nn_alloc_raw(g, (size_t)WT * rows * cols * sizeof(float)), rows, cols, flip};
+    kt_ctx k = {w, nn_op_scratch(g, 2, (size_t)WT * rows * cols), rows, cols, flip};
     e3g_parallel_for(rows, 8, kernel_transform, &k);
     return k.U;
 }
@@ -494,7 +495,7 @@ static void wino_backward(e3g_nn_graph *g, nn_node *nd)
         c.D = nn_op_scratch(g, 1, (size_t)WT * c.cout * c.Tall);
         e3g_parallel_for(items, 1, input_item, &c);
         e3g_parallel_for(items, 1, grad_item, &c);
-        c.dU_part = nn_alloc_raw(g, (size_t)c.y->n * WT * c.cout * c.cin * sizeof(float));
+        c.dU_part = nn_op_scratch(g, 3, (size_t)c.y->n * WT * c.cout * c.cin);
         e3g_parallel_for((int64_t)c.y->n * WT, 1, dweight_item, &c);
         int64_t L = (int64_t)c.cout * c.cin * 9;
         wred_ctx r = {&c, nn_alloc_raw(g, (size_t)c.y->n * L * sizeof(double)), NULL, 0};
