@@ -197,6 +197,18 @@ nn_node *nn_record(e3g_nn_graph *g, nn_backward_fn bw, e3g_nn_tensor *out, e3g_n
     return nd;
 }
 
+float *nn_grad_fresh(e3g_nn_graph *g, e3g_nn_tensor *t, int *fresh)
+{
+    *fresh = 0;
+    if (!t || !t->needs_grad)
+        return NULL;
+    if (!t->g) {
+        t->g = nn_alloc_raw(g, (size_t)e3g_nn_numel(t) * sizeof(float));
+        *fresh = 1;
+    }
+    return t->g;
+}
+
 float *nn_grad(e3g_nn_graph *g, e3g_nn_tensor *t)
 {
     if (!t || !t->needs_grad)

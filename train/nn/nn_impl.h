@@ -60,6 +60,10 @@ nn_node *nn_record(e3g_nn_graph *g, nn_backward_fn bw, e3g_nn_tensor *out, e3g_n
                    e3g_nn_tensor *b, e3g_nn_tensor *c);
 /* t->g, allocated zeroed on first use; NULL if t does not need a gradient. */
 float *nn_grad(e3g_nn_graph *g, e3g_nn_tensor *t);
+/* As nn_grad, but a gradient allocated by this call is left uninitialised and *fresh set to 1:
+ * the caller then writes every element (=) instead of accumulating (+=), saving the zeroing
+ * pass over the biggest buffers of a step. *fresh 0: accumulate as usual. */
+float *nn_grad_fresh(e3g_nn_graph *g, e3g_nn_tensor *t, int *fresh);
 int nn_same_shape(const e3g_nn_tensor *a, const e3g_nn_tensor *b);
 
 /* Per-item partials of an op's batch (part: items rows of len doubles) -> the rows of every item

@@ -349,6 +349,7 @@ e3g_nn_tensor *e3g_nn_batch_norm(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tenso
 typedef struct {
     e3g_nn_tensor *x, *gm, *bt, *ss, *y;
     int groups, cpg, silu;
+    int dx_fresh;         /* backward: x->g just allocated, written (=) instead of added to */
     int64_t hw;
     float eps;
     float *mean, *rstd;   /* N * groups */
@@ -446,10 +447,12 @@ static void gna_bwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
         }
         if (c->x->g) {
             float *dx = c->x->g + i * m, a = (float)(sd / m), b = (float)(sdx / m);
-            for (int64_t j = 0; j < m; j++) {
-                float xh = (x[j] - mu) * rs;
-                dx[j] += rs * (dxh[j] - a - xh * b);
-            }
+            if (c->dx_fresh)
+                for (int64_t j = 0; j < m; j++)
+                    dx[j] = rs * (dxh[j] - a - (x[j] - mu) * rs * b);
+            else
+                for (int64_t j = 0; j < m; j++)
+                    dx[j] += rs * (dxh[j] - a - (x[j] - mu) * rs * b);
         }
     }
 }
@@ -458,7 +461,7 @@ static void gna_backward(e3g_nn_graph *g, nn_node *nd)
 {
     gna_ctx *c = (gna_ctx *)nd->ptr;
     int N = c->x->n, C = c->x->c;
-    nn_grad(g, c->x);
+    nn_grad_fresh(g, c->x, &c->dx_fresh);
     if (c->ss)
         nn_grad(g, c->ss);
     c->pg = nn_alloc_raw(g, (size_t)N * C * sizeof(double));

@@ -488,7 +488,8 @@ static void wino_backward(e3g_nn_graph *g, nn_node *nd)
     wino_ctx c = *(const wino_ctx *)nd->ptr;
     int64_t items = (int64_t)c.y->n * c.nb;
     c.dy = c.y->g;
-    float *dx = nn_grad(g, c.x);
+    int fresh;
+    float *dx = nn_grad_fresh(g, c.x, &fresh);   /* the output transform writes every pixel */
     if (nn_grad(g, c.w)) {
         c.src = c.x->v, c.cs = c.cin;
         c.V = nn_op_scratch(g, 0, (size_t)WT * c.cin * c.Tall);
@@ -520,7 +521,7 @@ static void wino_backward(e3g_nn_graph *g, nn_node *nd)
         c.U = transform_kernel(g, c.w->v, c.cin, c.cout, 1);
         c.src = c.dy, c.cs = c.cout;
         c.dst = dx, c.cd = c.cin;
-        c.accumulate = 1, c.bias = NULL;
+        c.accumulate = !fresh, c.bias = NULL;
         apply(g, &c);
     }
 }

@@ -62,8 +62,10 @@ typedef struct {
     float *y, *dx, *dw, *db;
 } conv_result;
 
+/* via: the convolution reads x through an identity affine, so its input gradient is a fresh
+ * arena buffer (written, not accumulated) rather than a parameter's. */
 static conv_result conv_run(e3g_nn_tensor *x, e3g_nn_tensor *w, e3g_nn_tensor *b,
-                            const float *seed, int winograd, int band_cols, int threads)
+                            const float *seed, int winograd, int band_cols, int threads, int via)
 {
     e3g_threads_set(threads);
     e3g_nn_set_conv_winograd_for_tests(winograd);
@@ -72,7 +74,7 @@ static conv_result conv_run(e3g_nn_tensor *x, e3g_nn_tensor *w, e3g_nn_tensor *b
     memset(x->g, 0, (size_t)e3g_nn_numel(x) * sizeof(float));
     memset(w->g, 0, (size_t)e3g_nn_numel(w) * sizeof(float));
     memset(b->g, 0, (size_t)e3g_nn_numel(b) * sizeof(float));
-    e3g_nn_tensor *y = e3g_nn_conv2d(g, x, w, b, 1, 1);
+    e3g_nn_tensor *y = e3g_nn_conv2d(g, via ? e3g_nn_affine(g, x, 1.0f, 0.0f) : x, w, b, 1, 1);
     assert_non_null(y);
     e3g_err err;
     assert_int_equal(e3g_nn_backward_seed(g, y, seed, &err), 0);
@@ -90,7 +92,7 @@ static void conv_result_free(conv_result *r)
     free(r->y), free(r->dx), free(r->dw), free(r->db);
 }
 
-static void winograd_case(int n, int cin, int h, int wd, int cout, int band_cols)
+static void winograd_case(int n, int cin, int h, int wd, int cout, int band_cols, int via)
 {
     e3g_nn_params *P = e3g_nn_params_create(1);
     e3g_nn_tensor *x = leaf(P, "x", n, cin, h, wd), *w = leaf(P, "w", cout, cin, 3, 3);
@@ -100,9 +102,9 @@ static void winograd_case(int n, int cin, int h, int wd, int cout, int band_cols
     for (int64_t i = 0; i < ny; i++)
         seed[i] = frand();
     /* x, w, b are parameters: their g arrays belong to the store and receive the gradients */
-    conv_result ref = conv_run(x, w, b, seed, 0, 0, 1);
-    conv_result fast = conv_run(x, w, b, seed, 1, band_cols, 1);
-    conv_result fast2 = conv_run(x, w, b, seed, 1, band_cols, 2);
+    conv_result ref = conv_run(x, w, b, seed, 0, 0, 1, via);
+    conv_result fast = conv_run(x, w, b, seed, 1, band_cols, 1, via);
+    conv_result fast2 = conv_run(x, w, b, seed, 1, band_cols, 2, via);
     /* F(4x4, 3x3) in float32: transform constants up to 8 and 1/24 cost a few ulps per sum of
      * 9 * cin products; 2e-5 of the largest magnitude is ~150 ulps of it. */
     const double tol = 2e-5;
@@ -125,12 +127,13 @@ static void winograd_case(int n, int cin, int h, int wd, int cout, int band_cols
 static void test_winograd_vs_im2col(void **state)
 {
     (void)state;
-    winograd_case(2, 5, 13, 10, 7, 0);    /* remainders 1 and 2 of the 4x4 tiles */
-    winograd_case(2, 5, 13, 10, 7, 16);   /* one tile row per band */
-    winograd_case(1, 3, 2, 3, 4, 0);      /* smaller than one tile */
-    winograd_case(3, 16, 8, 8, 16, 0);
-    winograd_case(2, 4, 11, 7, 3, 40);    /* remainder 3, bands of several rows */
-    winograd_case(1, 33, 16, 16, 20, 64); /* channel runs not a multiple of 16 */
+    winograd_case(2, 5, 13, 10, 7, 0, 0);    /* remainders 1 and 2 of the 4x4 tiles */
+    winograd_case(2, 5, 13, 10, 7, 16, 0);   /* one tile row per band */
+    winograd_case(2, 5, 13, 10, 7, 16, 1);   /* input gradient written, not accumulated */
+    winograd_case(1, 3, 2, 3, 4, 0, 0);      /* smaller than one tile */
+    winograd_case(3, 16, 8, 8, 16, 0, 1);
+    winograd_case(2, 4, 11, 7, 3, 40, 0);    /* remainder 3, bands of several rows */
+    winograd_case(1, 33, 16, 16, 20, 64, 0); /* channel runs not a multiple of 16 */
 }
 
 /* ------------------------------------------------------------------ fused GroupNorm + scale-shift
