@@ -156,6 +156,7 @@ typedef struct {
     int mul;
     e3g_nn_tensor *a, *b, *y;
     int64_t hw, bhw;      /* plane size of a; of b (hw, or 1 when broadcast) */
+    int a_fresh, b_fresh; /* backward: the gradient was just allocated: written, not added to */
 } bin_ctx;
 
 static void bin_fwd(void *vc, int64_t p0, int64_t p1, int64_t ci)
@@ -181,26 +182,46 @@ static void bin_bwd(void *vc, int64_t p0, int64_t p1, int64_t ci)
         const float *dy = c->y->g + p * c->hw;
         float *da = c->a->g ? c->a->g + p * c->hw : NULL;
         float *db = c->b->g ? c->b->g + p * c->bhw : NULL;
+        if (da && c->a_fresh)
+            for (int64_t j = 0; j < c->hw; j++)
+                da[j] = c->mul ? dy[j] * b[c->bhw == 1 ? 0 : j] : dy[j];
+        else if (da)
+            for (int64_t j = 0; j < c->hw; j++)
+                da[j] += c->mul ? dy[j] * b[c->bhw == 1 ? 0 : j] : dy[j];
+        if (!db)
+            continue;
+        if (c->bhw != 1 && !c->mul) {   /* a residual add: db = dy */
+            if (c->b_fresh)
+                for (int64_t j = 0; j < c->hw; j++)
+                    db[j] = dy[j];
+            else
+                for (int64_t j = 0; j < c->hw; j++)
+                    db[j] += dy[j];
+            continue;
+        }
         double acc = 0.0;
         for (int64_t j = 0; j < c->hw; j++) {
-            int64_t jb = c->bhw == 1 ? 0 : j;
-            if (da)
-                da[j] += c->mul ? dy[j] * b[jb] : dy[j];
             float gb = c->mul ? dy[j] * a[j] : dy[j];
-            if (db && c->bhw != 1)
-                db[j] += gb;
+            if (c->bhw != 1)
+                db[j] = c->b_fresh ? gb : db[j] + gb;
             acc += gb;
         }
-        if (db && c->bhw == 1)
-            db[0] += (float)acc;
+        if (c->bhw == 1)
+            db[0] = c->b_fresh ? (float)acc : db[0] + (float)acc;
     }
 }
 
 static void bin_backward(e3g_nn_graph *g, nn_node *nd)
 {
     bin_ctx *c = (bin_ctx *)nd->ptr;
-    nn_grad(g, c->a);
-    nn_grad(g, c->b);
+    nn_grad_fresh(g, c->a, &c->a_fresh);
+    if (c->b == c->a) {   /* x + x: both halves add into one buffer */
+        if (c->a_fresh)
+            memset(c->a->g, 0, (size_t)e3g_nn_numel(c->a) * sizeof(float));
+        c->a_fresh = c->b_fresh = 0;
+    } else {
+        nn_grad_fresh(g, c->b, &c->b_fresh);
+    }
     int64_t planes = (int64_t)c->a->n * c->a->c;
     e3g_parallel_for(planes, NN_ELEM_CHUNK / c->hw + 1, bin_bwd, c);
 }
@@ -260,10 +281,13 @@ static void concat_backward(e3g_nn_graph *g, nn_node *nd)
 {
     e3g_nn_tensor *a = nd->in[0], *b = nd->in[1], *y = nd->out;
     int64_t hw = (int64_t)y->h * y->w;
-    if (nn_grad(g, a))
-        copy_channels(a->g, a->c, 0, y->g, y->c, 0, a->c, y->n, hw, 1);
-    if (nn_grad(g, b))
-        copy_channels(b->g, b->c, 0, y->g, y->c, a->c, b->c, y->n, hw, 1);
+    int fresh;
+    if (nn_grad_fresh(g, a, &fresh))
+        copy_channels(a->g, a->c, 0, y->g, y->c, 0, a->c, y->n, hw, !fresh);
+    if (a == b)
+        fresh = 0;   /* concat(x, x): the second half adds to the first */
+    if ((a == b ? b->g : nn_grad_fresh(g, b, &fresh)))
+        copy_channels(b->g, b->c, 0, y->g, y->c, a->c, b->c, y->n, hw, !fresh);
 }
 
 e3g_nn_tensor *e3g_nn_concat(e3g_nn_graph *g, e3g_nn_tensor *a, e3g_nn_tensor *b)

@@ -358,12 +358,29 @@ static e3g_nn_tensor *f_temb(e3g_nn_graph *g, e3g_nn_tensor **in, void *ctx)
     return e3g_nn_timestep_embedding(g, in[0], 8);
 }
 
+/* Gradients of intermediate tensors, which backward allocates and then writes instead of
+ * zeroing and adding to: add, mul (also broadcast), concat, x + x, concat(x, x), a tensor with
+ * two consumers. */
+static e3g_nn_tensor *f_fresh(e3g_nn_graph *g, e3g_nn_tensor **in, void *ctx)
+{
+    (void)ctx;
+    e3g_nn_tensor *u = e3g_nn_affine(g, in[0], 1.5f, 0.1f), *v = e3g_nn_affine(g, in[1], -0.5f, 0.2f);
+    e3g_nn_tensor *s = e3g_nn_affine(g, in[2], 0.7f, 0.0f);
+    e3g_nn_tensor *a = e3g_nn_add(g, u, e3g_nn_mul(g, u, v));
+    e3g_nn_tensor *b = e3g_nn_add(g, e3g_nn_mul(g, v, s), e3g_nn_add(g, v, v));
+    e3g_nn_tensor *c = e3g_nn_concat(g, a, b);
+    return e3g_nn_concat(g, c, e3g_nn_concat(g, u, u));
+}
+
 static void test_attention_temb_grad(void **state)
 {
     (void)state;
     e3g_nn_params *P = e3g_nn_params_create(1);
     e3g_nn_tensor *qkv = leaf(P, "qkv", 2, 12, 3, 3, -1.5f, 1.5f);
     gradcheck("attention", f_attn, NULL, &qkv, 1, 1e-2f, 1e-3, 1e-2);
+    e3g_nn_tensor *fr[3] = {leaf(P, "fa", 2, 3, 2, 2, -1, 1), leaf(P, "fb", 2, 3, 2, 2, -1, 1),
+                            leaf(P, "fs", 2, 3, 1, 1, -1, 1)};
+    gradcheck("fresh gradients", f_fresh, NULL, fr, 3, 1e-2f, 1e-3, 1e-2);
     /* 143 tokens: two blocks of queries and of keys with the online softmax between them */
     e3g_nn_tensor *qkv2 = leaf(P, "qkv2", 1, 12, 13, 11, -1.5f, 1.5f);
     gradcheck("attention blocks", f_attn, NULL, &qkv2, 1, 1e-2f, 1e-3, 1e-2);
