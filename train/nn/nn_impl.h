@@ -7,6 +7,15 @@
 #include "nn.h"
 #include "threads.h"
 
+/* Hot loops compiled twice, for AVX2 and for the baseline, the loader picking one (GCC's
+ * target_clones). No FMA in either (ISO C mode leaves contraction off), so both give the same
+ * bits. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define NN_SIMD_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define NN_SIMD_CLONES
+#endif
+
 typedef struct nn_node nn_node;
 typedef void (*nn_backward_fn)(e3g_nn_graph *g, nn_node *nd);
 

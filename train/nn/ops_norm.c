@@ -408,6 +408,10 @@ static void gna_fwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
     }
 }
 
+#define LANES 8
+#define GNA_BLOCK 256
+
+NN_SIMD_CLONES
 static void gna_bwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
     (void)ci;
@@ -424,20 +428,39 @@ static void gna_bwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
             int ch = cbase + k;
             gna_chan f = gna_channel(c, n, ch, mu, rs);
             float ga = c->gm ? c->gm->v[ch] : 1.0f;
-            double sz = 0.0, szu = 0.0, sdu = 0.0, sdux = 0.0, skd = 0.0, skdx = 0.0;
-            for (int64_t j = k * c->hw; j < (k + 1) * c->hw; j++) {
-                float xh = (x[j] - mu) * rs, u = x[j] * f.ua + f.ub, dz = dy[j];
-                if (c->silu) {
-                    float z = x[j] * f.a + f.b, sg = 1.0f / (1.0f + expf(-z));
-                    dz *= sg * (1.0f + z * (1.0f - sg));
+            const float *xc = x + k * c->hw;
+            float *dc = dxh + k * c->hw;
+            if (c->silu)   /* dc = dL/dz first (scalar: expf) */
+                for (int64_t j = 0; j < c->hw; j++) {
+                    float z = xc[j] * f.a + f.b, sg = 1.0f / (1.0f + expf(-z));
+                    dc[j] = dy[k * c->hw + j] * (sg * (1.0f + z * (1.0f - sg)));
                 }
-                float du = dz * f.sc, d = du * ga;
-                sz += dz, szu += (double)dz * u;
-                sdu += du, sdux += (double)du * xh;
-                skd += d, skdx += (double)d * xh;
-                dxh[j] = d;
+            else
+                for (int64_t j = 0; j < c->hw; j++)
+                    dc[j] = dy[k * c->hw + j];
+            /* sums of dz, dz * u, du, du * xhat: LANES float accumulators over blocks of
+             * GNA_BLOCK elements (vector code in a fixed order), each block added in double */
+            double sz = 0.0, szu = 0.0, sdu = 0.0, sdux = 0.0;
+            for (int64_t j0 = 0; j0 < c->hw; j0 += GNA_BLOCK) {
+                int64_t j1 = j0 + GNA_BLOCK < c->hw ? j0 + GNA_BLOCK : c->hw, jv = j0;
+                float a0[LANES] = {0}, a1[LANES] = {0}, a2[LANES] = {0}, a3[LANES] = {0};
+                for (; jv + LANES <= j1; jv += LANES)
+                    for (int l = 0; l < LANES; l++) {
+                        float xv = xc[jv + l], dz = dc[jv + l];
+                        float u = xv * f.ua + f.ub, xh = (xv - mu) * rs, du = dz * f.sc;
+                        a0[l] += dz, a1[l] += dz * u, a2[l] += du, a3[l] += du * xh;
+                        dc[jv + l] = du * ga;
+                    }
+                for (; jv < j1; jv++) {
+                    float xv = xc[jv], dz = dc[jv];
+                    float u = xv * f.ua + f.ub, xh = (xv - mu) * rs, du = dz * f.sc;
+                    a0[0] += dz, a1[0] += dz * u, a2[0] += du, a3[0] += du * xh;
+                    dc[jv] = du * ga;
+                }
+                for (int l = 0; l < LANES; l++)
+                    sz += a0[l], szu += a1[l], sdu += a2[l], sdux += a3[l];
             }
-            sd += skd, sdx += skdx;
+            sd += ga * sdu, sdx += ga * sdux;
             if (c->ss && c->ss->g) {
                 c->ss->g[(int64_t)n * 2 * C + ch] += (float)szu;
                 c->ss->g[(int64_t)n * 2 * C + C + ch] += (float)sz;

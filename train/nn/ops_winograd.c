@@ -19,14 +19,6 @@
 
 #define WT 36 /* transformed tile: 6 x 6 */
 
-/* The transforms are compiled twice, for AVX2 and for the baseline, and the loader picks one
- * (GCC's target_clones). No FMA in either (ISO C mode leaves contraction off), so both give the
- * same bits. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
-#define NN_SIMD_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define NN_SIMD_CLONES
-#endif
 
 static int winograd_on = 1;
 
@@ -152,7 +144,8 @@ typedef struct {
     int rows, cols, flip;
 } kt_ctx;
 
-NN_SIMD_CLONES static void kernel_transform(void *vk, int64_t r0, int64_t r1, int64_t ci)
+NN_SIMD_CLONES
+static void kernel_transform(void *vk, int64_t r0, int64_t r1, int64_t ci)
 {
     (void)ci;
     kt_ctx *k = vk;
@@ -222,7 +215,8 @@ static inline void rows_bt(const float *p, int h, int wd, int ty, int Wp, float 
 /* V[e][ch][col + t] (rows of ld floats) = (B^T d B)_e for the 6x6 input patches of the tiles:
  * per tile row, the y transform of whole rows (rows_bt), then the x transform per tile, in
  * runs of NB tiles staged in buf. */
-NN_SIMD_CLONES static void input_transform(const float *src, int C, const tiles *tl, float *V, size_t ld,
+NN_SIMD_CLONES
+static void input_transform(const float *src, int C, const tiles *tl, float *V, size_t ld,
                             size_t col)
 {
     size_t plane = (size_t)C * ld;
@@ -250,7 +244,8 @@ NN_SIMD_CLONES static void input_transform(const float *src, int C, const tiles 
 
 /* D[e][ch][col + t] = (A dY A^T)_e for the 4x4 output-gradient tiles: the y transform of whole
  * rows, then the x transform per tile. */
-NN_SIMD_CLONES static void grad_transform(const float *dy, int C, const tiles *tl, float *D, size_t ld,
+NN_SIMD_CLONES
+static void grad_transform(const float *dy, int C, const tiles *tl, float *D, size_t ld,
                            size_t col)
 {
     size_t plane = (size_t)C * ld;
@@ -288,7 +283,8 @@ NN_SIMD_CLONES static void grad_transform(const float *dy, int C, const tiles *t
 }
 
 /* dst tiles (+)= A^T M A (+ bias) for M[e][ch][col + t], cropped to the plane. */
-NN_SIMD_CLONES static void output_transform(const float *M, int C, const tiles *tl, size_t ld, size_t col,
+NN_SIMD_CLONES
+static void output_transform(const float *M, int C, const tiles *tl, size_t ld, size_t col,
                              const float *bias, int accumulate, float *dst)
 {
     size_t plane = (size_t)C * ld;
@@ -421,7 +417,8 @@ typedef struct {
     int total;
 } wred_ctx;
 
-NN_SIMD_CLONES static void dweight_image(void *vr, int64_t p0, int64_t p1, int64_t ci)
+NN_SIMD_CLONES
+static void dweight_image(void *vr, int64_t p0, int64_t p1, int64_t ci)
 {
     (void)ci;
     wred_ctx *r = vr;

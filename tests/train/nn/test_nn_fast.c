@@ -145,7 +145,8 @@ static e3g_nn_tensor *gn_act_composed(e3g_nn_graph *g, e3g_nn_tensor *x, int gro
 {
     e3g_nn_tensor *h = e3g_nn_group_norm(g, x, groups, ga, be, 1e-5f);
     if (ss) {
-        e3g_nn_tensor *scale = e3g_nn_split(g, ss, 0, x->c), *shift = e3g_nn_split(g, ss, x->c, 2 * x->c);
+        e3g_nn_tensor *scale = e3g_nn_split(g, ss, 0, x->c);
+        e3g_nn_tensor *shift = e3g_nn_split(g, ss, x->c, 2 * x->c);
         h = e3g_nn_add(g, e3g_nn_mul(g, h, e3g_nn_affine(g, scale, 1.0f, 1.0f)), shift);
     }
     return silu ? e3g_nn_silu(g, h) : h;
@@ -169,8 +170,9 @@ static void gn_act_case(int n, int c, int h, int w, int groups, int with_ss, int
             memset(in[k]->g, 0, (size_t)e3g_nn_numel(in[k]) * sizeof(float));
         e3g_nn_graph *g = e3g_nn_graph_create(0);
         e3g_nn_tensor *ss = with_ss ? in[3] : NULL;
-        e3g_nn_tensor *y = fused ? e3g_nn_group_norm_act(g, in[0], groups, in[1], in[2], 1e-5f, ss, silu)
-                                 : gn_act_composed(g, in[0], groups, in[1], in[2], ss, silu);
+        e3g_nn_tensor *y =
+            fused ? e3g_nn_group_norm_act(g, in[0], groups, in[1], in[2], 1e-5f, ss, silu)
+                  : gn_act_composed(g, in[0], groups, in[1], in[2], ss, silu);
         assert_non_null(y);
         e3g_err err;
         assert_int_equal(e3g_nn_backward_seed(g, y, seed, &err), 0);
