@@ -16,6 +16,30 @@
 #define NN_SIMD_CLONES
 #endif
 
+/* e^x in float without a library call, so loops around it become vector code (Cephes' expf:
+ * x = n ln2 + r, |r| <= ln2 / 2, a degree-6 polynomial for e^r, 2^n through the exponent bits;
+ * within 2 ulp of expf). x is clamped to [-87, 88]: no infinities, no denormal results. */
+static inline float nn_expf(float x)
+{
+    x = x > -87.0f ? x : -87.0f;
+    x = x < 88.0f ? x : 88.0f;
+    /* round to nearest by the 1.5 * 2^23 trick (no library call, no branch) */
+    float n = (x * 1.44269504088896341f + 12582912.0f) - 12582912.0f;
+    float r = x - n * 0.693359375f - n * -2.12194440e-4f;
+    float p = 1.9875691500e-4f;
+    p = p * r + 1.3981999507e-3f;
+    p = p * r + 8.3334519073e-3f;
+    p = p * r + 4.1665795894e-2f;
+    p = p * r + 1.6666665459e-1f;
+    p = p * r + 5.0000001201e-1f;
+    p = p * r * r + r + 1.0f;
+    union {
+        int32_t i;
+        float f;
+    } scale = {.i = ((int32_t)n + 127) * (1 << 23)};
+    return p * scale.f;
+}
+
 typedef struct nn_node nn_node;
 typedef void (*nn_backward_fn)(e3g_nn_graph *g, nn_node *nd);
 

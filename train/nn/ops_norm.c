@@ -346,6 +346,9 @@ e3g_nn_tensor *e3g_nn_batch_norm(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tenso
  * (two passes, the group's pre-activation gradients kept in a per-thread workspace), so none of
  * the three intermediate tensors of the separate ops, nor their gradients, exists. */
 
+#define LANES 8        /* float accumulators of a vectorised sum */
+#define GNA_BLOCK 256  /* elements per block of such a sum, each added in double */
+
 typedef struct {
     e3g_nn_tensor *x, *gm, *bt, *ss, *y;
     int groups, cpg, silu;
@@ -375,6 +378,34 @@ static gna_chan gna_channel(const gna_ctx *c, int n, int ch, float mu, float rs)
     return k;
 }
 
+/* sum of x (square 0) or of (x - shift)^2 (square 1): fixed float lanes per block (vector
+ * code in an order set by m alone), the blocks added in double. */
+static inline double lane_sum(const float *x, int64_t m, float shift, int square)
+{
+    double s = 0.0;
+    for (int64_t j0 = 0; j0 < m; j0 += GNA_BLOCK) {
+        int64_t j1 = j0 + GNA_BLOCK < m ? j0 + GNA_BLOCK : m, jv = j0;
+        float a[LANES] = {0};
+        if (square) {
+            for (; jv + LANES <= j1; jv += LANES)
+                for (int l = 0; l < LANES; l++)
+                    a[l] += (x[jv + l] - shift) * (x[jv + l] - shift);
+            for (; jv < j1; jv++)
+                a[0] += (x[jv] - shift) * (x[jv] - shift);
+        } else {
+            for (; jv + LANES <= j1; jv += LANES)
+                for (int l = 0; l < LANES; l++)
+                    a[l] += x[jv + l];
+            for (; jv < j1; jv++)
+                a[0] += x[jv];
+        }
+        for (int l = 0; l < LANES; l++)
+            s += a[l];
+    }
+    return s;
+}
+
+NN_SIMD_CLONES
 static void gna_fwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
     (void)ci;
@@ -383,12 +414,8 @@ static void gna_fwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
     for (int64_t i = i0; i < i1; i++) {
         const float *x = c->x->v + i * m;
         float *y = c->y->v + i * m;
-        double s = 0.0, s2 = 0.0;
-        for (int64_t j = 0; j < m; j++)
-            s += x[j];
-        double mu = s / (double)m;
-        for (int64_t j = 0; j < m; j++)
-            s2 += (x[j] - mu) * (x[j] - mu);
+        double mu = lane_sum(x, m, 0.0f, 0) / (double)m;
+        double s2 = lane_sum(x, m, (float)mu, 1);
         float rs = (float)(1.0 / sqrt(s2 / (double)m + c->eps));
         c->mean[i] = (float)mu, c->rstd[i] = rs;
         int n = (int)(i / c->groups), cbase = (int)(i % c->groups) * c->cpg;
@@ -399,7 +426,7 @@ static void gna_fwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
             if (c->silu)
                 for (int64_t j = 0; j < c->hw; j++) {
                     float z = xr[j] * f.a + f.b;
-                    yr[j] = z / (1.0f + expf(-z));
+                    yr[j] = z / (1.0f + nn_expf(-z));
                 }
             else
                 for (int64_t j = 0; j < c->hw; j++)
@@ -407,9 +434,6 @@ static void gna_fwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
         }
     }
 }
-
-#define LANES 8
-#define GNA_BLOCK 256
 
 NN_SIMD_CLONES
 static void gna_bwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
@@ -430,9 +454,9 @@ static void gna_bwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
             float ga = c->gm ? c->gm->v[ch] : 1.0f;
             const float *xc = x + k * c->hw;
             float *dc = dxh + k * c->hw;
-            if (c->silu)   /* dc = dL/dz first (scalar: expf) */
+            if (c->silu)   /* dc = dL/dz */
                 for (int64_t j = 0; j < c->hw; j++) {
-                    float z = xc[j] * f.a + f.b, sg = 1.0f / (1.0f + expf(-z));
+                    float z = xc[j] * f.a + f.b, sg = 1.0f / (1.0f + nn_expf(-z));
                     dc[j] = dy[k * c->hw + j] * (sg * (1.0f + z * (1.0f - sg)));
                 }
             else

@@ -270,12 +270,29 @@ static void test_attention_blocked_vs_plain(void **state)
     attn_case(2, 16, 16, 16, 4, 2.0f);   /* the small UNet's 16 x 16 level */
 }
 
+/* nn_expf (the vectorisable e^x of the fused SiLU) against exp in double. */
+static void test_expf(void **state)
+{
+    (void)state;
+    double worst = 0.0;
+    for (int i = 0; i <= 200000; i++) {
+        float x = -87.0f + 175.0f * (float)i / 200000.0f;
+        double want = exp((double)x), got = nn_expf(x);
+        worst = fmax(worst, fabs(got - want) / want);
+    }
+    if (worst > 3.0 * 5.96e-8)   /* 3 ulp of float (2^-24 relative each) */
+        fail_msg("nn_expf: worst relative error %.3g over [-87, 88]", worst);
+    assert_float_equal(nn_expf(-1000.0f), nn_expf(-87.0f), 0.0);   /* clamped, no denormals */
+    assert_true(nn_expf(1000.0f) < INFINITY);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_winograd_vs_im2col),
         cmocka_unit_test(test_group_norm_act_vs_composed),
         cmocka_unit_test(test_attention_blocked_vs_plain),
+        cmocka_unit_test(test_expf),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
