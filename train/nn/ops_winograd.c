@@ -15,7 +15,11 @@
 #include "nn_impl.h"
 
 #include <cblas.h>
+#include <stdint.h>
 #include <string.h>
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
 
 #define WT 36 /* transformed tile: 6 x 6 */
 
@@ -134,6 +138,28 @@ static inline void copy_run(float *restrict dst, const float *restrict src, int 
             dst[q] = src[q];
 }
 
+/* copy_run for the transformed data, which the products read only after every transform of the
+ * batch is done: full, 16-byte aligned runs go out as streaming stores (no read of the cache
+ * line first, no eviction of what the transform still reads). Callers end with stream_fence. */
+static inline void stream_run(float *restrict dst, const float *restrict src, int n)
+{
+#if defined(__SSE__)
+    if (n == NB && ((uintptr_t)dst & 15) == 0) {
+        for (int q = 0; q < NB; q += 4)
+            _mm_stream_ps(dst + q, _mm_loadu_ps(src + q));
+        return;
+    }
+#endif
+    copy_run(dst, src, n);
+}
+
+static inline void stream_fence(void)
+{
+#if defined(__SSE__)
+    _mm_sfence();
+#endif
+}
+
 /* ------------------------------------------------------------------ kernel transform */
 
 /* U[e][r][c] = G k G^T for the kernel k of (row r, column c): k = w[r][c] (forward), or
@@ -236,10 +262,11 @@ static void input_transform(const float *src, int C, const tiles *tl, float *V, 
                 }
                 size_t at = (size_t)ch * ld + col + (size_t)(ty - tl->ty0) * tw + tx0;
                 for (int e = 0; e < WT; e++)
-                    copy_run(V + e * plane + at, buf[e], nt);
+                    stream_run(V + e * plane + at, buf[e], nt);
             }
         }
     }
+    stream_fence();
 }
 
 /* D[e][ch][col + t] = (A dY A^T)_e for the 4x4 output-gradient tiles: the y transform of whole
@@ -276,10 +303,11 @@ static void grad_transform(const float *dy, int C, const tiles *tl, float *D, si
                 }
                 size_t at = (size_t)ch * ld + col + (size_t)(ty - tl->ty0) * tw + tx0;
                 for (int e = 0; e < WT; e++)
-                    copy_run(D + e * plane + at, buf[e], nt);
+                    stream_run(D + e * plane + at, buf[e], nt);
             }
         }
     }
+    stream_fence();
 }
 
 /* dst tiles (+)= A^T M A (+ bias) for M[e][ch][col + t], cropped to the plane. */
