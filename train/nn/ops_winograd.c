@@ -103,12 +103,12 @@ static inline void g3(const float *g, int s, float *u, int us)
     u[5 * us] = g2;
 }
 
-/* G^T e: 6 values -> 3, in double (the weight gradient's last step). */
-static inline void gt6(const double *e, int s, double *w, int ws)
+/* G^T e: 6 values -> 3 (the weight gradient's last step). */
+static inline void gt6(const float *e, int s, float *w, int ws)
 {
-    double e0 = e[0], e1 = e[s], e2 = e[2 * s], e3 = e[3 * s], e4 = e[4 * s], e5 = e[5 * s];
-    const double s6 = 1.0 / 6.0, s12 = 1.0 / 12.0, s24 = 1.0 / 24.0;
-    w[0] = 0.25 * e0 - s6 * (e1 + e2) + s24 * (e3 + e4);
+    float e0 = e[0], e1 = e[s], e2 = e[2 * s], e3 = e[3 * s], e4 = e[4 * s], e5 = e[5 * s];
+    const float s6 = 1.0f / 6.0f, s12 = 1.0f / 12.0f, s24 = 1.0f / 24.0f;
+    w[0] = 0.25f * e0 - s6 * (e1 + e2) + s24 * (e3 + e4);
     w[ws] = s6 * (e2 - e1) + s12 * (e3 - e4);
     w[2 * ws] = s6 * (e3 + e4 - e1 - e2) + e5;
 }
@@ -437,7 +437,7 @@ static void apply(e3g_nn_graph *g, wino_ctx *c)
     e3g_parallel_for(items, 1, output_item, c);
 }
 
-/* Per image: dw = G^T dU G, in double. */
+/* Per image: dw = G^T dU G (float), kept in double for the combination over images. */
 typedef struct {
     const wino_ctx *c;
     double *img_part;          /* images x cout*cin*9 */
@@ -456,12 +456,12 @@ static void dweight_image(void *vr, int64_t p0, int64_t p1, int64_t ci)
     for (int n = 0; n < c->y->n; n++)
         for (int64_t q0 = p0; q0 < p1; q0 += NB) {
             int nq = p1 - q0 < NB ? (int)(p1 - q0) : NB;
-            double acc[WT][NB];
+            float acc[WT][NB];
             const float *src = c->dU_part + (size_t)n * part + q0;
             for (int k = 0; k < WT; k++)
                 for (int q = 0; q < NB; q++)
-                    acc[k][q] = q < nq ? src[(size_t)k * pairs + q] : 0.0;
-            double t[18][NB], w[9][NB];
+                    acc[k][q] = q < nq ? src[(size_t)k * pairs + q] : 0.0f;
+            float t[18][NB], w[9][NB];
             for (int j = 0; j < 6; j++)                /* t (3 x 6) = G^T e */
                 for (int q = 0; q < NB; q++)
                     gt6(&acc[j][q], 6 * NB, &t[j][q], 6 * NB);
