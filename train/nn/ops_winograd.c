@@ -7,11 +7,14 @@
  *   input grad     the same convolution of dy with the flipped, transposed kernel (writes are
  *                  per tile, so no two work items touch the same dx element)
  *   weight grad    dw = G^T [ sum over tiles (A dY A^T) (.) (B^T d B) ] G
- * Work items are (image, band of tile rows), sized by the shapes only; the weight gradient has
- * one partial per item, summed over bands in band order per image, the images combined in
- * image order as ops_conv.c does (so thread count and data-parallel splits do not change it).
- * Rounding differs from im2col in the low bits (F(4,3) has transform constants up to 8 and
- * 1/24): tests/train/nn/test_nn.c compares the two paths. */
+ * Work items are fixed by the shapes only (transforms per image and band of tile rows, products
+ * per transformed element); the weight gradient has one partial per image, combined in image
+ * order as ops_conv.c does (so neither the thread count nor a data-parallel split changes it).
+ * Why F(4,3) and not F(2,3): 4x fewer multiplications instead of 2.25x, and a transformed tile
+ * of 36 values per 16 outputs (2.25x the data) instead of 16 per 4 (4x), so less memory traffic
+ * too; its rounding is still within ~1e-6 relative of im2col for these channel counts.
+ * Rounding differs from im2col in the low bits (transform constants up to 8 and 1/24):
+ * tests/train/nn/test_nn_fast.c compares the two paths, test_nn.c checks finite differences. */
 #include "nn_impl.h"
 
 #include <cblas.h>
