@@ -8,7 +8,8 @@
  *                  per tile, so no two work items touch the same dx element)
  *   weight grad    dw = G^T [ sum over tiles (A dY A^T) (.) (B^T d B) ] G
  * Work items are fixed by the shapes only (transforms per image and band of tile rows, products
- * per transformed element); the weight gradient has one partial per image, combined in image
+ * per image and transformed element, so an image gets the same bits in any batch); the weight
+ * gradient has one partial per image, combined in image
  * order as ops_conv.c does (so neither the thread count nor a data-parallel split changes it).
  * Why F(4,3) and not F(2,3): 4x fewer multiplications instead of 2.25x, and a transformed tile
  * of 36 values per 16 outputs (2.25x the data) instead of 16 per 4 (4x), so less memory traffic
@@ -354,9 +355,8 @@ static void output_transform(const float *M, int C, const tiles *tl, size_t ld, 
 /* ------------------------------------------------------------------ work items
  * Three phases, each a parallel loop of items fixed by the shapes: the data transforms per
  * (image, band of tile rows) into one buffer for the whole batch (tile t of image n in column
- * n * Timg + t), the products per transformed element e (one sgemm over all tiles: no partial
- * sums, so nothing depends on the split) or per (image, e) for the weight gradient, and the
- * output transform per (image, band). */
+ * n * Timg + t), the products per (image, transformed element e), and the output transform per
+ * (image, band). */
 
 static tiles band_tiles(const wino_ctx *c, int64_t it, int *n, size_t *col)
 {
@@ -403,15 +403,20 @@ static void output_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
     }
 }
 
-/* M[e] (cd x Tall) = U[e] (cd x cs) V[e] (cs x Tall). */
-static void product_item(void *vc, int64_t e0, int64_t e1, int64_t ci)
+/* M[e] (cd x Timg) = U[e] (cd x cs) V[e] (cs x Timg) over image n's tiles. One product per
+ * image, not one over the batch: sgemm's result for a column may depend on how many columns
+ * it has (its edge kernels), and an image must get the same bits in any batch (the sampler
+ * runs items one at a time or together). */
+static void product_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
     (void)ci;
     const wino_ctx *c = vc;
-    for (int64_t e = e0; e < e1; e++)
-        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, c->cd, (int)c->Tall, c->cs, 1.0f,
-                    c->U + (size_t)e * c->cd * c->cs, c->cs, c->V + (size_t)e * c->cs * c->Tall,
-                    (int)c->Tall, 0.0f, c->M + (size_t)e * c->cd * c->Tall, (int)c->Tall);
+    for (int64_t it = i0; it < i1; it++) {
+        size_t n = (size_t)(it / WT), e = (size_t)(it % WT), col = n * c->Timg;
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, c->cd, c->Timg, c->cs, 1.0f,
+                    c->U + e * c->cd * c->cs, c->cs, c->V + e * c->cs * c->Tall + col,
+                    (int)c->Tall, 0.0f, c->M + e * c->cd * c->Tall + col, (int)c->Tall);
+    }
 }
 
 /* dU[n][e] (cout x cin) = D[e] V[e]^T over image n's tiles. */
@@ -436,7 +441,7 @@ static void apply(e3g_nn_graph *g, wino_ctx *c)
     c->V = nn_op_scratch(g, 0, (size_t)WT * c->cs * c->Tall);
     c->M = nn_op_scratch(g, 1, (size_t)WT * c->cd * c->Tall);
     e3g_parallel_for(items, 1, input_item, c);
-    e3g_parallel_for(WT, 1, product_item, c);
+    e3g_parallel_for((int64_t)c->y->n * WT, 1, product_item, c);
     e3g_parallel_for(items, 1, output_item, c);
 }
 

@@ -1,6 +1,7 @@
 /* test_nn_fast.c — train/nn's fast paths against the plain ones they replace: the Winograd 3x3
  * convolution against im2col (forward, input, weight and bias gradients, several band sizes,
- * borders of every remainder mod 4), each bit-identical for 1 and 2 threads; the fused GroupNorm +
+ * borders of every remainder mod 4), each bit-identical for 1 and 2 threads and for an image
+ * alone or in a batch; the fused GroupNorm +
  * scale-shift + SiLU against group_norm, mul, add and silu in turn (values and all gradients);
  * the blocked (flash) attention against the plain one (values, gradients, thread count, and
  * arena memory linear in the tokens). The finite-difference
@@ -120,6 +121,35 @@ static void winograd_case(int n, int cin, int h, int wd, int cout, int band_cols
     assert_memory_equal(fast.dw, fast2.dw, (size_t)e3g_nn_numel(w) * sizeof(float));
     assert_memory_equal(fast.db, fast2.db, (size_t)e3g_nn_numel(b) * sizeof(float));
     conv_result_free(&ref), conv_result_free(&fast), conv_result_free(&fast2);
+    free(seed);
+    e3g_nn_params_free(P);
+}
+
+/* An image's output and input gradient have the same bits whether it is convolved alone or in
+ * a batch (the diffusion sampler relies on it). */
+static void test_winograd_batch_invariance(void **state)
+{
+    (void)state;
+    const int N = 3, C = 24, S = 20, O = 20;
+    e3g_nn_params *P = e3g_nn_params_create(1);
+    e3g_nn_tensor *w = leaf(P, "w", O, C, 3, 3), *b = leaf(P, "b", O, 1, 1, 1);
+    e3g_nn_tensor *xb = leaf(P, "xb", N, C, S, S);
+    int64_t per_in = (int64_t)C * S * S, per_out = (int64_t)O * S * S;
+    float *seed = malloc((size_t)(N * per_out) * sizeof *seed);
+    for (int64_t i = 0; i < N * per_out; i++)
+        seed[i] = frand();
+    conv_result all = conv_run(xb, w, b, seed, 1, 0, 2, 1);
+    for (int n = 0; n < N; n++) {
+        char name[16];
+        snprintf(name, sizeof name, "x%d", n);
+        e3g_nn_tensor *x1 = leaf(P, name, 1, C, S, S);
+        memcpy(x1->v, xb->v + n * per_in, (size_t)per_in * sizeof(float));
+        conv_result one = conv_run(x1, w, b, seed + n * per_out, 1, 0, 2, 1);
+        assert_memory_equal(one.y, all.y + n * per_out, (size_t)per_out * sizeof(float));
+        assert_memory_equal(one.dx, all.dx + n * per_in, (size_t)per_in * sizeof(float));
+        conv_result_free(&one);
+    }
+    conv_result_free(&all);
     free(seed);
     e3g_nn_params_free(P);
 }
@@ -290,6 +320,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_winograd_vs_im2col),
+        cmocka_unit_test(test_winograd_batch_invariance),
         cmocka_unit_test(test_group_norm_act_vs_composed),
         cmocka_unit_test(test_attention_blocked_vs_plain),
         cmocka_unit_test(test_expf),
