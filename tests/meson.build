@@ -106,6 +106,7 @@ unit_tests = {
   'core/io/test_array_checks' : [io_dep],
   'train/test_inception' : [train_dep, testartifact_dep],
   'train/test_sample' : [sample_dep, bake_dep, testsynth_dep],
+  'train/nn/test_nn_fast' : [nn_dep],
 }
 if cmocka_dep.found()
   foreach path, deps : unit_tests

@@ -53,6 +53,8 @@ void e3g_nn_graph_free(e3g_nn_graph *g)
         free(g->extra[i].mem);
     free(g->extra);
     free(g->nodes);
+    for (int i = 0; i < NN_OP_SCRATCH_SLOTS; i++)
+        free(g->op_scratch[i]);
     free(g);
 }
 
@@ -132,6 +134,17 @@ static void *arena_take(e3g_nn_graph *g, size_t bytes, int raw)
 }
 
 void *nn_alloc(e3g_nn_graph *g, size_t bytes) { return arena_take(g, bytes, 0); }
+void *nn_alloc_raw(e3g_nn_graph *g, size_t bytes) { return arena_take(g, bytes, 1); }
+
+float *nn_op_scratch(e3g_nn_graph *g, int slot, size_t floats)
+{
+    if (g->op_cap[slot] < floats) {
+        free(g->op_scratch[slot]);
+        g->op_scratch[slot] = e3g_malloc(floats * sizeof(float));
+        g->op_cap[slot] = floats;
+    }
+    return g->op_scratch[slot];
+}
 
 float *e3g_nn_scratch(e3g_nn_graph *g, int64_t count)
 {
@@ -182,6 +195,18 @@ nn_node *nn_record(e3g_nn_graph *g, nn_backward_fn bw, e3g_nn_tensor *out, e3g_n
     nd->out = out;
     nd->in[0] = a, nd->in[1] = b, nd->in[2] = c;
     return nd;
+}
+
+float *nn_grad_fresh(e3g_nn_graph *g, e3g_nn_tensor *t, int *fresh)
+{
+    *fresh = 0;
+    if (!t || !t->needs_grad)
+        return NULL;
+    if (!t->g) {
+        t->g = nn_alloc_raw(g, (size_t)e3g_nn_numel(t) * sizeof(float));
+        *fresh = 1;
+    }
+    return t->g;
 }
 
 float *nn_grad(e3g_nn_graph *g, e3g_nn_tensor *t)

@@ -1,5 +1,6 @@
 /* ops_conv.c — conv2d (k x k, stride, zero padding) through im2col + OpenBLAS sgemm, the 1x1
- * case straight through sgemm, and linear. Work is split into (image, band of output rows)
+ * case straight through sgemm, and linear; 3x3 stride-1 pad-1 convolutions go to Winograd
+ * (ops_winograd.c). Work is split into (image, band of output rows)
  * items whose size depends on the shapes only; each item builds its own im2col slice in a
  * per-thread workspace. Backward scatters into the input gradient in two passes (even bands, then
  * odd bands) so neighbouring bands, which share input rows, never write at the same time; weight
@@ -228,19 +229,20 @@ static void conv_backward(e3g_nn_graph *g, nn_node *nd)
     conv_ctx c = *(const conv_ctx *)nd->ptr;
     int64_t items = (int64_t)c.y->n * c.nb;
     nn_grad(g, c.x);
-    c.dw_part = nn_grad(g, c.w) ? e3g_nn_scratch(g, items * c.cout * c.K) : NULL;
+    c.dw_part = nn_grad(g, c.w)
+                    ? nn_alloc_raw(g, (size_t)(items * c.cout * c.K) * sizeof(float)) : NULL;
     for (c.parity = 0; c.parity < 2; c.parity++)
         e3g_parallel_for(items, 1, conv_bwd_item, &c);
     int64_t L = (int64_t)c.cout * c.K;
     if (c.dw_part) {
-        reduce_ctx r = {&c, nn_alloc(g, (size_t)c.y->n * L * sizeof(double)), NULL, 0};
+        reduce_ctx r = {&c, nn_alloc_raw(g, (size_t)c.y->n * L * sizeof(double)), NULL, 0};
         e3g_parallel_for(L, 4096, conv_image_dw, &r);
         if (!(r.rows = nn_items_gather(g, r.img_part, c.y->n, L, &r.total)))
             return; /* the error is in the graph */
         e3g_parallel_for(L, 4096, conv_reduce_dw, &r);
     }
     if (c.b && nn_grad(g, c.b)) {
-        reduce_ctx r = {&c, nn_alloc(g, (size_t)c.y->n * c.cout * sizeof(double)), NULL, 0};
+        reduce_ctx r = {&c, nn_alloc_raw(g, (size_t)c.y->n * c.cout * sizeof(double)), NULL, 0};
         e3g_parallel_for(c.cout, 1, conv_image_db, &r);
         if (!(r.rows = nn_items_gather(g, r.img_part, c.y->n, c.cout, &r.total)))
             return;
@@ -263,6 +265,8 @@ e3g_nn_tensor *e3g_nn_conv2d(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tensor *w
     if (b && (b->n != w->n || e3g_nn_numel(b) != w->n))
         return nn_fail(g, "nn conv2d: bias (%d,%d,%d,%d): expected (%d,1,1,1)", b->n, b->c,
                        b->h, b->w, w->n);
+    if (nn_conv_winograd_applies(x, w, stride, pad))
+        return nn_conv3x3_winograd(g, x, w, b, conv_band_cols);
     conv_ctx c = {.x = x, .w = w, .b = b, .cin = x->c, .h = x->h, .wd = x->w, .cout = w->n,
                   .k = w->h, .s = stride, .p = pad};
     c.ho = (x->h + 2 * pad - c.k) / stride + 1;

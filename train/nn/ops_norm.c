@@ -339,3 +339,220 @@ e3g_nn_tensor *e3g_nn_batch_norm(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tenso
         nd->ptr = c;
     return c->y;
 }
+
+/* ------------------------------------------------------------------ fused GroupNorm, scale-shift,
+ * SiLU (the UNet's norm layers): per (item, group) chunk, one pass for the statistics and one
+ * for the output; backward recomputes the normalised values from x and the saved statistics
+ * (two passes, the group's pre-activation gradients kept in a per-thread workspace), so none of
+ * the three intermediate tensors of the separate ops, nor their gradients, exists. */
+
+#define LANES 8        /* float accumulators of a vectorised sum */
+#define GNA_BLOCK 256  /* elements per block of such a sum, each added in double */
+
+typedef struct {
+    e3g_nn_tensor *x, *gm, *bt, *ss, *y;
+    int groups, cpg, silu;
+    int dx_fresh;         /* backward: x->g just allocated, written (=) instead of added to */
+    int64_t hw;
+    float eps;
+    float *mean, *rstd;   /* N * groups */
+    double *pg, *pb;      /* backward: per (item, channel) partials of the gamma, beta gradients */
+} gna_ctx;
+
+/* The per-channel factors of chunk i: z = x * a + b before the activation; sc, u0 = 1 + scale
+ * and the affine of x -> gamma * xhat + beta as (ua, ub). */
+typedef struct {
+    float a, b, sc, ua, ub;
+} gna_chan;
+
+static gna_chan gna_channel(const gna_ctx *c, int n, int ch, float mu, float rs)
+{
+    int C = c->x->c;
+    float ga = c->gm ? c->gm->v[ch] : 1.0f, be = c->bt ? c->bt->v[ch] : 0.0f;
+    float sc = c->ss ? 1.0f + c->ss->v[(int64_t)n * 2 * C + ch] : 1.0f;
+    float sh = c->ss ? c->ss->v[(int64_t)n * 2 * C + C + ch] : 0.0f;
+    gna_chan k;
+    k.ua = rs * ga, k.ub = be - mu * k.ua;
+    k.sc = sc;
+    k.a = k.ua * sc, k.b = k.ub * sc + sh;
+    return k;
+}
+
+/* sum of x (square 0) or of (x - shift)^2 (square 1): fixed float lanes per block (vector
+ * code in an order set by m alone), the blocks added in double. */
+static inline double lane_sum(const float *x, int64_t m, float shift, int square)
+{
+    double s = 0.0;
+    for (int64_t j0 = 0; j0 < m; j0 += GNA_BLOCK) {
+        int64_t j1 = j0 + GNA_BLOCK < m ? j0 + GNA_BLOCK : m, jv = j0;
+        float a[LANES] = {0};
+        if (square) {
+            for (; jv + LANES <= j1; jv += LANES)
+                for (int l = 0; l < LANES; l++)
+                    a[l] += (x[jv + l] - shift) * (x[jv + l] - shift);
+            for (; jv < j1; jv++)
+                a[0] += (x[jv] - shift) * (x[jv] - shift);
+        } else {
+            for (; jv + LANES <= j1; jv += LANES)
+                for (int l = 0; l < LANES; l++)
+                    a[l] += x[jv + l];
+            for (; jv < j1; jv++)
+                a[0] += x[jv];
+        }
+        for (int l = 0; l < LANES; l++)
+            s += a[l];
+    }
+    return s;
+}
+
+NN_SIMD_CLONES
+static void gna_fwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    gna_ctx *c = vc;
+    int64_t m = c->cpg * c->hw;
+    for (int64_t i = i0; i < i1; i++) {
+        const float *x = c->x->v + i * m;
+        float *y = c->y->v + i * m;
+        double mu = lane_sum(x, m, 0.0f, 0) / (double)m;
+        double s2 = lane_sum(x, m, (float)mu, 1);
+        float rs = (float)(1.0 / sqrt(s2 / (double)m + c->eps));
+        c->mean[i] = (float)mu, c->rstd[i] = rs;
+        int n = (int)(i / c->groups), cbase = (int)(i % c->groups) * c->cpg;
+        for (int k = 0; k < c->cpg; k++) {
+            gna_chan f = gna_channel(c, n, cbase + k, (float)mu, rs);
+            const float *xr = x + k * c->hw;
+            float *yr = y + k * c->hw;
+            if (c->silu)
+                for (int64_t j = 0; j < c->hw; j++) {
+                    float z = xr[j] * f.a + f.b;
+                    yr[j] = z / (1.0f + nn_expf(-z));
+                }
+            else
+                for (int64_t j = 0; j < c->hw; j++)
+                    yr[j] = xr[j] * f.a + f.b;
+        }
+    }
+}
+
+NN_SIMD_CLONES
+static void gna_bwd(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    gna_ctx *c = vc;
+    int C = c->x->c;
+    int64_t m = c->cpg * c->hw;
+    float *dxh = nn_workspace(0, (size_t)m);   /* gradient of xhat */
+    for (int64_t i = i0; i < i1; i++) {
+        const float *x = c->x->v + i * m, *dy = c->y->g + i * m;
+        float mu = c->mean[i], rs = c->rstd[i];
+        int n = (int)(i / c->groups), cbase = (int)(i % c->groups) * c->cpg;
+        double sd = 0.0, sdx = 0.0;   /* sums of dxhat and dxhat * xhat over the group */
+        for (int k = 0; k < c->cpg; k++) {
+            int ch = cbase + k;
+            gna_chan f = gna_channel(c, n, ch, mu, rs);
+            float ga = c->gm ? c->gm->v[ch] : 1.0f;
+            const float *xc = x + k * c->hw;
+            float *dc = dxh + k * c->hw;
+            if (c->silu)   /* dc = dL/dz */
+                for (int64_t j = 0; j < c->hw; j++) {
+                    float z = xc[j] * f.a + f.b, sg = 1.0f / (1.0f + nn_expf(-z));
+                    dc[j] = dy[k * c->hw + j] * (sg * (1.0f + z * (1.0f - sg)));
+                }
+            else
+                for (int64_t j = 0; j < c->hw; j++)
+                    dc[j] = dy[k * c->hw + j];
+            /* sums of dz, dz * u, du, du * xhat: LANES float accumulators over blocks of
+             * GNA_BLOCK elements (vector code in a fixed order), each block added in double */
+            double sz = 0.0, szu = 0.0, sdu = 0.0, sdux = 0.0;
+            for (int64_t j0 = 0; j0 < c->hw; j0 += GNA_BLOCK) {
+                int64_t j1 = j0 + GNA_BLOCK < c->hw ? j0 + GNA_BLOCK : c->hw, jv = j0;
+                float a0[LANES] = {0}, a1[LANES] = {0}, a2[LANES] = {0}, a3[LANES] = {0};
+                for (; jv + LANES <= j1; jv += LANES)
+                    for (int l = 0; l < LANES; l++) {
+                        float xv = xc[jv + l], dz = dc[jv + l];
+                        float u = xv * f.ua + f.ub, xh = (xv - mu) * rs, du = dz * f.sc;
+                        a0[l] += dz, a1[l] += dz * u, a2[l] += du, a3[l] += du * xh;
+                        dc[jv + l] = du * ga;
+                    }
+                for (; jv < j1; jv++) {
+                    float xv = xc[jv], dz = dc[jv];
+                    float u = xv * f.ua + f.ub, xh = (xv - mu) * rs, du = dz * f.sc;
+                    a0[0] += dz, a1[0] += dz * u, a2[0] += du, a3[0] += du * xh;
+                    dc[jv] = du * ga;
+                }
+                for (int l = 0; l < LANES; l++)
+                    sz += a0[l], szu += a1[l], sdu += a2[l], sdux += a3[l];
+            }
+            sd += ga * sdu, sdx += ga * sdux;
+            if (c->ss && c->ss->g) {
+                c->ss->g[(int64_t)n * 2 * C + ch] += (float)szu;
+                c->ss->g[(int64_t)n * 2 * C + C + ch] += (float)sz;
+            }
+            c->pg[(int64_t)n * C + ch] = sdux;
+            c->pb[(int64_t)n * C + ch] = sdu;
+        }
+        if (c->x->g) {
+            float *dx = c->x->g + i * m, a = (float)(sd / m), b = (float)(sdx / m);
+            if (c->dx_fresh)
+                for (int64_t j = 0; j < m; j++)
+                    dx[j] = rs * (dxh[j] - a - (x[j] - mu) * rs * b);
+            else
+                for (int64_t j = 0; j < m; j++)
+                    dx[j] += rs * (dxh[j] - a - (x[j] - mu) * rs * b);
+        }
+    }
+}
+
+static void gna_backward(e3g_nn_graph *g, nn_node *nd)
+{
+    gna_ctx *c = (gna_ctx *)nd->ptr;
+    int N = c->x->n, C = c->x->c;
+    nn_grad_fresh(g, c->x, &c->dx_fresh);
+    if (c->ss)
+        nn_grad(g, c->ss);
+    c->pg = nn_alloc_raw(g, (size_t)N * C * sizeof(double));
+    c->pb = nn_alloc_raw(g, (size_t)N * C * sizeof(double));
+    e3g_parallel_for((int64_t)N * c->groups, 1, gna_bwd, c);
+    float *dg = c->gm ? nn_grad(g, c->gm) : NULL, *db = c->bt ? nn_grad(g, c->bt) : NULL;
+    for (int ch = 0; ch < C; ch++) {   /* items in order */
+        double sg = 0.0, sb = 0.0;
+        for (int n = 0; n < N; n++)
+            sg += c->pg[(int64_t)n * C + ch], sb += c->pb[(int64_t)n * C + ch];
+        if (dg)
+            dg[ch] += (float)sg;
+        if (db)
+            db[ch] += (float)sb;
+    }
+}
+
+e3g_nn_tensor *e3g_nn_group_norm_act(e3g_nn_graph *g, e3g_nn_tensor *x, int groups,
+                                     e3g_nn_tensor *gamma, e3g_nn_tensor *beta, float eps,
+                                     e3g_nn_tensor *ss, int silu)
+{
+    if (!x)
+        return nn_fail(g, "nn group_norm_act: missing input");
+    if (groups < 1 || x->c % groups)
+        return nn_fail(g, "nn group_norm_act: %d channels in %d groups: expected a divisor",
+                       x->c, groups);
+    if ((gamma && e3g_nn_numel(gamma) != x->c) || (beta && e3g_nn_numel(beta) != x->c))
+        return nn_fail(g, "nn group_norm_act: gamma/beta: expected %d values", x->c);
+    if (ss && (ss->n != x->n || ss->c != 2 * x->c || ss->h != 1 || ss->w != 1))
+        return nn_fail(g, "nn group_norm_act: scale-shift (%d,%d,%d,%d): expected (%d,%d,1,1)",
+                       ss->n, ss->c, ss->h, ss->w, x->n, 2 * x->c);
+    gna_ctx *c = nn_alloc(g, sizeof *c);
+    *c = (gna_ctx){.x = x, .gm = gamma, .bt = beta, .ss = ss, .groups = groups,
+                   .cpg = x->c / groups, .silu = silu != 0, .hw = (int64_t)x->h * x->w,
+                   .eps = eps};
+    c->y = nn_out(g, x->n, x->c, x->h, x->w, x, gamma, beta);
+    if (!c->y)
+        return NULL;
+    c->y->needs_grad |= ss && ss->needs_grad;
+    c->mean = e3g_nn_scratch(g, (int64_t)x->n * groups);
+    c->rstd = e3g_nn_scratch(g, (int64_t)x->n * groups);
+    e3g_parallel_for((int64_t)x->n * groups, 1, gna_fwd, c);
+    nn_node *nd = nn_record(g, gna_backward, c->y, x, gamma, beta);
+    if (nd)
+        nd->ptr = c;
+    return c->y;
+}

@@ -189,6 +189,12 @@ static e3g_nn_tensor *f_gn(e3g_nn_graph *g, e3g_nn_tensor **in, void *ctx)
     return e3g_nn_group_norm(g, in[0], 2, in[1], in[2], 1e-5f);
 }
 
+/* in: x, gamma, beta, ss (N, 2C, 1, 1); ctx: int silu */
+static e3g_nn_tensor *f_gn_act(e3g_nn_graph *g, e3g_nn_tensor **in, void *ctx)
+{
+    return e3g_nn_group_norm_act(g, in[0], 2, in[1], in[2], 1e-5f, in[3], *(int *)ctx);
+}
+
 typedef struct {
     e3g_nn_tensor *rm, *rv;
     int training;
@@ -211,6 +217,12 @@ static void test_linear_norm_grad(void **state)
     e3g_nn_tensor *gn[3] = {leaf(P, "gx", 2, 4, 3, 3, -1, 1), leaf(P, "gg", 4, 1, 1, 1, 0.5f, 1.5f),
                             leaf(P, "gb", 4, 1, 1, 1, -1, 1)};
     gradcheck("group_norm", f_gn, NULL, gn, 3, 1e-2f, 2e-3, 2e-2);
+    e3g_nn_tensor *gna[4] = {leaf(P, "ax", 2, 4, 3, 3, -1, 1), leaf(P, "ag", 4, 1, 1, 1, 0.5f, 1.5f),
+                             leaf(P, "ab", 4, 1, 1, 1, -1, 1), leaf(P, "as", 2, 8, 1, 1, -1, 1)};
+    int silu = 1;
+    gradcheck("group_norm_act silu", f_gn_act, &silu, gna, 4, 1e-2f, 2e-3, 2e-2);
+    silu = 0;
+    gradcheck("group_norm_act", f_gn_act, &silu, gna, 4, 1e-2f, 2e-3, 2e-2);
     {   /* forward: group 1 of item 1 (channels 2, 3) normalised by its own mean and variance */
         e3g_nn_graph *g = e3g_nn_graph_create(0);
         e3g_nn_tensor *y = f_gn(g, gn, NULL);
@@ -346,12 +358,32 @@ static e3g_nn_tensor *f_temb(e3g_nn_graph *g, e3g_nn_tensor **in, void *ctx)
     return e3g_nn_timestep_embedding(g, in[0], 8);
 }
 
+/* Gradients of intermediate tensors, which backward allocates and then writes instead of
+ * zeroing and adding to: add, mul (also broadcast), concat, x + x, concat(x, x), a tensor with
+ * two consumers. */
+static e3g_nn_tensor *f_fresh(e3g_nn_graph *g, e3g_nn_tensor **in, void *ctx)
+{
+    (void)ctx;
+    e3g_nn_tensor *u = e3g_nn_affine(g, in[0], 1.5f, 0.1f), *v = e3g_nn_affine(g, in[1], -0.5f, 0.2f);
+    e3g_nn_tensor *s = e3g_nn_affine(g, in[2], 0.7f, 0.0f);
+    e3g_nn_tensor *a = e3g_nn_add(g, u, e3g_nn_mul(g, u, v));
+    e3g_nn_tensor *b = e3g_nn_add(g, e3g_nn_mul(g, v, s), e3g_nn_add(g, v, v));
+    e3g_nn_tensor *c = e3g_nn_concat(g, a, b);
+    return e3g_nn_concat(g, c, e3g_nn_concat(g, u, u));
+}
+
 static void test_attention_temb_grad(void **state)
 {
     (void)state;
     e3g_nn_params *P = e3g_nn_params_create(1);
     e3g_nn_tensor *qkv = leaf(P, "qkv", 2, 12, 3, 3, -1.5f, 1.5f);
     gradcheck("attention", f_attn, NULL, &qkv, 1, 1e-2f, 1e-3, 1e-2);
+    e3g_nn_tensor *fr[3] = {leaf(P, "fa", 2, 3, 2, 2, -1, 1), leaf(P, "fb", 2, 3, 2, 2, -1, 1),
+                            leaf(P, "fs", 2, 3, 1, 1, -1, 1)};
+    gradcheck("fresh gradients", f_fresh, NULL, fr, 3, 1e-2f, 1e-3, 1e-2);
+    /* 143 tokens: two blocks of queries and of keys with the online softmax between them */
+    e3g_nn_tensor *qkv2 = leaf(P, "qkv2", 1, 12, 13, 11, -1.5f, 1.5f);
+    gradcheck("attention blocks", f_attn, NULL, &qkv2, 1, 1e-2f, 1e-3, 1e-2);
     /* Against a direct evaluation of softmax(q.k / sqrt(d)) v for one query. */
     e3g_nn_graph *g = e3g_nn_graph_create(0);
     e3g_nn_tensor *y = e3g_nn_attention(g, qkv, 2);

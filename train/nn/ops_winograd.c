@@ -1,0 +1,591 @@
+/* ops_winograd.c — the 3x3, stride-1, pad-1 convolution through Winograd F(4x4, 3x3) (Lavin &
+ * Gray 2015, points 0, +-1, +-2, infinity): each 4x4 output tile comes from a 6x6 input patch
+ * with 36 multiplications per (input, output) channel pair instead of 144, the sums over input
+ * channels being 36 OpenBLAS sgemm calls of (Cout x Cin) x (Cin x tiles). Called by conv2d
+ * (ops_conv.c) for that shape; every other shape stays on im2col.
+ *   forward        Y = A^T [ (G w G^T) (.) (B^T d B) ] A, summed over input channels
+ *   input grad     the same convolution of dy with the flipped, transposed kernel (writes are
+ *                  per tile, so no two work items touch the same dx element)
+ *   weight grad    dw = G^T [ sum over tiles (A dY A^T) (.) (B^T d B) ] G
+ * Work items are fixed by the shapes only (transforms per image and band of tile rows, products
+ * per image and transformed element, so an image gets the same bits in any batch); the weight
+ * gradient has one partial per image, combined in image
+ * order as ops_conv.c does (so neither the thread count nor a data-parallel split changes it).
+ * Why F(4,3) and not F(2,3): 4x fewer multiplications instead of 2.25x, and a transformed tile
+ * of 36 values per 16 outputs (2.25x the data) instead of 16 per 4 (4x), so less memory traffic
+ * too; its rounding is still within ~1e-6 relative of im2col for these channel counts.
+ * Rounding differs from im2col in the low bits (transform constants up to 8 and 1/24):
+ * tests/train/nn/test_nn_fast.c compares the two paths, test_nn.c checks finite differences. */
+#include "nn_impl.h"
+
+#include <cblas.h>
+#include <stdint.h>
+#include <string.h>
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
+
+#define WT 36 /* transformed tile: 6 x 6 */
+
+
+static int winograd_on = 1;
+
+void e3g_nn_set_conv_winograd_for_tests(int on) { winograd_on = on; }
+
+int nn_conv_winograd_applies(const e3g_nn_tensor *x, const e3g_nn_tensor *w, int stride, int pad)
+{
+    return winograd_on && w->h == 3 && w->w == 3 && stride == 1 && pad == 1 && x->h >= 2 &&
+           x->w >= 2;
+}
+
+typedef struct {
+    e3g_nn_tensor *x, *w, *b, *y;
+    int cin, cout, h, wd;
+    int tw, th;          /* tiles per row, tile rows */
+    int rb, nb;          /* tile rows per band, bands per image */
+    int Timg;            /* tiles per image */
+    size_t Tall;         /* tiles of the batch */
+    float *V, *D, *M;    /* transformed data: 36 x channels x Tall (op scratch 0, 1) */
+    const float *U;      /* transformed kernel: 36 x rows x cols */
+    /* one application: src (n, cs, h, wd) -> dst (n, cd, h, wd) with U 36 x cd x cs */
+    const float *src;
+    float *dst;
+    int cs, cd, accumulate;
+    const float *bias;
+    float *dU_part;      /* weight grad: images x 36 x cout x cin (op scratch 3) */
+    const float *dy;
+} wino_ctx;
+
+/* ------------------------------------------------------------------ the 1-D transforms */
+
+/* B^T d for 6 values at stride s. */
+static inline void bt6(const float *d, int s, float *r, int rs)
+{
+    float d0 = d[0], d1 = d[s], d2 = d[2 * s], d3 = d[3 * s], d4 = d[4 * s], d5 = d[5 * s];
+    r[0] = 4.0f * d0 - 5.0f * d2 + d4;
+    r[rs] = -4.0f * (d1 + d2) + d3 + d4;
+    r[2 * rs] = 4.0f * (d1 - d2) - d3 + d4;
+    r[3 * rs] = 2.0f * (d3 - d1) - d2 + d4;
+    r[4 * rs] = 2.0f * (d1 - d3) - d2 + d4;
+    r[5 * rs] = 4.0f * d1 - 5.0f * d3 + d5;
+}
+
+/* A^T m: 6 values -> 4. */
+static inline void at6(const float *m, int s, float *o, int os)
+{
+    float m0 = m[0], m1 = m[s], m2 = m[2 * s], m3 = m[3 * s], m4 = m[4 * s], m5 = m[5 * s];
+    float p12 = m1 + m2, n12 = m1 - m2, p34 = m3 + m4, n34 = m3 - m4;
+    o[0] = m0 + p12 + p34;
+    o[os] = n12 + 2.0f * n34;
+    o[2 * os] = p12 + 4.0f * p34;
+    o[3 * os] = n12 + 8.0f * n34 + m5;
+}
+
+/* A d: 4 values -> 6. */
+static inline void a4(const float *d, int s, float *r, int rs)
+{
+    float d0 = d[0], d1 = d[s], d2 = d[2 * s], d3 = d[3 * s];
+    float p02 = d0 + d2, p13 = d1 + d3, q02 = d0 + 4.0f * d2, q13 = 2.0f * d1 + 8.0f * d3;
+    r[0] = d0;
+    r[rs] = p02 + p13;
+    r[2 * rs] = p02 - p13;
+    r[3 * rs] = q02 + q13;
+    r[4 * rs] = q02 - q13;
+    r[5 * rs] = d3;
+}
+
+/* G g: 3 values -> 6. */
+static inline void g3(const float *g, int s, float *u, int us)
+{
+    float g0 = g[0], g1 = g[s], g2 = g[2 * s];
+    const float s6 = 1.0f / 6.0f, s12 = 1.0f / 12.0f, s24 = 1.0f / 24.0f;
+    u[0] = 0.25f * g0;
+    u[us] = -s6 * (g0 + g1 + g2);
+    u[2 * us] = -s6 * (g0 - g1 + g2);
+    u[3 * us] = s24 * g0 + s12 * g1 + s6 * g2;
+    u[4 * us] = s24 * g0 - s12 * g1 + s6 * g2;
+    u[5 * us] = g2;
+}
+
+/* G^T e: 6 values -> 3 (the weight gradient's last step). */
+static inline void gt6(const float *e, int s, float *w, int ws)
+{
+    float e0 = e[0], e1 = e[s], e2 = e[2 * s], e3 = e[3 * s], e4 = e[4 * s], e5 = e[5 * s];
+    const float s6 = 1.0f / 6.0f, s12 = 1.0f / 12.0f, s24 = 1.0f / 24.0f;
+    w[0] = 0.25f * e0 - s6 * (e1 + e2) + s24 * (e3 + e4);
+    w[ws] = s6 * (e2 - e1) + s12 * (e3 - e4);
+    w[2 * ws] = s6 * (e3 + e4 - e1 - e2) + e5;
+}
+
+/* Tiles (or kernel pairs) are handled in runs of NB: the 36 transformed values of a run go to
+ * 36 rows of NB contiguous floats, so a store touches whole cache lines instead of 36 lines a
+ * plane apart (planes of a power-of-two size would all fall in one cache set). */
+#define NB 16
+
+/* Lanes [n, NB) of rows[0..count) set to 0 (a short run's unused lanes, computed, never
+ * stored). */
+static inline void zero_lanes(float (*rows)[NB], int count, int n)
+{
+    for (int e = 0; e < count && n < NB; e++)
+        for (int q = n; q < NB; q++)
+            rows[e][q] = 0.0f;
+}
+
+/* n <= NB floats. A full run is a fixed-size copy, which compiles to vector moves (a copy of
+ * variable length becomes `rep movs`, slow to start and slower still when unaligned). */
+static inline void copy_run(float *restrict dst, const float *restrict src, int n)
+{
+    if (n == NB)
+        __builtin_memcpy(dst, src, NB * sizeof(float));
+    else
+        for (int q = 0; q < n; q++)
+            dst[q] = src[q];
+}
+
+/* copy_run for the transformed data, which the products read only after every transform of the
+ * batch is done: full, 16-byte aligned runs go out as streaming stores (no read of the cache
+ * line first, no eviction of what the transform still reads). Callers end with stream_fence. */
+static inline void stream_run(float *restrict dst, const float *restrict src, int n)
+{
+#if defined(__SSE__)
+    if (n == NB && ((uintptr_t)dst & 15) == 0) {
+        for (int q = 0; q < NB; q += 4)
+            _mm_stream_ps(dst + q, _mm_loadu_ps(src + q));
+        return;
+    }
+#endif
+    copy_run(dst, src, n);
+}
+
+static inline void stream_fence(void)
+{
+#if defined(__SSE__)
+    _mm_sfence();
+#endif
+}
+
+/* ------------------------------------------------------------------ kernel transform */
+
+/* U[e][r][c] = G k G^T for the kernel k of (row r, column c): k = w[r][c] (forward), or
+ * w[c][r] flipped in both axes (the input gradient's kernel). */
+typedef struct {
+    const float *w;
+    float *U;
+    int rows, cols, flip;
+} kt_ctx;
+
+NN_SIMD_CLONES
+static void kernel_transform(void *vk, int64_t r0, int64_t r1, int64_t ci)
+{
+    (void)ci;
+    kt_ctx *k = vk;
+    size_t plane = (size_t)k->rows * k->cols;
+    for (int64_t r = r0; r < r1; r++)
+        for (int c0 = 0; c0 < k->cols; c0 += NB) {
+            int nc = k->cols - c0 < NB ? k->cols - c0 : NB;
+            float g[9][NB], t[18][NB], u[WT][NB];
+            zero_lanes(g, 9, nc);
+            for (int q = 0; q < nc; q++) {
+                int c = c0 + q;
+                const float *src = k->flip ? k->w + ((size_t)c * k->rows + r) * 9
+                                           : k->w + ((size_t)r * k->cols + c) * 9;
+                for (int i = 0; i < 9; i++)
+                    g[i][q] = k->flip ? src[8 - i] : src[i];
+            }
+            for (int j = 0; j < 3; j++)          /* columns: t (6 x 3) = G g */
+                for (int q = 0; q < NB; q++)
+                    g3(&g[j][q], 3 * NB, &t[j][q], 3 * NB);
+            for (int i = 0; i < 6; i++)          /* rows: u (6 x 6) = t G^T */
+                for (int q = 0; q < NB; q++)
+                    g3(&t[3 * i][q], NB, &u[6 * i][q], NB);
+            for (int e = 0; e < WT; e++)
+                copy_run(k->U + e * plane + (size_t)r * k->cols + c0, u[e], nc);
+        }
+}
+
+/* Into op scratch slot 2: 36 x the kernel's size would otherwise stay in the arena all step. */
+static float *transform_kernel(e3g_nn_graph *g, const float *w, int rows, int cols, int flip)
+{
+    kt_ctx k = {w, nn_op_scratch(g, 2, (size_t)WT * rows * cols), rows, cols, flip};
+    e3g_parallel_for(rows, 8, kernel_transform, &k);
+    return k.U;
+}
+
+/* ------------------------------------------------------------------ data transforms */
+
+/* The band's tiles: t = (ty - ty0) * tw + tx for tile rows [ty0, ty0 + T / tw). */
+typedef struct {
+    int h, wd, tw, ty0, T;
+} tiles;
+
+/* Rows 4 ty - 1 + i (i < 6; zero outside the plane) of plane p, each padded with zero columns
+ * on both sides to Wp = 4 tw + 2 floats (padded column 0 is input column -1), transformed along
+ * y: r[k][xp] = (B^T rows)_k. Contiguous loops, vector code. */
+static inline void rows_bt(const float *p, int h, int wd, int ty, int Wp, float *in, float *r)
+{
+    for (int i = 0; i < 6; i++) {
+        int iy = 4 * ty - 1 + i;
+        float *row = in + (size_t)i * Wp;
+        if (iy < 0 || iy >= h) {
+            for (int x = 0; x < Wp; x++)
+                row[x] = 0.0f;
+            continue;
+        }
+        row[0] = 0.0f;
+        const float *pr = p + (size_t)iy * wd;
+        for (int x = 0; x < wd; x++)   /* not memcpy: `rep movs` to an unaligned row is slow */
+            row[x + 1] = pr[x];
+        for (int x = wd + 1; x < Wp; x++)
+            row[x] = 0.0f;
+    }
+    for (int x = 0; x < Wp; x++)
+        bt6(in + x, Wp, r + x, Wp);
+}
+
+/* V[e][ch][col + t] (rows of ld floats) = (B^T d B)_e for the 6x6 input patches of the tiles:
+ * per tile row, the y transform of whole rows (rows_bt), then the x transform per tile, in
+ * runs of NB tiles staged in buf. */
+NN_SIMD_CLONES
+static void input_transform(const float *src, int C, const tiles *tl, float *V, size_t ld,
+                            size_t col)
+{
+    size_t plane = (size_t)C * ld;
+    int tw = tl->tw, Wp = 4 * tw + 2, nrows = tl->T / tw;
+    float *in = nn_workspace(2, (size_t)12 * Wp), *r = in + (size_t)6 * Wp;
+    for (int ch = 0; ch < C; ch++) {
+        const float *p = src + (size_t)ch * tl->h * tl->wd;
+        for (int ty = tl->ty0; ty < tl->ty0 + nrows; ty++) {
+            rows_bt(p, tl->h, tl->wd, ty, Wp, in, r);
+            for (int tx0 = 0; tx0 < tw; tx0 += NB) {
+                int nt = tw - tx0 < NB ? tw - tx0 : NB;
+                float buf[WT][NB];
+                for (int q = 0; q < nt; q++) {
+                    const float *rq = r + 4 * (tx0 + q);
+                    for (int k = 0; k < 6; k++)
+                        bt6(rq + (size_t)k * Wp, 1, &buf[6 * k][q], NB);
+                }
+                size_t at = (size_t)ch * ld + col + (size_t)(ty - tl->ty0) * tw + tx0;
+                for (int e = 0; e < WT; e++)
+                    stream_run(V + e * plane + at, buf[e], nt);
+            }
+        }
+    }
+    stream_fence();
+}
+
+/* D[e][ch][col + t] = (A dY A^T)_e for the 4x4 output-gradient tiles: the y transform of whole
+ * rows, then the x transform per tile. */
+NN_SIMD_CLONES
+static void grad_transform(const float *dy, int C, const tiles *tl, float *D, size_t ld,
+                           size_t col)
+{
+    size_t plane = (size_t)C * ld;
+    int tw = tl->tw, Wp = 4 * tw, nrows = tl->T / tw;
+    float *in = nn_workspace(2, (size_t)10 * Wp), *r = in + (size_t)4 * Wp;
+    for (int ch = 0; ch < C; ch++) {
+        const float *p = dy + (size_t)ch * tl->h * tl->wd;
+        for (int ty = tl->ty0; ty < tl->ty0 + nrows; ty++) {
+            for (int i = 0; i < 4; i++) {
+                int iy = 4 * ty + i;
+                float *row = in + (size_t)i * Wp;
+                int nx = iy < tl->h ? tl->wd : 0;
+                const float *pr = p + (size_t)iy * tl->wd;
+                for (int x = 0; x < nx; x++)
+                    row[x] = pr[x];
+                for (int x = nx; x < Wp; x++)
+                    row[x] = 0.0f;
+            }
+            for (int x = 0; x < Wp; x++)
+                a4(in + x, Wp, r + x, Wp);
+            for (int tx0 = 0; tx0 < tw; tx0 += NB) {
+                int nt = tw - tx0 < NB ? tw - tx0 : NB;
+                float buf[WT][NB];
+                for (int q = 0; q < nt; q++) {
+                    const float *rq = r + 4 * (tx0 + q);
+                    for (int k = 0; k < 6; k++)
+                        a4(rq + (size_t)k * Wp, 1, &buf[6 * k][q], NB);
+                }
+                size_t at = (size_t)ch * ld + col + (size_t)(ty - tl->ty0) * tw + tx0;
+                for (int e = 0; e < WT; e++)
+                    stream_run(D + e * plane + at, buf[e], nt);
+            }
+        }
+    }
+    stream_fence();
+}
+
+/* dst tiles (+)= A^T M A (+ bias) for M[e][ch][col + t], cropped to the plane. */
+NN_SIMD_CLONES
+static void output_transform(const float *M, int C, const tiles *tl, size_t ld, size_t col,
+                             const float *bias, int accumulate, float *dst)
+{
+    size_t plane = (size_t)C * ld;
+    int h = tl->h, wd = tl->wd;
+    for (int ch = 0; ch < C; ch++) {
+        float *p = dst + (size_t)ch * h * wd, bo = bias ? bias[ch] : 0.0f;
+        for (int t0 = 0; t0 < tl->T; t0 += NB) {
+            int nt = tl->T - t0 < NB ? tl->T - t0 : NB;
+            float m[WT][NB], t[24][NB], o[16][NB];
+            zero_lanes(m, WT, nt);
+            for (int e = 0; e < WT; e++)
+                copy_run(m[e], M + e * plane + (size_t)ch * ld + col + t0, nt);
+            for (int j = 0; j < 6; j++)           /* t (4 x 6) = A^T m */
+                for (int q = 0; q < NB; q++)
+                    at6(&m[j][q], 6 * NB, &t[j][q], 6 * NB);
+            for (int i = 0; i < 4; i++)
+                for (int q = 0; q < NB; q++)
+                    at6(&t[6 * i][q], NB, &o[4 * i][q], NB);
+            for (int q = 0; q < nt; q++) {
+                int ty = tl->ty0 + (t0 + q) / tl->tw, tx = (t0 + q) % tl->tw;
+                int ny = h - 4 * ty < 4 ? h - 4 * ty : 4, nx = wd - 4 * tx < 4 ? wd - 4 * tx : 4;
+                for (int i = 0; i < ny; i++) {
+                    float *r = p + (size_t)(4 * ty + i) * wd + 4 * tx;
+                    if (accumulate)
+                        for (int j = 0; j < nx; j++)
+                            r[j] += o[4 * i + j][q];
+                    else
+                        for (int j = 0; j < nx; j++)
+                            r[j] = o[4 * i + j][q] + bo;
+                }
+            }
+        }
+    }
+}
+
+/* ------------------------------------------------------------------ work items
+ * Three phases, each a parallel loop of items fixed by the shapes: the data transforms per
+ * (image, band of tile rows) into one buffer for the whole batch (tile t of image n in column
+ * n * Timg + t), the products per (image, transformed element e), and the output transform per
+ * (image, band). */
+
+static tiles band_tiles(const wino_ctx *c, int64_t it, int *n, size_t *col)
+{
+    *n = (int)(it / c->nb);
+    int ty0 = (int)(it % c->nb) * c->rb, ty1 = ty0 + c->rb < c->th ? ty0 + c->rb : c->th;
+    *col = (size_t)*n * c->Timg + (size_t)ty0 * c->tw;
+    return (tiles){c->h, c->wd, c->tw, ty0, (ty1 - ty0) * c->tw};
+}
+
+static void input_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    const wino_ctx *c = vc;
+    size_t hw = (size_t)c->h * c->wd, col;
+    for (int64_t it = i0; it < i1; it++) {
+        int n;
+        tiles tl = band_tiles(c, it, &n, &col);
+        input_transform(c->src + n * c->cs * hw, c->cs, &tl, c->V, c->Tall, col);
+    }
+}
+
+static void grad_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    const wino_ctx *c = vc;
+    size_t hw = (size_t)c->h * c->wd, col;
+    for (int64_t it = i0; it < i1; it++) {
+        int n;
+        tiles tl = band_tiles(c, it, &n, &col);
+        grad_transform(c->dy + n * c->cout * hw, c->cout, &tl, c->D, c->Tall, col);
+    }
+}
+
+static void output_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    const wino_ctx *c = vc;
+    size_t hw = (size_t)c->h * c->wd, col;
+    for (int64_t it = i0; it < i1; it++) {
+        int n;
+        tiles tl = band_tiles(c, it, &n, &col);
+        output_transform(c->M, c->cd, &tl, c->Tall, col, c->bias, c->accumulate,
+                         c->dst + n * c->cd * hw);
+    }
+}
+
+/* M[e] (cd x Timg) = U[e] (cd x cs) V[e] (cs x Timg) over image n's tiles. One product per
+ * image, not one over the batch: sgemm's result for a column may depend on how many columns
+ * it has (its edge kernels), and an image must get the same bits in any batch (the sampler
+ * runs items one at a time or together). */
+static void product_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    const wino_ctx *c = vc;
+    for (int64_t it = i0; it < i1; it++) {
+        size_t n = (size_t)(it / WT), e = (size_t)(it % WT), col = n * c->Timg;
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, c->cd, c->Timg, c->cs, 1.0f,
+                    c->U + e * c->cd * c->cs, c->cs, c->V + e * c->cs * c->Tall + col,
+                    (int)c->Tall, 0.0f, c->M + e * c->cd * c->Tall + col, (int)c->Tall);
+    }
+}
+
+/* dU[n][e] (cout x cin) = D[e] V[e]^T over image n's tiles. */
+static void dweight_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    const wino_ctx *c = vc;
+    size_t pairs = (size_t)c->cout * c->cin;
+    for (int64_t it = i0; it < i1; it++) {
+        size_t n = (size_t)(it / WT), e = (size_t)(it % WT), col = n * c->Timg;
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, c->cout, c->cin, c->Timg, 1.0f,
+                    c->D + e * c->cout * c->Tall + col, (int)c->Tall,
+                    c->V + e * c->cin * c->Tall + col, (int)c->Tall, 0.0f,
+                    c->dU_part + (n * WT + e) * pairs, c->cin);
+    }
+}
+
+/* One application src -> dst (the forward, or the input gradient). */
+static void apply(e3g_nn_graph *g, wino_ctx *c)
+{
+    int64_t items = (int64_t)c->y->n * c->nb;
+    c->V = nn_op_scratch(g, 0, (size_t)WT * c->cs * c->Tall);
+    c->M = nn_op_scratch(g, 1, (size_t)WT * c->cd * c->Tall);
+    e3g_parallel_for(items, 1, input_item, c);
+    e3g_parallel_for((int64_t)c->y->n * WT, 1, product_item, c);
+    e3g_parallel_for(items, 1, output_item, c);
+}
+
+/* Per image: dw = G^T dU G (float), kept in double for the combination over images. */
+typedef struct {
+    const wino_ctx *c;
+    double *img_part;          /* images x cout*cin*9 */
+    const double *rows;
+    int total;
+} wred_ctx;
+
+NN_SIMD_CLONES
+static void dweight_image(void *vr, int64_t p0, int64_t p1, int64_t ci)
+{
+    (void)ci;
+    wred_ctx *r = vr;
+    const wino_ctx *c = r->c;
+    int64_t pairs = (int64_t)c->cout * c->cin;
+    size_t part = (size_t)WT * pairs;
+    for (int n = 0; n < c->y->n; n++)
+        for (int64_t q0 = p0; q0 < p1; q0 += NB) {
+            int nq = p1 - q0 < NB ? (int)(p1 - q0) : NB;
+            float acc[WT][NB];
+            const float *src = c->dU_part + (size_t)n * part + q0;
+            for (int k = 0; k < WT; k++)
+                for (int q = 0; q < NB; q++)
+                    acc[k][q] = q < nq ? src[(size_t)k * pairs + q] : 0.0f;
+            float t[18][NB], w[9][NB];
+            for (int j = 0; j < 6; j++)                /* t (3 x 6) = G^T e */
+                for (int q = 0; q < NB; q++)
+                    gt6(&acc[j][q], 6 * NB, &t[j][q], 6 * NB);
+            for (int i = 0; i < 3; i++)                /* w (3 x 3) = t G */
+                for (int q = 0; q < NB; q++)
+                    gt6(&t[6 * i][q], NB, &w[3 * i][q], NB);
+            for (int q = 0; q < nq; q++)
+                for (int k = 0; k < 9; k++)
+                    r->img_part[(size_t)n * pairs * 9 + (size_t)(q0 + q) * 9 + k] = w[k][q];
+        }
+}
+
+static void dweight_reduce(void *vr, int64_t j0, int64_t j1, int64_t ci)
+{
+    (void)ci;
+    wred_ctx *r = vr;
+    int64_t len = (int64_t)r->c->cout * r->c->cin * 9;
+    for (int64_t j = j0; j < j1; j++) {
+        double s = 0.0;
+        for (int n = 0; n < r->total; n++)
+            s += r->rows[(int64_t)n * len + j];
+        r->c->w->g[j] += (float)s;
+    }
+}
+
+typedef struct {
+    const wino_ctx *c;
+    double *img_part;
+} bred_ctx;
+
+static void dbias_image(void *vr, int64_t o0, int64_t o1, int64_t ci)
+{
+    (void)ci;
+    bred_ctx *r = vr;
+    const wino_ctx *c = r->c;
+    size_t hw = (size_t)c->h * c->wd;
+    for (int64_t o = o0; o < o1; o++)
+        for (int n = 0; n < c->y->n; n++) {
+            const float *d = c->dy + ((size_t)n * c->cout + o) * hw;
+            double s = 0.0;
+            for (size_t j = 0; j < hw; j++)
+                s += d[j];
+            r->img_part[(int64_t)n * c->cout + o] = s;
+        }
+}
+
+static void wino_backward(e3g_nn_graph *g, nn_node *nd)
+{
+    wino_ctx c = *(const wino_ctx *)nd->ptr;
+    int64_t items = (int64_t)c.y->n * c.nb;
+    c.dy = c.y->g;
+    int fresh;
+    float *dx = nn_grad_fresh(g, c.x, &fresh);   /* the output transform writes every pixel */
+    if (nn_grad(g, c.w)) {
+        c.src = c.x->v, c.cs = c.cin;
+        c.V = nn_op_scratch(g, 0, (size_t)WT * c.cin * c.Tall);
+        c.D = nn_op_scratch(g, 1, (size_t)WT * c.cout * c.Tall);
+        e3g_parallel_for(items, 1, input_item, &c);
+        e3g_parallel_for(items, 1, grad_item, &c);
+        c.dU_part = nn_op_scratch(g, 3, (size_t)c.y->n * WT * c.cout * c.cin);
+        e3g_parallel_for((int64_t)c.y->n * WT, 1, dweight_item, &c);
+        int64_t L = (int64_t)c.cout * c.cin * 9;
+        wred_ctx r = {&c, nn_alloc_raw(g, (size_t)c.y->n * L * sizeof(double)), NULL, 0};
+        e3g_parallel_for((int64_t)c.cout * c.cin, 256, dweight_image, &r);
+        if (!(r.rows = nn_items_gather(g, r.img_part, c.y->n, L, &r.total)))
+            return; /* the error is in the graph */
+        e3g_parallel_for(L, 4096, dweight_reduce, &r);
+    }
+    if (c.b && nn_grad(g, c.b)) {
+        bred_ctx r = {&c, nn_alloc_raw(g, (size_t)c.y->n * c.cout * sizeof(double))};
+        e3g_parallel_for(c.cout, 1, dbias_image, &r);
+        int total;
+        const double *rows = nn_items_gather(g, r.img_part, c.y->n, c.cout, &total);
+        if (!rows)
+            return;
+        double *sum = nn_alloc(g, (size_t)c.cout * sizeof *sum);
+        nn_items_sum(rows, total, c.cout, sum);
+        for (int o = 0; o < c.cout; o++)
+            c.b->g[o] += (float)sum[o];
+    }
+    if (dx) {
+        c.U = transform_kernel(g, c.w->v, c.cin, c.cout, 1);
+        c.src = c.dy, c.cs = c.cout;
+        c.dst = dx, c.cd = c.cin;
+        c.accumulate = !fresh, c.bias = NULL;
+        apply(g, &c);
+    }
+}
+
+e3g_nn_tensor *nn_conv3x3_winograd(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_tensor *w,
+                                   e3g_nn_tensor *b, int band_cols)
+{
+    wino_ctx c = {.x = x, .w = w, .b = b, .cin = x->c, .cout = w->n, .h = x->h, .wd = x->w};
+    c.tw = (x->w + 3) / 4, c.th = (x->h + 3) / 4;
+    /* About band_cols output pixels per item: band_cols / 16 tiles. */
+    c.rb = (band_cols / 16 + c.tw - 1) / c.tw;
+    if (c.rb < 1)
+        c.rb = 1;
+    if (c.rb > c.th)
+        c.rb = c.th;
+    c.nb = (c.th + c.rb - 1) / c.rb;
+    c.Timg = c.tw * c.th;
+    c.Tall = (size_t)x->n * c.Timg;
+    c.y = nn_out(g, x->n, c.cout, x->h, x->w, x, w, b);
+    if (!c.y)
+        return NULL;
+    wino_ctx f = c;
+    f.U = transform_kernel(g, w->v, c.cout, c.cin, 0);
+    f.src = x->v, f.cs = c.cin, f.dst = c.y->v, f.cd = c.cout;
+    f.bias = b ? b->v : NULL;
+    apply(g, &f);
+    nn_node *nd = nn_record(g, wino_backward, c.y, x, w, b);
+    if (nd) {
+        wino_ctx *saved = nn_alloc(g, sizeof c);
+        *saved = c;
+        nd->ptr = saved;
+    }
+    return c.y;
+}
