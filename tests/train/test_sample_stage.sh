@@ -41,6 +41,7 @@ unet_groups = 8
 unet_heads = 2
 [sample]
 count = 3
+steps = 10
 heldout_subjects = 2
 sheet_views = 3
 measure_views = 3
@@ -93,7 +94,7 @@ import json, math
 m = json.load(open('a/metrics.json'))
 assert m['count'] == 3 and len(m['samples']) == 3 and m['training_subjects'] == 2
 assert m['heldout_subjects'] == 2 and m['measure_views'] == 3 and m['sheet_views'] == 3
-assert m['model_iteration'] == 4 and m['ddim_steps'] == 50
+assert m['model_iteration'] == 4 and m['ddim_steps'] == 10
 for key in ('nearest_training', 'nearest_heldout'):
     assert 5 < m[key]['psnr_mean'] < 60 and 0 < m[key]['ssim_mean'] <= 1, m[key]
 gap = m['nearest_training']['psnr_mean'] - m['nearest_heldout']['psnr_mean']
