@@ -36,7 +36,8 @@ set_key() {
         sec == s && $0 ~ "^" k "[ \t]*=" { print k " = " v; next }
         { print }' "$1" >"$1.new" && mv "$1.new" "$1"
 }
-{ sed '/^eval_every =/d' "$SRC/configs/tiny.ini"; printf '\n[train]\nnovel_pose =\nranks = 1\neval_every = 40\n'; } >cfg.ini
+# configs/tiny.ini without its [sample] section (the last): the checks below set their own
+{ sed -e '/^eval_every =/d' -e '/^\[sample\]/,$d' "$SRC/configs/tiny.ini"; printf '\n[train]\nnovel_pose =\nranks = 1\neval_every = 40\n'; } >cfg.ini
 # Line number in run.log of the first line matching a pattern (0 if none).
 at() { n=$(grep -n "$1" run.log | head -1 | cut -d: -f1); echo "${n:-0}"; }
 after() { [ "$(at "$1")" -gt 0 ] && [ "$(at "$1")" -gt "$(at "$2")" ] && [ "$(at "$2")" -gt 0 ]; }
