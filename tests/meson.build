@@ -117,10 +117,6 @@ if cmocka_dep.found()
   endforeach
 endif
 
-# A helper of the sample stage test (not a test): a model.npz of random weights.
-sample_mkmodel_exe = executable('test_sample_mkmodel', 'train/test_sample_mkmodel.c',
-                                dependencies : train_dep)
-
 # Stage tests: shell scripts that run the built programs (helpers in tests/lib.sh).
 stage_tests = {
   'driver' : ['pipeline/test_driver.sh', 600,
@@ -141,7 +137,7 @@ stage_tests = {
                   e3g_train_exe]],
   'sample_stage' : ['train/test_sample_stage.sh', 300,
                     [e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe, e3g_views_exe,
-                     e3g_sample_exe, sample_mkmodel_exe]],
+                     e3g_train_exe, e3g_sample_exe]],
 }
 foreach name, t : stage_tests
   test(name, find_program(t[0]), suite : 'stage', env : test_env, timeout : t[1],
