@@ -1,8 +1,8 @@
 /* bench_nn.c — train/nn speed: conv2d forward+backward GFLOP/s at the training shapes next to
  * OpenBLAS's own multi-threaded sgemm of the same (M, N, K) in the same process (the ratio is the
  * figure), and one UNet training step (forward + MSE + backward + Adam) with peak memory for the
- * `small`, `paper` and default configurations. The default UNet is taken to be `small` (the
- * train stage's config does not exist yet). Prints `name: value unit` lines.
+ * `small`, `paper` and default configurations (default: the prior of configs/default.ini).
+ * Prints `name: value unit` lines.
  * E3G_BENCH_REPS overrides the repetitions; E3G_BENCH_PARTS picks parts (a comma list of conv,
  * small, default, paper; all by default). The paper step is timed twice after one untimed step
  * (the first timed step also pays for touching the arena it planned).
@@ -268,8 +268,15 @@ int main(void)
     e3g_unet_config_small(&c);
     if (want("small"))
         bench_torch("small", 4, r, bench_unet("small", &c, 4, r));
+    /* The prior of configs/default.ini ([train] unet_*): 32 x 128^2 codes, base 32, multipliers
+     * 0.5 1 2 2, attention at 16 and the middle, 4 heads, 16 groups; batch 4. The trainer runs
+     * it one subject at a time (fit.c), the same work as this batched step. */
+    e3g_unet_config d = {.in_channels = 32, .out_channels = 32, .base_channels = 32,
+                         .nlevels = 4, .mult = {0.5f, 1, 2, 2}, .num_res_blocks = 2, .nattn = 1,
+                         .attn_res = {16}, .image_size = 128, .heads = 4, .groups = 16,
+                         .scale_shift = 1, .mid_attention = 1, .group = 0};
     if (want("default"))
-        bench_unet("default", &c, 4, r);   /* default = small until the train config exists */
+        bench_unet("default", &d, 4, r);
     e3g_unet_config_paper(&c);
     if (want("paper"))
         bench_torch("paper", 1, 2, bench_unet("paper", &c, 1, 2));
