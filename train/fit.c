@@ -1373,7 +1373,7 @@ int e3g_fit_run(e3g_fit *f, volatile int *stop, e3g_err *err)
     for (int64_t r = 0; r < f->nrows; r++)
         if (!isnan(f->rows[r * M_COLS + M_PSNR]))
             last_psnr = f->rows[r * M_COLS + M_PSNR];
-    e3g_progress_add(pr, f->iter < total ? f->iter : total);
+    e3g_progress_resume(pr, f->iter < total ? f->iter : total);
     while (f->iter < total) {
         int stopping = stop && *stop;
         e3g_comm_bcast(&stopping, sizeof stopping, 0);   /* mpi: rank 0's flag decides */

@@ -103,6 +103,7 @@ struct e3g_progress {
     char what[128];
     int64_t total;
     atomic_llong done;
+    int64_t base;  /* done before this run (a resumed job): counted, not in the rate */
     double t0;
     _Atomic double last; /* time of the last line drawn: read racily to skip the lock */
     int tty;
@@ -125,7 +126,7 @@ static void format_eta(double s, char *buf, size_t cap)
 static void format_status(const e3g_progress *p, int64_t done, double now, char *buf, size_t cap)
 {
     double dt = now - p->t0;
-    double rate = dt > 0 ? (double)done / dt : 0;
+    double rate = dt > 0 ? (double)(done - p->base) / dt : 0;
     int n = snprintf(buf, cap, "%s: %lld", p->what, (long long)done);
     if (p->total > 0 && n >= 0 && (size_t)n < cap)
         n += snprintf(buf + n, cap - (size_t)n, "/%lld (%.1f%%)", (long long)p->total,
@@ -199,6 +200,14 @@ void e3g_progress_note(e3g_progress *p, const char *fmt, ...)
     pthread_mutex_unlock(&log_mu);
 }
 
+void e3g_progress_resume(e3g_progress *p, int64_t done)
+{
+    if (!p)
+        return;
+    p->base = done;
+    atomic_store(&p->done, done);
+}
+
 void e3g_progress_end(e3g_progress *p)
 {
     if (!p)
@@ -206,7 +215,7 @@ void e3g_progress_end(e3g_progress *p)
     if (!p->quiet) {
         int64_t done = atomic_load(&p->done);
         double dt = e3g_now() - p->t0;
-        double rate = dt > 0 ? (double)done / dt : 0;
+        double rate = dt > 0 ? (double)(done - p->base) / dt : 0;
         char count[64];
         if (p->total > 0)
             snprintf(count, sizeof count, "%lld/%lld", (long long)done, (long long)p->total);

@@ -21,6 +21,9 @@ void e3g_log(e3g_log_level level, const char *fmt, ...) __attribute__((format(pr
 typedef struct e3g_progress e3g_progress;
 e3g_progress *e3g_progress_begin(const char *what, int64_t total);
 void e3g_progress_add(e3g_progress *p, int64_t done_delta);
+/* Starts the count at done (work a resumed job did before): shown in the counts, left out of the
+ * rate and so of the ETA. Call before the first e3g_progress_add. */
+void e3g_progress_resume(e3g_progress *p, int64_t done);
 void e3g_progress_end(e3g_progress *p); /* prints the final line and frees */
 /* Text shown after the counts on the following progress lines (training: the loss and the last
  * held-out PSNR). */

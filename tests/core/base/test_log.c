@@ -15,6 +15,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <unistd.h>
 
 static char tmpdir[256];
@@ -87,6 +88,32 @@ static void log_and_progress(void)
     e3g_log_set_level(E3G_LOG_INFO);
 }
 
+/* A resumed count: 90 of 100 done before, 10 now; the rate counts the 10 only. */
+static void resumed_progress(void)
+{
+    e3g_log_set_program("e3g-test");
+    e3g_log_set_level(E3G_LOG_INFO);
+    e3g_progress *p = e3g_progress_begin("resumed", 100);
+    e3g_progress_resume(p, 90);
+    struct timespec ts = {0, 300000000};
+    nanosleep(&ts, NULL);
+    e3g_progress_add(p, 10);
+    e3g_progress_end(p);
+}
+
+static void test_progress_resumed_rate(void **state)
+{
+    (void)state;
+    char *out = capture_stderr(resumed_progress);
+    const char *l = strstr(out, "e3g-test: resumed: 100/100 done in ");
+    assert_non_null(l);
+    double dt = 0, rate = 0;
+    assert_int_equal(sscanf(l, "e3g-test: resumed: 100/100 done in %lfs (%lf/s)", &dt, &rate), 2);
+    /* rate x time is the 10 items of this run, not the 100 counted */
+    assert_true(dt >= 0.25 && rate * dt > 5 && rate * dt < 20);
+    free(out);
+}
+
 static void test_log_progress_plain(void **state)
 {
     (void)state;
@@ -119,6 +146,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_log_progress_plain),
+        cmocka_unit_test(test_progress_resumed_rate),
     };
     return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }
