@@ -756,12 +756,12 @@ static int diffusion_step(e3g_fit *f, int update_stats, e3g_err *err)
     e3g_nn_graph *gd = f->gd, *gu = f->gu;
     e3g_nn_graph_reset(gd);
     e3g_nn_graph_set_gather(gd, f->nranks > 1 ? graph_gather : NULL, f, nt, nloc, B);
-    e3g_nn_tensor *raw = e3g_nn_tensor_zeros(gd, nt, am->c, am->h, am->w);
-    e3g_nn_tensor *code = raw ? (raw->needs_grad = 1,
-                                 memcpy(raw->v, f->codes + (int64_t)b0 * numel,
-                                        (size_t)nloc * numel * sizeof(float)),
-                                 e3g_nn_norm_tanh(gd, raw, &am->nt, update_stats))
-                              : NULL;
+    e3g_nn_tensor *raw = e3g_nn_tensor_zeros(gd, nt, am->c, am->h, am->w), *code = NULL;
+    if (raw) {
+        raw->needs_grad = 1;
+        memcpy(raw->v, f->codes + (int64_t)b0 * numel, (size_t)nloc * numel * sizeof(float));
+        code = e3g_nn_norm_tanh(gd, raw, &am->nt, update_stats);
+    }
     float *dcode = e3g_calloc((size_t)nt * numel, sizeof *dcode);
     double *lp = e3g_calloc((size_t)B * 2, sizeof *lp), *lall = lp + B;
     int rc = -1;
