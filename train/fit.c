@@ -301,15 +301,6 @@ static void grow_rows(e3g_fit *f, int64_t need)
     f->seconds = e3g_realloc(f->seconds, (size_t)f->caprows * sizeof *f->seconds);
 }
 
-/* A 16-byte hash array as fetched (|u1 values 0..255 in int32). */
-static e3g_hash128 stored_hash(const int32_t *v)
-{
-    uint8_t b[16];
-    for (int k = 0; k < 16; k++)
-        b[k] = (uint8_t)v[k];
-    return e3g_hash_unpack(b);
-}
-
 static int load_checkpoint(e3g_fit *f, const char **ids, e3g_err *err)
 {
     char kpath[3100], cpath[3100], next[3200];
@@ -327,7 +318,15 @@ static int load_checkpoint(e3g_fit *f, const char **ids, e3g_err *err)
         e3g_npz_get_i32(z, "train.fingerprint", 1, &sixteen, &fp, err) != 0 ||
         e3g_npz_get_i32(z, "train.codes_hash", 1, &sixteen, &chb, err) != 0)
         goto done;
-    if (!e3g_hash_eq(stored_hash(fp), f->fingerprint)) {
+    e3g_hash128 stored, want, have;
+    const char *bad = e3g_hash_from_i32(fp, &stored) != 0  ? "train.fingerprint"
+                      : e3g_hash_from_i32(chb, &want) != 0 ? "train.codes_hash"
+                                                          : NULL;
+    if (bad) {
+        e3g_fail(err, "%s: key '%s': expected 16 byte values (0..255)", kpath, bad);
+        goto done;
+    }
+    if (!e3g_hash_eq(stored, f->fingerprint)) {
         e3g_fail(err, "%s: key 'train.fingerprint': made with another [train] configuration, "
                  "seed, template or subject list; it is left as it is (remove it, or run with "
                  "--restart to start over)", kpath);
@@ -340,7 +339,6 @@ static int load_checkpoint(e3g_fit *f, const char **ids, e3g_err *err)
     }
     /* The codes that belong to this checkpoint: codes.npz, or codes.npz.next after a kill
      * between the checkpoint's write and the rename. */
-    e3g_hash128 want = stored_hash(chb), have;
     const char *use = NULL;
     if (e3g_file_exists(cpath) && e3g_hash_file(cpath, &have, err) == 0 && e3g_hash_eq(have, want))
         use = cpath;

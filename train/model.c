@@ -42,10 +42,10 @@ e3g_model *e3g_model_load(const char *path, const e3g_fit_config *c, const e3g_b
     if (e3g_npz_get_i64(z, "model.iteration", 1, &one, &it, err) != 0 ||
         e3g_npz_get_i32(z, "model.template_hash", 1, &sixteen, &th, err) != 0)
         goto fail;
-    uint8_t b[16];
-    for (int k = 0; k < 16; k++)
-        b[k] = (uint8_t)th[k];
-    m->template_hash = e3g_hash_unpack(b);
+    if (e3g_hash_from_i32(th, &m->template_hash) != 0) {
+        e3g_fail(err, "%s: key 'model.template_hash': expected 16 byte values (0..255)", path);
+        goto fail;
+    }
     m->iteration = it[0];
     if (!e3g_hash_eq(m->template_hash, template_hash)) {
         e3g_fail(err, "%s: key 'model.template_hash': made over other anchors than the ones "

@@ -133,3 +133,15 @@ e3g_hash128 e3g_hash_unpack(const uint8_t in[16])
     }
     return h;
 }
+
+int e3g_hash_from_i32(const int32_t v[16], e3g_hash128 *out)
+{
+    uint8_t b[16];
+    for (int i = 0; i < 16; i++) {
+        if (v[i] < 0 || v[i] > 255)
+            return -1;
+        b[i] = (uint8_t)v[i];
+    }
+    *out = e3g_hash_unpack(b);
+    return 0;
+}

@@ -16,6 +16,10 @@ int e3g_hash_eq(e3g_hash128 a, e3g_hash128 b);
  * hex string of e3g_hash_hex), and back. */
 void e3g_hash_pack(e3g_hash128 h, uint8_t out[16]);
 e3g_hash128 e3g_hash_unpack(const uint8_t in[16]);
+/* The same 16 bytes as an npz fetch hands them back (a |u1 array read with e3g_npz_get_i32):
+ * fills *out and returns 0, or returns -1 and leaves *out as it was when a value lies outside
+ * 0..255 (the array was not written as bytes); the caller names the file and key. */
+int e3g_hash_from_i32(const int32_t v[16], e3g_hash128 *out);
 
 /* Streaming hasher. */
 typedef struct e3g_hasher e3g_hasher;

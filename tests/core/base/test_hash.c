@@ -1,5 +1,6 @@
 /* test_hash.c — unit tests of core/base/hash.c: XXH3-128 against xxHash's published sanity
- * vectors, streaming in pieces equal to one shot, hashing a file, and the hex form. */
+ * vectors, streaming in pieces equal to one shot, hashing a file, the hex form and the 16-byte
+ * forms (bytes, and bytes fetched as int32). */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -175,6 +176,36 @@ static void test_hash_pack(void **state)
     assert_true(e3g_hash_eq(e3g_hash_unpack(b), h));
 }
 
+/* The 16 bytes as an npz fetch returns them (int32): the packed bytes read back as the hash,
+ * the ends 0 and 255 are bytes, and a value outside 0..255 is refused with *out untouched. */
+static void test_hash_from_i32(void **state)
+{
+    (void)state;
+    e3g_hash128 h = {0x00ff80017f0a5ac3ull, 0xfe01ff0010203040ull}, got = {0, 0};
+    uint8_t b[16];
+    int32_t v[16];
+    e3g_hash_pack(h, b);
+    for (int i = 0; i < 16; i++)
+        v[i] = b[i];
+    assert_int_equal(e3g_hash_from_i32(v, &got), 0);
+    assert_true(e3g_hash_eq(got, h));
+    for (int i = 0; i < 16; i++)
+        v[i] = i % 2 ? 255 : 0;
+    assert_int_equal(e3g_hash_from_i32(v, &got), 0);
+    assert_true(got.hi == 0x00ff00ff00ff00ffull && got.lo == 0x00ff00ff00ff00ffull);
+    const int32_t bad[] = {256, -1, INT32_MIN, INT32_MAX};
+    for (size_t k = 0; k < E3G_ARRAY_LEN(bad); k++)
+        for (int at = 0; at < 16; at += 15) {
+            e3g_hash_pack(h, b);
+            for (int i = 0; i < 16; i++)
+                v[i] = b[i];
+            v[at] = bad[k];
+            e3g_hash128 keep = {1, 2};
+            assert_int_equal(e3g_hash_from_i32(v, &keep), -1);
+            assert_true(keep.hi == 1 && keep.lo == 2);
+        }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -183,6 +214,7 @@ int main(void)
         cmocka_unit_test(test_hash_file),
         cmocka_unit_test(test_hash_hex),
         cmocka_unit_test(test_hash_pack),
+        cmocka_unit_test(test_hash_from_i32),
     };
     return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }
