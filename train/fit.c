@@ -141,17 +141,20 @@ int e3g_fit_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err)
     return 0;
 }
 
-/* The fields that decide the result of a run (not its length or how often it reports). */
-static e3g_hash128 config_fingerprint(const e3g_fit_config *c, const e3g_fit_inputs *in)
+/* The fields that decide the result of a run (not its length or how often it reports). The
+ * struct is hashed whole: memcpy keeps the zero padding of e3g_fit_config_from's memset. */
+e3g_hash128 e3g_fit_fingerprint(const e3g_fit_config *c, e3g_hash128 template_hash,
+                                const e3g_subjects *subjects)
 {
-    e3g_fit_config k = *c;
+    e3g_fit_config k;
+    memcpy(&k, c, sizeof k);
     k.iterations = 0, k.eval_every = 0, k.checkpoint_every = 0, k.fit_image_views = 0;
     k.prior_iterations = 0;
     e3g_hasher *h = e3g_hasher_new();
     e3g_hasher_update(h, &k, sizeof k);
-    e3g_hasher_update(h, &in->template_hash, sizeof in->template_hash);
-    for (int i = 0; i < in->subjects->count; i++)
-        e3g_hasher_update(h, in->subjects->s[i].id, sizeof in->subjects->s[i].id);
+    e3g_hasher_update(h, &template_hash, sizeof template_hash);
+    for (int i = 0; i < subjects->count; i++)
+        e3g_hasher_update(h, subjects->s[i].id, sizeof subjects->s[i].id);
     return e3g_hasher_final(h);
 }
 
@@ -422,7 +425,7 @@ e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const ch
     e3g_fit *f = e3g_calloc(1, sizeof *f);
     f->c = *c, f->in = *in;
     snprintf(f->dir, sizeof f->dir, "%s", out_dir);
-    f->fingerprint = config_fingerprint(c, in);
+    f->fingerprint = e3g_fit_fingerprint(c, in->template_hash, in->subjects);
     f->am = e3g_am_new(in->body, in->dense, in->vol, c->code_channels, c->code_size,
                        c->code_size, c->seed, err);
     if (!f->am)

@@ -54,6 +54,12 @@ typedef struct e3g_fit_config {
 
 /* The [train] section (and [pipeline] seed) of a validated config. */
 int e3g_fit_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err);
+/* What ties a run's files (checkpoint.npz's train.fingerprint, model.npz's model.fingerprint)
+ * to what made them: every field of c that decides the result (not iterations,
+ * prior_iterations, eval_every, checkpoint_every, fit_image_views), the anchors' hash and the
+ * subjects' ids in order. c must come from e3g_fit_config_from (its padding is zeroed). */
+e3g_hash128 e3g_fit_fingerprint(const e3g_fit_config *c, e3g_hash128 template_hash,
+                                const e3g_subjects *subjects);
 
 typedef struct e3g_fit e3g_fit;
 

@@ -31,25 +31,36 @@ int e3g_model_save(const char *path, const e3g_nn_params *am_params,
 
 e3g_model *e3g_model_load(const char *path, const e3g_fit_config *c, const e3g_body *body,
                           const e3g_dense *dense, const e3g_skin_volume *vol,
-                          e3g_hash128 template_hash, e3g_err *err)
+                          e3g_hash128 template_hash, e3g_hash128 fingerprint, e3g_err *err)
 {
     e3g_npz *z = NULL;
     if (e3g_npz_load(path, &z, err) != 0)
         return NULL;
     e3g_model *m = e3g_calloc(1, sizeof *m);
     int64_t one = 1, sixteen = 16, *it = NULL;
-    int32_t *th = NULL;
+    int32_t *th = NULL, *fp = NULL;
     if (e3g_npz_get_i64(z, "model.iteration", 1, &one, &it, err) != 0 ||
-        e3g_npz_get_i32(z, "model.template_hash", 1, &sixteen, &th, err) != 0)
+        e3g_npz_get_i32(z, "model.template_hash", 1, &sixteen, &th, err) != 0 ||
+        e3g_npz_get_i32(z, "model.fingerprint", 1, &sixteen, &fp, err) != 0)
         goto fail;
-    if (e3g_hash_from_i32(th, &m->template_hash) != 0) {
-        e3g_fail(err, "%s: key 'model.template_hash': expected 16 byte values (0..255)", path);
+    e3g_hash128 stored;
+    const char *bad = e3g_hash_from_i32(th, &m->template_hash) != 0 ? "model.template_hash"
+                      : e3g_hash_from_i32(fp, &stored) != 0         ? "model.fingerprint"
+                                                                    : NULL;
+    if (bad) {
+        e3g_fail(err, "%s: key '%s': expected 16 byte values (0..255)", path, bad);
         goto fail;
     }
     m->iteration = it[0];
     if (!e3g_hash_eq(m->template_hash, template_hash)) {
         e3g_fail(err, "%s: key 'model.template_hash': made over other anchors than the ones "
                  "given (retrain, or pass the bake/anchors.npz it was trained on)", path);
+        goto fail;
+    }
+    if (!e3g_hash_eq(stored, fingerprint)) {
+        e3g_fail(err, "%s: key 'model.fingerprint': made with another [train] configuration, "
+                 "seed or training subject list than the ones given (retrain with this "
+                 "configuration, or give the config file and views it was trained with)", path);
         goto fail;
     }
     if (e3g_diffusion_schedule_init(&m->sched, c->diffusion_T, c->beta_start, c->beta_end) != 0) {
@@ -67,13 +78,13 @@ e3g_model *e3g_model_load(const char *path, const e3g_fit_config *c, const e3g_b
         if (!m->unet || e3g_nn_checkpoint_from_npz(z, m->unet_params, NULL, NULL, err) != 0)
             goto fail_wrap;
     }
-    free(it), free(th);
+    free(it), free(th), free(fp);
     e3g_npz_free(z);
     return m;
 fail_wrap:
     e3g_failwrap(err, "%s (does [train] match the run that wrote it?)", path);
 fail:
-    free(it), free(th);
+    free(it), free(th), free(fp);
     e3g_npz_free(z);
     e3g_model_free(m);
     return NULL;

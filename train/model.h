@@ -8,10 +8,10 @@
  * of the UNet built by e3g_unet_create(P, "unet", &config.unet) ("unet...."), all with their EMA
  * values and shapes as nn_optim.h stores them; "model.iteration" (int64, iterations done),
  * "model.template_hash" (16 x u1: the hash of bake/anchors.npz the Gaussians follow),
- * "model.fingerprint" (16 x u1: the [train] configuration's, as the checkpoint's).
+ * "model.fingerprint" (16 x u1: e3g_fit_fingerprint of the run, as the checkpoint's).
  * The configuration itself is not stored: the reader passes the same [train] section (the
- * driver passes the same config file to both programs) and a mismatch of shapes is an error
- * that names the key. */
+ * driver passes the same config file to both programs), and the loader refuses a model whose
+ * fingerprint is not the one of that section, anchors and subjects. */
 #ifndef E3G_TRAIN_MODEL_H
 #define E3G_TRAIN_MODEL_H
 
@@ -36,11 +36,14 @@ int e3g_model_save(const char *path, const e3g_nn_params *am_params,
 
 /* Builds the model of configuration c over body, dense template and skinning volume (which must
  * outlive it) and loads path into it. template_hash: the hash of the anchors the caller loaded;
- * a model made over other anchors is refused (the Gaussians would not match). A file without
- * UNet keys loads with unet NULL when c->prior is 0 and is an error otherwise. */
+ * a model made over other anchors is refused (the Gaussians would not match). fingerprint:
+ * e3g_fit_fingerprint(c, template_hash, training subjects); a model of another [train]
+ * configuration, seed or subject list is refused, even where the shapes would agree (other
+ * diffusion betas, learning rates). A file without UNet keys loads with unet NULL when
+ * c->prior is 0 and is an error otherwise. */
 e3g_model *e3g_model_load(const char *path, const e3g_fit_config *c, const e3g_body *body,
                           const e3g_dense *dense, const e3g_skin_volume *vol,
-                          e3g_hash128 template_hash, e3g_err *err);
+                          e3g_hash128 template_hash, e3g_hash128 fingerprint, e3g_err *err);
 void e3g_model_free(e3g_model *m);
 
 #endif

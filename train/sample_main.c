@@ -132,7 +132,8 @@ int main(int argc, char **argv)
         e3g_subjects_load(a.views, 0, sc.max_subjects, &train, &err) ||
         (a.heldout && e3g_subjects_load(a.heldout, 0, 0, &heldout, &err)))
         goto done;
-    if (!(model = e3g_model_load(mpath, &fc, body, dense, vol, in.template_hash, &err)))
+    if (!(model = e3g_model_load(mpath, &fc, body, dense, vol, in.template_hash,
+                                 e3g_fit_fingerprint(&fc, in.template_hash, train), &err)))
         goto done;
     e3g_info("%s: iteration %lld; %d samples, %d DDIM steps; %d training and %d held-out "
              "subjects", mpath, (long long)model->iteration, sc.count, sc.steps, train->count,

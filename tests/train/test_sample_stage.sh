@@ -5,8 +5,8 @@
 # back in the avatar layout; metrics.json holds its fields with sane values; sample k is the
 # same bits for any --count and for 1 or 2 threads; --seed changes the samples; FID / KID with
 # the test Inception network; bad inputs (no model.npz, a model of another [train]
-# configuration, a model without a prior, a missing [sample] inception file) exit non-zero with
-# a message naming the file and key, and write nothing.
+# configuration, of the same shapes included, a model without a prior, a missing [sample]
+# inception file) exit non-zero with a message naming the file and key, and write nothing.
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin sample
 B="${E3G_BUILD_ROOT:?}"
@@ -143,14 +143,35 @@ mkdir empty
 check "no model.npz: exit 1" test $? -eq 1
 check "no model.npz: the message names empty/model.npz" grep -q "empty/model.npz: not found" f.log
 check "no model.npz: nothing written" test ! -e f
+# A model of another [train] configuration is refused by its model.fingerprint: with other
+# shapes (code_channels) and with the same shapes (diffusion betas, which only the fingerprint
+# tells apart); a change of [train] iterations alone (not in the fingerprint) is accepted.
+refused="$W/train/model.npz: key 'model.fingerprint': made with another \[train\] configuration.*retrain"
 sed 's/^code_size = 16/code_size = 16\ncode_channels = 8/' tiny.ini > other.ini
 "$SAMPLE" --config other.ini $MODEL_INPUTS --train $W/train --views $W/views --out g >g.log 2>&1
 check "a model of another [train] configuration: exit 1" test $? -eq 1
-check "another configuration: the message names the file and a key" \
-    grep -q "$W/train/model.npz: array 'decoder\.[a-z0-9._]*': expected shape" g.log || show g.log
+check "another configuration: the message names the file, 'model.fingerprint' and what to do" \
+    grep -q "$refused" g.log || show g.log
 check "another configuration: nothing written" test ! -e g
+sed 's/^code_size = 16/code_size = 16\nbeta_end = 0.03/' tiny.ini > betas.ini
+"$SAMPLE" --config betas.ini $MODEL_INPUTS --train $W/train --views $W/views --out g >g.log 2>&1
+check "a model of other diffusion betas (same shapes): exit 1 naming 'model.fingerprint'" \
+    sh -c "test $? -eq 1 && grep -q \"$refused\" g.log" || show g.log
+check "other diffusion betas: nothing written" test ! -e g
+sed 's/^code_size = 16/code_size = 16\niterations = 9/' tiny.ini > longer.ini
+"$SAMPLE" --config longer.ini $MODEL_INPUTS --train $W/train --views $W/views --out k --count 1 \
+    >k.log 2>&1
+check "[train] iterations changed alone: the model is accepted, the same sample 0000" \
+    sh -c "test $? -eq 0 && cmp -s e/0000.npz k/0000.npz" || show k.log
 sed 's/^code_size = 16/code_size = 16\nprior = false/' tiny.ini > noprior.ini
-"$SAMPLE" --config noprior.ini $MODEL_INPUTS --train $W/train --views $W/views --out h >h.log 2>&1
+mkdir -p $W/train_noprior
+# shellcheck disable=SC2086
+"$B/train/e3g-train" --config noprior.ini $MODEL_INPUTS --views $W/views --out $W/train_noprior \
+    --iterations 1 >mk2.log 2>&1
+check "a 1-iteration training without a prior writes its model.npz" \
+    test -s $W/train_noprior/model.npz || show mk2.log
+"$SAMPLE" --config noprior.ini $MODEL_INPUTS --train $W/train_noprior --views $W/views --out h \
+    >h.log 2>&1
 check "[train] prior = false: exit 1, no UNet to sample with" \
     sh -c "test $? -eq 1 && grep -q 'no diffusion UNet' h.log" || show h.log
 check "[train] prior = false: nothing written" test ! -e h
