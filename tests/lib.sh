@@ -37,6 +37,44 @@ same_tree() {
     for f in $(files "$1"); do cmp -s "$1/$f" "$2/$f" || { echo "# differs: $f"; return 1; }; done
 }
 
+# t_tiny_config FILE SUBJECTS LEVEL CODE_SIZE: writes FILE, the tiny configuration of the train
+# and sample stage tests, then what stdin holds. Work folder w, seed 0, no body preview, subdiv
+# level LEVEL without pose correctives, 32^2 UV, SUBJECTS synthetic subjects (128^2 textures)
+# in 6 views of 64^2, and a [train] section that stdin goes on: codes of CODE_SIZE^2, one view
+# per subject held out, a small UNet (base 16, mult 1 2, attention at the second level's
+# CODE_SIZE/2, 2 heads, 8 groups). Stdin: the rest of [train], then any later section.
+t_tiny_config() {
+    cat > "$1" <<INI || return 1
+[pipeline]
+work_dir = w
+seed = 0
+[body]
+preview = false
+[subdiv]
+level = $3
+posedirs = false
+[bake]
+uv_size = 32
+[scans]
+subjects = $2
+texture_size = 128
+[views]
+azimuths = 6
+elevations = 1
+resolution = 64
+sheet_identities = 0
+[train]
+code_size = $4
+holdout_views = 1
+unet_base = 16
+unet_mult = 1 2
+unet_attention = $(($4 / 2))
+unet_heads = 2
+unet_groups = 8
+INI
+    cat >> "$1"
+}
+
 # t_dataset CFG W: the stage programs body, subdiv, bake, scans and views run on CFG into the
 # work folder W, as the driver would (log in prep.log). TRAIN_INPUTS then holds e3g-train's
 # input options for that data set.

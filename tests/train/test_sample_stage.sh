@@ -10,35 +10,9 @@
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin sample
 B="${E3G_BUILD_ROOT:?}"
-cat > tiny.ini <<'INI'
-[pipeline]
-work_dir = w
-seed = 0
-[body]
-preview = false
-[subdiv]
-level = 0
-posedirs = false
-[bake]
-uv_size = 32
-[scans]
-subjects = 2
-texture_size = 128
-[views]
-azimuths = 6
-elevations = 1
-resolution = 64
-sheet_identities = 0
-[train]
-code_size = 16
-holdout_views = 1
+t_tiny_config tiny.ini 2 0 16 <<'INI'
 eval_every = 0
 checkpoint_every = 0
-unet_base = 16
-unet_mult = 1 2
-unet_attention = 8
-unet_groups = 8
-unet_heads = 2
 [sample]
 count = 3
 steps = 10

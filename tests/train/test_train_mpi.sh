@@ -17,34 +17,9 @@ fi
 # Open MPI refuses root unless told (containers, CI).
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 export E3G_THREADS=1
-cat > tiny.ini <<'INI'
-[pipeline]
-work_dir = w
-seed = 0
-[body]
-preview = false
-[subdiv]
-posedirs = false
-[bake]
-uv_size = 32
-[scans]
-subjects = 3
-texture_size = 128
-[views]
-azimuths = 6
-elevations = 1
-resolution = 64
-sheet_identities = 0
-[train]
-code_size = 32
-unet_base = 16
-unet_mult = 1 2
-unet_attention = 16
-unet_heads = 2
-unet_groups = 8
+t_tiny_config tiny.ini 3 1 32 <<'INI'
 batch = 2
 iterations = 6
-holdout_views = 1
 eval_every = 3
 checkpoint_every = 3
 fit_image_views = 1

@@ -7,35 +7,9 @@
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin train
 B="${E3G_BUILD_ROOT:?}"
-cat > tiny.ini <<'INI'
-[pipeline]
-work_dir = w
-seed = 0
-[body]
-preview = false
-[subdiv]
-level = 0
-posedirs = false
-[bake]
-uv_size = 32
-[scans]
-subjects = 2
-texture_size = 128
-[views]
-azimuths = 6
-elevations = 1
-resolution = 64
-sheet_identities = 0
-[train]
-code_size = 32
-unet_base = 16
-unet_mult = 1 2
-unet_attention = 16
-unet_heads = 2
-unet_groups = 8
+t_tiny_config tiny.ini 2 0 32 <<'INI'
 batch = 2
 iterations = 20
-holdout_views = 1
 eval_every = 10
 checkpoint_every = 10
 fit_image_views = 1
