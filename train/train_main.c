@@ -84,8 +84,8 @@ static int parse_args(int argc, char **argv, train_args *a)
         {"--novel-views", E3G_CLI_VALUE, .value = &a->novel},
         {"--out", E3G_CLI_VALUE, .value = &a->out},
         {"--iterations", E3G_CLI_VALUE, .value = &a->iterations},
-        {"--restart", E3G_CLI_FLAG, .flag = &a->restart},
-        {"--restart-stale", E3G_CLI_FLAG, .flag = &a->restart_stale},
+        {"--restart", E3G_CLI_FLAG, .flag = &a->restart, .set = 1},
+        {"--restart-stale", E3G_CLI_FLAG, .flag = &a->restart_stale, .set = 1},
         {0},
     };
     int rc = e3g_cli_parse(argc, argv, opts, &cli);

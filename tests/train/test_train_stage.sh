@@ -3,7 +3,9 @@
 # a tiny data set (2 subjects, 6 views of 64^2), then: a fit reaches a stated held-out PSNR and
 # writes every output; an interrupted-and-resumed run ends byte-identical to an uninterrupted one;
 # 1 and 2 threads give the same bytes; SIGTERM writes a checkpoint and exits 130; a corrupt or
-# mismatched checkpoint or code cache is an error naming it and is left untouched.
+# mismatched checkpoint or code cache is an error naming it and is left untouched, and with
+# --restart-stale (the driver's) a mismatched checkpoint is replaced and a matching one resumed;
+# --restart replaces any.
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin train
 B="${E3G_BUILD_ROOT:?}"
@@ -127,6 +129,20 @@ check "another configuration: exit 1" test $? -eq 1
 check "another configuration: the message names the checkpoint and the key" \
     grep -q "a/checkpoint.npz: key 'train.fingerprint'" m.log
 check "another configuration: the checkpoint is untouched" cmp -s a/checkpoint.npz saved.npz
+# What the driver passes for a train/ it kept: --restart-stale starts over on a checkpoint of
+# another configuration and resumes one of this configuration; --restart always starts over.
+train c --config other.ini --iterations 2 --restart-stale >rs.log 2>&1
+check "--restart-stale, another configuration: it warns, starts over and runs 2 iterations" \
+    sh -c "test $? -eq 0 && grep -q 'starting over (--restart-stale)' rs.log &&
+           test \$(wc -l < c/metrics.csv) -eq 3" || show rs.log
+train d --iterations 6 --restart-stale >rd.log 2>&1
+check "--restart-stale, the same configuration: it resumes at iteration 4" \
+    sh -c "test $? -eq 0 && grep -q 'resuming from d/checkpoint.npz at iteration 4' rd.log" ||
+    show rd.log
+train d --iterations 1 --restart >rr.log 2>&1
+check "--restart: it starts over on a checkpoint of this configuration" \
+    sh -c "test $? -eq 0 && ! grep -q resuming rr.log && test \$(wc -l < d/metrics.csv) -eq 2" ||
+    show rr.log
 head -c 1000 saved.npz > a/checkpoint.npz
 train a --iterations 40 >k.log 2>&1
 check "corrupt checkpoint: exit 1 with a message naming it" \
