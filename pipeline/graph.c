@@ -128,9 +128,11 @@ const e3g_stage e3g_stages[] = {
         .shard_flag = "--shard", .final_flag = "--contact-sheet-only",
     },
     {
-        /* Resumable: a killed run goes on from train/'s checkpoint; a completed one whose
-         * inputs or [train] changed starts over in an emptied train/ (--restart-stale: the
-         * program itself starts over when the checkpoint is from another configuration). */
+        /* Resumable: a killed run goes on from train/'s checkpoint unless an input changed
+         * since it started (then train/ is emptied); a completed one whose inputs or [train]
+         * changed starts over in an emptied train/. [train] of a killed run is the program's
+         * to judge: --restart-stale starts over when the checkpoint's fingerprint differs, and
+         * goes on when only the run's length (iterations, prior_iterations) changed. */
         .name = "train", .program = "e3g-train", .section = "train",
         .shared_keys = {"pipeline.seed"},
         .inputs = {

@@ -20,10 +20,12 @@ typedef struct e3g_artifact {
     int optional;           /* inputs: `from` may be switched off (its enabled_if key is empty);
                                the input is then dropped from the argv and the stamp */
     int resume;             /* directory outputs: the program resumes from what it finds there.
-                               Before the stage runs, the directory is removed only when the
-                               stage had a stamp (the last run completed and its inputs, config
-                               or --force now ask for a new one); without a stamp (a run killed,
-                               failed or interrupted) it is kept for the program to resume. */
+                               Before the stage runs, the directory is removed when the stage
+                               had a stamp (the last run completed and its inputs, config or
+                               --force now ask for a new one); without a stamp (a run killed,
+                               failed or interrupted) it is kept for the program to resume,
+                               unless that run was started from another program version,
+                               external files or inputs (<stage>.started, stamp.h). */
 } e3g_artifact;
 
 /* Everything a stage needs to know about this run. */

@@ -3,8 +3,8 @@
  * something it depends on changed, independent stages run in parallel up to -j N, and a per-item
  * stage (views) runs as up to N shards of its program; a stage switched off by its config key
  * (graph.h enabled_if) is skipped, and a resumable output (train/) survives a run that did not
- * finish. Also `status` (fresh, stale and why, or off, per stage) and `clean` (removes only
- * what e3gen made). */
+ * finish when the next one has the same inputs. Also `status` (fresh, stale and why, or off,
+ * per stage) and `clean` (removes only what e3gen made). */
 #include "config.h"
 #include "fsutil.h"
 #include "graph.h"
@@ -415,23 +415,61 @@ static int select_stages(scheduler *sc, const options *o, e3g_err *err)
     return 0;
 }
 
+static int has_resumable_output(const e3g_stage *s)
+{
+    for (const e3g_artifact *o = s->outputs; o->path; o++)
+        if (o->is_dir && o->resume)
+            return 1;
+    return 0;
+}
+
+/* Whether what a run that did not finish left behind may be resumed: that run was started from
+ * the program version, external files and inputs of `now` (its .started record). Its settings
+ * are the program's to judge (e3g-train --restart-stale starts over when its checkpoint's
+ * fingerprint differs, and goes on when only the run's length changed). 1 yes; 0 no, with why. */
+static int may_resume(const e3g_stage *s, const e3g_pipeline *p, const e3g_stamp *now,
+                      e3g_why *why)
+{
+    char *path = e3g_started_path(p, s->name);
+    e3g_stamp *started = NULL;
+    e3g_err err;
+    int rc = e3g_stamp_read(path, &started, &err);
+    free(path);
+    if (rc == 1)
+        return 1; /* no record (a work dir of an older e3gen): the program judges alone */
+    if (rc < 0) {
+        e3g_why_add(why, "its start record is unreadable: %s", err.msg);
+        return 0;
+    }
+    int same = e3g_stamp_same_inputs(started, now, why);
+    e3g_stamp_free(started);
+    return same;
+}
+
 /* Clears what a stage owns before it runs: leftovers of killed writers beside its output files,
  * and its output directories (wholly its own, rewritten every run, so no stale file lingers).
- * A resumable directory is kept when the stage had no stamp (its last run did not complete):
- * the program goes on from what it left there. */
+ * A resumable directory is kept when the stage had no stamp (its last run did not complete)
+ * and that run was started from the same inputs: the program goes on from what it left there. */
 static int prepare_outputs(const e3g_stage *s, const e3g_pipeline *p, int had_stamp,
-                           e3g_err *err)
+                           const e3g_stamp *now, e3g_err *err)
 {
     for (const e3g_artifact *o = s->outputs; o->path; o++) {
         char *path = e3g_work_path(p, o->path);
-        int rc = 0;
-        if (o->is_dir && o->resume && !had_stamp && e3g_file_exists(path))
-            fprintf(stderr, "e3gen: %s: resuming in %s (its last run did not finish)\n",
-                    s->name, path);
-        else if (o->is_dir)
-            rc = e3g_rmtree(path, err) < 0 ? -1 : 0;
-        else
+        int rc = 0, keep = 0;
+        if (o->is_dir && o->resume && !had_stamp && e3g_file_exists(path)) {
+            e3g_why why = {0};
+            keep = may_resume(s, p, now, &why);
+            if (keep)
+                fprintf(stderr, "e3gen: %s: resuming in %s (its last run did not finish)\n",
+                        s->name, path);
+            else
+                fprintf(stderr, "e3gen: %s: starting over in %s (its last run did not finish, "
+                        "and since it started: %s)\n", s->name, path, why.text);
+        }
+        if (!o->is_dir)
             remove_tmp_leftovers(path);
+        else if (!keep)
+            rc = e3g_rmtree(path, err) < 0 ? -1 : 0;
         if (rc == 0)
             rc = e3g_mkdirs_for(path, err);
         free(path);
@@ -539,8 +577,15 @@ static int start_stage(scheduler *sc, int i, e3g_err *err)
     if (!gone)
         return e3g_fail(err, "stage %s: cannot remove its old stamp: %s", s->name,
                         strerror(errno));
-    if (prepare_outputs(s, sc->p, had_stamp, err) != 0)
+    if (prepare_outputs(s, sc->p, had_stamp, jb->now, err) != 0)
         return -1;
+    if (has_resumable_output(s)) {
+        char *started = e3g_started_path(sc->p, s->name);
+        int rc = e3g_stamp_write(jb->now, started, err);
+        free(started);
+        if (rc != 0)
+            return -1;
+    }
     jb->bad = 0;
     if (spawn_phase(sc, i, 0, err) != 0)
         return -1;
@@ -606,6 +651,9 @@ static int finish_stage(scheduler *sc, int i, e3g_err *err)
     free(spath);
     if (rc != 0)
         return -1;
+    char *started = e3g_started_path(sc->p, s->name);
+    remove(started); /* the run finished: the stamp speaks for it now */
+    free(started);
     int same = jb->old && e3g_stamp_outputs_equal(jb->old, jb->now);
     fprintf(stderr, "e3gen: %s: done in %.1fs%s\n", s->name, e3g_now() - jb->t0,
             same ? ", output unchanged" : "");

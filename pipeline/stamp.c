@@ -439,6 +439,13 @@ char *e3g_stamp_path(const e3g_pipeline *p, const char *stage)
     return e3g_work_path(p, rel);
 }
 
+char *e3g_started_path(const e3g_pipeline *p, const char *stage)
+{
+    char rel[256];
+    snprintf(rel, sizeof rel, ".e3gen/%s.started", stage);
+    return e3g_work_path(p, rel);
+}
+
 static json_t *items_to_json(const item_list *l, const char *name_key, const char *text_key,
                              int with_hash)
 {
@@ -615,6 +622,20 @@ static void stamp_diff(const e3g_stamp *old, const e3g_stamp *now, e3g_why *why)
     diff_hashed(&old->inputs, &now->inputs, 0, why);
     if (why->n == before)
         e3g_why_add(why, "stamp differs (inputs or settings no longer match)");
+}
+
+int e3g_stamp_same_inputs(const e3g_stamp *old, const e3g_stamp *now, e3g_why *why)
+{
+    int before = why->n;
+    if (strcmp(old->version, now->version) != 0)
+        e3g_why_add(why, "program %s version changed (%s -> %s)", now->program, old->version,
+                    now->version);
+    diff_hashed(&old->external, &now->external, 1, why);
+    diff_hashed(&old->inputs, &now->inputs, 0, why);
+    for (int i = 0; i < old->inputs.n; i++)
+        if (!items_find(&now->inputs, old->inputs.v[i].name))
+            e3g_why_add(why, "input %s is no longer read", old->inputs.v[i].name);
+    return why->n == before;
 }
 
 /* Whether every recorded output still has its recorded content. */

@@ -2,7 +2,8 @@
  * hashes of its inputs, its program's version) and what it wrote (content hashes of its outputs),
  * stored as <work_dir>/.e3gen/<stage>.stamp (JSON). A stage is fresh when the stamp it would have
  * now equals the stored one and every output still has the recorded content. Content, never
- * mtimes: touching a file changes nothing. */
+ * mtimes: touching a file changes nothing. A stage with a resumable output also has
+ * <stage>.started while it runs: what a run that did not finish was started from. */
 #ifndef E3G_PIPELINE_STAMP_H
 #define E3G_PIPELINE_STAMP_H
 
@@ -39,6 +40,15 @@ int e3g_stamp_outputs_equal(const e3g_stamp *a, const e3g_stamp *b);
 
 /* <work_dir>/.e3gen/<stage>.stamp, malloc'd. */
 char *e3g_stamp_path(const e3g_pipeline *p, const char *stage);
+/* <work_dir>/.e3gen/<stage>.started, malloc'd: the stamp (without outputs) a stage with a
+ * resumable output was last started with; written before its program runs, removed when it
+ * completes. What a run that did not finish left behind was made from these inputs. */
+char *e3g_started_path(const e3g_pipeline *p, const char *stage);
+/* Whether `now` comes from the same program version, external files and input artifacts as
+ * `old`; the config sections are not compared (nor an external that the config now names by
+ * another path: that is a config change). 1 when they are the same; 0 when not, with why
+ * saying what changed. */
+int e3g_stamp_same_inputs(const e3g_stamp *old, const e3g_stamp *now, e3g_why *why);
 /* Reads a stamp file: 0 with *out set; 1 when there is none; -1 when it cannot be read or
  * parsed (err says why). */
 int e3g_stamp_read(const char *path, e3g_stamp **out, e3g_err *err);

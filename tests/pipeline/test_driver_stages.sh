@@ -2,9 +2,10 @@
 # test_driver_stages.sh — the driver's training and novel-pose stages with stand-in programs
 # (fake_stage.sh linked as every e3g-* program; no real work): train runs after bake and views
 # with the right flags; a train run that did not finish leaves train/ for the next run to
-# resume, while a completed one whose [train] changed starts over in an emptied train/; the
-# novel-pose stages are off without [train] novel_pose (status says so, train gets no
-# --novel-views) and on with a pose file, whose content is stamped; [train] ranks > 1 runs
+# resume (unless an input changed since it started), while a completed one whose [train]
+# changed starts over in an emptied train/; the novel-pose stages are off without [train]
+# novel_pose (status says so, train gets no --novel-views) and on with a pose file, whose
+# content is stamped; [train] ranks > 1 runs
 # train under mpirun; the held-out stages (e3g-scans with another seed, e3g-views) and sample run
 # with the right flags after train and heldout_views, and a [sample] change reruns only what
 # reads it. Env: E3G_BUILD_ROOT, E3G_SOURCE_ROOT (set by meson test).
@@ -105,6 +106,24 @@ check "next run reruns train only" sh -c "grep -q '^e3gen: train: running' run.l
 check "next run says it resumes" grep -q '^e3gen: train: resuming in' run.log
 check "train found train/partial: resumed" [ "$(tail -1 logs/train.starts)" = resumed ]
 check "resumed train completed: stamp" test -f $W/.e3gen/train.stamp
+# An unfinished train whose input changed since it started ([train] vgg's file here) starts over
+# in an emptied train/; one whose [train] alone changed is kept for e3g-train, which starts over
+# itself when its checkpoint's fingerprint differs (--restart-stale).
+echo 1 >vgg.bin
+printf '[train]\nvgg = vgg.bin\n' >>cfg.ini
+FAKE_TRAIN_FAIL=1 "$E3GEN" run cfg.ini >run.log 2>&1
+check "[train] vgg set, train fails: train/partial left" test -f $W/train/partial
+echo 2 >vgg.bin
+FAKE_TRAIN_FAIL=1 "$E3GEN" run cfg.ini >run.log 2>&1
+check "unfinished train, input changed: the driver says it starts over and why" \
+    grep -q "^e3gen: train: starting over in $W/train (.*input vgg.bin changed" run.log || show run.log
+check "unfinished train, input changed: train/ emptied, train started fresh" \
+    [ "$(tail -1 logs/train.starts)" = fresh ]
+set_key cfg.ini train eval_every 43
+run cfg.ini
+check "unfinished train, [train] alone changed: kept for e3g-train to resume or restart" \
+    sh -c "grep -q '^e3gen: train: resuming in' run.log && [ \"\$(tail -1 logs/train.starts)\" = resumed ]" ||
+    show run.log
 run cfg.ini --force train
 check "--force after a completed run starts over" [ "$(tail -1 logs/train.starts)" = fresh ]
 
