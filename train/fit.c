@@ -446,7 +446,8 @@ e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const ch
     if (ok && restart != 1 && e3g_file_exists(kpath)) {
         int lr = load_checkpoint(f, ids, err);
         if (lr == -2 && restart == 2) {
-            e3g_log(E3G_LOG_WARN, "%s; starting over (--restart-stale)", err->msg);
+            e3g_log(E3G_LOG_WARN, "%s: made with another [train] configuration, seed, template "
+                    "or subject list; starting over (--restart-stale)", kpath);
             lr = 1;
         }
         ok = lr >= 0;

@@ -135,9 +135,10 @@ int e3g_avatar_from_npz(const e3g_npz *z, const char *path, const e3g_hash128 *e
         e3g_npz_get_f32(z, "rotation", 2, s3, &a->rotation, err) ||
         e3g_npz_get_i32(z, "template_hash", 1, sh, &hash, err))
         goto fail;
-    uint8_t bytes[HASH_BYTES];
-    for (int i = 0; i < HASH_BYTES; i++) bytes[i] = (uint8_t)hash[i]; /* |u1: 0..255 */
-    a->template_hash = e3g_hash_unpack(bytes);
+    if (e3g_hash_from_i32(hash, &a->template_hash) != 0) {
+        e3g_fail(err, "%s: array 'template_hash': expected 16 byte values (0..255)", path);
+        goto fail;
+    }
     if (e3g_avatar_check(a, path, err)) goto fail;
     if (expect_n > 0 && N != expect_n) {
         e3g_fail(err, "%s: array 'position': %lld Gaussians, expected %lld (one per anchor of "
