@@ -99,6 +99,7 @@ int e3g_fit_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err)
     get_int(cfg, "inner_switch", &c->inner_switch);
     c->code_lr = get_float(cfg, "code_lr");
     c->code_lr_late = get_float(cfg, "code_lr_late");
+    c->code_decay = get_float(cfg, "code_decay");
     get_int(cfg, "code_lr_switch", &c->code_lr_switch);
     c->decoder_lr = get_float(cfg, "decoder_lr");
     get_int(cfg, "warmup", &c->warmup);
@@ -117,6 +118,7 @@ int e3g_fit_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err)
     get_int(cfg, "fit_image_views", &c->fit_image_views);
     c->seed = (uint64_t)e3g_config_int(cfg, "pipeline", "seed");
     c->prior = e3g_config_bool(cfg, "train", "prior");
+    c->prior_center = e3g_config_bool(cfg, "train", "prior_center");
     c->unet_lr = get_float(cfg, "unet_lr");
     get_int(cfg, "unet_warmup", &c->unet_warmup);
     get_int(cfg, "diffusion_T", &c->diffusion_T);
@@ -212,6 +214,7 @@ struct e3g_fit {
      * urow: per-item UNet gradients (batch x unumel) combined in item order. */
     e3g_nn_params *up;
     e3g_unet *unet;
+    e3g_nn_tensor *cmean;      /* prior_center: (1, C, H, W) buffer unet.code_mean, else NULL */
     e3g_nn_adam *uadam;
     e3g_nn_ema *ema_unet, *ema_dec;
     e3g_diffusion sched;
@@ -404,6 +407,10 @@ static int prior_new(e3g_fit *f, e3g_err *err)
     f->up = e3g_nn_params_create(c->seed ^ 0x756e6574ull);   /* "unet" */
     if (!(f->unet = e3g_unet_create(f->up, "unet", &c->unet, err)))
         return e3g_failwrap(err, "[train] unet_*");
+    if (c->prior_center && !(f->cmean = e3g_nn_buffer(f->up, E3G_MODEL_CODE_MEAN, 1,
+                                                      c->code_channels, c->code_size,
+                                                      c->code_size, 0.0f, err)))
+        return e3g_failwrap(err, "[train] prior_center");
     e3g_nn_adam_config ac;
     e3g_nn_adam_config_default(&ac);
     f->uadam = e3g_nn_adam_create(f->up, &ac);
@@ -743,6 +750,42 @@ static double lr_factor(const e3g_fit *f, int64_t it, int warmup)
     return k;
 }
 
+typedef struct {
+    float a, b, clip;          /* the activation clip tanh(a x + b), as nn's norm_tanh */
+    const float *raw;
+    double *acc;
+} cmean_ctx;
+
+static void cmean_range(void *vctx, int64_t begin, int64_t end, int64_t chunk)
+{
+    (void)chunk;
+    const cmean_ctx *x = vctx;
+    for (int64_t i = begin; i < end; i++)
+        x->acc[i] += x->clip * tanhf(x->a * x->raw[i] + x->b);
+}
+
+/* prior_center: the per-texel mean of every subject's activated code under the current running
+ * statistics, into f->cmean. Each texel's sum runs over the subjects in order (every rank holds
+ * the whole cache: the same bits on every rank and for any thread count). */
+static void code_mean(e3g_fit *f)
+{
+    const e3g_nn_ntanh *nt = &f->am->nt;
+    int64_t numel = e3g_codecache_numel(f->cc);
+    int S = f->in.subjects->count;
+    float s = nt->std / (sqrtf(nt->running->v[1]) + nt->eps);
+    float off = nt->mean - nt->running->v[0] * s;
+    float *raw = e3g_malloc((size_t)numel * sizeof *raw);
+    double *acc = e3g_calloc((size_t)numel, sizeof *acc);
+    cmean_ctx x = {s / nt->clip, off / nt->clip, nt->clip, raw, acc};
+    for (int i = 0; i < S; i++) {
+        e3g_codecache_get(f->cc, i, raw, NULL, NULL);
+        e3g_parallel_for(numel, 1 << 14, cmean_range, &x);
+    }
+    for (int64_t j = 0; j < numel; j++)
+        f->cmean->v[j] = (float)(acc[j] / S);
+    free(raw), free(acc);
+}
+
 /* Step 2 of the reference iteration (§6): the diffusion loss (§7) on the batch's activated codes,
  * the UNet's Adam step, and the gradient on the raw codes kept in f->prior (every code step of
  * the iteration adds it). The activation runs on the batch (its running statistics are updated
@@ -771,6 +814,8 @@ static int diffusion_step(e3g_fit *f, int update_stats, e3g_err *err)
         e3g_fail(err, "diffusion: %s", e3g_nn_graph_error(gd));
         goto done;
     }
+    if (f->cmean)
+        code_mean(f);
     /* the loss is a mean over the batch; diffusion_loss carries the reference's scale 20 */
     float scale = (float)(f->c.diffusion_weight / 20.0) / (float)B;
     for (int b = b0; b < b0 + nloc; b++) {
@@ -782,6 +827,9 @@ static int diffusion_step(e3g_fit *f, int update_stats, e3g_err *err)
         }
         x0->needs_grad = 1;
         memcpy(x0->v, code->v + (int64_t)(b - b0) * numel, (size_t)numel * sizeof(float));
+        if (f->cmean) /* a constant: the gradient on the code is the gradient on x0 */
+            for (int64_t j = 0; j < numel; j++)
+                x0->v[j] -= f->cmean->v[j];
         int t;
         e3g_diffusion_rng r;
         e3g_diffusion_rng_seed(&r, stream(f, f->iter, 20, (uint64_t)f->batch[b]));
@@ -991,6 +1039,11 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
         if (f->unet) /* the stale diffusion gradient joins every code step (reference §6) */
             for (int64_t j = 0; j < numel; j++)
                 gr[j] += f->prior[o + j];
+        if (c->code_decay > 0) { /* decoupled, as torch's AdamW: before the Adam update */
+            float keep = 1.0f - clr * c->code_decay;
+            for (int64_t j = 0; j < numel; j++)
+                f->codes[o + j] *= keep;
+        }
         e3g_nn_adam_update(f->codes + o, gr, f->m + o, f->v + o, numel, f->steps[b], clr, 0.9f,
                            0.999f, 1e-8f);
         f->steps[b]++;

@@ -75,8 +75,15 @@ e3g_model *e3g_model_load(const char *path, const e3g_fit_config *c, const e3g_b
     if (c->prior) {
         m->unet_params = e3g_nn_params_create(c->seed);
         m->unet = e3g_unet_create(m->unet_params, "unet", &c->unet, err);
-        if (!m->unet || e3g_nn_checkpoint_from_npz(z, m->unet_params, NULL, NULL, err) != 0)
+        e3g_nn_tensor *mean = m->unet && c->prior_center
+                                  ? e3g_nn_buffer(m->unet_params, E3G_MODEL_CODE_MEAN, 1,
+                                                  c->code_channels, c->code_size, c->code_size,
+                                                  0.0f, err)
+                                  : NULL;
+        if (!m->unet || (c->prior_center && !mean) ||
+            e3g_nn_checkpoint_from_npz(z, m->unet_params, NULL, NULL, err) != 0)
             goto fail_wrap;
+        m->code_mean = mean ? mean->v : NULL;
     }
     free(it), free(th), free(fp);
     e3g_npz_free(z);

@@ -8,7 +8,9 @@
  * of the UNet built by e3g_unet_create(P, "unet", &config.unet) ("unet...."), all with their EMA
  * values and shapes as nn_optim.h stores them; "model.iteration" (int64, iterations done),
  * "model.template_hash" (16 x u1: the hash of bake/anchors.npz the Gaussians follow),
- * "model.fingerprint" (16 x u1: e3g_fit_fingerprint of the run, as the checkpoint's).
+ * "model.fingerprint" (16 x u1: e3g_fit_fingerprint of the run, as the checkpoint's);
+ * with [train] prior_center, E3G_MODEL_CODE_MEAN (1, C, H, W): the per-texel mean of the
+ * training subjects' activated codes, which the prior's samples are relative to.
  * The configuration itself is not stored: the reader passes the same [train] section (the
  * driver passes the same config file to both programs), and the loader refuses a model whose
  * fingerprint is not the one of that section, anchors and subjects. */
@@ -19,10 +21,15 @@
 #include "diffusion.h"
 #include "fit.h"
 
+/* The UNet buffer of [train] prior_center (a buffer of the UNet's parameter set, so checkpoints
+ * and model.npz carry it with the UNet). */
+#define E3G_MODEL_CODE_MEAN "unet.code_mean"
+
 typedef struct e3g_model {
     e3g_am *am;                /* decoders in EMA values; BatchNorm: use training = 0 */
     e3g_nn_params *unet_params;
     e3g_unet *unet;            /* NULL when the run trained no prior */
+    const float *code_mean;    /* prior_center: C x H x W added to every sample; else NULL */
     e3g_diffusion sched;       /* the schedule of c->diffusion_T, beta_start, beta_end */
     int64_t iteration;
     e3g_hash128 template_hash;

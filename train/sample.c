@@ -93,6 +93,11 @@ int e3g_sample_code(const e3g_model *m, int steps, uint64_t seed, float *code, e
     int rc = e3g_diffusion_ddim(&m->sched, steps, 1, numel, seed, e3g_diffusion_unet_vpred, &ctx,
                                 code, err);
     e3g_nn_graph_free(ctx.g);
+    if (rc == 0 && m->code_mean) /* [train] prior_center: back to the codes, in the tanh range */
+        for (int64_t j = 0; j < numel; j++) {
+            float v = code[j] + m->code_mean[j], k = m->am->nt.clip;
+            code[j] = v < -k ? -k : v > k ? k : v;
+        }
     return rc;
 }
 

@@ -111,6 +111,9 @@ const e3g_cfg_key e3g_config_schema[] = {
      "code learning rate from iteration code_lr_switch on; paper: 0.02"},
     {"train", "code_lr_switch", E3G_CFG_INT, "100000", 0, 100000000, NULL,
      "iteration where code_lr_late takes over (0: never); paper: 100000"},
+    {"train", "code_decay", E3G_CFG_FLOAT, "0", 0.0, 100.0, NULL,
+     "decoupled weight decay of the codes (AdamW: x -= lr x decay before each code step); "
+     "paper: 0"},
     {"train", "decoder_lr", E3G_CFG_FLOAT, "1e-3", 0.0, 1.0, NULL,
      "Adam learning rate of the decoders; paper: 1e-3"},
     {"train", "warmup", E3G_CFG_INT, "500", 0, 100000000, NULL,
@@ -149,6 +152,9 @@ const e3g_cfg_key e3g_config_schema[] = {
      "MPI ranks (mpirun -n N e3g-train); 1 = single process"},
     {"train", "prior", E3G_CFG_BOOL, "true", 0, 0, NULL,
      "train the diffusion prior on the codes while they are fitted (single stage); paper: true"},
+    {"train", "prior_center", E3G_CFG_BOOL, "false", 0, 0, NULL,
+     "the prior models each code minus the per-texel mean of all subjects' codes (added back "
+     "when sampling); paper: false"},
     {"train", "unet_base", E3G_CFG_INT, "128", 8, 4096, NULL,
      "UNet base width; level l has unet_mult[l] x base channels (stem: the first); paper: 128"},
     {"train", "unet_mult", E3G_CFG_STRING, "0.5 1 2 2 4 4", 0, 0, NULL,

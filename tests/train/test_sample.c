@@ -276,6 +276,22 @@ static void test_sample_code(void **state)
     /* fewer steps: another sample from the same noise */
     assert_int_equal(e3g_sample_code(m, 10, 11, b, &err), 0);
     assert_true(memcmp(a, b, n * sizeof *a) != 0);
+    /* [train] prior_center: the sample of the centred prior plus the mean, inside (-2, 2) */
+    float *mean = malloc(n * sizeof *mean);
+    for (int i = 0; i < n; i++)
+        mean[i] = 1.9f * sinf(0.37f * (float)i);
+    m->code_mean = mean;
+    assert_int_equal(e3g_sample_code(m, 50, 11, b, &err), 0);
+    int clamped = 0;
+    for (int i = 0; i < n; i++) {
+        float want = a[i] + mean[i];
+        clamped += fabsf(want) > 2.0f;
+        want = want > 2.0f ? 2.0f : want < -2.0f ? -2.0f : want;
+        assert_true(b[i] == want);
+    }
+    assert_true(clamped > 0 && clamped < n);
+    m->code_mean = NULL;
+    free(mean);
     e3g_model_free(m);
     /* no UNet: an error saying so */
     m = small_model(0);
