@@ -99,7 +99,6 @@ int e3g_fit_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err)
     get_int(cfg, "inner_switch", &c->inner_switch);
     c->code_lr = get_float(cfg, "code_lr");
     c->code_lr_late = get_float(cfg, "code_lr_late");
-    c->code_decay = get_float(cfg, "code_decay");
     get_int(cfg, "code_lr_switch", &c->code_lr_switch);
     c->decoder_lr = get_float(cfg, "decoder_lr");
     get_int(cfg, "warmup", &c->warmup);
@@ -1039,11 +1038,6 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
         if (f->unet) /* the stale diffusion gradient joins every code step (reference §6) */
             for (int64_t j = 0; j < numel; j++)
                 gr[j] += f->prior[o + j];
-        if (c->code_decay > 0) { /* decoupled, as torch's AdamW: before the Adam update */
-            float keep = 1.0f - clr * c->code_decay;
-            for (int64_t j = 0; j < numel; j++)
-                f->codes[o + j] *= keep;
-        }
         e3g_nn_adam_update(f->codes + o, gr, f->m + o, f->v + o, numel, f->steps[b], clr, 0.9f,
                            0.999f, 1e-8f);
         f->steps[b]++;

@@ -32,7 +32,6 @@ typedef struct e3g_fit_config {
     int view_groups;           /* renders per step use views k, k + groups, ... (reference 4) */
     int inner_steps, inner_steps_late, inner_switch;   /* 3, then 1 from iteration 2000 */
     float code_lr, code_lr_late; int code_lr_switch;   /* 0.04, 0.02 from 100k */
-    float code_decay;                                  /* AdamW-style; paper 0 */
     float decoder_lr; int warmup; float warmup_ratio;  /* 1e-3, 500, 0.001 */
     int decoder_decay_at; float decoder_decay;         /* x0.5 at 100k */
     float pixel_weight, offset_weight, perceptual_weight, dssim_weight;

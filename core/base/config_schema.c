@@ -111,9 +111,6 @@ const e3g_cfg_key e3g_config_schema[] = {
      "code learning rate from iteration code_lr_switch on; paper: 0.02"},
     {"train", "code_lr_switch", E3G_CFG_INT, "100000", 0, 100000000, NULL,
      "iteration where code_lr_late takes over (0: never); paper: 100000"},
-    {"train", "code_decay", E3G_CFG_FLOAT, "0", 0.0, 100.0, NULL,
-     "decoupled weight decay of the codes (AdamW: x -= lr x decay before each code step); "
-     "paper: 0"},
     {"train", "decoder_lr", E3G_CFG_FLOAT, "1e-3", 0.0, 1.0, NULL,
      "Adam learning rate of the decoders; paper: 1e-3"},
     {"train", "warmup", E3G_CFG_INT, "500", 0, 100000000, NULL,

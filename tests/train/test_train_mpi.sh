@@ -23,9 +23,8 @@ iterations = 6
 eval_every = 3
 checkpoint_every = 3
 fit_image_views = 1
-; the centred prior reads every subject's code on every rank; the decay joins every code step
+; the centred prior reads every subject's code on every rank
 prior_center = true
-code_decay = 0.5
 INI
 W=w
 t_dataset tiny.ini $W

@@ -84,22 +84,13 @@ k = [k for k in ma.keys() if k.startswith('unet.')][-1]
 assert not np.array_equal(ma[k], mp[k]), k
 "
 
-# [train] prior_center and code_decay (departures for short runs, README): 2 fitting and 2
-# prior-only iterations. With code_decay = 1 / code_lr every code step starts from zero, so no
-# raw code can exceed Adam's step bound (1 - beta1) / sqrt(1 - beta2) x lr = 3.17 x 0.04; the
-# 20-iteration run without decay does. After prior-only iterations (codes and statistics frozen)
-# the UNet's unet.code_mean is the mean over subjects of the activated codes.
+# [train] prior_center (a departure, README): 2 fitting and 2 prior-only iterations. After the
+# prior-only iterations (codes and statistics frozen) the UNet's unet.code_mean is the mean over
+# subjects of the activated codes.
 sed 's/^iterations = 20/iterations = 2/' tiny.ini > pc.ini
-printf 'prior_iterations = 2\nprior_center = true\ncode_decay = 25\n' >> pc.ini
+printf 'prior_iterations = 2\nprior_center = true\n' >> pc.ini
 train pc --config pc.ini >pc.log 2>&1
-check "prior_center, code_decay: a 2 + 2 iteration run succeeds" test $? -eq 0 || show pc.log
-check "code_decay = 1/lr: every raw code within one Adam step (and not so without decay)" \
-    "$PY" -c "
-import numpy as np
-d = np.abs(np.load('pc/codes.npz')['code'].astype(np.float64)).max()
-a = np.abs(np.load('a/codes.npz')['code'].astype(np.float64)).max()
-assert d <= 3.17 * 0.04 < a, (d, a)
-"
+check "prior_center: a 2 + 2 iteration run succeeds" test $? -eq 0 || show pc.log
 check "prior_center: model.npz's unet.code_mean is the subjects' mean activated code" \
     "$PY" -c "
 import numpy as np
