@@ -17,7 +17,7 @@
 
 /* Bump the suffix whenever the output for the same inputs changes: the driver hashes this
  * string into the stage stamp. */
-#define SAMPLE_VERSION "e3g-sample " E3G_VERSION " (sample-1)"
+#define SAMPLE_VERSION "e3g-sample " E3G_VERSION " (sample-2)"
 
 typedef struct sample_args {
     const char *config, *model, *dense, *volume, *anchors, *train, *views, *heldout, *out;

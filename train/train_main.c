@@ -20,7 +20,7 @@
 
 /* Bump the suffix whenever the output for the same inputs changes: the driver hashes this
  * string into the stage stamp. */
-#define TRAIN_VERSION "e3g-train " E3G_VERSION " (train-3)"
+#define TRAIN_VERSION "e3g-train " E3G_VERSION " (train-4)"
 
 typedef struct train_args {
     const char *config, *model, *dense, *volume, *anchors, *views, *novel, *out;
