@@ -69,6 +69,12 @@ static int unknown(const e3g_cli_opt *opts, const e3g_cli_info *info, const char
 
 int e3g_cli_parse(int argc, char **argv, const e3g_cli_opt *opts, const e3g_cli_info *info)
 {
+    for (const e3g_cli_opt *o = opts; o->name; o++)
+        if (o->kind == E3G_CLI_FLAG && o->set == 0 && strncmp(o->name, "--no-", 5) != 0) {
+            fprintf(stderr, "%s: internal error: the option table's flag '%s' sets 0 (only a "
+                    "--no-... flag may; give it .set = 1)\n", info->prog, o->name);
+            return E3G_CLI_EXIT_INTERNAL;
+        }
     for (int i = 1; i < argc; i++) {
         const char *arg = argv[i];
         if (strcmp(arg, "--help") == 0 || strcmp(arg, "-h") == 0) {

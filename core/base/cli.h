@@ -10,10 +10,12 @@
 #include <stdio.h>
 
 #define E3G_CLI_EXIT_USAGE 2
+#define E3G_CLI_EXIT_INTERNAL 70 /* a bad option table: a programming error */
 
 typedef enum e3g_cli_kind {
     E3G_CLI_VALUE, /* takes a value: *value = the text (into argv, not copied) */
-    E3G_CLI_FLAG,  /* takes none: *flag = set */
+    E3G_CLI_FLAG,  /* takes none: *flag = set (0 only for a "--no-..." flag: the parser refuses
+                      any other flag that sets 0, the default a forgotten .set = 1 gives) */
 } e3g_cli_kind;
 
 typedef struct e3g_cli_opt {
@@ -33,7 +35,9 @@ typedef struct e3g_cli_info {
 } e3g_cli_info;
 
 /* Parses argv[1..argc-1] against opts (a later repeat of an option wins). Returns -1 to go on,
- * or the exit code: 0 after --help (usage on stdout) or --version, E3G_CLI_EXIT_USAGE after a
+ * or the exit code: E3G_CLI_EXIT_INTERNAL (message on stderr, whatever argv holds) when a flag
+ * that is not "--no-..." sets 0, 0 after --help (usage on stdout) or --version,
+ * E3G_CLI_EXIT_USAGE after a
  * usage error (unknown argument, with the nearest known option suggested; a missing value; a
  * value given to a flag), which it has printed to stderr. For a subcommand, pass argc - 1 and
  * argv + 1. */

@@ -207,6 +207,33 @@ static void test_usage_error_format(void **state)
                              "(prog --help for usage)\n");
 }
 
+/* A flag that is not --no-... and sets 0 (a forgotten .set = 1: the flag would do nothing) is an
+ * internal error at every parse, whatever the arguments. */
+static void test_bad_table(void **state)
+{
+    (void)state;
+    int restart = 0;
+    const e3g_cli_opt opts[] = {{"--restart", E3G_CLI_FLAG, .flag = &restart}, {0}};
+    char *argv[] = {"prog", NULL};
+    const e3g_cli_info info = {"prog", "prog 1", NULL, 1};
+    FILE *fe = tmpfile();
+    assert_non_null(fe);
+    fflush(stderr);
+    int se = dup(2);
+    dup2(fileno(fe), 2);
+    int rc = e3g_cli_parse(1, argv, opts, &info);
+    fflush(stderr);
+    dup2(se, 2);
+    close(se);
+    char msg[512] = {0};
+    rewind(fe);
+    size_t n = fread(msg, 1, sizeof msg - 1, fe);
+    fclose(fe);
+    assert_int_equal(rc, E3G_CLI_EXIT_INTERNAL);
+    assert_true(n > 0 && strstr(msg, "'--restart' sets 0") != NULL);
+    assert_int_equal(restart, 0);
+}
+
 static void test_int(void **state)
 {
     (void)state;
@@ -253,7 +280,7 @@ int main(void)
         cmocka_unit_test(test_unknown),       cmocka_unit_test(test_missing_value),
         cmocka_unit_test(test_help_version),  cmocka_unit_test(test_subcommand),
         cmocka_unit_test(test_usage_error_format), cmocka_unit_test(test_int),
-        cmocka_unit_test(test_float),
+        cmocka_unit_test(test_float),         cmocka_unit_test(test_bad_table),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
