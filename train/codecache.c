@@ -387,7 +387,7 @@ int e3g_codecache_save(const e3g_codecache *cc, const char *path, e3g_err *err)
 {
     if (e3g_codecache_check(cc, path, err)) return -1;
     e3g_npz *z = build_npz(cc, 0);
-    int rc = e3g_npz_save(z, path, 1, err);
+    int rc = e3g_npz_save(z, path, 0, err);
     detach(z);
     e3g_npz_free(z);
     return rc;

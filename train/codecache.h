@@ -3,7 +3,8 @@
  * (SSDNeRF/E3Gen `cache_16bit`: the code in IEEE half precision, clamped to the half range; the
  * Adam moments exp_avg and exp_avg_sq in bfloat16), and loaded into float32 per batch.
  *
- * train/codes.npz (deflated, keys in this order), S subjects, code C x H x W:
+ * train/codes.npz (stored, not deflated: 16-bit data gain under 20% from deflate, for minutes
+ * per checkpoint at the paper's scale; keys in this order), S subjects, code C x H x W:
  *   ids (S,32) |u1            subject ids, NUL-padded ASCII (1..31 characters, [A-Za-z0-9_.-])
  *   code (S,C,H,W) <f2        raw code, half precision, finite
  *   exp_avg (S,C,H,W) <u2     Adam first moment, bfloat16 bit patterns, finite
@@ -61,7 +62,7 @@ void e3g_codecache_adam_step(e3g_codecache *cc, int i, const float *grad, float 
 
 int e3g_codecache_check(const e3g_codecache *cc, const char *path, e3g_err *err);
 int e3g_codecache_to_npz(const e3g_codecache *cc, e3g_npz **out, e3g_err *err);
-/* Checks, then writes atomically and deflated. */
+/* Checks, then writes atomically (stored). */
 int e3g_codecache_save(const e3g_codecache *cc, const char *path, e3g_err *err);
 /* expect_ids (s of them) / extents: NULL / 0 to skip those checks. A mismatch names the first
  * differing id or extent. */

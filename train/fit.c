@@ -257,7 +257,7 @@ static int save_checkpoint(e3g_fit *f, e3g_err *err)
     e3g_npz_add_u8(z, "train.codes_hash", chb, 1, &sixteen);
     if (f->nrows > 0)
         e3g_npz_add_f64(z, "train.metrics", E3G_F8, f->rows, 2, shape);
-    int rc = e3g_npz_save(z, kpath, 1, err);
+    int rc = e3g_npz_save(z, kpath, 0, err);
     e3g_npz_free(z);
     if (rc == 0 && rename(next, cpath) != 0)
         rc = e3g_fail(err, "%s: cannot rename to %s", next, cpath);

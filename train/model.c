@@ -24,7 +24,7 @@ int e3g_model_save(const char *path, const e3g_nn_params *am_params,
     e3g_npz_add_f64(z, "model.iteration", E3G_I8, &it, 1, &one);
     e3g_npz_add_u8(z, "model.template_hash", th, 1, &sixteen);
     e3g_npz_add_u8(z, "model.fingerprint", fp, 1, &sixteen);
-    int rc = e3g_npz_save(z, path, 1, err);
+    int rc = e3g_npz_save(z, path, 0, err);
     e3g_npz_free(z);
     return rc;
 }
