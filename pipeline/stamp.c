@@ -432,18 +432,22 @@ int e3g_stamp_outputs_equal(const e3g_stamp *a, const e3g_stamp *b)
 
 /* ---- the stamp file ---- */
 
-char *e3g_stamp_path(const e3g_pipeline *p, const char *stage)
+/* <work_dir>/.e3gen/<stage><ext>, malloc'd. */
+static char *stage_file(const e3g_pipeline *p, const char *stage, const char *ext)
 {
     char rel[256];
-    snprintf(rel, sizeof rel, ".e3gen/%s.stamp", stage);
+    snprintf(rel, sizeof rel, ".e3gen/%s%s", stage, ext);
     return e3g_work_path(p, rel);
+}
+
+char *e3g_stamp_path(const e3g_pipeline *p, const char *stage)
+{
+    return stage_file(p, stage, ".stamp");
 }
 
 char *e3g_started_path(const e3g_pipeline *p, const char *stage)
 {
-    char rel[256];
-    snprintf(rel, sizeof rel, ".e3gen/%s.started", stage);
-    return e3g_work_path(p, rel);
+    return stage_file(p, stage, ".started");
 }
 
 static json_t *items_to_json(const item_list *l, const char *name_key, const char *text_key,
@@ -607,19 +611,27 @@ static void diff_hashed(const item_list *old, const item_list *now, int external
     }
 }
 
-/* Why the stamp `now` differs from the stored `old`. */
-static void stamp_diff(const e3g_stamp *old, const e3g_stamp *now, e3g_why *why)
+/* What changed from `old` to `now`, into why: the program version, the config sections (when
+ * with_config), the external files and the input artifacts. */
+static void diff_sources(const e3g_stamp *old, const e3g_stamp *now, int with_config,
+                         e3g_why *why)
 {
-    int before = why->n;
     if (strcmp(old->version, now->version) != 0)
         e3g_why_add(why, "program %s version changed (%s -> %s)", now->program, old->version,
                     now->version);
-    for (int i = 0; i < now->config.n; i++) {
+    for (int i = 0; with_config && i < now->config.n; i++) {
         const stamp_item *o = items_find(&old->config, now->config.v[i].name);
         diff_section(now->config.v[i].name, o ? o->text : "", now->config.v[i].text, why);
     }
     diff_hashed(&old->external, &now->external, 1, why);
     diff_hashed(&old->inputs, &now->inputs, 0, why);
+}
+
+/* Why the stamp `now` differs from the stored `old`. */
+static void stamp_diff(const e3g_stamp *old, const e3g_stamp *now, e3g_why *why)
+{
+    int before = why->n;
+    diff_sources(old, now, 1, why);
     if (why->n == before)
         e3g_why_add(why, "stamp differs (inputs or settings no longer match)");
 }
@@ -627,11 +639,7 @@ static void stamp_diff(const e3g_stamp *old, const e3g_stamp *now, e3g_why *why)
 int e3g_stamp_same_inputs(const e3g_stamp *old, const e3g_stamp *now, e3g_why *why)
 {
     int before = why->n;
-    if (strcmp(old->version, now->version) != 0)
-        e3g_why_add(why, "program %s version changed (%s -> %s)", now->program, old->version,
-                    now->version);
-    diff_hashed(&old->external, &now->external, 1, why);
-    diff_hashed(&old->inputs, &now->inputs, 0, why);
+    diff_sources(old, now, 0, why);
     for (int i = 0; i < old->inputs.n; i++)
         if (!items_find(&now->inputs, old->inputs.v[i].name))
             e3g_why_add(why, "input %s is no longer read", old->inputs.v[i].name);

@@ -214,6 +214,7 @@ struct e3g_fit {
     e3g_nn_params *up;
     e3g_unet *unet;
     e3g_nn_tensor *cmean;      /* prior_center: (1, C, H, W) buffer unet.code_mean, else NULL */
+    int cmean_frozen;          /* cmean was computed on the frozen codes of prior-only steps */
     e3g_nn_adam *uadam;
     e3g_nn_ema *ema_unet, *ema_dec;
     e3g_diffusion sched;
@@ -813,8 +814,12 @@ static int diffusion_step(e3g_fit *f, int update_stats, e3g_err *err)
         e3g_fail(err, "diffusion: %s", e3g_nn_graph_error(gd));
         goto done;
     }
-    if (f->cmean)
+    /* fitting iterations change the codes: a new mean each time; prior-only ones do not (codes
+     * and statistics frozen): the first one of this process computes it, the rest reuse it */
+    if (f->cmean && (update_stats || !f->cmean_frozen)) {
         code_mean(f);
+        f->cmean_frozen = !update_stats;
+    }
     /* the loss is a mean over the batch; diffusion_loss carries the reference's scale 20 */
     float scale = (float)(f->c.diffusion_weight / 20.0) / (float)B;
     for (int b = b0; b < b0 + nloc; b++) {
