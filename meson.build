@@ -44,6 +44,8 @@ subdir('subdiv')   # e3g-subdiv (OpenSubdiv)
 subdir('bake')     # e3g-bake (Embree)
 subdir('dataset')  # e3g-scans, e3g-views
 subdir('train')    # train/nn (the neural-network library)
+subdir('export')   # e3g-export (tinygltf, Draco, meshoptimizer bridges; SPZ, PLY, previews)
+subdir('edit')     # e3g-edit (part masks, attribute transfer, local editing)
 subdir('tools')    # e3g-render; build tools
 subdir('pipeline') # the e3gen driver
 subdir('tests')
