@@ -8,5 +8,15 @@ meshopt_dep = cxx.find_library('meshoptimizer', has_headers : ['meshoptimizer.h'
 # --- SPZ (export/spz.c): our own encoder and decoder ---
 
 # --- glTF (export/glb.c, gltf_bridge.cpp, draco_bridge.cpp): tinygltf, meshoptimizer, Draco ---
+# glb_dep: the .glb writer (export/glb.h). Needs all three libraries; without them glb_dep is a
+# disabler, so whatever uses it (e3g-export, the glb tests) is skipped at configure time.
+if tinygltf_dep.found() and draco_dep.found() and meshopt_dep.found()
+  glb_lib = static_library('e3g_glb', files('glb.c', 'gltf_bridge.cpp', 'draco_bridge.cpp'),
+    dependencies : [splat_dep, tinygltf_dep, draco_dep, meshopt_dep])
+  glb_dep = declare_dependency(link_with : glb_lib, include_directories : include_directories('.'),
+    dependencies : splat_dep)
+else
+  glb_dep = disabler()
+endif
 
 # --- posing, motions, previews and the e3g-export program ---

@@ -153,3 +153,11 @@ subdir('bench')
 # The library layout of docs/design.md, checked against build.ninja and compile_commands.json.
 test('layout', find_program('layout/test_layout.py'), suite : 'stage', env : test_env,
      timeout : 60, is_parallel : false)
+
+# export/glb.h, the .glb writer: glb_fixture writes random Gaussians in every compression for
+# test_glb.sh, which checks them with the Khronos validator and third-party decoders (node + the
+# npm tools of tests/npm); test_glb (cmocka) covers names, options, bad input and the container.
+glb_fixture_exe = executable('glb_fixture', 'export/glb_fixture.c',
+  dependencies : [glb_dep, testutil_dep], build_by_default : false)
+test('glb', find_program('export/test_glb.sh'), suite : 'stage', env : test_env, timeout : 120,
+     is_parallel : false, depends : [glb_fixture_exe])
