@@ -691,7 +691,7 @@ static int splat_draco(doc *d, const splats *s, const e3g_glb_options *o, e3g_er
 {
     const int64_t n = s->n;
     const int pb = o->draco_position_bits ? o->draco_position_bits : 16;
-    const int gb = o->draco_generic_bits ? o->draco_generic_bits : 12;
+    const int gb = o->draco_generic_bits ? o->draco_generic_bits : 10;
     e3g_draco_attr at[MAX_ITEMS];
     draco_item it[MAX_ITEMS];
     char names[16][64];
@@ -919,8 +919,8 @@ static int build(const splats *s, const e3g_glb_options *o, doc *d, quant *q, e3
     case E3G_GLB_MESHOPT:
         d->meshopt = 1;
         quant_setup(s, o->position_bits ? o->position_bits : 16, q);
-        splat_quantized(d, s, o, q, o->rotation_bits ? o->rotation_bits : 12,
-                        o->scale_bits ? o->scale_bits : 12, o->sh_bits ? o->sh_bits : 12);
+        splat_quantized(d, s, o, q, o->rotation_bits ? o->rotation_bits : 10,
+                        o->scale_bits ? o->scale_bits : 8, o->sh_bits ? o->sh_bits : 8);
         return 0;
     case E3G_GLB_DRACO:
         return splat_draco(d, s, o, err);

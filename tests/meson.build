@@ -107,6 +107,7 @@ unit_tests = {
   'train/test_inception' : [train_dep, testartifact_dep],
   'train/test_sample' : [sample_dep, bake_dep, testsynth_dep],
   'train/nn/test_nn_fast' : [nn_dep],
+  'export/test_glb' : [glb_dep],
 }
 if cmocka_dep.found()
   foreach path, deps : unit_tests
@@ -159,5 +160,5 @@ test('layout', find_program('layout/test_layout.py'), suite : 'stage', env : tes
 # npm tools of tests/npm); test_glb (cmocka) covers names, options, bad input and the container.
 glb_fixture_exe = executable('glb_fixture', 'export/glb_fixture.c',
   dependencies : [glb_dep, testutil_dep], build_by_default : false)
-test('glb', find_program('export/test_glb.sh'), suite : 'stage', env : test_env, timeout : 120,
+test('glb_files', find_program('export/test_glb.sh'), suite : 'stage', env : test_env, timeout : 120,
      is_parallel : false, depends : [glb_fixture_exe])

@@ -183,7 +183,17 @@ int main(int argc, char **argv)
             e3g_glb_options_default(&o);
             o.compression = (e3g_glb_compression)c;
             const char *vname = variant == 0 ? "plain" : variant == 1 ? "skinned" : "sh1";
-            if (variant == 1) o.skin = &sk;
+            /* plain and sh1: the documented defaults; skinned: explicit, coarser bits */
+            int pb = 16, rb = 10, sb = 8, hb = 8, dpb = 16, dgb = 10;
+            if (variant == 1) {
+                o.skin = &sk;
+                o.position_bits = pb = 14;
+                o.rotation_bits = rb = 9;
+                o.scale_bits = sb = 7;
+                o.sh_bits = hb = 7;
+                o.draco_position_bits = dpb = 14;
+                o.draco_generic_bits = dgb = 9;
+            }
             char name[64];
             snprintf(name, sizeof name, "%s_%s.glb", e3g_glb_compression_name(o.compression),
                      vname);
@@ -194,9 +204,10 @@ int main(int argc, char **argv)
             }
             w += snprintf(manifest + w, sizeof manifest - (size_t)w,
                           "%s{\"file\":\"%s\",\"compression\":\"%s\",\"variant\":\"%s\","
-                          "\"position_bits\":16,\"rotation_bits\":12,\"scale_bits\":12,"
-                          "\"sh_bits\":12,\"draco_position_bits\":16,\"draco_generic_bits\":12}",
-                          first ? "" : ",", name, e3g_glb_compression_name(o.compression), vname);
+                          "\"position_bits\":%d,\"rotation_bits\":%d,\"scale_bits\":%d,"
+                          "\"sh_bits\":%d,\"draco_position_bits\":%d,\"draco_generic_bits\":%d}",
+                          first ? "" : ",", name, e3g_glb_compression_name(o.compression), vname,
+                          pb, rb, sb, hb, dpb, dgb);
             first = 0;
         }
     snprintf(manifest + w, sizeof manifest - (size_t)w, "]}\n");
