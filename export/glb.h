@@ -22,8 +22,9 @@
  *              normalised (<= 1/510). Every stride a multiple of 4.
  *   meshopt    (default) the quantized layout, each bufferView compressed by EXT_meshopt_compression
  *              (meshoptimizer's vertex codec, version 0), with filters: ROTATION by the QUATERNION
- *              filter at rotation_bits (error <= 1/(sqrt(2) * (2^bits - 1)) per component before
- *              renormalisation), SCALE and SH by the EXPONENTIAL filter (exponent shared by the
+ *              filter at rotation_bits (the three smaller components to 1/(2 sqrt(2) (2^(bits-1)
+ *              - 1)), the largest rebuilt from them; the test holds the unit quaternion to 3x that
+ *              + 2/32767), SCALE and SH by the EXPONENTIAL filter (exponent shared by the
  *              three components of a vector) at scale_bits / sh_bits mantissa bits: error <=
  *              max_component * 2^(1 - bits). POSITION keeps position_bits of its 16 (the low bits
  *              are zeroed): error <= S * 2^(15 - position_bits) / 65535 (S/131070 at 16 bits).
@@ -32,14 +33,19 @@
  *   draco      one Draco point cloud (sequential encoding: Gaussian order kept) through
  *              KHR_draco_mesh_compression; POSITION at draco_position_bits, ROTATION / SCALE /
  *              OPACITY / SH at draco_generic_bits, COLOR_0 8-bit lossless. Draco's error for an
- *              attribute is <= range / (2 (2^bits - 1)), range = its largest component extent.
+ *              attribute is <= range / (2 (2^bits - 1)), range = its largest component extent
+ *              (the decoded quaternion is then not exactly unit; readers normalise it).
  *              Only three.js decodes Draco on a splat primitive (the extension's text names
  *              triangles); Babylon.js and PlayCanvas draw nothing.
  *   spz        KHR_gaussian_splatting_compression_spz_2: not implemented yet (an error).
  * Gaussians are written in input order whatever the compression.
  *
- * What it does not do: spatial reordering, SH beyond degree 3, cov3-only sets through a
- * compression other than a conversion to scale + rotation (see e3g_glb_save). */
+ * Sizes (glb_fixture --sizes 10000): random i.i.d. Gaussians, about the entropy of the kept bits,
+ * meshopt 26.7 B, draco 24.1 B per Gaussian; ordered Gaussians on a smooth surface 16.0 / 14.9 B,
+ * of which COLOR_0 costs 3.5 / 2.4 B (color_fallback = 0 drops it).
+ *
+ * What it does not do: spatial reordering (order is kept, so skin weights and any per-Gaussian
+ * data stay aligned), SH beyond degree 3, SPZ. */
 #ifndef E3G_GLB_H
 #define E3G_GLB_H
 
@@ -81,11 +87,11 @@ typedef struct e3g_glb_skin {
 typedef struct e3g_glb_options {
     e3g_glb_compression compression;
     int draco_position_bits;   /* 0 = 16 */
-    int draco_generic_bits;    /* 0 = 12 */
+    int draco_generic_bits;    /* 0 = 10 */
     int position_bits;         /* meshopt: bits kept of POSITION's 16, 0 = 16 (range 8..16) */
-    int rotation_bits;         /* meshopt QUATERNION filter bits, 0 = 12 (range 4..16) */
-    int scale_bits;            /* meshopt EXPONENTIAL filter mantissa bits for SCALE, 0 = 12 */
-    int sh_bits;               /* ... for the SH coefficients, 0 = 12 (range 1..24) */
+    int rotation_bits;         /* meshopt QUATERNION filter bits, 0 = 10 (range 4..16) */
+    int scale_bits;            /* meshopt EXPONENTIAL filter mantissa bits for SCALE, 0 = 8 */
+    int sh_bits;               /* ... for the SH coefficients, 0 = 8 (range 1..24) */
     int color_fallback;        /* write COLOR_0 (1, the default) or not (0) */
     const char *color_space;   /* NULL = "srgb_rec709_display" */
     const char *generator;     /* asset.generator; NULL = "e3gen <version>" */

@@ -3,7 +3,8 @@
  * compression, plain and skinned (a small joint chain, top-4 weights, a Draco body mesh), plus
  * the inputs as raw float32 arrays and a manifest the checker reads.
  *   glb_fixture OUTDIR [N]       files + OUTDIR/manifest.json
- *   glb_fixture --sizes N        prints "glb_<compression>_bytes_per_gaussian: X B" lines
+ *   glb_fixture --sizes N [coherent]  prints "glb_<compression>_bytes_per_gaussian: X B" lines
+ *                                (random Gaussians, or ordered ones on a cylinder)
  * Test code: not part of the pipeline. */
 #include "glb.h"
 #include "testutil.h"
@@ -117,9 +118,33 @@ static void write_raw(const char *dir, const char *name, const void *p, size_t n
     }
 }
 
-static int sizes(int64_t n)
+/* Gaussians in scan order on a cylinder (an avatar-sized surface), with smoothly varying
+ * attributes and small noise: what spatially coherent data does to the compressed sizes. */
+static e3g_gaussians *coherent_gaussians(int64_t n)
 {
-    e3g_gaussians *g = random_gaussians(n, 0, 1);
+    t_rng r;
+    t_rng_seed(&r, 5);
+    e3g_gaussians *g = e3g_gaussians_alloc(n);
+    const int64_t ring = (int64_t)sqrt((double)n) + 1;
+    for (int64_t i = 0; i < n; i++) {
+        const double a = 2 * M_PI * (double)(i % ring) / (double)ring, y = 1.8 * (double)(i / ring) / (double)ring;
+        g->pos[i * 3 + 0] = (float)(0.2 * cos(a) + t_urange(&r, -1e-3, 1e-3));
+        g->pos[i * 3 + 1] = (float)y;
+        g->pos[i * 3 + 2] = (float)(0.2 * sin(a) + t_urange(&r, -1e-3, 1e-3));
+        for (int k = 0; k < 3; k++)
+            g->scale[i * 3 + k] = (float)((k == 2 ? 0.001 : 0.006) * (1 + 0.1 * sin(3 * a + y)) * (1 + t_urange(&r, -0.05, 0.05)));
+        const float q[4] = {(float)cos(a / 2), 0, (float)sin(a / 2), 0};  /* facing outwards */
+        memcpy(g->rot + i * 4, q, sizeof q);
+        g->opacity[i] = (float)(0.95 + t_urange(&r, -0.04, 0.04));
+        for (int k = 0; k < 3; k++)
+            g->rgb[i * 3 + k] = (float)(0.5 + 0.3 * sin(2 * a + k + 4 * y) + t_urange(&r, -0.01, 0.01));
+    }
+    return g;
+}
+
+static int sizes(int64_t n, int coherent)
+{
+    e3g_gaussians *g = coherent ? coherent_gaussians(n) : random_gaussians(n, 0, 1);
     for (int c = 0; c < 4; c++) {
         for (int fb = 1; fb >= 0; fb--) {
             e3g_glb_options o;
@@ -133,8 +158,9 @@ static int sizes(int64_t n)
                 fprintf(stderr, "glb_fixture: %s\n", err.msg);
                 return 1;
             }
-            printf("glb_%s%s_bytes_per_gaussian: %.2f B\n", e3g_glb_compression_name(o.compression),
-                   fb ? "" : "_no_color0", (double)len / (double)n);
+            printf("glb_%s%s%s_bytes_per_gaussian: %.2f B\n", coherent ? "coherent_" : "",
+                   e3g_glb_compression_name(o.compression), fb ? "" : "_no_color0",
+                   (double)len / (double)n);
             free(buf);
         }
     }
@@ -144,7 +170,8 @@ static int sizes(int64_t n)
 
 int main(int argc, char **argv)
 {
-    if (argc == 3 && strcmp(argv[1], "--sizes") == 0) return sizes(atoll(argv[2]));
+    if (argc >= 3 && strcmp(argv[1], "--sizes") == 0)
+        return sizes(atoll(argv[2]), argc > 3 && strcmp(argv[3], "coherent") == 0);
     if (argc < 2) {
         fprintf(stderr, "usage: glb_fixture OUTDIR [N] | --sizes N\n");
         return 2;
