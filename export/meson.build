@@ -6,6 +6,9 @@ draco_dep = dependency('draco', required : false)
 meshopt_dep = cxx.find_library('meshoptimizer', has_headers : ['meshoptimizer.h'], required : false)
 
 # --- SPZ (export/spz.c): our own encoder and decoder ---
+spz_lib = static_library('e3g_spz', files('spz.c'), dependencies : [splat_dep, zlib_dep])
+spz_dep = declare_dependency(link_with : spz_lib, include_directories : include_directories('.'),
+  dependencies : [splat_dep, zlib_dep])
 
 # --- glTF (export/glb.c, gltf_bridge.cpp, draco_bridge.cpp): tinygltf, meshoptimizer, Draco ---
 

@@ -49,6 +49,14 @@ subdiv_fixture_dep = declare_dependency(
   include_directories : include_directories('subdiv'),
   dependencies : subdiv_dep)
 
+# export/spz_bounds.c: the derived error bounds of an SPZ round trip, shared by the SPZ unit test
+# and tests/export/spz_tool.c (which checks SPZ files other encoders wrote).
+testspz_dep = declare_dependency(
+  link_with : static_library('e3g_testspz', 'export/spz_bounds.c', dependencies : splat_dep,
+                             build_by_default : false),
+  include_directories : include_directories('export'),
+  dependencies : [spz_dep])
+
 # Unit tests (cmocka). The folders mirror the code: tests/core/io/test_npy.c tests core/io/npy.c,
 # tests/bake/test_volume_bake.c tests bake/volume.c: one file per module, linked with the
 # libraries it tests (value: the minimal deps). The test's name is the file's name without test_.
@@ -107,6 +115,7 @@ unit_tests = {
   'train/test_inception' : [train_dep, testartifact_dep],
   'train/test_sample' : [sample_dep, bake_dep, testsynth_dep],
   'train/nn/test_nn_fast' : [nn_dep],
+  'export/test_spz' : [spz_dep, testspz_dep],
 }
 if cmocka_dep.found()
   foreach path, deps : unit_tests
