@@ -162,3 +162,10 @@ subdir('bench')
 # The library layout of docs/design.md, checked against build.ninja and compile_commands.json.
 test('layout', find_program('layout/test_layout.py'), suite : 'stage', env : test_env,
      timeout : 60, is_parallel : false)
+
+# SPZ against other implementations (npm spz-js, Niantic's reference library as WebAssembly,
+# splat-transform); spz_tool writes and checks the files (test code only).
+spz_tool_exe = executable('spz_tool', 'export/spz_tool.c', dependencies : testspz_dep,
+                          build_by_default : false)
+test('spz_interop', find_program('export/test_spz_interop.sh'), suite : 'stage', env : test_env,
+     timeout : 60, is_parallel : false, depends : [spz_tool_exe])
