@@ -169,3 +169,11 @@ spz_tool_exe = executable('spz_tool', 'export/spz_tool.c', dependencies : testsp
                           build_by_default : false)
 test('spz_interop', find_program('export/test_spz_interop.sh'), suite : 'stage', env : test_env,
      timeout : 60, is_parallel : false, depends : [spz_tool_exe])
+
+# A real engine loads what we write: Babylon.js and three.js in headless Chromium
+# (tests/export/engine); engine_scene writes the scene and our rasterizer's renders (test code only).
+engine_scene_exe = executable('engine_scene', 'export/engine/engine_scene.c',
+                              dependencies : [spz_dep, splat_dep, camera_dep, image_dep],
+                              build_by_default : false)
+test('engine_load', find_program('export/engine/test_engine.sh'), suite : 'stage', env : test_env,
+     timeout : 120, is_parallel : false, depends : [engine_scene_exe])
