@@ -27,7 +27,7 @@
  * asks (x and z negated, quaternions and SH coefficients rotated to match); decode undoes it.
  *
  * Quantisation (round to nearest; the worst-case errors of a round trip, derived in
- * tests/export/test_spz.c): position 2^-(fractionalBits+1) per axis; opacity 1/510; colour
+ * tests/export/spz_bounds.c): position 2^-(fractionalBits+1) per axis; opacity 1/510; colour
  * C0 / (2 * 0.15 * 255) = 0.0037 per channel inside the representable rgb range
  * 0.5 +- C0 * 127.5 / 38.25 = [-0.440, 1.440] (clamped outside); scale a factor exp(+-1/32)
  * inside [e^-10, e^5.94] (clamped outside: 4.54e-5 .. 379); sh 4.5/128 (degree 1), 8.5/128
