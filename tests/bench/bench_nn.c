@@ -17,6 +17,7 @@
 #include "threads.h"
 
 #include <cblas.h>
+#include <ctype.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -206,21 +207,32 @@ static void torch_script(char *out, size_t cap)
 
 /* The same step in PyTorch (tests/bench/torch_unet.py run by /usr/bin/python3 in a child, right
  * after ours), its figures passed through, and our speed-up over it; one `skipped` line where
- * python or torch is absent. */
-static void bench_torch(const char *name, int batch, int steps, double ours_ms)
+ * python or torch is absent. isa: NULL for oneDNN's own choice of instruction set, or a
+ * ONEDNN_MAX_CPU_ISA value (e.g. "AVX2"), in which case the child's figures are printed with
+ * the prefix torch_<isa>_ (lower case) instead of torch_. */
+static void bench_torch_isa(const char *name, int batch, int steps, double ours_ms,
+                            const char *isa)
 {
-    char script[2048], cmd[4096], line[512];
+    char script[2048], cmd[4096], line[512], prefix[64] = "torch_";
     torch_script(script, sizeof script);
+    if (isa) {
+        snprintf(prefix, sizeof prefix, "torch_%s_", isa);
+        for (char *q = prefix; *q; q++)
+            *q = (char)tolower((unsigned char)*q);
+    }
     if (access(script, R_OK) != 0 || access("/usr/bin/python3", X_OK) != 0) {
-        printf("torch_unet_%s: skipped (no %s or no /usr/bin/python3)\n", name, script);
+        printf("%sunet_%s: skipped (no %s or no /usr/bin/python3)\n", prefix, name, script);
         return;
     }
-    snprintf(cmd, sizeof cmd, "/usr/bin/python3 '%s' --config %s --batch %d --reps %d "
-             "--threads %d 2>&1", script, name, batch, steps, e3g_threads_get());
+    char envp[64] = "";
+    if (isa)
+        snprintf(envp, sizeof envp, "ONEDNN_MAX_CPU_ISA=%s ", isa);
+    snprintf(cmd, sizeof cmd, "%s/usr/bin/python3 '%s' --config %s --batch %d --reps %d "
+             "--threads %d 2>&1", envp, script, name, batch, steps, e3g_threads_get());
     fflush(stdout);
     FILE *p = popen(cmd, "r");
     if (!p) {
-        printf("torch_unet_%s: skipped (cannot start /usr/bin/python3)\n", name);
+        printf("%sunet_%s: skipped (cannot start /usr/bin/python3)\n", prefix, name);
         return;
     }
     double torch_ms = -1.0;
@@ -228,7 +240,7 @@ static void bench_torch(const char *name, int batch, int steps, double ours_ms)
     snprintf(key, sizeof key, "torch_unet_%s_step: ", name);
     while (fgets(line, sizeof line, p)) {
         if (strncmp(line, "torch_unet_", 11) == 0)
-            fputs(line, stdout);
+            printf("%s%s", prefix, line + 6);
         else
             snprintf(last, sizeof last, "%s", line);
         if (strncmp(line, key, strlen(key)) == 0)
@@ -237,12 +249,26 @@ static void bench_torch(const char *name, int batch, int steps, double ours_ms)
     int rc = pclose(p);
     if (torch_ms <= 0.0) {
         last[strcspn(last, "\n")] = 0;
-        printf("torch_unet_%s: skipped (python exit %d: %s)\n", name,
+        printf("%sunet_%s: skipped (python exit %d: %s)\n", prefix, name,
                WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, last);
         return;
     }
-    printf("unet_%s_speedup_vs_torch: %.2f x\n", name, torch_ms / ours_ms);
+    printf("unet_%s_speedup_vs_%.*s: %.2f x\n", name, (int)strlen(prefix) - 1, prefix,
+           torch_ms / ours_ms);
     fflush(stdout);
+}
+
+/* PyTorch as it runs here, and — where this CPU has AVX-512, which oneDNN then uses while our
+ * kernels and OpenBLAS's stay on AVX2 — also limited to AVX2: the figure PyTorch gives on the
+ * AVX2-only machines the project targets (Zen 1 class), the like-for-like comparison. */
+static void bench_torch(const char *name, int batch, int steps, double ours_ms)
+{
+    bench_torch_isa(name, batch, steps, ours_ms, NULL);
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f"))
+        bench_torch_isa(name, batch, steps, ours_ms, "AVX2");
+    else
+        printf("torch_avx2_unet_%s: skipped (no AVX-512 here: the figure above is AVX2)\n", name);
 }
 
 static int want(const char *part)
