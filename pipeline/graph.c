@@ -173,6 +173,27 @@ const e3g_stage e3g_stages[] = {
         },
         .build_argv = e3g_argv_standard,
     },
+    {
+        /* The edits [edit] edits lists (transfers and direct local edits of sampled and fitted
+         * avatars), each into edit/<name>.npz, with the part masks in edit/masks/. Exists only
+         * when the list is non-empty. */
+        .name = "edit", .program = "e3g-edit", .section = "edit",
+        .shared_keys = {"pipeline.seed"},
+        .enabled_if = "edit.edits",
+        .inputs = {
+            {.path = "body/model.npz", .flag = "--model", .from = "body"},
+            {.path = "subdiv/dense.npz", .flag = "--dense", .from = "subdiv"},
+            {.path = "bake/skin_volume.npz", .flag = "--volume", .from = "bake"},
+            {.path = "bake/anchors.npz", .flag = "--anchors", .from = "bake"},
+            {.path = "bake/uvmap.npz", .flag = "--uvmap", .from = "bake"},
+            {.path = "train", .is_dir = 1, .flag = "--train", .from = "train"},
+            {.path = "sample", .is_dir = 1, .flag = "--samples", .from = "sample"},
+        },
+        .outputs = {
+            {.path = "edit", .is_dir = 1, .flag = "--out"},
+        },
+        .build_argv = e3g_argv_standard,
+    },
 };
 const int e3g_num_stages = (int)E3G_ARRAY_LEN(e3g_stages);
 

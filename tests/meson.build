@@ -107,6 +107,7 @@ unit_tests = {
   'train/test_inception' : [train_dep, testartifact_dep],
   'train/test_sample' : [sample_dep, bake_dep, testsynth_dep],
   'train/nn/test_nn_fast' : [nn_dep],
+  'edit/test_edit' : [edit_dep, bake_dep, testsynth_dep],
 }
 if cmocka_dep.found()
   foreach path, deps : unit_tests
@@ -138,6 +139,9 @@ stage_tests = {
   'sample_stage' : ['train/test_sample_stage.sh', 300,
                     [e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe, e3g_views_exe,
                      e3g_train_exe, e3g_sample_exe]],
+  'edit_stage' : ['edit/test_edit_stage.sh', 300,
+                  [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe,
+                   e3g_views_exe, e3g_train_exe, e3g_edit_exe]],
 }
 foreach name, t : stage_tests
   test(name, find_program(t[0]), suite : 'stage', env : test_env, timeout : t[1],
