@@ -4,6 +4,7 @@
 #include "edit.h"
 
 #include "fsutil.h"
+#include "log.h"
 #include "nn_optim.h"
 
 #include <math.h>
@@ -110,11 +111,15 @@ double e3g_edit_decoder_mismatch(e3g_edit_decoder *dec, const e3g_avatar *a, e3g
         return NAN;
     const e3g_am_attrs *t = &dec->r->attrs;
     int64_t n = a->n;
-    double m = maxdiff(t->xc, a->position, 3 * n, 0);
-    m = maxdiff(t->opacity, a->opacity, n, m);
-    m = maxdiff(t->rgb, a->rgb, 3 * n, m);
-    m = maxdiff(t->rho, a->scale_factor, 3 * n, m);
-    return maxdiff(t->rot, a->rotation, 3 * n, m);
+    double f[5] = {maxdiff(t->xc, a->position, 3 * n, 0), maxdiff(t->opacity, a->opacity, n, 0),
+                   maxdiff(t->rgb, a->rgb, 3 * n, 0), maxdiff(t->rho, a->scale_factor, 3 * n, 0),
+                   maxdiff(t->rot, a->rotation, 3 * n, 0)};
+    e3g_debug("%s decoder: max differences position %.3g, opacity %.3g, rgb %.3g, scale factor "
+              "%.3g, rotation %.3g", dec->name, f[0], f[1], f[2], f[3], f[4]);
+    double m = 0;
+    for (int k = 0; k < 5; k++)
+        m = f[k] > m ? f[k] : m;
+    return m;
 }
 
 int e3g_edit_decoder_pick(e3g_edit_decoders *D, const char *kind, const e3g_avatar *a,
@@ -134,6 +139,8 @@ int e3g_edit_decoder_pick(e3g_edit_decoders *D, const char *kind, const e3g_avat
         double m = e3g_edit_decoder_mismatch(&D->d[k], a, err);
         if (isnan(m))
             return e3g_failwrap(err, "%s", what);
+        e3g_debug("%s decoder (%s): %s reproduced within %.3g", D->d[k].name, D->d[k].path,
+                  what, m);
         if (m < bm)
             bm = m, best = k;
     }
@@ -233,13 +240,21 @@ int e3g_edit_what_find(const char *s, const char *what, e3g_err *err)
     return -1;
 }
 
-int64_t e3g_edit_copy_code(const e3g_avatar *from, const char *from_path, e3g_avatar *to,
-                           const char *to_path, const uint8_t *mask, int what, e3g_err *err)
+int e3g_edit_check_shapes(const e3g_avatar *from, const char *from_path, const e3g_avatar *to,
+                          const char *to_path, e3g_err *err)
 {
     if (from->c != to->c || from->h != to->h || from->w != to->w)
         return e3g_fail(err, "%s: array 'code' is %d x %d x %d, but %s's is %d x %d x %d: "
                         "expected avatars of one training run", from_path, from->c, from->h,
                         from->w, to_path, to->c, to->h, to->w);
+    return 0;
+}
+
+int64_t e3g_edit_copy_code(const e3g_avatar *from, const char *from_path, e3g_avatar *to,
+                           const char *to_path, const uint8_t *mask, int what, e3g_err *err)
+{
+    if (e3g_edit_check_shapes(from, from_path, to, to_path, err) != 0)
+        return -1;
     int64_t hw = (int64_t)to->h * to->w, n = 0;
     int c0 = what & E3G_EDIT_GEOMETRY ? 0 : to->c / 2;
     int c1 = what & E3G_EDIT_APPEARANCE ? to->c : to->c / 2;

@@ -77,6 +77,9 @@ enum { E3G_EDIT_GEOMETRY = 1, E3G_EDIT_APPEARANCE = 2, E3G_EDIT_BOTH = 3 };
 /* "geometry", "appearance" or "both"; -1 with "what: unknown ... " otherwise. */
 int e3g_edit_what_find(const char *s, const char *what, e3g_err *err);
 
+/* 0 when the two codes have one shape, else -1 with a message naming both files. */
+int e3g_edit_check_shapes(const e3g_avatar *from, const char *from_path, const e3g_avatar *to,
+                          const char *to_path, e3g_err *err);
 /* to->code[c, j, i] = from->code[c, j, i] for the texels of mask (h x w) and the channels of
  * `what` (geometry [0, C/2), appearance [C/2, C)). The codes must have one shape (error naming
  * both files otherwise). Returns the number of texels copied, or -1. */

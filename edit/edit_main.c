@@ -161,10 +161,12 @@ static int do_transfer(const edit_args *a, inputs *in, const e3g_avatar *from, c
     e3g_edit_stats st;
     int rc = -1;
     int64_t texels;
+    /* the decoder is picked on B as it is, before its code changes */
     if (region(in, part, mask_png, part ? "--part" : "--mask", to->h, to->w, tmask, gsel, err) ||
-        (texels = e3g_edit_copy_code(from, fpath, to, tpath, tmask, what, err)) < 0 ||
+        e3g_edit_check_shapes(from, fpath, to, tpath, err) ||
         need_decoders(a, in, to, err) ||
         e3g_edit_decoder_pick(&in->D, decoder_kind(a, in), to, tpath, &dec, &mis, err) ||
+        (texels = e3g_edit_copy_code(from, fpath, to, tpath, tmask, what, err)) < 0 ||
         e3g_edit_redecode(dec, in->dense, old, to, &st, err))
         goto done;
     e3g_info("%s decoder (%s) reproduces %s within %.3g", dec->name, dec->path, tpath, mis);

@@ -113,15 +113,41 @@ static int group_setup(void **state)
             for (int64_t k = 0; k < e3g_nn_numel(t); k++)
                 t->v[k] *= 2000.0f;
         }
+    /* BatchNorm statistics away from their defaults, so that loading them is tested */
+    t_rng r;
+    t_rng_seed(&r, 3);
+    for (int i = 0; i < e3g_nn_params_count(am->P); i++)
+        if (strstr(e3g_nn_params_name(am->P, i), "running")) {
+            e3g_nn_tensor *t = e3g_nn_params_tensor(am->P, i);
+            int var = strstr(e3g_nn_params_name(am->P, i), "var") != NULL;
+            for (int64_t k = 0; k < e3g_nn_numel(t); k++)
+                t->v[k] = (float)(var ? t_urange(&r, 0.3, 2.0) : t_urange(&r, -0.5, 0.5));
+        }
     char path[4200];
     snprintf(path, sizeof path, "%s/model.npz", g_dir);
     int rc = e3g_model_save(path, am->P, NULL, 0, g_hash, g_hash, &err);
-    e3g_am_free(am);
+    /* what the saved decoders decode, to compare with the loaded ones' */
+    float *code = malloc((size_t)C * HW * HW * sizeof(float));
+    random_code(code, 99);
+    e3g_render_eval *re = e3g_render_eval_new(am);
+    if (rc == 0)
+        rc = e3g_render_eval_decode(re, code, &err);
     if (rc != 0 || e3g_edit_decoders_load(g_dir, g_body, g_dense, g_vol, g_hash, C, HW, HW, &g_D,
-                                          &err) != 0) {
+                                          &err) != 0 ||
+        e3g_render_eval_decode(g_D.d[0].r, code, &err) != 0) {
         fprintf(stderr, "decoders: %s\n", err.msg);
         return -1;
     }
+    int64_t n = g_dense->nf;
+    if (!same_floats(re->attrs.rgb, g_D.d[0].r->attrs.rgb, 3 * n) ||
+        !same_floats(re->attrs.xc, g_D.d[0].r->attrs.xc, 3 * n) ||
+        !same_floats(re->attrs.rot, g_D.d[0].r->attrs.rot, 3 * n)) {
+        fprintf(stderr, "decoders: the loaded decoders decode otherwise than the saved ones\n");
+        return -1;
+    }
+    e3g_render_eval_free(re);
+    free(code);
+    e3g_am_free(am);
     g_label = malloc((size_t)g_dense->nf);
     e3g_edit_part_labels(g_dense, g_label);
     return 0;
