@@ -282,6 +282,8 @@ static int cmd_transfer(const edit_args *a)
     int what = e3g_edit_what_find(a->what ? a->what : "both", "--what", &err);
     if (what < 0)
         return e3g_cli_usage_error(&cli, "%s", err.msg);
+    if (a->part && e3g_edit_part_find(a->part, "--part", &err) < 0)
+        return runtime_error(&err);
     inputs in = {0};
     e3g_avatar *from = NULL, *to = NULL;
     rc = -1;
@@ -460,6 +462,8 @@ static int cmd_local(const edit_args *a)
         return e3g_cli_usage_error(&cli, "a direct edit needs its region: --part or --mask");
     if (a->target && !a->camera)
         return e3g_cli_usage_error(&cli, "--target needs --camera");
+    if (a->part && e3g_edit_part_find(a->part, "--part", &err) < 0)
+        return runtime_error(&err);
     inputs in = {0};
     e3g_avatar *av = NULL;
     rc = -1;
@@ -478,9 +482,15 @@ static int cmd_local(const edit_args *a)
 
 #define MAX_EDITS 64
 
+/* One entry of [edit] edits, checked before anything is loaded. */
 typedef struct stage_edit {
     char name[64];
-    e3g_avatar *av;
+    int transfer;              /* 1 transfer, 0 local */
+    char *val[7];              /* TRANSFER_KEYS or LOCAL_KEYS values (into the entry's copy) */
+    int what;                  /* transfer */
+    e3g_edit_attr_ops ops;     /* local */
+    char *text;                /* the entry's copy (owned) */
+    e3g_avatar *av;            /* the result */
 } stage_edit;
 
 typedef struct stage {
@@ -490,80 +500,44 @@ typedef struct stage {
     int n;
 } stage;
 
-/* The avatar an edit names: sample/<k>, fit/<id> or edit/<name> (an earlier edit); a copy. */
-static e3g_avatar *stage_avatar(stage *s, const char *ref, const char *what, char *path,
-                                size_t cap, e3g_err *err)
-{
-    e3g_avatar *av = NULL;
-    if (strncmp(ref, "edit/", 5) == 0) {
-        for (int k = 0; k < s->n; k++)
-            if (strcmp(s->e[k].name, ref + 5) == 0) {
-                const e3g_avatar *src = s->e[k].av;
-                av = e3g_avatar_alloc(src->c, src->h, src->w, src->n);
-                av->template_hash = src->template_hash;
-                memcpy(av->code, src->code, (size_t)src->c * src->h * src->w * sizeof(float));
-                memcpy(av->position, src->position, (size_t)src->n * 3 * sizeof(float));
-                memcpy(av->opacity, src->opacity, (size_t)src->n * sizeof(float));
-                memcpy(av->rgb, src->rgb, (size_t)src->n * 3 * sizeof(float));
-                memcpy(av->scale_factor, src->scale_factor, (size_t)src->n * 3 * sizeof(float));
-                memcpy(av->rotation, src->rotation, (size_t)src->n * 3 * sizeof(float));
-                snprintf(path, cap, "%s", ref);
-                return av;
-            }
-        e3g_fail(err, "%s: '%s': no earlier edit of that name", what, ref);
-        return NULL;
-    }
-    if (strncmp(ref, "sample/", 7) == 0 && s->a->samples)
-        snprintf(path, cap, "%s/%s.npz", s->a->samples, ref + 7);
-    else if (strncmp(ref, "fit/", 4) == 0 && s->a->train)
-        snprintf(path, cap, "%s/fit/%s.npz", s->a->train, ref + 4);
-    else {
-        e3g_fail(err, "%s: '%s': expected sample/<k> (sample/0000), fit/<id> or edit/<name>",
-                 what, ref);
-        return NULL;
-    }
-    if (e3g_avatar_load(path, &s->in->th, s->in->dense->nf, &av, err) != 0) {
-        e3g_failwrap(err, "%s", what);
-        return NULL;
-    }
-    return av;
-}
-
 static const char *const TRANSFER_KEYS[] = {"from", "to", "part", "what"};
 static const char *const LOCAL_KEYS[] = {"in", "part", "offset_scale", "size", "opacity",
                                          "color", "color_mix"};
 
-/* One entry "NAME: OP key=value ..." (text is modified). */
-static int stage_entry(stage *s, char *text, int index, e3g_err *err)
+/* Parses entry `index` ("NAME: OP key=value ...") into s->e[s->n]: names, keys, parts, numbers
+ * and the avatar references' form are all checked here. */
+static int parse_entry(stage *s, const char *entry, int index, e3g_err *err)
 {
-    char what[160];
-    char *colon = strchr(text, ':');
-    char *name = text;
-    while (*name == ' ' || *name == '\t')
+    stage_edit *e = &s->e[s->n];
+    memset(e, 0, sizeof *e);
+    e->text = e3g_strdup(entry);
+    char *colon = strchr(e->text, ':'), *name = e->text;
+    while (*name == ' ' || *name == '\t' || *name == '\n')
         name++;
     if (!colon)
         return e3g_fail(err, "[edit] edits: entry %d '%s': expected 'NAME: transfer|local "
                         "key=value ...'", index + 1, name);
     *colon = '\0';
-    for (char *e = colon - 1; e >= name && (*e == ' ' || *e == '\t'); e--)
-        *e = '\0';
+    for (char *t = colon - 1; t >= name && (*t == ' ' || *t == '\t'); t--)
+        *t = '\0';
     size_t nl = strlen(name);
-    if (nl == 0 || nl >= sizeof s->e[0].name || strspn(name, "abcdefghijklmnopqrstuvwxyz"
-                                                           "ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-") != nl)
+    if (nl == 0 || nl >= sizeof e->name ||
+        strspn(name, "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-") != nl)
         return e3g_fail(err, "[edit] edits: entry %d: name '%s': expected 1 to 63 letters, "
                         "digits, '_' or '-'", index + 1, name);
     for (int k = 0; k < s->n; k++)
         if (strcmp(s->e[k].name, name) == 0)
             return e3g_fail(err, "[edit] edits: entry %d: name '%s' is used twice", index + 1,
                             name);
+    snprintf(e->name, sizeof e->name, "%s", name);
+    char what[160];
     snprintf(what, sizeof what, "[edit] edits: %s", name);
     char *save = NULL, *op = strtok_r(colon + 1, " \t\n", &save);
-    int transfer = op && strcmp(op, "transfer") == 0, local = op && strcmp(op, "local") == 0;
-    if (!transfer && !local)
+    e->transfer = op && strcmp(op, "transfer") == 0;
+    if (!e->transfer && !(op && strcmp(op, "local") == 0))
         return e3g_fail(err, "%s: '%s': expected transfer or local", what, op ? op : "");
-    const char *const *keys = transfer ? TRANSFER_KEYS : LOCAL_KEYS;
-    size_t nk = transfer ? 4 : 7;
-    const char *val[7] = {0};
+    const char *const *keys = e->transfer ? TRANSFER_KEYS : LOCAL_KEYS;
+    size_t nk = e->transfer ? 4 : 7;
     for (char *tok; (tok = strtok_r(NULL, " \t\n", &save));) {
         char *eq = strchr(tok, '=');
         if (!eq)
@@ -577,59 +551,104 @@ static int stage_entry(stage *s, char *text, int index, e3g_err *err)
             return e3g_fail(err, "%s: unknown key '%s'%s%s%s", what, tok,
                             near ? " (did you mean '" : "", near ? near : "", near ? "'?)" : "");
         }
-        val[k] = eq + 1;
+        e->val[k] = eq + 1;
     }
-    e3g_avatar *src = NULL, *dst = NULL;
-    char p1[4300], p2[4300];
-    int rc = -1;
-    if (transfer) {
-        if (!val[0] || !val[1] || !val[2])
+    const char *part = e->transfer ? e->val[2] : e->val[1];
+    if (e->transfer) {
+        if (!e->val[0] || !e->val[1] || !e->val[2])
             return e3g_fail(err, "%s: transfer needs from=, to= and part=", what);
-        int w = e3g_edit_what_find(val[3] ? val[3] : "both", what, err);
-        if (w < 0 || e3g_edit_part_find(val[2], what, err) < 0 ||
-            !(src = stage_avatar(s, val[0], what, p1, sizeof p1, err)) ||
-            !(dst = stage_avatar(s, val[1], what, p2, sizeof p2, err)) ||
-            do_transfer(s->a, s->in, src, p1, dst, p2, val[2], NULL, w, err) != 0)
-            goto done;
+        if ((e->what = e3g_edit_what_find(e->val[3] ? e->val[3] : "both", what, err)) < 0)
+            return -1;
     } else {
-        e3g_edit_attr_ops ops;
-        e3g_edit_attr_ops_default(&ops);
-        double *dsts[4] = {&ops.offset_scale, &ops.size, &ops.opacity, &ops.mix};
+        e3g_edit_attr_ops_default(&e->ops);
+        double *dsts[4] = {&e->ops.offset_scale, &e->ops.size, &e->ops.opacity, &e->ops.mix};
         int direct = 0;
         for (int k = 0; k < 4; k++) {
-            const char *v = val[k == 3 ? 6 : 2 + k];
-            if (v && e3g_cli_float(v, 0, k == 3 ? 1 : 100, dsts[k]) != 0) {
-                e3g_fail(err, "%s: %s = '%s': expected a number 0..%d", what,
-                         LOCAL_KEYS[k == 3 ? 6 : 2 + k], v, k == 3 ? 1 : 100);
-                goto done;
-            }
+            int key = k == 3 ? 6 : 2 + k;
+            const char *v = e->val[key];
+            if (v && e3g_cli_float(v, 0, k == 3 ? 1 : 100, dsts[k]) != 0)
+                return e3g_fail(err, "%s: %s = '%s': expected a number 0..%d", what,
+                                LOCAL_KEYS[key], v, k == 3 ? 1 : 100);
             direct += v && k < 3;
         }
-        if (val[5]) {
-            if (parse_color(val[5], ops.color, err) != 0) {
-                e3g_failwrap(err, "%s", what);
-                goto done;
-            }
-            ops.set_color = 1, direct++;
+        if (e->val[5]) {
+            if (parse_color(e->val[5], e->ops.color, err) != 0)
+                return e3g_failwrap(err, "%s", what);
+            e->ops.set_color = 1, direct++;
         }
-        if (!val[0] || !val[1] || !direct) {
-            e3g_fail(err, "%s: local needs in=, part= and at least one of offset_scale, size, "
-                     "opacity, color (texture optimisation: run e3g-edit local by hand)", what);
-            goto done;
-        }
-        if (e3g_edit_part_find(val[1], what, err) < 0 ||
-            !(dst = stage_avatar(s, val[0], what, p2, sizeof p2, err)) ||
-            do_attrs(s->in, dst, p2, val[1], NULL, &ops, err) != 0)
-            goto done;
+        if (!e->val[0] || !e->val[1] || !direct)
+            return e3g_fail(err, "%s: local needs in=, part= and at least one of offset_scale, "
+                            "size, opacity, color (texture optimisation: run e3g-edit local by "
+                            "hand)", what);
     }
-    snprintf(s->e[s->n].name, sizeof s->e[s->n].name, "%s", name);
-    s->e[s->n++].av = dst;
-    dst = NULL;
-    rc = 0;
-done:
+    if (e3g_edit_part_find(part, what, err) < 0)
+        return -1;
+    for (int k = 0; k < 2; k++) {
+        const char *ref = e->transfer ? e->val[k] : k == 0 ? e->val[0] : NULL;
+        if (!ref)
+            continue;
+        int ok = strncmp(ref, "sample/", 7) == 0 || strncmp(ref, "fit/", 4) == 0;
+        for (int j = 0; j < s->n && !ok && strncmp(ref, "edit/", 5) == 0; j++)
+            ok = strcmp(s->e[j].name, ref + 5) == 0;
+        if (!ok)
+            return e3g_fail(err, "%s: '%s': expected sample/<k> (sample/0000), fit/<id> or "
+                            "edit/<name> of an earlier edit", what, ref);
+    }
+    s->n++;
+    return 0;
+}
+
+/* The avatar an edit names (sample/<k>, fit/<id>, edit/<name>), as a copy. */
+static e3g_avatar *stage_avatar(stage *s, const char *ref, const char *what, char *path,
+                                size_t cap, e3g_err *err)
+{
+    e3g_avatar *av = NULL;
+    if (strncmp(ref, "edit/", 5) == 0) {
+        for (int k = 0; k < s->n; k++)
+            if (s->e[k].av && strcmp(s->e[k].name, ref + 5) == 0) {
+                const e3g_avatar *src = s->e[k].av;
+                e3g_npz *z = NULL;
+                snprintf(path, cap, "%s", ref);
+                /* a deep copy through the file layout (also re-checks it) */
+                if (e3g_avatar_to_npz(src, &z, err) != 0 ||
+                    e3g_avatar_from_npz(z, path, &s->in->th, s->in->dense->nf, &av, err) != 0)
+                    av = NULL;
+                e3g_npz_free(z);
+                return av;
+            }
+        e3g_fail(err, "%s: '%s': no earlier edit of that name", what, ref);
+        return NULL;
+    }
+    int sample = strncmp(ref, "sample/", 7) == 0;
+    const char *dir = sample ? s->a->samples : s->a->train;
+    if (!dir) {
+        e3g_fail(err, "%s: '%s' needs %s", what, ref, sample ? "--samples" : "--train");
+        return NULL;
+    }
+    snprintf(path, cap, sample ? "%s/%s.npz" : "%s/fit/%s.npz", dir, ref + (sample ? 7 : 4));
+    if (e3g_avatar_load(path, &s->in->th, s->in->dense->nf, &av, err) != 0) {
+        e3g_failwrap(err, "%s", what);
+        return NULL;
+    }
+    return av;
+}
+
+static int run_entry(stage *s, stage_edit *e, e3g_err *err)
+{
+    char what[160], p1[4300], p2[4300];
+    snprintf(what, sizeof what, "[edit] edits: %s", e->name);
+    e3g_avatar *src = NULL;
+    int rc = -1;
+    if (e->transfer) {
+        if ((src = stage_avatar(s, e->val[0], what, p1, sizeof p1, err)) &&
+            (e->av = stage_avatar(s, e->val[1], what, p2, sizeof p2, err)) &&
+            do_transfer(s->a, s->in, src, p1, e->av, p2, e->val[2], NULL, e->what, err) == 0)
+            rc = 0;
+    } else if ((e->av = stage_avatar(s, e->val[0], what, p2, sizeof p2, err)) &&
+               do_attrs(s->in, e->av, p2, e->val[1], NULL, &e->ops, err) == 0)
+        rc = 0;
     e3g_avatar_free(src);
-    e3g_avatar_free(dst);
-    return rc;
+    return rc ? e3g_failwrap(err, "%s", what) : 0;
 }
 
 static int cmd_stage(const edit_args *a)
@@ -643,8 +662,9 @@ static int cmd_stage(const edit_args *a)
     stage s = {.a = a, .in = &in};
     char *text = NULL;
     rc = -1;
-    if (load_common(a, &in, &err) != 0)
+    if (e3g_config_load(a->config, &in.cfg, &err) != 0)
         goto done;
+    /* the whole list is checked before anything is loaded */
     text = e3g_strdup(e3g_config_str(in.cfg, "edit", "edits"));
     int index = 0;
     char *save = NULL;
@@ -655,17 +675,21 @@ static int cmd_stage(const edit_args *a)
             e3g_fail(&err, "[edit] edits: more than %d entries", MAX_EDITS);
             goto done;
         }
-        /* strtok_r inside stage_entry runs on a copy: this loop keeps its own state */
-        char *copy = e3g_strdup(entry);
-        int r = stage_entry(&s, copy, index++, &err);
-        free(copy);
-        if (r != 0)
+        if (parse_entry(&s, entry, index++, &err) != 0) {
+            free(s.e[s.n].text);   /* the entry that failed was not counted */
             goto done;
+        }
     }
     if (s.n == 0) {
         e3g_fail(&err, "%s: [edit] edits is empty: nothing to do", a->config);
         goto done;
     }
+    e3g_config_free(in.cfg), in.cfg = NULL;   /* load_common reads it again */
+    if (load_common(a, &in, &err) != 0)
+        goto done;
+    for (int k = 0; k < s.n; k++)
+        if (run_entry(&s, &s.e[k], &err) != 0)
+            goto done;
     /* everything computed: now the files */
     char path[4300];
     snprintf(path, sizeof path, "%s/masks", a->out);
@@ -680,8 +704,10 @@ static int cmd_stage(const edit_args *a)
     e3g_info("%d edits written to %s", s.n, a->out);
     rc = 0;
 done:
-    for (int k = 0; k < s.n; k++)
+    for (int k = 0; k < s.n; k++) {
         e3g_avatar_free(s.e[k].av);
+        free(s.e[k].text);
+    }
     free(text);
     inputs_free(&in);
     return rc ? runtime_error(&err) : 0;

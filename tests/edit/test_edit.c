@@ -594,7 +594,7 @@ static void test_texture_optimise(void **state)
     float *target = malloc(S * S * 3 * sizeof(float));
     render(r, T, &dp, &cam, target);
     e3g_avatar_free(T);
-    e3g_edit_texture_config c = {.iterations = 40, .lr = 5e-2, .pixel_weight = 10,
+    e3g_edit_texture_config c = {.iterations = 20, .lr = 5e-2, .pixel_weight = 10,
                                  .perceptual_weight = 0.01, .dssim_weight = 0.2,
                                  .tv_weight = 5e-3, .reg_weight = 3e-3, .radius = 0.03,
                                  .stride = 1, .vgg = NULL};

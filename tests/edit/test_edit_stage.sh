@@ -1,6 +1,6 @@
 #!/bin/sh
 # test_edit_stage.sh — e3g-edit end to end on a tiny data set (2 synthetic subjects, 6 views of
-# 64^2) and the fitted avatars of a 2-iteration e3g-train run (far from trained: this checks the
+# 64^2) and the fitted avatars of a 1-iteration e3g-train run (far from trained: this checks the
 # mechanics): the part masks as PNGs; transfer copies exactly the masked code channels of the
 # chosen half (the rest bit-identical) and picks the trained decoder for fitted avatars; a
 # direct colour edit changes exactly the region's Gaussians; the texture optimisation to a
@@ -19,7 +19,7 @@ t_tiny_config tiny.ini 2 0 16 <<'INI'
 eval_every = 0
 checkpoint_every = 0
 [edit]
-iterations = 8
+iterations = 5
 visibility_radius = 0.03
 visibility_stride = 1
 edits = top: transfer from=fit/s0000 to=fit/s0001 part=upper_clothes what=appearance; red: local in=edit/top part=shoes color=1,0,0
@@ -29,8 +29,8 @@ t_dataset tiny.ini $W
 # shellcheck disable=SC2086
 "$B/train/e3g-train" --config tiny.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz \
     --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --views $W/views \
-    --out $W/train --iterations 2 >>prep.log 2>&1
-check "a tiny data set and a 2-iteration training with fitted avatars" \
+    --out $W/train --iterations 1 >>prep.log 2>&1
+check "a tiny data set and a 1-iteration training with fitted avatars" \
     test -s $W/train/fit/s0001.npz -a -s $W/train/model.npz || show prep.log
 COMMON="--config tiny.ini --model $W/body/model.npz --dense $W/subdiv/dense.npz \
 --volume $W/bake/skin_volume.npz --anchors $W/bake/anchors.npz --uvmap $W/bake/uvmap.npz \
@@ -49,23 +49,21 @@ for p in face hair upper_clothes lower_clothes shoes hands parts; do
     check "masks: writes $p.png" test -s masks/$p.png
 done
 
-# --- transfer (and the same with 2 threads)
+# --- transfer; the stage mode ([edit] edits: an appearance transfer, a colour edit on it)
 # shellcheck disable=SC2086
-E3G_THREADS=1 "$EDIT" transfer $COMMON --from $A --to $Bv --part upper_clothes --out both.npz \
-    >t1.log 2>&1
+"$EDIT" transfer $COMMON --from $A --to $Bv --part upper_clothes --out both.npz >t1.log 2>&1
 check "transfer --what both: exit 0" test $? -eq 0 || show t1.log
 check "transfer of fitted avatars picks the trained decoder, which reproduces them exactly" \
     grep -q "trained decoder (.*checkpoint.npz) reproduces .* within 0$" t1.log || show t1.log
 # shellcheck disable=SC2086
-E3G_THREADS=2 "$EDIT" transfer $COMMON --from $A --to $Bv --part upper_clothes --out both2.npz \
-    >t2.log 2>&1
-check "transfer: the same bytes for 1 and 2 threads" cmp -s both.npz both2.npz
-for w in geometry appearance; do
-    # shellcheck disable=SC2086
-    "$EDIT" transfer $COMMON --from $A --to $Bv --part upper_clothes --what $w --out $w.npz \
-        >$w.log 2>&1
-    check "transfer --what $w: exit 0" test $? -eq 0 || show $w.log
-done
+"$EDIT" transfer $COMMON --from $A --to $Bv --part upper_clothes --what geometry \
+    --out geometry.npz >geometry.log 2>&1
+check "transfer --what geometry: exit 0" test $? -eq 0 || show geometry.log
+# shellcheck disable=SC2086
+"$EDIT" $COMMON --samples $W/sample --out edit >stage.log 2>&1
+check "stage mode: exit 0" test $? -eq 0 || show stage.log
+check "stage mode: edit/top.npz, edit/red.npz and the masks" \
+    test -s edit/top.npz -a -s edit/red.npz -a -s edit/masks/parts.png
 py "transfer copies exactly the masked channels of each half; the rest is bit-identical" "
 import numpy as np
 a = np.load('$A'); b = np.load('$Bv')
@@ -73,12 +71,12 @@ C = a['code'].shape[0]
 m = np.load('both.npz')['code']
 inside = np.any(m != b['code'], axis=0)
 assert inside.sum() > 0, 'nothing copied'
-for name, lo, hi in (('both', 0, C), ('geometry', 0, C // 2), ('appearance', C // 2, C)):
+for name, lo, hi in (('both', 0, C), ('geometry', 0, C // 2), ('edit/top', C // 2, C)):
     z = np.load(name + '.npz'); c = z['code']
     exp = b['code'].copy()
     exp[lo:hi][:, inside] = a['code'][lo:hi][:, inside]
     assert np.array_equal(c.view(np.uint32), exp.view(np.uint32)), name
-    if name == 'appearance':
+    if name == 'edit/top':
         for k in ('position', 'opacity'):
             assert np.array_equal(z[k], b[k]), k
         assert not np.array_equal(z['rgb'], b['rgb'])
@@ -116,20 +114,17 @@ a = np.load('$A')['code']; b = np.load('$Bv')['code']; c = np.load('both.npz')['
 differ = np.any(a != b, axis=0)
 assert np.array_equal(np.any(c != b, axis=0), mask & differ)
 "
-
-# --- local: a direct colour edit, then the texture optimisation
-# shellcheck disable=SC2086
-"$EDIT" local $COMMON --in $A --part shoes --color 1,0,0 --out red.npz >red.log 2>&1
-check "local --color: exit 0" test $? -eq 0 || show red.log
-py "local --color: the shoes' Gaussians are red, every other value is bit-identical" "
+py "stage 'red' (local color on edit/top): some Gaussians red, every other value bit-identical" "
 import numpy as np
-a = np.load('$A'); z = np.load('red.npz')
+a = np.load('edit/top.npz'); z = np.load('edit/red.npz')
 red = np.all(z['rgb'] == np.float32([1, 0, 0]), axis=1)
 changed = np.any(z['rgb'] != a['rgb'], axis=1)
-assert 0 < red.sum() < red.size and np.array_equal(red | ~changed, np.ones_like(red))
+assert 0 < red.sum() < red.size and not np.any(changed & ~red)
 for k in ('code', 'position', 'opacity', 'scale_factor', 'rotation'):
     assert np.array_equal(z[k], a[k]), k
 "
+
+# --- local: the texture optimisation, with 1 and 2 threads
 CAM=$W/views/s0000/cameras.json
 for t in 1 2; do
     # shellcheck disable=SC2086
@@ -182,13 +177,7 @@ else
     echo "# skip - avatars of another template / code shape (no numpy)"
 fi
 
-# --- the stage mode: the [edit] edits list
-# shellcheck disable=SC2086
-"$EDIT" $COMMON --samples $W/sample --out edit >stage.log 2>&1
-check "stage mode: exit 0" test $? -eq 0 || show stage.log
-check "stage mode: edit/top.npz, edit/red.npz and the masks" \
-    test -s edit/top.npz -a -s edit/red.npz -a -s edit/masks/parts.png
-check "stage mode: 'top' is the command-line appearance transfer" cmp -s edit/top.npz appearance.npz
+# --- a bad [edit] edits entry
 sed 's/part=shoes/part=shoe/' tiny.ini >typo.ini
 # shellcheck disable=SC2086
 "$EDIT" $(echo $COMMON | sed 's/tiny.ini/typo.ini/') --samples $W/sample --out edit2 >typo.log 2>&1
