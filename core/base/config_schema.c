@@ -207,7 +207,7 @@ const e3g_cfg_key e3g_config_schema[] = {
 
     /* [edit] — e3g-edit: attribute transfer and local editing of avatar files */
     {"edit", "edits", E3G_CFG_STRING, "", 0, 0, NULL,
-     "edits of the edit stage, ';'-separated 'NAME: transfer|local key=value ...' (README); empty = no stage"},
+     "edits of the edit stage, ';'-separated 'NAME: transfer key=value ...' or 'NAME: local ...' (README); empty = no stage"},
     {"edit", "decoder", E3G_CFG_ENUM, "auto", 0, 0, "auto|ema|trained",
      "decoders that re-decode edited codes: ema (model.npz), trained (checkpoint.npz), auto = the one that reproduces the avatar"},
     {"edit", "iterations", E3G_CFG_INT, "100", 0, 100000, NULL,
