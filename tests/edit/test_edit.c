@@ -398,24 +398,19 @@ static void test_render_differs_only_in_region(void **state)
             render(r1, out, &dp, &cam, i1);
             /* the Gaussians whose posed values changed, drawn alone (both versions) */
             const e3g_gaussians *g0 = r0->posed.g, *g1 = r1->posed.g;
-            int64_t nchg = 0, outside = 0;
+            int64_t nchg = 0;
             for (int64_t i = 0; i < n; i++) {
                 int c = memcmp(g0->pos + 3 * i, g1->pos + 3 * i, 12) ||
                         memcmp(g0->cov3 + 6 * i, g1->cov3 + 6 * i, 24) ||
                         memcmp(g0->rgb + 3 * i, g1->rgb + 3 * i, 12) ||
                         g0->opacity[i] != g1->opacity[i];
                 nchg += c;
-                /* appearance only: exactly the re-decoded Gaussians can change */
-                if (c && what == 2 && !sel[i]) {
-                    /* a region-border Gaussian reading a copied texel is allowed */
-                    outside++;
-                }
                 chg->opacity[i] = 0.0f;
                 if (c)
                     chg->opacity[i] = g0->opacity[i] > g1->opacity[i] ? g0->opacity[i] : g1->opacity[i];
             }
             assert_true(nchg > 0);
-            if (what == 2)
+            if (what == 2) /* appearance only: no centre moves, so no base scale changes */
                 assert_true(nchg <= st.gaussians_app);
             /* footprint: either version's changed Gaussians, each drawn with its larger cover */
             float *cover = calloc(S * S, sizeof(float));
@@ -442,7 +437,6 @@ static void test_render_differs_only_in_region(void **state)
                     any_in = 1;
             }
             free(cover);
-            (void)outside;
         }
         assert_true(any_diff && any_in);
         e3g_avatar_free(out);
