@@ -599,8 +599,8 @@ static int parse_entry(stage *s, const char *entry, int index, e3g_err *err)
 }
 
 /* The avatar an edit names (sample/<k>, fit/<id>, edit/<name>), as a copy. */
-static e3g_avatar *stage_avatar(stage *s, const char *ref, const char *what, char *path,
-                                size_t cap, e3g_err *err)
+static e3g_avatar *stage_avatar(stage *s, const char *ref, char *path, size_t cap,
+                                e3g_err *err)
 {
     e3g_avatar *av = NULL;
     if (strncmp(ref, "edit/", 5) == 0) {
@@ -616,39 +616,36 @@ static e3g_avatar *stage_avatar(stage *s, const char *ref, const char *what, cha
                 e3g_npz_free(z);
                 return av;
             }
-        e3g_fail(err, "%s: '%s': no earlier edit of that name", what, ref);
+        e3g_fail(err, "'%s': no earlier edit of that name", ref);
         return NULL;
     }
     int sample = strncmp(ref, "sample/", 7) == 0;
     const char *dir = sample ? s->a->samples : s->a->train;
     if (!dir) {
-        e3g_fail(err, "%s: '%s' needs %s", what, ref, sample ? "--samples" : "--train");
+        e3g_fail(err, "'%s' needs %s", ref, sample ? "--samples" : "--train");
         return NULL;
     }
     snprintf(path, cap, sample ? "%s/%s.npz" : "%s/fit/%s.npz", dir, ref + (sample ? 7 : 4));
-    if (e3g_avatar_load(path, &s->in->th, s->in->dense->nf, &av, err) != 0) {
-        e3g_failwrap(err, "%s", what);
+    if (e3g_avatar_load(path, &s->in->th, s->in->dense->nf, &av, err) != 0)
         return NULL;
-    }
     return av;
 }
 
 static int run_entry(stage *s, stage_edit *e, e3g_err *err)
 {
-    char what[160], p1[4300], p2[4300];
-    snprintf(what, sizeof what, "[edit] edits: %s", e->name);
+    char p1[4300], p2[4300];
     e3g_avatar *src = NULL;
     int rc = -1;
     if (e->transfer) {
-        if ((src = stage_avatar(s, e->val[0], what, p1, sizeof p1, err)) &&
-            (e->av = stage_avatar(s, e->val[1], what, p2, sizeof p2, err)) &&
+        if ((src = stage_avatar(s, e->val[0], p1, sizeof p1, err)) &&
+            (e->av = stage_avatar(s, e->val[1], p2, sizeof p2, err)) &&
             do_transfer(s->a, s->in, src, p1, e->av, p2, e->val[2], NULL, e->what, err) == 0)
             rc = 0;
-    } else if ((e->av = stage_avatar(s, e->val[0], what, p2, sizeof p2, err)) &&
+    } else if ((e->av = stage_avatar(s, e->val[0], p2, sizeof p2, err)) &&
                do_attrs(s->in, e->av, p2, e->val[1], NULL, &e->ops, err) == 0)
         rc = 0;
     e3g_avatar_free(src);
-    return rc ? e3g_failwrap(err, "%s", what) : 0;
+    return rc ? e3g_failwrap(err, "[edit] edits: %s", e->name) : 0;
 }
 
 static int cmd_stage(const edit_args *a)
