@@ -124,6 +124,7 @@ int e3g_fit_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err)
     c->beta_start = get_float(cfg, "beta_start");
     c->beta_end = get_float(cfg, "beta_end");
     c->diffusion_weight = get_float(cfg, "diffusion_weight");
+    c->prior_code_weight = get_float(cfg, "prior_code_weight");
     c->ema_kimg = get_float(cfg, "ema_kimg");
     c->ema_rampup = get_float(cfg, "ema_rampup");
     get_int(cfg, "prior_iterations", &c->prior_iterations);
@@ -1040,9 +1041,13 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
     for (int b = b0; b < b0 + nloc; b++) {
         int64_t o = (int64_t)b * numel;
         float *gr = raw->g + (o - (int64_t)b0 * numel);
-        if (f->unet) /* the stale diffusion gradient joins every code step (reference §6) */
+        /* the stale diffusion gradient joins every code step (reference §6), weighted by
+         * prior_code_weight (1 in the reference; 0 adds nothing, not even zeros' rounding) */
+        if (f->unet && c->prior_code_weight != 0.0f) {
+            float w = c->prior_code_weight;
             for (int64_t j = 0; j < numel; j++)
-                gr[j] += f->prior[o + j];
+                gr[j] += w == 1.0f ? f->prior[o + j] : w * f->prior[o + j];
+        }
         e3g_nn_adam_update(f->codes + o, gr, f->m + o, f->v + o, numel, f->steps[b], clr, 0.9f,
                            0.999f, 1e-8f);
         f->steps[b]++;

@@ -36,6 +36,7 @@ LIBS = {
     # narrower libraries (e3g_codecache: base, io; e3g_plot: base, image) are checked as this row.
     "train": (["train/nn", "core/io", "core/body", "core/splat", "core/image", "core/camera"],
               ["mpi"]),
+    "edit": (["train", "core/geom"], []),
     "tools": (["core/splat", "core/io", "core/image", "core/camera"], []),
     "pipeline": (["core/base"], []),
 }
