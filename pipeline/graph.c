@@ -173,6 +173,26 @@ const e3g_stage e3g_stages[] = {
         },
         .build_argv = e3g_argv_standard,
     },
+    {
+        /* The fitted avatars (train/fit/) and the samples (sample/) posed in [export] poses
+         * and motions, written per format as out/<avatar>_<pose>.<ext> with previews; only
+         * when [export] avatars picks some. The pose folder's contents are stamped. */
+        .name = "export", .program = "e3g-export", .section = "export",
+        .enabled_if = "export.avatars",
+        .inputs = {
+            {.path = "body/model.npz", .flag = "--model", .from = "body"},
+            {.path = "subdiv/dense.npz", .flag = "--dense", .from = "subdiv"},
+            {.path = "bake/skin_volume.npz", .flag = "--volume", .from = "bake"},
+            {.path = "bake/anchors.npz", .flag = "--anchors", .from = "bake"},
+            {.path = "train", .is_dir = 1, .flag = "--train", .from = "train"},
+            {.path = "sample", .is_dir = 1, .flag = "--sample", .from = "sample"},
+        },
+        .external = {"pose_dir"},
+        .outputs = {
+            {.path = "out", .is_dir = 1, .flag = "--out"},
+        },
+        .build_argv = e3g_argv_standard,
+    },
 };
 const int e3g_num_stages = (int)E3G_ARRAY_LEN(e3g_stages);
 
