@@ -502,8 +502,8 @@ static int check_pose_name(const pose_list *l, const char *name, const char *fil
     return 0;
 }
 
-static int load_poses(const export_settings *s, const e3g_body *body, pose_list *l,
-                      e3g_err *err)
+/* The pose files and the picked motion frames, read and checked (no body needed yet). */
+static int load_poses(const export_settings *s, pose_list *l, e3g_err *err)
 {
     memset(l, 0, sizeof *l);
     words w;
@@ -549,8 +549,7 @@ static int load_poses(const export_settings *s, const e3g_body *body, pose_list 
             snprintf(e->file, sizeof e->file, "%s", path);
             e->frame = idx[k];
             e->motion = l->nmotions;
-            e3g_motion_frame(m, idx[k], body->shape_space, body->n_shapedirs - body->shape_space,
-                             &e->p);
+            e3g_motion_frame(m, idx[k], 300, 100, &e->p);
         }
         if (rc == 0)
             l->nmotions++;
@@ -563,6 +562,20 @@ static int load_poses(const export_settings *s, const e3g_body *body, pose_list 
     if (rc != 0)
         poses_free(l);
     return rc;
+}
+
+/* A motion's betas and expression beyond the body model's components are dropped (AMASS fits
+ * 16 betas); a pose file asking for more is an error of the body model's. */
+static void fit_motions_to_body(pose_list *l, const e3g_body *body)
+{
+    int nb = body->shape_space, ne = body->n_shapedirs - body->shape_space;
+    for (int i = 0; i < l->n; i++) {
+        e3g_pose_params *p = &l->v[i].p;
+        if (l->v[i].motion < 0)
+            continue;
+        p->n_betas = p->n_betas < nb ? p->n_betas : nb;
+        p->n_expression = p->n_expression < ne ? p->n_expression : ne;
+    }
 }
 
 /* ---- the run ------------------------------------------------------------------------------ */
@@ -800,19 +813,27 @@ int main(int argc, char **argv)
     export_run r = {.s = &s, .out = a.out};
     double t0 = e3g_now();
     rc = -1;
-    /* Everything is loaded and checked before the first file is written. */
+    /* Everything is loaded and checked before the first file is written; the small inputs
+     * first, so that their errors come before the body model's seconds of loading. */
+    if (load_poses(&s, &r.poses, &err) != 0 || e3g_hash_file(a.anchors, &hash, &err) != 0 ||
+        avatars_select(&a, s.avatars, &r.avatars, &err) != 0)
+        goto done;
+    for (int i = 0; i < r.avatars.n; i++)
+        if (e3g_avatar_load(r.avatars.v[i].path, &hash, 0, &r.avatars.v[i].a, &err) != 0)
+            goto done;
     if (e3g_body_load(a.model, &body, &err) || e3g_dense_load(a.dense, &dense, &err) ||
-        e3g_skin_volume_load(a.volume, &vol, &err) || e3g_hash_file(a.anchors, &hash, &err))
+        e3g_skin_volume_load(a.volume, &vol, &err))
         goto done;
     if (!(def = e3g_deformer_new(body, dense, vol, NULL, &err)))
         goto done;
-    if (avatars_select(&a, s.avatars, &r.avatars, &err) != 0 ||
-        load_poses(&s, body, &r.poses, &err) != 0)
-        goto done;
     for (int i = 0; i < r.avatars.n; i++)
-        if (e3g_avatar_load(r.avatars.v[i].path, &hash, e3g_deformer_count(def),
-                            &r.avatars.v[i].a, &err) != 0)
+        if (r.avatars.v[i].a->n != e3g_deformer_count(def)) {
+            e3g_fail(&err, "%s: %lld Gaussians, expected %lld (one per triangle of %s)",
+                     r.avatars.v[i].path, (long long)r.avatars.v[i].a->n,
+                     (long long)e3g_deformer_count(def), a.dense);
             goto done;
+        }
+    fit_motions_to_body(&r.poses, body);
     r.body = body, r.def = def;
     if (frame_boxes(&r, &err) != 0)
         goto done;

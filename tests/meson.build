@@ -107,6 +107,8 @@ unit_tests = {
   'train/test_inception' : [train_dep, testartifact_dep],
   'train/test_sample' : [sample_dep, bake_dep, testsynth_dep],
   'train/nn/test_nn_fast' : [nn_dep],
+  'export/test_pose' : [export_pose_dep, train_dep, bake_dep, testsynth_dep],
+  'export/test_motion' : [export_pose_dep, testartifact_dep],
 }
 if cmocka_dep.found()
   foreach path, deps : unit_tests
