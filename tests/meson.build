@@ -140,6 +140,13 @@ stage_tests = {
   'sample_stage' : ['train/test_sample_stage.sh', 300,
                     [e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe, e3g_views_exe,
                      e3g_train_exe, e3g_sample_exe]],
+  # export_make_avatar (tests/export/make_avatar.c): avatar files from the anchors, no training
+  'export_stage' : ['export/test_export_stage.sh', 300,
+                    [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_export_exe,
+                     e3g_render_exe,
+                     executable('export_make_avatar', 'export/make_avatar.c',
+                                dependencies : [body_dep, testutil_dep],
+                                build_by_default : false)]],
 }
 foreach name, t : stage_tests
   test(name, find_program(t[0]), suite : 'stage', env : test_env, timeout : t[1],
