@@ -22,6 +22,9 @@
 #include "skin_volume.h"
 #include "suggest.h"
 #include "threads.h"
+#ifdef E3G_HAVE_GLB
+#include "glb.h"
+#endif
 
 #include <ctype.h>
 #include <dirent.h>
@@ -43,6 +46,8 @@ typedef struct export_args {
     const char *avatars, *pose_dir, *poses, *motions, *frames, *formats, *compression;
     const char *previews, *preview_size;
 } export_args;
+
+static void formats_built(char *buf, size_t cap);
 
 static void usage(FILE *fp)
 {
@@ -73,6 +78,9 @@ static void usage(FILE *fp)
           "space- or comma-separated. Prints the time taken and the previews' measured\n"
           "render frames/s. E3G_THREADS sets the thread count (results do not depend on it).\n",
           fp);
+    char built[64];
+    formats_built(built, sizeof built);
+    fprintf(fp, "Formats of this build: %s.\n", built);
 }
 
 static const e3g_cli_info cli = {"e3g-export", EXPORT_VERSION, usage, 1};
@@ -173,14 +181,14 @@ static int write_ply(const char *path, const e3g_gaussians *g, const export_sett
     return e3g_gaussians_save_ply(path, g, err);
 }
 
-static const export_format export_formats[] = {
-    {"ply", write_ply, NULL},
-    {"glb", NULL, "the glTF writer (export/glb.h) is not built yet"},
-    {"spz", NULL, "the SPZ writer (export/spz.h) is not built yet"},
-};
-#define NFORMATS ((int)E3G_ARRAY_LEN(export_formats))
-
 enum { PREVIEW_SHEET = 1, PREVIEW_TURNTABLE = 2, PREVIEW_FRAMES = 4 };
+
+/* The .glb settings of [export], as the writer's options take them. */
+typedef struct glb_settings {
+    int position_bits, rotation_bits, scale_bits, sh_bits;  /* meshopt */
+    int draco_position_bits, draco_generic_bits;
+    int color_fallback;
+} glb_settings;
 
 struct export_settings {
     const char *avatars, *pose_dir, *poses, *motions, *compression;
@@ -188,7 +196,81 @@ struct export_settings {
     unsigned formats;   /* bit f: export_formats[f] */
     unsigned previews;  /* PREVIEW_* */
     int preview_size, turntable_views;
+    glb_settings glb;
 };
+
+#ifdef E3G_HAVE_GLB
+static int glb_options(const export_settings *s, e3g_glb_options *o, e3g_err *err)
+{
+    e3g_glb_options_default(o);
+    if (e3g_glb_compression_from_name(s->compression, &o->compression) != 0)
+        return e3g_fail(err, "compression '%s': unknown to the glTF writer", s->compression);
+    o->position_bits = s->glb.position_bits, o->rotation_bits = s->glb.rotation_bits;
+    o->scale_bits = s->glb.scale_bits, o->sh_bits = s->glb.sh_bits;
+    o->draco_position_bits = s->glb.draco_position_bits;
+    o->draco_generic_bits = s->glb.draco_generic_bits;
+    o->color_fallback = s->glb.color_fallback;
+    o->generator = EXPORT_VERSION;
+    return 0;
+}
+
+static int write_glb(const char *path, const e3g_gaussians *g, const export_settings *s,
+                     e3g_err *err)
+{
+    e3g_glb_options o;
+    if (glb_options(s, &o, err) != 0)
+        return -1;
+    return e3g_glb_save(path, g, &o, err);
+}
+#endif
+
+static const export_format export_formats[] = {
+    {"ply", write_ply, NULL},
+#ifdef E3G_HAVE_GLB
+    {"glb", write_glb, NULL},
+#else
+    {"glb", NULL, "the glTF writer is not in this build (meson found no tinygltf, Draco or "
+                  "meshoptimizer)"},
+#endif
+    {"spz", NULL, "the SPZ writer (export/spz.h) is not built yet"},
+};
+#define NFORMATS ((int)E3G_ARRAY_LEN(export_formats))
+
+/* "ply glb": the formats this build writes. */
+static void formats_built(char *buf, size_t cap)
+{
+    size_t n = 0;
+    buf[0] = '\0';
+    for (int f = 0; f < NFORMATS; f++)
+        if (export_formats[f].write)
+            n += (size_t)snprintf(buf + n, n < cap ? cap - n : 0, "%s%s", n ? " " : "",
+                                  export_formats[f].name);
+}
+
+/* Each requested writer on one Gaussian, before any file is written: options it refuses
+ * (a compression it does not implement, bits out of its range) are reported up front. */
+static int probe_writers(const export_settings *s, e3g_err *err)
+{
+    (void)s;
+#ifdef E3G_HAVE_GLB
+    if (s->formats & (1u << 1)) {
+        e3g_gaussians *g = e3g_gaussians_alloc(1);
+        g->scale[0] = g->scale[1] = g->scale[2] = 0.01f;
+        g->opacity[0] = 0.5f;
+        e3g_glb_options o;
+        void *buf = NULL;
+        size_t n;
+        int rc = glb_options(s, &o, err);
+        if (rc == 0)
+            rc = e3g_glb_serialize(g, &o, &buf, &n, err);
+        free(buf);
+        e3g_gaussians_free(g);
+        if (rc != 0)
+            return e3g_failwrap(err, "format glb, compression %s", s->compression);
+    }
+#endif
+    return 0;
+}
 
 /* Where a setting came from, for messages: "--formats" or "CFG: [export] formats". */
 static void origin(const export_args *a, const char *opt, const char *given, const char *key,
@@ -213,9 +295,12 @@ static int parse_formats(const char *text, const char *what, unsigned *mask, e3g
         if (f == NFORMATS)
             rc = e3g_fail(err, "%s: unknown format '%s' (expected ply, glb or spz)", what,
                           w.w[i]);
-        else if (!export_formats[f].write)
-            rc = e3g_fail(err, "%s: format '%s': %s; formats of this build: ply", what, w.w[i],
-                          export_formats[f].missing);
+        else if (!export_formats[f].write) {
+            char built[64];
+            formats_built(built, sizeof built);
+            rc = e3g_fail(err, "%s: format '%s': %s; formats of this build: %s", what, w.w[i],
+                          export_formats[f].missing, built);
+        }
         else
             *mask |= 1u << f;
     }
@@ -274,6 +359,15 @@ static int settings_from(const e3g_config *cfg, const export_args *a, export_set
     s->frames.start = e3g_config_int(cfg, "export", "motion_start");
     s->frames.end = e3g_config_int(cfg, "export", "motion_end");
     s->frames.step = e3g_config_int(cfg, "export", "motion_step");
+    s->glb = (glb_settings){
+        .position_bits = (int)e3g_config_int(cfg, "export", "meshopt_position_bits"),
+        .rotation_bits = (int)e3g_config_int(cfg, "export", "meshopt_rotation_bits"),
+        .scale_bits = (int)e3g_config_int(cfg, "export", "meshopt_scale_bits"),
+        .sh_bits = (int)e3g_config_int(cfg, "export", "meshopt_sh_bits"),
+        .draco_position_bits = (int)e3g_config_int(cfg, "export", "draco_position_bits"),
+        .draco_generic_bits = (int)e3g_config_int(cfg, "export", "draco_generic_bits"),
+        .color_fallback = e3g_config_bool(cfg, "export", "color_fallback"),
+    };
     s->preview_size = (int)e3g_config_int(cfg, "export", "preview_size");
     s->turntable_views = (int)e3g_config_int(cfg, "export", "turntable_views");
     int rc;
@@ -293,6 +387,8 @@ static int settings_from(const e3g_config *cfg, const export_args *a, export_set
         return a->previews ? e3g_cli_usage_error(&cli, "%s", err->msg) : runtime_error(err);
     if (a->compression && check_compression(a->compression, "--compression", err) != 0)
         return e3g_cli_usage_error(&cli, "%s", err->msg);
+    if (probe_writers(s, err) != 0)
+        return runtime_error(err);
     return -1;
 }
 

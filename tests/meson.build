@@ -107,6 +107,7 @@ unit_tests = {
   'train/test_inception' : [train_dep, testartifact_dep],
   'train/test_sample' : [sample_dep, bake_dep, testsynth_dep],
   'train/nn/test_nn_fast' : [nn_dep],
+  'export/test_glb' : [glb_dep],
   'export/test_pose' : [export_pose_dep, train_dep, bake_dep, testsynth_dep],
   'export/test_motion' : [export_pose_dep, testartifact_dep],
 }
@@ -162,3 +163,11 @@ subdir('bench')
 # The library layout of docs/design.md, checked against build.ninja and compile_commands.json.
 test('layout', find_program('layout/test_layout.py'), suite : 'stage', env : test_env,
      timeout : 60, is_parallel : false)
+
+# export/glb.h, the .glb writer: glb_fixture writes random Gaussians in every compression for
+# test_glb.sh, which checks them with the Khronos validator and third-party decoders (node + the
+# npm tools of tests/npm); test_glb (cmocka) covers names, options, bad input and the container.
+glb_fixture_exe = executable('glb_fixture', 'export/glb_fixture.c',
+  dependencies : [glb_dep, testutil_dep], build_by_default : false)
+test('glb_files', find_program('export/test_glb.sh'), suite : 'stage', env : test_env, timeout : 120,
+     is_parallel : false, depends : [glb_fixture_exe])

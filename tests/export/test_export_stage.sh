@@ -7,7 +7,7 @@
 # the motion-frame previews, the contact sheet (its size) and export.json (listing them); the
 # PLY files load in e3g-render; a changed pose file in [export] pose_dir reruns export alone,
 # and with 1 thread the unchanged poses' files are the same bytes as with every CPU. Then the
-# program by hand on bad inputs (a format not built, a bad pose JSON, a pose not found, a
+# program by hand on bad inputs (a format not built, an unknown compression, a bad pose JSON, a pose not found, a
 # motion that is no npz, frames past the end, an avatar of another template, an unknown avatar
 # name, a preview size out of range): exit non-zero, a message naming the file and key,
 # nothing written.
@@ -47,7 +47,14 @@ EOF
 done
 export E3G_BIN_DIR="$T/bin"
 cp -r "$SRC/configs/poses" poses
-cat >cfg.ini <<'INI'
+# .glb too where this build has the glTF writer (meson found tinygltf, Draco, meshoptimizer).
+FORMATS=ply
+if "$B/export/e3g-export" --help | grep -q '^Formats of this build: .*glb'; then
+    FORMATS="ply glb"
+else
+    echo "# e3g-export has no glTF writer in this build: the .glb checks are skipped (not counted)"
+fi
+cat >cfg.ini <<INI
 [pipeline]
 work_dir = w
 [body]
@@ -65,7 +72,8 @@ motions = walk_cycle
 motion_start = 0
 motion_end = 12
 motion_step = 6
-formats = ply
+formats = $FORMATS
+compression = meshopt
 previews = sheet turntable frames
 preview_size = 64
 turntable_views = 3
@@ -81,7 +89,9 @@ after_upstream() {
 check "export ran after train and sample" after_upstream || show_log run.log
 expected() {
     for a in s0000 s0001 sample0000; do
-        for p in tpose wave walk_cycle_0000 walk_cycle_0006; do echo "${a}_$p.ply"; done
+        for p in tpose wave walk_cycle_0000 walk_cycle_0006; do
+            for f in $FORMATS; do echo "${a}_$p.$f"; done
+        done
         for p in tpose wave; do echo "${a}_${p}_turntable.png"; done
         for p in walk_cycle_0000 walk_cycle_0006; do echo "${a}_$p.png"; done
     done
@@ -94,6 +104,16 @@ check "out/ holds exactly <avatar>_<pose>.ply for 3 avatars x (2 poses + frames 
     cmp -s want.txt got.txt || { diff want.txt got.txt | show /dev/stdin; }
 check "each PLY holds one Gaussian per template triangle (21888)" sh -c "
     for f in $W/out/*.ply; do head -c 400 \"\$f\" | grep -aq '^element vertex 21888\$' || exit 1; done"
+if [ "$FORMATS" != ply ]; then
+    # glTF magic, the splat extension and one point per Gaussian in the JSON chunk.
+    glb_ok() {
+        for f in $W/out/*.glb; do
+            [ "$(head -c 4 "$f")" = glTF ] && head -c 4000 "$f" | grep -aq KHR_gaussian_splatting &&
+                head -c 4000 "$f" | grep -aq '"count": *21888' || { echo "# $f"; return 1; }
+        done
+    }
+    check "each .glb: glTF with KHR_gaussian_splatting, 21888 points (meshopt)" glb_ok
+fi
 # PNG header: width and height, big-endian, at bytes 16..23 (below 65536 here).
 png_wh() { od -An -tu1 -j16 -N8 "$1" | awk '{ print ($3 * 256 + $4) "x" ($7 * 256 + $8) }'; }
 check "contact_sheet.png: 2 poses x 64 px wide, 3 avatars x 64 px high" \
@@ -108,7 +128,7 @@ assert sorted(m['files'] + ['export.json']) == files, (m['files'], files)
 assert [a['name'] for a in m['avatars']] == ['s0000', 's0001', 'sample0000']
 assert [p['name'] for p in m['poses']] == ['tpose', 'wave', 'walk_cycle_0000', 'walk_cycle_0006']
 assert m['poses'][2]['frame'] == 0 and m['poses'][3]['frame'] == 6 and m['poses'][3]['fps'] == 5
-assert m['formats'] == ['ply'] and m['gaussians'] == 21888
+assert m['formats'] == '$FORMATS'.split() and m['gaussians'] == 21888
 "
 else
     echo "# $PY not found: the export.json content check is skipped (not counted)"
@@ -149,8 +169,9 @@ bad() { # NAME STATUS PATTERN ARGS...: runs e3g-export $INPUTS ARGS --out bad
     check "$name: the message names it" grep -q -- "$pat" bad.log || show bad.log
     check "$name: nothing written" test ! -e bad
 }
-bad "--formats glb (not built yet)" 2 "format 'glb': the glTF writer (export/glb.h) is not built yet" \
-    --formats "ply glb"
+bad "--formats spz (not built yet)" 2 "format 'spz': the SPZ writer (export/spz.h) is not built yet" \
+    --formats "ply spz"
+bad "--compression zstd" 2 "--compression: unknown compression 'zstd'" --compression zstd
 printf '{"body_pse": [0]}\n' >typo.json
 bad "a pose JSON with an unknown key" 1 "typo.json: unknown key 'body_pse' (did you mean 'body_pose'?)" \
     --poses typo.json
