@@ -66,6 +66,7 @@ static void usage(FILE *fp)
           "  contact_sheet.png       previews: avatars (rows) x poses (columns), front views\n"
           "  <avatar>_<pose>_turntable.png   previews: views around the avatar\n"
           "  <avatar>_<motion>_<frame>.png   previews: every exported motion frame\n"
+          "  <avatar>_skinned.glb    [export] skinned: the canonical pose with a skin\n"
           "  export.json             the avatars, poses, formats and files written\n"
           "Avatars: --train DIR (DIR/fit/<id>.npz, named <id>), --sample DIR (DIR/<k>.npz,\n"
           "named sample<k>), or --avatar A.npz alone (named by its file); --avatars picks from\n"
@@ -197,6 +198,7 @@ struct export_settings {
     unsigned previews;  /* PREVIEW_* */
     int preview_size, turntable_views;
     glb_settings glb;
+    int skinned, skinned_body; /* out/<avatar>_skinned.glb, with the body mesh */
 };
 
 #ifdef E3G_HAVE_GLB
@@ -223,6 +225,8 @@ static int write_glb(const char *path, const e3g_gaussians *g, const export_sett
     return e3g_glb_save(path, g, &o, err);
 }
 #endif
+
+enum { FORMAT_PLY, FORMAT_GLB, FORMAT_SPZ }; /* rows of the table below */
 
 static const export_format export_formats[] = {
     {"ply", write_ply, NULL},
@@ -253,7 +257,7 @@ static int probe_writers(const export_settings *s, e3g_err *err)
 {
     (void)s;
 #ifdef E3G_HAVE_GLB
-    if (s->formats & (1u << 1)) {
+    if ((s->formats & (1u << FORMAT_GLB)) || s->skinned) {
         e3g_gaussians *g = e3g_gaussians_alloc(1);
         g->scale[0] = g->scale[1] = g->scale[2] = 0.01f;
         g->opacity[0] = 0.5f;
@@ -368,6 +372,8 @@ static int settings_from(const e3g_config *cfg, const export_args *a, export_set
         .draco_generic_bits = (int)e3g_config_int(cfg, "export", "draco_generic_bits"),
         .color_fallback = e3g_config_bool(cfg, "export", "color_fallback"),
     };
+    s->skinned = e3g_config_bool(cfg, "export", "skinned");
+    s->skinned_body = e3g_config_bool(cfg, "export", "skinned_body");
     s->preview_size = (int)e3g_config_int(cfg, "export", "preview_size");
     s->turntable_views = (int)e3g_config_int(cfg, "export", "turntable_views");
     int rc;
@@ -387,6 +393,11 @@ static int settings_from(const e3g_config *cfg, const export_args *a, export_set
         return a->previews ? e3g_cli_usage_error(&cli, "%s", err->msg) : runtime_error(err);
     if (a->compression && check_compression(a->compression, "--compression", err) != 0)
         return e3g_cli_usage_error(&cli, "%s", err->msg);
+    if (s->skinned && !export_formats[FORMAT_GLB].write) {
+        e3g_fail(err, "%s: [export] skinned: %s", a->config ? a->config : "(defaults)",
+                 export_formats[FORMAT_GLB].missing);
+        return runtime_error(err);
+    }
     if (probe_writers(s, err) != 0)
         return runtime_error(err);
     return -1;
@@ -653,6 +664,10 @@ static int load_poses(const export_settings *s, pose_list *l, e3g_err *err)
         e3g_motion_free(m);
     }
     words_free(&w);
+    for (int i = 0; rc == 0 && s->skinned && i < l->n; i++)
+        if (strcmp(l->v[i].name, "skinned") == 0)
+            rc = e3g_fail(err, "%s: pose name 'skinned' is also the name of the skinned export "
+                          "([export] skinned = true); rename the pose", l->v[i].file);
     if (rc == 0 && l->n == 0)
         rc = e3g_fail(err, "nothing to export: no poses and no motions");
     if (rc != 0)
@@ -680,6 +695,8 @@ typedef struct export_run {
     const export_settings *s;
     const char *out;
     const e3g_body *body;
+    const e3g_dense *dense;
+    const e3g_skin_volume *vol;
     const e3g_deformer *def;
     avatar_list avatars;
     pose_list poses;
@@ -793,6 +810,90 @@ static int export_one(export_run *r, const e3g_deform_pose *dp, int ai, int pi, 
     return rc;
 }
 
+#ifdef E3G_HAVE_GLB
+/* Top-4 joints and weights of n rows of 55 dense weights (doubles or floats, one is NULL). */
+static int top4(const double *wd, const float *wf, int64_t n, uint16_t **joints, float **weights,
+                e3g_err *err)
+{
+    float *w = (float *)wf;
+    if (wd) {
+        w = e3g_malloc((size_t)n * E3G_NJOINTS * sizeof *w);
+        for (int64_t i = 0; i < n * E3G_NJOINTS; i++)
+            w[i] = (float)wd[i];
+    }
+    *joints = e3g_malloc((size_t)n * 4 * sizeof **joints);
+    *weights = e3g_malloc((size_t)n * 4 * sizeof **weights);
+    int rc = e3g_glb_top4(w, n, E3G_NJOINTS, *joints, *weights, err);
+    if (wd)
+        free(w);
+    return rc;
+}
+
+/* out/<avatar>_skinned.glb: the avatar in the deformer's canonical pose (zero pose, flat hands,
+ * no shape: the bind pose, joints at the template's rest joints) with a skin of the 55 joints
+ * and, per Gaussian, the top 4 of the weights the deformation blends; with skinned_body the
+ * dense body too. A runtime that skins these Gaussians (linear blend of the joints) does not
+ * reproduce the shape and pose correctives, nor the covariance's blend M: the posed exports do. */
+static int export_skinned(export_run *r, int ai, e3g_err *err)
+{
+    const export_avatar *av = &r->avatars.v[ai];
+    const e3g_dense *dn = r->dense;
+    int64_t n = av->a->n;
+    e3g_pose_params p;
+    e3g_pose_params_zero(&p);
+    p.flat_hand_mean = 1;
+    e3g_gaussians *g = NULL;
+    if (e3g_pose_avatar(r->def, av->a, &p, &g, err) != 0)
+        return e3g_failwrap(err, "%s: skinned export", av->path);
+    float *w = e3g_malloc((size_t)n * E3G_NJOINTS * sizeof *w);
+    e3g_pose_skin_weights(dn, r->vol, av->a, w);
+    uint16_t *jo = NULL, *bj = NULL;
+    float *wt = NULL, *bw = NULL, *bpos = NULL;
+    uint32_t *bf = NULL;
+    int parents[E3G_NJOINTS];
+    float bind[E3G_NJOINTS * 16];
+    for (int j = 0; j < E3G_NJOINTS; j++) {
+        parents[j] = dn->parents[j];
+        float *m = bind + 16 * j;
+        memset(m, 0, 16 * sizeof *m);
+        m[0] = m[5] = m[10] = m[15] = 1;
+        for (int k = 0; k < 3; k++)
+            m[4 * k + 3] = (float)dn->joints_template[3 * j + k];
+    }
+    e3g_glb_skin sk = {.n_joints = E3G_NJOINTS, .parents = parents, .bind_world = bind,
+                       .joint_names = e3g_joint_names};
+    int rc = top4(NULL, w, n, &jo, &wt, err);
+    sk.joints = jo, sk.weights = wt;
+    if (rc == 0 && r->s->skinned_body) {
+        bpos = e3g_malloc((size_t)dn->nv * 3 * sizeof *bpos);
+        bf = e3g_malloc((size_t)dn->nf * 3 * sizeof *bf);
+        for (int64_t i = 0; i < (int64_t)dn->nv * 3; i++)
+            bpos[i] = (float)dn->vertices[i];
+        for (int64_t i = 0; i < (int64_t)dn->nf * 3; i++)
+            bf[i] = (uint32_t)dn->faces[i];
+        rc = top4(dn->weights, NULL, dn->nv, &bj, &bw, err);
+        sk.body_nv = dn->nv, sk.body_nf = dn->nf, sk.body_pos = bpos, sk.body_faces = bf;
+        sk.body_joints = bj, sk.body_weights = bw;
+    }
+    e3g_glb_options o;
+    if (rc == 0)
+        rc = glb_options(r->s, &o, err);
+    char path[PATH_CAP + NAME_CAP + 16];
+    snprintf(path, sizeof path, "%s/%s_skinned.glb", r->out, av->name);
+    if (rc == 0) {
+        o.skin = &sk;
+        double t0 = e3g_now();
+        rc = e3g_glb_save(path, g, &o, err);
+        r->t_write += e3g_now() - t0;
+    }
+    if (rc == 0)
+        json_array_append_new(r->files, json_string(strrchr(path, '/') + 1));
+    free(w), free(jo), free(wt), free(bj), free(bw), free(bpos), free(bf);
+    e3g_gaussians_free(g);
+    return rc;
+}
+#endif
+
 static json_t *manifest(const export_run *r)
 {
     const export_settings *s = r->s;
@@ -826,6 +927,7 @@ static json_t *manifest(const export_run *r)
     json_object_set_new(root, "formats", fm);
     json_object_set_new(root, "compression", json_string(s->compression));
     json_object_set_new(root, "preview_size", json_integer(s->preview_size));
+    json_object_set_new(root, "skinned", json_boolean(s->skinned));
     json_object_set_new(root, "files", json_incref(r->files));
     return root;
 }
@@ -853,6 +955,10 @@ static int run_export(export_run *r, e3g_err *err)
             rc = export_one(r, &dp, ai, pi, err);
         e3g_deform_pose_release(&dp);
     }
+#ifdef E3G_HAVE_GLB
+    for (int ai = 0; s->skinned && ai < r->avatars.n && rc == 0; ai++)
+        rc = export_skinned(r, ai, err);
+#endif
     char path[PATH_CAP + 32];
     if (rc == 0 && r->sheet.px) {
         snprintf(path, sizeof path, "%s/contact_sheet.png", r->out);
@@ -930,7 +1036,7 @@ int main(int argc, char **argv)
             goto done;
         }
     fit_motions_to_body(&r.poses, body);
-    r.body = body, r.def = def;
+    r.body = body, r.dense = dense, r.vol = vol, r.def = def;
     if (frame_boxes(&r, &err) != 0)
         goto done;
     r.pv = e3g_previewer_new();

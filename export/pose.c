@@ -150,6 +150,21 @@ int e3g_pose_avatar_prepared(const e3g_deformer *d, const e3g_avatar *a,
     return 0;
 }
 
+void e3g_pose_skin_weights(const e3g_dense *dense, const e3g_skin_volume *vol,
+                           const e3g_avatar *a, float *w)
+{
+    for (int64_t i = 0; i < a->n; i++) {
+        double x[3] = {a->position[3 * i], a->position[3 * i + 1], a->position[3 * i + 2]};
+        double v[E3G_NJOINTS];
+        if (dense->anchor_part[i] == E3G_PART_BODY)
+            e3g_skin_volume_sample(vol, x, v);
+        else
+            memcpy(v, dense->anchor_weights + i * E3G_NJOINTS, sizeof v);
+        for (int j = 0; j < E3G_NJOINTS; j++)
+            w[i * E3G_NJOINTS + j] = (float)v[j];
+    }
+}
+
 int e3g_pose_avatar(const e3g_deformer *d, const e3g_avatar *a, const e3g_pose_params *p,
                     e3g_gaussians **out, e3g_err *err)
 {

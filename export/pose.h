@@ -15,7 +15,9 @@
 #include "avatar.h"
 #include "body.h"
 #include "deform.h"
+#include "dense.h"
 #include "e3g.h"
+#include "skin_volume.h"
 #include "gaussians.h"
 
 /* The posed avatar: pos, scale, rot (unit w x y z, w >= 0), opacity, rgb and cov3 (train's
@@ -30,6 +32,12 @@ int e3g_pose_avatar(const e3g_deformer *d, const e3g_avatar *a, const e3g_pose_p
  * pose. */
 int e3g_pose_avatar_prepared(const e3g_deformer *d, const e3g_avatar *a,
                              const e3g_deform_pose *dp, e3g_gaussians **out, e3g_err *err);
+
+/* The skinning weights deform.h blends for each Gaussian of an avatar (a->n x 55, float): the
+ * skinning volume at the canonical centre for body Gaussians, the triangle's weights for face
+ * and hand Gaussians. For skinned exports (runtimes that animate the canonical Gaussians). */
+void e3g_pose_skin_weights(const e3g_dense *dense, const e3g_skin_volume *vol,
+                           const e3g_avatar *a, float *w);
 
 /* Sigma (xx, xy, xz, yy, yz, zz) = V diag(l) V^T by cyclic Jacobi in double: l descending,
  * V's columns the eigenvectors, V a rotation (det +1). Negative eigenvalues of rounding are

@@ -3,14 +3,15 @@
 # body, subdiv, bake and e3g-export on a tiny config, stand-ins for the data set (fake_stage.sh),
 # and for training and sampling two scripts that write avatar files made from the anchors
 # (export_make_avatar: no training). Checks: the stage runs after train and sample and writes
-# exactly out/<avatar>_<pose>.ply for every avatar, pose and picked motion frame, the turntables,
-# the motion-frame previews, the contact sheet (its size) and export.json (listing them); the
-# PLY files load in e3g-render; a changed pose file in [export] pose_dir reruns export alone,
-# and with 1 thread the unchanged poses' files are the same bytes as with every CPU. Then the
-# program by hand on bad inputs (a format not built, an unknown compression, a bad pose JSON, a pose not found, a
-# motion that is no npz, frames past the end, an avatar of another template, an unknown avatar
-# name, a preview size out of range): exit non-zero, a message naming the file and key,
-# nothing written.
+# exactly out/<avatar>_<pose>.<ext> for every avatar, pose and picked motion frame (.ply, and
+# .glb with the skinned canonical exports where the glTF writer is built), the turntables, the
+# motion-frame previews, the contact sheet (its size) and export.json (listing them); the PLY
+# files load in e3g-render; a changed pose file in [export] pose_dir reruns export alone, and
+# with 1 thread the unchanged poses' files are the same bytes as with every CPU. Then the
+# program by hand on bad inputs (a format not built, an unknown compression, a bad pose JSON, a
+# pose not found, a motion that is no npz, frames past the end, an avatar of another template,
+# an unknown avatar name, a preview size out of range): exit non-zero, a message naming the
+# file and key, nothing written.
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin export_stage
 B="${E3G_BUILD_ROOT:?}"
@@ -48,9 +49,9 @@ done
 export E3G_BIN_DIR="$T/bin"
 cp -r "$SRC/configs/poses" poses
 # .glb too where this build has the glTF writer (meson found tinygltf, Draco, meshoptimizer).
-FORMATS=ply
+FORMATS=ply SKINNED=false
 if "$B/export/e3g-export" --help | grep -q '^Formats of this build: .*glb'; then
-    FORMATS="ply glb"
+    FORMATS="ply glb" SKINNED=true
 else
     echo "# e3g-export has no glTF writer in this build: the .glb checks are skipped (not counted)"
 fi
@@ -74,6 +75,7 @@ motion_end = 12
 motion_step = 6
 formats = $FORMATS
 compression = meshopt
+skinned = $SKINNED
 previews = sheet turntable frames
 preview_size = 64
 turntable_views = 3
@@ -94,6 +96,7 @@ expected() {
         done
         for p in tpose wave; do echo "${a}_${p}_turntable.png"; done
         for p in walk_cycle_0000 walk_cycle_0006; do echo "${a}_$p.png"; done
+        [ $SKINNED = true ] && echo "${a}_skinned.glb"
     done
     echo contact_sheet.png
     echo export.json
@@ -108,11 +111,12 @@ if [ "$FORMATS" != ply ]; then
     # glTF magic, the splat extension and one point per Gaussian in the JSON chunk.
     glb_ok() {
         for f in $W/out/*.glb; do
+            case $f in *_skinned.glb) head -c 65536 "$f" | grep -aq '"skins"' || return 1 ;; esac
             [ "$(head -c 4 "$f")" = glTF ] && head -c 4000 "$f" | grep -aq KHR_gaussian_splatting &&
                 head -c 4000 "$f" | grep -aq '"count": *21888' || { echo "# $f"; return 1; }
         done
     }
-    check "each .glb: glTF with KHR_gaussian_splatting, 21888 points (meshopt)" glb_ok
+    check "each .glb: glTF with KHR_gaussian_splatting, 21888 points (meshopt); the skinned ones with a skin" glb_ok
 fi
 # PNG header: width and height, big-endian, at bytes 16..23 (below 65536 here).
 png_wh() { od -An -tu1 -j16 -N8 "$1" | awk '{ print ($3 * 256 + $4) "x" ($7 * 256 + $8) }'; }

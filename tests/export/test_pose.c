@@ -326,6 +326,47 @@ static void test_rigid_root(void **state)
     e3g_gaussians_free(g1);
 }
 
+/* The skin weights of a skinned export blend the target's joint transforms into the posed
+ * centres deform computes (no shape, no correctives: x_d = sum_j w_j A_j x_c). */
+static void test_skin_weights(void **state)
+{
+    (void)state;
+    e3g_err err = {{0}};
+    e3g_pose_params p;
+    test_pose_params(&p);
+    p.n_betas = 0, p.jaw_pose[0] = 0;
+    e3g_gaussians *g = NULL;
+    assert_int_equal(e3g_pose_avatar(g_def, g_av, &p, &g, &err), 0);
+    double A[E3G_NJOINTS * 12];
+    assert_int_equal(e3g_body_lbs(g_body, &p, NULL, NULL, A, &err), 0);
+    int64_t n = g_av->n;
+    float *w = e3g_malloc((size_t)n * E3G_NJOINTS * sizeof *w);
+    e3g_pose_skin_weights(g_dense, g_vol, g_av, w);
+    double worst = 0, moved = 0;
+    for (int64_t i = 0; i < n; i++) {
+        double T[12] = {0}, sum = 0;
+        for (int j = 0; j < E3G_NJOINTS; j++) {
+            sum += w[i * E3G_NJOINTS + j];
+            for (int k = 0; k < 12; k++)
+                T[k] += w[i * E3G_NJOINTS + j] * A[j * 12 + k];
+        }
+        assert_true(fabs(sum - 1) < 1e-5);
+        const float *x = g_av->position + 3 * i;
+        for (int r = 0; r < 3; r++) {
+            double y = T[4 * r + 3] + p.transl[r];
+            for (int c = 0; c < 3; c++)
+                y += T[4 * r + c] * x[c];
+            worst = fmax(worst, fabs(y - g->pos[3 * i + r]));
+            moved = fmax(moved, fabs(y - x[r]));
+        }
+    }
+    print_message("skin weights: blended joint transforms give deform's centres within %.2e m "
+                  "(moved up to %.2f m)\n", worst, moved);
+    assert_true(worst < 1e-5 && moved > 0.2);
+    free(w);
+    e3g_gaussians_free(g);
+}
+
 /* V diag(l) V^T against c, V orthonormal with det +1, l descending. */
 static double eigen_check(const double c[6])
 {
@@ -512,6 +553,7 @@ int main(void)
         cmocka_unit_test(test_zero_pose_analytic),
         cmocka_unit_test(test_rigid_root),
         cmocka_unit_test(test_ply_round_trip),
+        cmocka_unit_test(test_skin_weights),
         cmocka_unit_test(test_shipped_poses),
     };
     return cmocka_run_group_tests(tests, group_setup, group_teardown);
