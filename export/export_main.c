@@ -25,6 +25,9 @@
 #ifdef E3G_HAVE_GLB
 #include "glb.h"
 #endif
+#ifdef E3G_HAVE_SPZ
+#include "spz.h"
+#endif
 
 #include <ctype.h>
 #include <dirent.h>
@@ -226,6 +229,20 @@ static int write_glb(const char *path, const e3g_gaussians *g, const export_sett
 }
 #endif
 
+#ifdef E3G_HAVE_SPZ
+/* SPZ version 2 (the one every reader the project checks loads), our world axes as SPZ's RUB. */
+static int write_spz(const char *path, const e3g_gaussians *g, const export_settings *s,
+                     e3g_err *err)
+{
+    (void)s;
+    /* The writer takes scale and rotation; our sets also carry train's cov3, which it refuses
+     * (the scale and rotation are its eigendecomposition: the same Gaussians). */
+    e3g_gaussians view = *g;
+    view.cov3 = NULL;
+    return e3g_spz_save(path, &view, err);
+}
+#endif
+
 enum { FORMAT_PLY, FORMAT_GLB, FORMAT_SPZ }; /* rows of the table below */
 
 static const export_format export_formats[] = {
@@ -236,7 +253,11 @@ static const export_format export_formats[] = {
     {"glb", NULL, "the glTF writer is not in this build (meson found no tinygltf, Draco or "
                   "meshoptimizer)"},
 #endif
-    {"spz", NULL, "the SPZ writer (export/spz.h) is not built yet"},
+#ifdef E3G_HAVE_SPZ
+    {"spz", write_spz, NULL},
+#else
+    {"spz", NULL, "the SPZ writer (export/spz.h) is not in this build"},
+#endif
 };
 #define NFORMATS ((int)E3G_ARRAY_LEN(export_formats))
 

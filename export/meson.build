@@ -6,6 +6,9 @@ draco_dep = dependency('draco', required : false)
 meshopt_dep = cxx.find_library('meshoptimizer', has_headers : ['meshoptimizer.h'], required : false)
 
 # --- SPZ (export/spz.c): our own encoder and decoder ---
+spz_lib = static_library('e3g_spz', files('spz.c'), dependencies : [splat_dep, zlib_dep])
+spz_dep = declare_dependency(link_with : spz_lib, include_directories : include_directories('.'),
+  dependencies : [splat_dep, zlib_dep])
 
 # --- glTF (export/glb.c, gltf_bridge.cpp, draco_bridge.cpp): tinygltf, meshoptimizer, Draco ---
 # glb_dep: the .glb writer (export/glb.h). Needs all three libraries; without them glb_dep is a
@@ -29,8 +32,8 @@ export_pose_dep = declare_dependency(link_with : export_pose_lib,
   dependencies : [body_dep, splat_dep, image_dep, camera_dep, io_dep])
 # The writers: each one found is linked and named to export_main.c (E3G_HAVE_<FORMAT>); one that
 # is not (its libraries missing) is a clear error when a config asks for its format.
-export_writer_deps = []
-export_c_args = []
+export_writer_deps = [spz_dep]
+export_c_args = ['-DE3G_HAVE_SPZ']
 if not is_disabler(glb_dep)
   export_writer_deps += [glb_dep]
   export_c_args += ['-DE3G_HAVE_GLB']

@@ -49,6 +49,14 @@ subdiv_fixture_dep = declare_dependency(
   include_directories : include_directories('subdiv'),
   dependencies : subdiv_dep)
 
+# export/spz_bounds.c: the derived error bounds of an SPZ round trip, shared by the SPZ unit test
+# and tests/export/spz_tool.c (which checks SPZ files other encoders wrote).
+testspz_dep = declare_dependency(
+  link_with : static_library('e3g_testspz', 'export/spz_bounds.c', dependencies : splat_dep,
+                             build_by_default : false),
+  include_directories : include_directories('export'),
+  dependencies : [spz_dep])
+
 # Unit tests (cmocka). The folders mirror the code: tests/core/io/test_npy.c tests core/io/npy.c,
 # tests/bake/test_volume_bake.c tests bake/volume.c: one file per module, linked with the
 # libraries it tests (value: the minimal deps). The test's name is the file's name without test_.
@@ -110,6 +118,7 @@ unit_tests = {
   'export/test_glb' : [glb_dep],
   'export/test_pose' : [export_pose_dep, train_dep, bake_dep, testsynth_dep],
   'export/test_motion' : [export_pose_dep, testartifact_dep],
+  'export/test_spz' : [spz_dep, testspz_dep],
 }
 if cmocka_dep.found()
   foreach path, deps : unit_tests
@@ -171,3 +180,18 @@ glb_fixture_exe = executable('glb_fixture', 'export/glb_fixture.c',
   dependencies : [glb_dep, testutil_dep], build_by_default : false)
 test('glb_files', find_program('export/test_glb.sh'), suite : 'stage', env : test_env, timeout : 120,
      is_parallel : false, depends : [glb_fixture_exe])
+
+# SPZ against other implementations (npm spz-js, Niantic's reference library as WebAssembly,
+# splat-transform); spz_tool writes and checks the files (test code only).
+spz_tool_exe = executable('spz_tool', 'export/spz_tool.c', dependencies : testspz_dep,
+                          build_by_default : false)
+test('spz_interop', find_program('export/test_spz_interop.sh'), suite : 'stage', env : test_env,
+     timeout : 60, is_parallel : false, depends : [spz_tool_exe])
+
+# A real engine loads what we write: Babylon.js and three.js in headless Chromium
+# (tests/export/engine); engine_scene writes the scene and our rasterizer's renders (test code only).
+engine_scene_exe = executable('engine_scene', 'export/engine/engine_scene.c',
+                              dependencies : [spz_dep, splat_dep, camera_dep, image_dep],
+                              build_by_default : false)
+test('engine_load', find_program('export/engine/test_engine.sh'), suite : 'stage', env : test_env,
+     timeout : 120, is_parallel : false, depends : [engine_scene_exe])

@@ -4,11 +4,11 @@
 # and for training and sampling two scripts that write avatar files made from the anchors
 # (export_make_avatar: no training). Checks: the stage runs after train and sample and writes
 # exactly out/<avatar>_<pose>.<ext> for every avatar, pose and picked motion frame (.ply, and
-# .glb with the skinned canonical exports where the glTF writer is built), the turntables, the
+# .glb with the skinned canonical exports where the glTF writer is built, .spz), the turntables, the
 # motion-frame previews, the contact sheet (its size) and export.json (listing them); the PLY
 # files load in e3g-render; a changed pose file in [export] pose_dir reruns export alone, and
 # with 1 thread the unchanged poses' files are the same bytes as with every CPU. Then the
-# program by hand on bad inputs (a format not built, an unknown compression, a bad pose JSON, a
+# program by hand on bad inputs (an unknown format, an unknown compression, a bad pose JSON, a
 # pose not found, a motion that is no npz, frames past the end, an avatar of another template,
 # an unknown avatar name, a preview size out of range): exit non-zero, a message naming the
 # file and key, nothing written.
@@ -48,13 +48,15 @@ EOF
 done
 export E3G_BIN_DIR="$T/bin"
 cp -r "$SRC/configs/poses" poses
-# .glb too where this build has the glTF writer (meson found tinygltf, Draco, meshoptimizer).
+# .glb too where this build has the glTF writer (meson found tinygltf, Draco, meshoptimizer),
+# and .spz.
 FORMATS=ply SKINNED=false
-if "$B/export/e3g-export" --help | grep -q '^Formats of this build: .*glb'; then
-    FORMATS="ply glb" SKINNED=true
-else
-    echo "# e3g-export has no glTF writer in this build: the .glb checks are skipped (not counted)"
-fi
+BUILT=$("$B/export/e3g-export" --help | sed -n 's/^Formats of this build: \(.*\)\.$/\1/p')
+case " $BUILT " in
+    *" glb "*) FORMATS="ply glb" SKINNED=true ;;
+    *) echo "# e3g-export has no glTF writer in this build: the .glb checks are skipped (not counted)" ;;
+esac
+case " $BUILT " in *" spz "*) FORMATS="$FORMATS spz" ;; esac
 cat >cfg.ini <<INI
 [pipeline]
 work_dir = w
@@ -107,7 +109,17 @@ check "out/ holds exactly <avatar>_<pose>.ply for 3 avatars x (2 poses + frames 
     cmp -s want.txt got.txt || { diff want.txt got.txt | show /dev/stdin; }
 check "each PLY holds one Gaussian per template triangle (21888)" sh -c "
     for f in $W/out/*.ply; do head -c 400 \"\$f\" | grep -aq '^element vertex 21888\$' || exit 1; done"
-if [ "$FORMATS" != ply ]; then
+case " $FORMATS " in *" spz "*)
+    # SPZ: a gzip stream whose header is magic NGSP, version 2, 21888 points.
+    spz_ok() {
+        for f in $W/out/*.spz; do
+            [ "$(gzip -dc "$f" | od -An -tx1 -N12 | tr -d ' \n')" = 4e4753500200000080550000 ] ||
+                { echo "# $f"; return 1; }
+        done
+    }
+    check "each .spz: gzip, magic NGSP, version 2, 21888 points" spz_ok ;;
+esac
+if [ "$SKINNED" = true ]; then
     # glTF magic, the splat extension and one point per Gaussian in the JSON chunk.
     glb_ok() {
         for f in $W/out/*.glb; do
@@ -173,8 +185,8 @@ bad() { # NAME STATUS PATTERN ARGS...: runs e3g-export $INPUTS ARGS --out bad
     check "$name: the message names it" grep -q -- "$pat" bad.log || show bad.log
     check "$name: nothing written" test ! -e bad
 }
-bad "--formats spz (not built yet)" 2 "format 'spz': the SPZ writer (export/spz.h) is not built yet" \
-    --formats "ply spz"
+bad "--formats obj" 2 "--formats: unknown format 'obj' (expected ply, glb or spz)" \
+    --formats "ply obj"
 bad "--compression zstd" 2 "--compression: unknown compression 'zstd'" --compression zstd
 printf '{"body_pse": [0]}\n' >typo.json
 bad "a pose JSON with an unknown key" 1 "typo.json: unknown key 'body_pse' (did you mean 'body_pose'?)" \
