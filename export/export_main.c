@@ -726,7 +726,7 @@ typedef struct export_run {
     e3g_preview_grid sheet;
     int sheet_tile;
     json_t *files;            /* names written, in order */
-    double t_pose, t_write;
+    double t_load, t_pose, t_write;
     int64_t posed;
 } export_run;
 
@@ -997,9 +997,10 @@ static int run_export(export_run *r, e3g_err *err)
 
 static void report(const export_run *r, double total)
 {
-    printf("export: %lld posed avatars (%d avatars x %d poses), %zu files in %.2f s: posing "
-           "%.2f s (%.1f ms each, %lld Gaussians), writing %.2f s\n", (long long)r->posed,
-           r->avatars.n, r->poses.n, json_array_size(r->files), total, r->t_pose,
+    printf("export: %lld posed avatars (%d avatars x %d poses), %zu files in %.2f s: loading "
+           "%.2f s, posing %.2f s (%.1f ms each, %lld Gaussians), writing %.2f s\n",
+           (long long)r->posed, r->avatars.n, r->poses.n, json_array_size(r->files), total,
+           r->t_load, r->t_pose,
            r->posed ? 1e3 * r->t_pose / (double)r->posed : 0.0,
            (long long)e3g_deformer_count(r->def), r->t_write);
     int64_t renders;
@@ -1060,6 +1061,7 @@ int main(int argc, char **argv)
     r.body = body, r.dense = dense, r.vol = vol, r.def = def;
     if (frame_boxes(&r, &err) != 0)
         goto done;
+    r.t_load = e3g_now() - t0;
     r.pv = e3g_previewer_new();
     r.files = json_array();
     e3g_info("%d avatars x %d poses (%d pose files, %d motion frames), %lld Gaussians each -> "

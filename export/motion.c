@@ -202,10 +202,10 @@ int e3g_frame_range_select(const e3g_frame_range *r, int64_t frames, const char 
     if (r->step < 1 || r->start < 0)
         return e3g_fail(err, "%s: frames %lld:%lld:%lld: expected START >= 0 and STEP >= 1",
                         what, (long long)r->start, (long long)r->end, (long long)r->step);
-    if (end > frames)
+    if (end > frames || r->start >= frames)
         return e3g_fail(err, "%s: frames %lld:%lld: the motion has %lld frames (0..%lld)", what,
-                        (long long)r->start, (long long)end, (long long)frames,
-                        (long long)frames - 1);
+                        (long long)r->start, (long long)(r->end < 0 ? -1 : end),
+                        (long long)frames, (long long)frames - 1);
     if (r->start >= end)
         return e3g_fail(err, "%s: frames %lld:%lld pick no frame of the %lld", what,
                         (long long)r->start, (long long)end, (long long)frames);

@@ -184,7 +184,8 @@ static void test_frame_ranges(void **state)
         free(idx);
     }
     const e3g_frame_range out[] = {{0, 11, 1}, {10, -1, 1}, {4, 4, 1}};
-    const char *why[] = {"has 10 frames", "pick no frame", "pick no frame"};
+    const char *why[] = {"frames 0:11: the motion has 10 frames",
+                         "frames 10:-1: the motion has 10 frames", "frames 4:4 pick no frame"};
     for (size_t k = 0; k < E3G_ARRAY_LEN(out); k++) {
         int64_t *idx, n;
         e3g_err err = {{0}};
