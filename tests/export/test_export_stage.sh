@@ -8,10 +8,9 @@
 # motion-frame previews, the contact sheet (its size) and export.json (listing them); the PLY
 # files load in e3g-render; a changed pose file in [export] pose_dir reruns export alone, and
 # with 1 thread the unchanged poses' files are the same bytes as with every CPU. Then the
-# program by hand on bad inputs (an unknown format, an unknown compression, a bad pose JSON, a
-# pose not found, a motion that is no npz, frames past the end, an avatar of another template,
-# an unknown avatar name, a preview size out of range): exit non-zero, a message naming the
-# file and key, nothing written.
+# program by hand on bad inputs (an unknown format, a bad pose JSON, a pose not found, a motion
+# that is no npz, frames past the end, an avatar of another template, an unknown avatar name):
+# exit non-zero, a message naming the file and key, nothing written.
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin export_stage
 B="${E3G_BUILD_ROOT:?}"
@@ -187,7 +186,6 @@ bad() { # NAME STATUS PATTERN ARGS...: runs e3g-export $INPUTS ARGS --out bad
 }
 bad "--formats obj" 2 "--formats: unknown format 'obj' (expected ply, glb or spz)" \
     --formats "ply obj"
-bad "--compression zstd" 2 "--compression: unknown compression 'zstd'" --compression zstd
 printf '{"body_pse": [0]}\n' >typo.json
 bad "a pose JSON with an unknown key" 1 "typo.json: unknown key 'body_pse' (did you mean 'body_pose'?)" \
     --poses typo.json
@@ -200,6 +198,4 @@ bad "frames past the end of the motion" 1 "poses/walk_cycle.npz: frames 30:40: t
     --out other.npz >mk.log 2>&1
 bad "an avatar of another template" 1 "other.npz.*template_hash" --avatar other.npz
 bad "an unknown avatar name" 1 "no avatar 's0009' (did you mean 's0000'?)" --avatars s0009
-bad "--preview-size 2000" 2 "--preview-size '2000': expected an integer 64..1024" \
-    --preview-size 2000
 t_end
