@@ -45,7 +45,7 @@
 #define SHEET_MAX_PIXELS (1LL << 24) /* the contact sheet's tiles shrink to stay below this */
 
 typedef struct export_args {
-    const char *config, *model, *dense, *volume, *anchors, *train, *sample, *avatar, *out;
+    const char *config, *model, *dense, *volume, *anchors, *train, *sample, *edit, *avatar, *out;
     const char *avatars, *pose_dir, *poses, *motions, *frames, *formats, *compression;
     const char *previews, *preview_size;
 } export_args;
@@ -55,7 +55,8 @@ static void formats_built(char *buf, size_t cap);
 static void usage(FILE *fp)
 {
     fputs("usage: e3g-export [--config CFG] --model BODY.npz --dense DENSE.npz --volume SKIN.npz\n"
-          "                  --anchors ANCHORS.npz (--train DIR | --sample DIR | --avatar A.npz)...\n"
+          "                  --anchors ANCHORS.npz (--train DIR | --sample DIR | --edit DIR |\n"
+          "                  --avatar A.npz)...\n"
           "                  --out DIR [--avatars SEL] [--pose-dir DIR] [--poses LIST]\n"
           "                  [--motions LIST] [--frames START:END:STEP] [--formats LIST]\n"
           "                  [--compression NAME] [--previews LIST] [--preview-size N]\n"
@@ -72,8 +73,9 @@ static void usage(FILE *fp)
           "  <avatar>_skinned.glb    [export] skinned: the canonical pose with a skin\n"
           "  export.json             the avatars, poses, formats and files written\n"
           "Avatars: --train DIR (DIR/fit/<id>.npz, named <id>), --sample DIR (DIR/<k>.npz,\n"
-          "named sample<k>), or --avatar A.npz alone (named by its file); --avatars picks from\n"
-          "the folders: all, fit, sample or names (\"s0000 sample0001\"). Poses: --poses names\n"
+          "named sample<k>), --edit DIR (DIR/<name>.npz, the edit stage's), or --avatar A.npz\n"
+          "alone (named by its file); --avatars picks from the folders: all, fit, sample, edit\n"
+          "or names (\"s0000 sample0001\"). Poses: --poses names\n"
           "pose_dir/<name>.json files (SMPL-X parameters as `e3g-body pose` reads them) or\n"
           "paths; --motions names pose_dir/<name>.npz AMASS-style SMPL-X motions (poses (N,165),\n"
           "trans (N,3), betas, mocap_frame_rate) or paths, whose frames --frames picks (END\n"
@@ -100,6 +102,7 @@ static int parse_args(int argc, char **argv, export_args *a)
         {"--anchors", E3G_CLI_VALUE, .value = &a->anchors},
         {"--train", E3G_CLI_VALUE, .value = &a->train},
         {"--sample", E3G_CLI_VALUE, .value = &a->sample},
+        {"--edit", E3G_CLI_VALUE, .value = &a->edit},
         {"--avatar", E3G_CLI_VALUE, .value = &a->avatar},
         {"--out", E3G_CLI_VALUE, .value = &a->out},
         {"--avatars", E3G_CLI_VALUE, .value = &a->avatars},
@@ -122,9 +125,9 @@ static int parse_args(int argc, char **argv, export_args *a)
     for (size_t i = 0; i < E3G_ARRAY_LEN(need); i++)
         if (!need[i][1])
             return e3g_cli_usage_error(&cli, "%s is required", need[i][0]);
-    if (!a->train && !a->sample && !a->avatar)
-        return e3g_cli_usage_error(&cli, "no avatars: give --train DIR, --sample DIR or "
-                                   "--avatar A.npz");
+    if (!a->train && !a->sample && !a->edit && !a->avatar)
+        return e3g_cli_usage_error(&cli, "no avatars: give --train DIR, --sample DIR, --edit DIR "
+                                   "or --avatar A.npz");
     return -1;
 }
 
@@ -429,7 +432,7 @@ static int settings_from(const e3g_config *cfg, const export_args *a, export_set
 typedef struct export_avatar {
     char name[NAME_CAP];
     char path[PATH_CAP + NAME_CAP + 8];
-    int from_fit;          /* 1: train/fit, 0: sample/ or --avatar */
+    int source;            /* SRC_* */
     e3g_avatar *a;
 } export_avatar;
 
@@ -474,32 +477,52 @@ static int list_npz(const char *dir, words *out, e3g_err *err)
     return 0;
 }
 
-static void avatar_add(avatar_list *l, const char *name, const char *path, int from_fit)
+static void avatar_add(avatar_list *l, const char *name, const char *path, int source)
 {
     l->v = e3g_realloc(l->v, (size_t)(l->n + 1) * sizeof *l->v);
     export_avatar *e = &l->v[l->n++];
     memset(e, 0, sizeof *e);
     snprintf(e->name, sizeof e->name, "%s", name);
     snprintf(e->path, sizeof e->path, "%s", path);
-    e->from_fit = from_fit;
+    e->source = source;
 }
 
-/* Every avatar file the folders hold: train/fit/<id>.npz as <id>, sample/<k>.npz as sample<k>. */
+/* Where avatar files come from: the folders (train/fit/<id>.npz as <id>, sample/<k>.npz as
+ * sample<k>, edit/<name>.npz as <name>) and --avatar. */
+enum { SRC_FIT, SRC_SAMPLE, SRC_EDIT, SRC_FILE };
+static const char *const source_word[] = {"fit", "sample", "edit"};
+
+/* The folder of a source ("" when not given), into dir. */
+static void source_dir(const export_args *a, int src, char *dir, size_t cap)
+{
+    const char *root = src == SRC_FIT ? a->train : src == SRC_SAMPLE ? a->sample : a->edit;
+    if (!root)
+        dir[0] = '\0';
+    else
+        snprintf(dir, cap, src == SRC_FIT ? "%s/fit" : "%s", root);
+}
+
 static int avatars_found(const export_args *a, avatar_list *l, e3g_err *err)
 {
     char dir[PATH_CAP], path[PATH_CAP + NAME_CAP], name[NAME_CAP];
-    for (int from_fit = 1; from_fit >= 0; from_fit--) {
-        const char *root = from_fit ? a->train : a->sample;
-        if (!root)
-            continue;
-        snprintf(dir, sizeof dir, from_fit ? "%s/fit" : "%s", root);
+    for (int src = SRC_FIT; src <= SRC_EDIT; src++) {
+        source_dir(a, src, dir, sizeof dir);
         words f;
-        if (list_npz(dir, &f, err) != 0)
-            return -1;
+        if (!*dir || list_npz(dir, &f, err) != 0) {
+            if (*dir)
+                return -1;
+            continue;
+        }
         for (int i = 0; i < f.n; i++) {
             snprintf(path, sizeof path, "%s/%s.npz", dir, f.w[i]);
-            snprintf(name, sizeof name, "%s%s", from_fit ? "" : "sample", f.w[i]);
-            avatar_add(l, name, path, from_fit);
+            snprintf(name, sizeof name, "%s%s", src == SRC_SAMPLE ? "sample" : "", f.w[i]);
+            for (int k = 0; k < l->n; k++)
+                if (strcmp(l->v[k].name, name) == 0) {
+                    words_free(&f);
+                    return e3g_fail(err, "%s and %s both name avatar '%s' (output names must be "
+                                    "unique: rename the edit)", l->v[k].path, path, name);
+                }
+            avatar_add(l, name, path, src);
         }
         words_free(&f);
     }
@@ -514,7 +537,7 @@ static int avatars_select(const export_args *a, const char *sel, avatar_list *ou
         const char *slash = strrchr(a->avatar, '/'), *base = slash ? slash + 1 : a->avatar;
         char name[NAME_CAP];
         snprintf(name, sizeof name, "%.*s", (int)strcspn(base, "."), base);
-        avatar_add(out, name, a->avatar, 0);
+        avatar_add(out, name, a->avatar, SRC_FILE);
         return 0;
     }
     avatar_list all = {0};
@@ -525,11 +548,12 @@ static int avatars_select(const export_args *a, const char *sel, avatar_list *ou
     int rc = 0;
     char *pick = e3g_calloc((size_t)all.n + 1, 1);
     for (int i = 0; i < w.n && rc == 0; i++) {
-        int any = 0;
+        int any = 0, src = -1;
+        for (int k = 0; k < 3; k++)
+            if (strcmp(w.w[i], source_word[k]) == 0)
+                src = k;
         for (int k = 0; k < all.n; k++) {
-            int m = strcmp(w.w[i], "all") == 0 ||
-                    (strcmp(w.w[i], "fit") == 0 && all.v[k].from_fit) ||
-                    (strcmp(w.w[i], "sample") == 0 && !all.v[k].from_fit) ||
+            int m = strcmp(w.w[i], "all") == 0 || src == all.v[k].source ||
                     strcmp(w.w[i], all.v[k].name) == 0;
             pick[k] |= (char)m, any |= m;
         }
@@ -539,24 +563,30 @@ static int avatars_select(const export_args *a, const char *sel, avatar_list *ou
         for (int k = 0; k < all.n; k++)
             names[k] = all.v[k].name;
         const char *near = e3g_suggest(w.w[i], names, (size_t)all.n);
-        if (strcmp(w.w[i], "all") == 0 || strcmp(w.w[i], "fit") == 0 ||
-            strcmp(w.w[i], "sample") == 0)
-            rc = e3g_fail(err, "avatars '%s': no avatar files in %s%s%s%s%s (train and sample "
-                          "write them)", w.w[i], a->train ? a->train : "",
-                          a->train ? "/fit" : "", a->train && a->sample ? " or " : "",
-                          a->sample ? a->sample : "", a->train || a->sample ? "" : "(no folder)");
-        else if (near)
+        char dir[PATH_CAP];
+        if (src >= 0) {
+            source_dir(a, src, dir, sizeof dir);
+            rc = e3g_fail(err, "avatars '%s': no avatar files in %s", w.w[i],
+                          *dir ? dir : src == SRC_FIT ? "(no --train folder)"
+                                 : src == SRC_SAMPLE ? "(no --sample folder)"
+                                                     : "(no --edit folder)");
+        } else if (strcmp(w.w[i], "all") == 0) {
+            rc = e3g_fail(err, "avatars 'all': no avatar files in the folders given (train/fit, "
+                          "sample, edit)");
+        } else if (near) {
             rc = e3g_fail(err, "avatars: no avatar '%s' (did you mean '%s'?)", w.w[i], near);
-        else
+        } else {
             rc = e3g_fail(err, "avatars: no avatar '%s' (%d avatar files found%s%s)", w.w[i],
                           all.n, all.n ? ", the first " : "", all.n ? all.v[0].name : "");
+        }
         free(names);
     }
     if (rc == 0 && w.n == 0)
-        rc = e3g_fail(err, "avatars: empty selection (expected all, fit, sample or names)");
+        rc = e3g_fail(err, "avatars: empty selection (expected all, fit, sample, edit or "
+                      "names)");
     for (int k = 0; rc == 0 && k < all.n; k++)
         if (pick[k])
-            avatar_add(out, all.v[k].name, all.v[k].path, all.v[k].from_fit);
+            avatar_add(out, all.v[k].name, all.v[k].path, all.v[k].source);
     free(pick);
     words_free(&w);
     avatars_free(&all);

@@ -119,6 +119,7 @@ unit_tests = {
   'export/test_pose' : [export_pose_dep, train_dep, bake_dep, testsynth_dep],
   'export/test_motion' : [export_pose_dep, testartifact_dep],
   'export/test_spz' : [spz_dep, testspz_dep],
+  'edit/test_edit' : [edit_dep, bake_dep, testsynth_dep],
 }
 if cmocka_dep.found()
   foreach path, deps : unit_tests
@@ -150,6 +151,9 @@ stage_tests = {
   'sample_stage' : ['train/test_sample_stage.sh', 300,
                     [e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe, e3g_views_exe,
                      e3g_train_exe, e3g_sample_exe]],
+  'edit_stage' : ['edit/test_edit_stage.sh', 300,
+                  [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe,
+                   e3g_views_exe, e3g_train_exe, e3g_edit_exe]],
   # export_make_avatar (tests/export/make_avatar.c): avatar files from the anchors, no training
   'export_stage' : ['export/test_export_stage.sh', 300,
                     [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_export_exe,
