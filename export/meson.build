@@ -23,3 +23,21 @@ else
 endif
 
 # --- posing, motions, previews and the e3g-export program ---
+# e3g_export_pose: posing avatar files (pose.c), motions (motion.c) and previews (preview.c) on
+# core/body and core/splat alone: no neural network (train/nn) is linked into e3g-export.
+export_pose_lib = static_library('e3g_export_pose', files('pose.c', 'motion.c', 'preview.c'),
+  dependencies : [body_dep, splat_dep, image_dep, camera_dep, io_dep])
+export_pose_dep = declare_dependency(link_with : export_pose_lib,
+  include_directories : include_directories('.'),
+  dependencies : [body_dep, splat_dep, image_dep, camera_dep, io_dep])
+# The writers: each one found is linked and named to export_main.c (E3G_HAVE_<FORMAT>); one that
+# is not (its libraries missing) is a clear error when a config asks for its format.
+export_writer_deps = [spz_dep]
+export_c_args = ['-DE3G_HAVE_SPZ']
+if not is_disabler(glb_dep)
+  export_writer_deps += [glb_dep]
+  export_c_args += ['-DE3G_HAVE_GLB']
+endif
+e3g_export_exe = executable('e3g-export', 'export_main.c',
+  dependencies : [export_pose_dep] + export_writer_deps, c_args : export_c_args)
+stage_programs += {'e3g-export' : e3g_export_exe}

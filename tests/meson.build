@@ -116,6 +116,8 @@ unit_tests = {
   'train/test_sample' : [sample_dep, bake_dep, testsynth_dep],
   'train/nn/test_nn_fast' : [nn_dep],
   'export/test_glb' : [glb_dep],
+  'export/test_pose' : [export_pose_dep, train_dep, bake_dep, testsynth_dep],
+  'export/test_motion' : [export_pose_dep, testartifact_dep],
   'export/test_spz' : [spz_dep, testspz_dep],
   'edit/test_edit' : [edit_dep, bake_dep, testsynth_dep],
 }
@@ -152,6 +154,13 @@ stage_tests = {
   'edit_stage' : ['edit/test_edit_stage.sh', 300,
                   [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_scans_exe,
                    e3g_views_exe, e3g_train_exe, e3g_edit_exe]],
+  # export_make_avatar (tests/export/make_avatar.c): avatar files from the anchors, no training
+  'export_stage' : ['export/test_export_stage.sh', 300,
+                    [e3gen_exe, e3g_body_exe, e3g_subdiv_exe, e3g_bake_exe, e3g_export_exe,
+                     e3g_render_exe,
+                     executable('export_make_avatar', 'export/make_avatar.c',
+                                dependencies : [body_dep, testutil_dep],
+                                build_by_default : false)]],
 }
 foreach name, t : stage_tests
   test(name, find_program(t[0]), suite : 'stage', env : test_env, timeout : t[1],
