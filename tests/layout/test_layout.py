@@ -37,6 +37,8 @@ LIBS = {
     "train": (["train/nn", "core/io", "core/body", "core/splat", "core/image", "core/camera"],
               ["mpi"]),
     "edit": (["train", "core/geom"], []),
+    "export": (["core/body", "core/splat", "core/image", "core/camera", "core/io"],
+               ["tinygltf", "draco", "meshoptimizer"]),
     "tools": (["core/splat", "core/io", "core/image", "core/camera"], []),
     "pipeline": (["core/base"], []),
 }
