@@ -75,9 +75,9 @@ static uint32_t get_u32(const unsigned char *p)
 
 static int check_input(const e3g_gaussians *g, int *sh_degree, e3g_err *err)
 {
-    if (g->cov3)
-        return e3g_fail(err, "SPZ: the Gaussians carry precomputed covariances (cov3); SPZ stores "
-                             "scale and rotation: convert the covariances first");
+    if (g->cov3 && (!g->scale || !g->rot))
+        return e3g_fail(err, "SPZ: the Gaussians carry only precomputed covariances (cov3); SPZ "
+                             "stores scale and rotation: convert the covariances first");
     if (!g->pos || !g->scale || !g->rot || !g->opacity || !g->rgb)
         return e3g_fail(err, "SPZ: the Gaussians lack one of pos, scale, rot, opacity, rgb");
     if (g->n < 0 || g->n > E3G_SPZ_MAX_POINTS)

@@ -458,6 +458,11 @@ static int parse_descr(hcur *c, npy_hdr *h)
         h->is_object = 1;
         return 0;
     }
+    /* numpy strings ('<U7', '|S4': e.g. AMASS's gender): never numbers, skipped like objects */
+    if ((t[0] == 'U' || t[0] == 'S') && t[1] && strspn(t + 1, "0123456789") == strlen(t + 1)) {
+        h->is_object = 1;
+        return 0;
+    }
     for (size_t i = 0; i < E3G_ARRAY_LEN(dtype_info); i++) {
         if (strcmp(t, dtype_info[i].name + 1) != 0)
             continue;
@@ -709,7 +714,7 @@ int e3g_npy_parse(const void *buf, size_t n, const char *file, const char *name,
     if (rc == NPY_OK)
         return 0;
     if (rc == NPY_OBJECT)
-        e3g_fail(err, "%s: array '%s': expected a numeric dtype, got object ('|O'): pickled "
+        e3g_fail(err, "%s: array '%s': expected a numeric dtype, got object ('|O') or string data: pickled "
                       "data is never loaded", file, name);
     memset(out, 0, sizeof *out);
     return -1;
@@ -1593,7 +1598,7 @@ static int fetch(const e3g_npz *z, const char *name, int ndim, int64_t *shape,
     *out = NULL;
     if (!a) {
         if (z && name && is_skipped(z, name))
-            return e3g_fail(err, "%s: array '%s': expected a numeric dtype, got object ('|O'); "
+            return e3g_fail(err, "%s: array '%s': expected a numeric dtype, got object ('|O') or string data; "
                                  "pickled arrays are never loaded", file, name);
         return e3g_fail(err, "%s: missing array '%s'", file, name ? name : "(null)");
     }

@@ -470,7 +470,9 @@ static void test_encode_errors(void **state)
         case 1: g->opacity[7] = 1.5f; break;
         case 2: g->scale[3 * 7 + 1] = -1; break;
         case 3: memset(g->rot + 4 * 7, 0, 4 * sizeof(float)); break;
-        case 4: e3g_gaussians_alloc_cov3(g); break;
+        case 4: /* covariances alone (with scale and rotation too, cov3 is ignored) */
+            e3g_gaussians_alloc_cov3(g), free(g->rot), g->rot = NULL;
+            break;
         case 5: g->sh_rest_count = 5, g->sh_rest = e3g_calloc(50, sizeof(float)); break;
         case 6: o.version = 4; break;
         }

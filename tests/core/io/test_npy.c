@@ -324,9 +324,11 @@ static void test_numpy_npz_objects(void **state)
     check_formula(e3g_npz_get(z, "nums"), E3G_I4, 1, sn);
     check_formula(e3g_npz_get(z, "more"), E3G_F8, 2, sm);
     assert_null(e3g_npz_get(z, "obj"));
-    assert_int_equal(z->skipped_count, 2);
+    assert_int_equal(z->skipped_count, 4);
     assert_string_equal(z->skipped[0], "obj");
-    assert_string_equal(z->skipped[1], "README.txt");
+    assert_string_equal(z->skipped[1], "gender");   /* numpy strings: skipped like objects */
+    assert_string_equal(z->skipped[2], "kind");
+    assert_string_equal(z->skipped[3], "README.txt");
     double *v = (double *)1;
     int64_t shape[1] = {-1};
     assert_int_equal(e3g_npz_get_f64(z, "obj", 1, shape, &v, &err), -1);
