@@ -125,6 +125,7 @@ int e3g_fit_config_from(const e3g_config *cfg, e3g_fit_config *c, e3g_err *err)
     c->beta_end = get_float(cfg, "beta_end");
     c->diffusion_weight = get_float(cfg, "diffusion_weight");
     c->prior_code_weight = get_float(cfg, "prior_code_weight");
+    c->code_stats_momentum = get_float(cfg, "code_stats_momentum");
     c->ema_kimg = get_float(cfg, "ema_kimg");
     c->ema_rampup = get_float(cfg, "ema_rampup");
     get_int(cfg, "prior_iterations", &c->prior_iterations);
@@ -438,6 +439,7 @@ e3g_fit *e3g_fit_new(const e3g_fit_config *c, const e3g_fit_inputs *in, const ch
                        c->code_size, c->seed, err);
     if (!f->am)
         goto fail;
+    f->am->nt.momentum = c->code_stats_momentum;
     e3g_nn_adam_config ac;
     e3g_nn_adam_config_default(&ac);
     f->adam = e3g_nn_adam_create(f->am->P, &ac);

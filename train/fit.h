@@ -49,6 +49,7 @@ typedef struct e3g_fit_config {
     int unet_warmup;           /* 500 */
     int diffusion_T; float beta_start, beta_end;    /* 1000, 1e-4, 2e-2 */
     float diffusion_weight;    /* 20 (x 0.5 x sqrt(a (1 - a))) */
+    float code_stats_momentum; /* of the normalised tanh's running statistics; paper 0.001 */
     float prior_code_weight;   /* factor on the diffusion gradient reaching the codes; paper 1 */
     float ema_kimg, ema_rampup;                      /* 4, 0.05 */
     int prior_iterations;      /* diffusion-only iterations after the fitting loop */

@@ -176,6 +176,9 @@ const e3g_cfg_key e3g_config_schema[] = {
      "last beta of the linear schedule; paper: 0.02"},
     {"train", "diffusion_weight", E3G_CFG_FLOAT, "20", 0.0, 1e6, NULL,
      "scale of the SNR-weighted v-prediction loss (times 0.5 and sqrt(a (1 - a))); paper: 20"},
+    {"train", "code_stats_momentum", E3G_CFG_FLOAT, "0.001", 0.0, 1.0, NULL,
+     "momentum of the normalised tanh's running mean and variance of the codes (its std 0.5 "
+     "holds once they have caught up); paper: 0.001"},
     {"train", "prior_code_weight", E3G_CFG_FLOAT, "1", 0.0, 1e6, NULL,
      "factor on the diffusion gradient that reaches the codes (the UNet's is unchanged); "
      "1: the reference's single stage; 0: codes fitted by rendering alone; paper: 1"},
