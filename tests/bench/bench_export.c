@@ -46,6 +46,8 @@
 #define PATH_CAP 4096
 #define MAX_VARIANTS 48
 
+static int b_keep; /* E3G_BENCH_EXPORT_KEEP: the files stay (the first avatar's are overwritten) */
+
 /* ---- variants: a format and its settings; the figures summed over avatars ----------------- */
 
 typedef enum { FMT_PLY, FMT_GLB, FMT_SPZ } fmt_kind;
@@ -65,7 +67,7 @@ typedef struct variant {
 typedef struct bench {
     variant v[MAX_VARIANTS];
     int n;
-    char tmp[64];
+    char tmp[PATH_CAP - 256];
 } bench;
 
 static variant *variant_add(bench *b, const char *name, fmt_kind kind)
@@ -174,6 +176,14 @@ static void variants_default(bench *b)
         glb_defaults(&variant_add(b, glb[i].name, FMT_GLB)->glb, glb[i].c);
     variant_add(b, "spz", FMT_SPZ);
     variant_add(b, "spz_v3", FMT_SPZ)->spz.version = 3;
+    /* The smallest settings found that keep >= 40 dB on the avatar's pixels and in the head
+     * close-up (2 fitted avatars of the default run, walk pose): meshopt misses 11 B even without
+     * COLOR_0; draco without COLOR_0; SPZ with 9 fractional bits (2 mm positions). */
+    static const char *const tuned[] = {"glb-meshopt:pos=10,rot=6,scale=5,sh=5,color=0",
+                                        "glb-draco:dpos=12,dgen=7,color=0", "spz:frac=9"};
+    for (size_t i = 0; i < E3G_ARRAY_LEN(tuned); i++)
+        if (variant_parse(b, tuned[i]) != 0)
+            exit(2);
 }
 
 /* ---- reading a .glb back: the JSON, the BIN chunk, accessors, meshopt and Draco views ----- */
@@ -490,7 +500,8 @@ static int run_variant(variant *v, e3g_previewer *pv, const scene *sc, const e3g
     if (rc == 0)
         rc = score(v, pv, sc, d, err);
     e3g_gaussians_free(d);
-    remove(path);
+    if (!b_keep)
+        remove(path);
     v->runs++;
     return rc;
 }
@@ -740,8 +751,15 @@ int main(int argc, char **argv)
         fprintf(stderr, "bench_export: %s: %s\n", pose_path, err.msg);
         return 1;
     }
-    snprintf(b->tmp, sizeof b->tmp, "/tmp/bench_export.XXXXXX");
-    if (!mkdtemp(b->tmp)) {
+    const char *keep = getenv("E3G_BENCH_EXPORT_KEEP");
+    b_keep = keep && *keep;
+    if (b_keep) {
+        snprintf(b->tmp, sizeof b->tmp, "%s", keep);
+        if (e3g_mkdirs(b->tmp, &err) != 0) {
+            fprintf(stderr, "bench_export: E3G_BENCH_EXPORT_KEEP: %s\n", err.msg);
+            return 1;
+        }
+    } else if (snprintf(b->tmp, sizeof b->tmp, "/tmp/bench_export.XXXXXX"), !mkdtemp(b->tmp)) {
         fprintf(stderr, "bench_export: cannot make a temporary folder\n");
         return 1;
     }
@@ -796,6 +814,8 @@ int main(int argc, char **argv)
         printf("export_load: %.2f s\n", t_load);
         printf("export_pose: %.1f ms\n", 1e3 * t_pose / navatars);
         printf("export_render: %.1f ms\n", renders ? 1e3 * rsec / (double)renders : 0.0);
+        if (have_anchor)
+            printf("splat_transform_avatars: 1 avatars\n");
         print_results(b);
         if (!have_anchor)
             printf("splat_transform: skipped (node or %s missing: `./e3gen test` installs the npm "
@@ -803,7 +823,8 @@ int main(int argc, char **argv)
     }
     for (int k = 0; k <= NVIEWS; k++)
         free(sc.ref[k]);
-    e3g_rmtree(b->tmp, &(e3g_err){{0}});
+    if (!keep || !*keep)
+        e3g_rmtree(b->tmp, &(e3g_err){{0}});
     e3g_previewer_free(pv);
     e3g_deform_pose_release(&dp);
     for (int i = 0; i < navatars; i++)
