@@ -12,8 +12,9 @@
  * Env: E3G_BENCH_AVATARS (how many fitted avatars, default 2), E3G_BENCH_POSE (a pose file,
  * default configs/poses/walk.json of the sources), E3G_BENCH_EXPORT_VARIANTS (extra variants,
  * e.g. "glb-meshopt:pos=12,rot=8,scale=6,sh=6,color=0 spz:version=3,frac=10"),
- * E3G_NPM_MODULES (default <build>/npm/node_modules). Prints `name: value unit` lines; without
- * the work folder's files one `skipped` line. Not part of the test suite. */
+ * E3G_NPM_MODULES (default <build>/npm/node_modules), E3G_BENCH_EXPORT_KEEP=DIR (write the
+ * files there and keep them). Prints `name: value unit` lines; without the work folder's files
+ * one `skipped` line. Not part of the test suite. It does not check engines (tests/export does). */
 #include "avatar.h"
 #include "body.h"
 #include "config.h"
