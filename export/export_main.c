@@ -195,6 +195,7 @@ typedef struct glb_settings {
     int position_bits, rotation_bits, scale_bits, sh_bits;  /* meshopt */
     int draco_position_bits, draco_generic_bits;
     int color_fallback;
+    int spz_fractional_bits;   /* [export] spz_fractional_bits (the .spz writer's) */
 } glb_settings;
 
 struct export_settings {
@@ -233,16 +234,14 @@ static int write_glb(const char *path, const e3g_gaussians *g, const export_sett
 #endif
 
 #ifdef E3G_HAVE_SPZ
-/* SPZ version 2 (the one every reader the project checks loads), our world axes as SPZ's RUB. */
+/* SPZ version 2 (the one every reader the project checks loads), our world axes as SPZ's RUB,
+ * positions with [export] spz_fractional_bits. */
 static int write_spz(const char *path, const e3g_gaussians *g, const export_settings *s,
                      e3g_err *err)
 {
-    (void)s;
-    /* The writer takes scale and rotation; our sets also carry train's cov3, which it refuses
-     * (the scale and rotation are its eigendecomposition: the same Gaussians). */
-    e3g_gaussians view = *g;
-    view.cov3 = NULL;
-    return e3g_spz_save(path, &view, err);
+    /* The writer takes scale and rotation (train's cov3 beside them is their product) */
+    e3g_spz_opts o = {.version = 2, .fractional_bits = s->glb.spz_fractional_bits};
+    return e3g_spz_save_opts(path, g, &o, err);
 }
 #endif
 
@@ -395,6 +394,7 @@ static int settings_from(const e3g_config *cfg, const export_args *a, export_set
         .draco_position_bits = (int)e3g_config_int(cfg, "export", "draco_position_bits"),
         .draco_generic_bits = (int)e3g_config_int(cfg, "export", "draco_generic_bits"),
         .color_fallback = e3g_config_bool(cfg, "export", "color_fallback"),
+        .spz_fractional_bits = (int)e3g_config_int(cfg, "export", "spz_fractional_bits"),
     };
     s->skinned = e3g_config_bool(cfg, "export", "skinned");
     s->skinned_body = e3g_config_bool(cfg, "export", "skinned_body");

@@ -268,6 +268,9 @@ const e3g_cfg_key e3g_config_schema[] = {
      "draco .glb: quantisation bits of the positions"},
     {"export", "draco_generic_bits", E3G_CFG_INT, "7", 1, 30, NULL,
      "draco .glb: quantisation bits of rotation, scale, opacity and colour"},
+    {"export", "spz_fractional_bits", E3G_CFG_INT, "9", 1, 23, NULL,
+     ".spz: fractional bits of the 24-bit fixed-point positions (9: steps of 2 mm, 10.7 bytes "
+     "per Gaussian at 45 dB on the default avatars; SPZ's own default 12: 0.24 mm, 12.5 bytes)"},
     {"export", "color_fallback", E3G_CFG_BOOL, "true", 0, 0, NULL,
      ".glb: also write COLOR_0 (rgb, opacity) for viewers without Gaussian splats"},
     {"export", "skinned", E3G_CFG_BOOL, "false", 0, 0, NULL,

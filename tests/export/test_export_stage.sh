@@ -109,14 +109,15 @@ check "out/ holds exactly <avatar>_<pose>.ply for 3 avatars x (2 poses + frames 
 check "each PLY holds one Gaussian per template triangle (21888)" sh -c "
     for f in $W/out/*.ply; do head -c 400 \"\$f\" | grep -aq '^element vertex 21888\$' || exit 1; done"
 case " $FORMATS " in *" spz "*)
-    # SPZ: a gzip stream whose header is magic NGSP, version 2, 21888 points.
+    # SPZ: a gzip stream whose header is magic NGSP, version 2, 21888 points, SH degree 0 and
+    # the 9 fractional position bits of [export] spz_fractional_bits' default.
     spz_ok() {
         for f in $W/out/*.spz; do
-            [ "$(gzip -dc "$f" | od -An -tx1 -N12 | tr -d ' \n')" = 4e4753500200000080550000 ] ||
+            [ "$(gzip -dc "$f" | od -An -tx1 -N14 | tr -d ' \n')" = 4e47535002000000805500000009 ] ||
                 { echo "# $f"; return 1; }
         done
     }
-    check "each .spz: gzip, magic NGSP, version 2, 21888 points" spz_ok ;;
+    check "each .spz: gzip, magic NGSP, version 2, 21888 points, SH 0, 9 fractional bits" spz_ok ;;
 esac
 if [ "$SKINNED" = true ]; then
     # glTF magic, the splat extension and one point per Gaussian in the JSON chunk.
