@@ -1,14 +1,15 @@
 /* glb.c — the .glb writer of glb.h: checks the Gaussians, turns them into the glTF attributes of
  * KHR_gaussian_splatting (quaternions w,x,y,z -> x,y,z,w, rgb -> SH dc and a COLOR_0 fallback),
  * quantises them for the chosen compression, compresses (meshoptimizer's C API here, Draco through
- * draco_bridge), lets gltf_bridge write the JSON and packs the GLB container. Also the skin: joint
- * nodes from bind transforms, inverse binds, top-4 weights, the Draco body mesh.
- * It does not pose Gaussians or read avatar files (export/ posing code does), nor write SPZ. */
+ * draco_bridge; SPZ through export/spz.h), lets gltf_bridge write the JSON and packs the GLB
+ * container. Also the skin: joint nodes from bind transforms, inverse binds, top-4 weights, the
+ * Draco body mesh. It does not pose Gaussians or read avatar files (export/ posing code does). */
 #include "glb.h"
 
 #include "draco_bridge.h"
 #include "fsutil.h"
 #include "gltf_bridge.h"
+#include "spz.h"
 
 #include <math.h>
 #include <meshoptimizer.h>
@@ -314,6 +315,7 @@ typedef struct doc {
     uint8_t *bin;                 /* buffer 0: the GLB BIN chunk */
     size_t nbin, cap;
     int meshopt;                  /* vertex views go through EXT_meshopt_compression */
+    int spz_view;                 /* spz: the bufferView of the SPZ stream, else -1 */
     size_t fallback_len;          /* buffer 1 (meshopt): the uncompressed layout, no data */
     e3g_gltf_view views[MAX_ITEMS];
     int nviews;
@@ -742,6 +744,81 @@ static int splat_draco(doc *d, const splats *s, const e3g_glb_options *o, e3g_er
     return rc;
 }
 
+/* spz: one SPZ stream (version 2, the one KHR_gaussian_splatting_compression_spz_2 names; glTF's
+ * LUF axes stored as SPZ's RUB, as the extension asks) in a bufferView the splat extension points
+ * to; the attributes are accessors without bufferView, typed as decoded (float) with count n.
+ * POSITION's min / max are those of the decoded positions (what a reader gets back). Skin
+ * attributes, which SPZ cannot hold, stay plain byte accessors. */
+static int splat_spz(doc *d, const e3g_gaussians *g, const splats *s, const e3g_glb_options *o,
+                     e3g_err *err)
+{
+    const int64_t n = s->n;
+    float *rot = e3g_malloc((size_t)n * 4 * sizeof(float));
+    for (int64_t i = 0; i < n; i++) {  /* x y z w (w >= 0) -> w x y z */
+        rot[i * 4] = s->quat[i * 4 + 3];
+        memcpy(rot + i * 4 + 1, s->quat + i * 4, 3 * sizeof(float));
+    }
+    const e3g_gaussians v = {.n = n, .pos = s->pos, .scale = s->scale, .rot = rot,
+                             .opacity = s->opacity, .rgb = g->rgb,
+                             .sh_rest_count = g->sh_rest_count, .sh_rest = g->sh_rest};
+    const e3g_spz_opts so = {.version = 2, .gltf_axes = 1};
+    void *blob = NULL;
+    size_t blen = 0;
+    e3g_gaussians *dec = NULL;
+    int rc = e3g_spz_encode_opts(&v, &so, &blob, &blen, err);
+    free(rot);
+    if (rc == 0)
+        rc = e3g_spz_decode_opts(blob, blen, "the SPZ stream just encoded", 1, &dec, NULL, err);
+    if (rc < 0) {
+        free(blob);
+        return e3g_failwrap(err, "spz");
+    }
+    d->spz_view = doc_view(d, doc_append(d, blob, blen), blen, 0, 0);
+    free(blob);
+    const int pa = doc_accessor(d, -1, E3G_GLTF_FLOAT, 0, n, "VEC3");
+    doc_attr(d, 0, "POSITION", pa);
+    e3g_gltf_accessor *A = &d->acc[pa];
+    A->nminmax = 3;
+    for (int k = 0; k < 3; k++) {
+        A->min[k] = HUGE_VAL;
+        A->max[k] = -HUGE_VAL;
+    }
+    for (int64_t i = 0; i < n; i++)
+        for (int k = 0; k < 3; k++) {
+            const double p = dec->pos[i * 3 + k];
+            A->min[k] = p < A->min[k] ? p : A->min[k];
+            A->max[k] = p > A->max[k] ? p : A->max[k];
+        }
+    e3g_gaussians_free(dec);
+    doc_attr(d, 0, "KHR_gaussian_splatting:ROTATION",
+             doc_accessor(d, -1, E3G_GLTF_FLOAT, 0, n, "VEC4"));
+    doc_attr(d, 0, "KHR_gaussian_splatting:SCALE",
+             doc_accessor(d, -1, E3G_GLTF_FLOAT, 0, n, "VEC3"));
+    doc_attr(d, 0, "KHR_gaussian_splatting:OPACITY",
+             doc_accessor(d, -1, E3G_GLTF_FLOAT, 0, n, "SCALAR"));
+    doc_attr(d, 0, "KHR_gaussian_splatting:SH_DEGREE_0_COEF_0",
+             doc_accessor(d, -1, E3G_GLTF_FLOAT, 0, n, "VEC3"));
+    for (int k = 0; k < s->sh_coefs; k++) {
+        char name[64];
+        sh_attr_name(k, name, sizeof name);
+        doc_attr(d, 0, name, doc_accessor(d, -1, E3G_GLTF_FLOAT, 0, n, "VEC3"));
+    }
+    if (o->color_fallback)
+        doc_attr(d, 0, "COLOR_0", doc_accessor(d, -1, E3G_GLTF_FLOAT, 0, n, "VEC4"));
+    if (s->joints) {
+        const int wide = o->skin->n_joints > 256;
+        uint8_t *w8 = e3g_malloc((size_t)n * 4);
+        void *jb = e3g_malloc((size_t)n * (wide ? 8 : 4));
+        skin_bytes(s->joints, s->weights, n, !wide, w8, jb);
+        add_stream(d, 0, "JOINTS_0", jb, n, wide ? 8 : 4,
+                   wide ? E3G_GLTF_UNSIGNED_SHORT : E3G_GLTF_UNSIGNED_BYTE, 0, "VEC4", NULL);
+        add_stream(d, 0, "WEIGHTS_0", w8, n, 4, E3G_GLTF_UNSIGNED_BYTE, 1, "VEC4", NULL);
+        free(jb);
+        free(w8);
+    }
+    return 0;
+}
+
 /* The dense body: mesh 1, a Draco-compressed skinned triangle mesh. */
 static int body_draco(doc *d, const e3g_glb_skin *sk, const e3g_glb_options *o, int *indices,
                       e3g_err *err)
@@ -869,9 +946,6 @@ static int check_options(const e3g_glb_options *o, e3g_err *err)
 {
     if ((unsigned)o->compression > E3G_GLB_SPZ)
         return e3g_fail(err, "options: compression %d unknown", (int)o->compression);
-    if (o->compression == E3G_GLB_SPZ)
-        return e3g_fail(err, "options: compression 'spz' (KHR_gaussian_splatting_compression_"
-                        "spz_2) is not implemented yet; use meshopt, quantized, draco or none");
     if (!range_ok(o->draco_position_bits, 1, 30) || !range_ok(o->draco_generic_bits, 1, 30))
         return e3g_fail(err, "options: draco bits %d / %d: expected 1..30 (0 = default)",
                         o->draco_position_bits, o->draco_generic_bits);
@@ -906,7 +980,8 @@ static void pack_glb(const char *json, size_t jlen, const uint8_t *bin, size_t b
     *n = total;
 }
 
-static int build(const splats *s, const e3g_glb_options *o, doc *d, quant *q, e3g_err *err)
+static int build(const e3g_gaussians *g, const splats *s, const e3g_glb_options *o, doc *d,
+                 quant *q, e3g_err *err)
 {
     switch (o->compression) {
     case E3G_GLB_NONE:
@@ -924,6 +999,8 @@ static int build(const splats *s, const e3g_glb_options *o, doc *d, quant *q, e3
         return 0;
     case E3G_GLB_DRACO:
         return splat_draco(d, s, o, err);
+    case E3G_GLB_SPZ:
+        return splat_spz(d, g, s, o, err);
     default:
         return e3g_fail(err, "options: compression %d unknown", (int)o->compression);
     }
@@ -943,9 +1020,10 @@ int e3g_glb_serialize(const e3g_gaussians *g, const e3g_glb_options *o_in, void 
     if (prepare(g, &o, &s, err) < 0)
         return -1;
     doc *d = e3g_calloc(1, sizeof *d);
+    d->spz_view = -1;
     quant q = {0};
     const e3g_glb_skin *sk = o.skin;
-    int rc = build(&s, &o, d, &q, err);
+    int rc = build(g, &s, &o, d, &q, err);
     int body_indices = -1;
     if (rc == 0 && sk && sk->body_nv > 0)
         rc = body_draco(d, sk, &o, &body_indices, err);
@@ -957,9 +1035,12 @@ int e3g_glb_serialize(const e3g_gaussians *g, const e3g_glb_options *o_in, void 
     }
 
     const char *name = o.name ? o.name : "avatar";
-    char extras[256];
-    snprintf(extras, sizeof extras, "{\"kernel\":\"ellipse\",\"colorSpace\":\"%s\"}",
-             o.color_space ? o.color_space : "srgb_rec709_display");
+    char extras[384], spz_ext[128] = "";
+    if (d->spz_view >= 0)  /* the SPZ stream, nested in the splat extension as its text says */
+        snprintf(spz_ext, sizeof spz_ext, ",\"extensions\":{\"KHR_gaussian_splatting_"
+                 "compression_spz_2\":{\"bufferView\":%d}}", d->spz_view);
+    snprintf(extras, sizeof extras, "{\"kernel\":\"ellipse\",\"colorSpace\":\"%s\"%s}",
+             o.color_space ? o.color_space : "srgb_rec709_display", spz_ext);
     doc_patch(d, "/meshes/0/primitives/0/extensions/KHR_gaussian_splatting", extras);
 
     /* meshes, nodes, skins */
@@ -1040,9 +1121,12 @@ int e3g_glb_serialize(const e3g_gaussians *g, const e3g_glb_options *o_in, void 
         snprintf(bufjs, sizeof bufjs, "[{\"byteLength\":%zu}]", d->nbin);
     doc_patch(d, "/buffers", bufjs);
 
-    const char *used[5], *required[4];
+    const char *used[6], *required[5];
     int nused = 0, nreq = 0;
     used[nused++] = "KHR_gaussian_splatting";
+    /* required: the accessors carry no data, a reader without the extension would get zeros */
+    if (d->spz_view >= 0)
+        used[nused++] = required[nreq++] = "KHR_gaussian_splatting_compression_spz_2";
     if (q.on) used[nused++] = required[nreq++] = "KHR_mesh_quantization";
     if (d->meshopt) used[nused++] = required[nreq++] = "EXT_meshopt_compression";
     if (o.compression == E3G_GLB_DRACO || has_body)

@@ -37,7 +37,17 @@
  *              (the decoded quaternion is then not exactly unit; readers normalise it).
  *              Only three.js decodes Draco on a splat primitive (the extension's text names
  *              triangles); Babylon.js and PlayCanvas draw nothing.
- *   spz        KHR_gaussian_splatting_compression_spz_2: not implemented yet (an error).
+ *   spz        KHR_gaussian_splatting_compression_spz_2: one SPZ stream (export/spz.h, version 2,
+ *              the version the extension names) in a bufferView that the splat extension's own
+ *              "extensions" object points to; glTF's LUF axes stored as SPZ's RUB (x and z
+ *              negated, rotations and SH turned to match), as the extension asks. The attributes
+ *              are accessors without bufferView (float, count n; POSITION's min / max are those
+ *              of the decoded positions); the extension is used and required (the accessors hold
+ *              no data a reader could fall back to). SPZ's errors (export/spz.h): position
+ *              2^-13, opacity 1/510, colour 0.0037, scale a factor exp(+-1/32), rotation mean
+ *              0.7 / worst ~8 degrees, SH 0.035 / 0.066. Skin weights and joints, which SPZ
+ *              cannot hold, are plain byte accessors beside it. No engine we test loads it
+ *              (Babylon.js 9.33, three.js r187, PlayCanvas 2.24: none implements the extension).
  * Gaussians are written in input order whatever the compression.
  *
  * Sizes (glb_fixture --sizes 10000): random i.i.d. Gaussians, about the entropy of the kept bits,
@@ -45,7 +55,7 @@
  * of which COLOR_0 costs 3.5 / 2.4 B (color_fallback = 0 drops it).
  *
  * What it does not do: spatial reordering (order is kept, so skin weights and any per-Gaussian
- * data stay aligned), SH beyond degree 3, SPZ. */
+ * data stay aligned), SH beyond degree 3. */
 #ifndef E3G_GLB_H
 #define E3G_GLB_H
 

@@ -15,9 +15,9 @@ spz_dep = declare_dependency(link_with : spz_lib, include_directories : include_
 # disabler, so whatever uses it (e3g-export, the glb tests) is skipped at configure time.
 if tinygltf_dep.found() and draco_dep.found() and meshopt_dep.found()
   glb_lib = static_library('e3g_glb', files('glb.c', 'gltf_bridge.cpp', 'draco_bridge.cpp'),
-    dependencies : [splat_dep, tinygltf_dep, draco_dep, meshopt_dep])
+    dependencies : [splat_dep, spz_dep, tinygltf_dep, draco_dep, meshopt_dep])
   glb_dep = declare_dependency(link_with : glb_lib, include_directories : include_directories('.'),
-    dependencies : splat_dep)
+    dependencies : [splat_dep, spz_dep])
 else
   glb_dep = disabler()
 endif

@@ -115,7 +115,7 @@ unit_tests = {
   'train/test_inception' : [train_dep, testartifact_dep],
   'train/test_sample' : [sample_dep, bake_dep, testsynth_dep],
   'train/nn/test_nn_fast' : [nn_dep],
-  'export/test_glb' : [glb_dep],
+  'export/test_glb' : [glb_dep, testspz_dep],
   'export/test_spz' : [spz_dep, testspz_dep],
 }
 if cmocka_dep.found()

@@ -1,10 +1,14 @@
 // glb_check.mjs — checks the .glb files glb_fixture wrote with third-party code only: the Khronos
 // glTF validator (npm gltf-validator; MESH_PRIMITIVE_INVALID_ATTRIBUTE ignored, it flags every
 // extension-prefixed attribute), three.js's meshopt decoder (three/examples/jsm/libs/
-// meshopt_decoder.module.js) for EXT_meshopt_compression views and npm draco3d for
-// KHR_draco_mesh_compression. Decoded values are compared with the inputs (raw float32 files)
-// within each compression's stated quantisation error (export/glb.h), the skin's joint nodes with
-// the bind transforms, and W_j * IBM_j with one common dequantisation for every joint.
+// meshopt_decoder.module.js) for EXT_meshopt_compression views, npm draco3d for
+// KHR_draco_mesh_compression, and for KHR_gaussian_splatting_compression_spz_2 the SPZ stream
+// pulled out of its bufferView, read by npm spz-js (raw, SPZ's RUB axes: the inputs are compared
+// with x and z negated) and by Niantic's reference library (npm @adobe/spz, asked for glTF's LUF
+// axes, as the extension says readers must). Decoded values are compared with the inputs (raw
+// float32 files) within each compression's stated quantisation error (export/glb.h; SPZ: the
+// bounds of tests/export/spz_bounds.c), the skin's joint nodes with the bind transforms, and
+// W_j * IBM_j with one common dequantisation for every joint.
 //   node glb_check.mjs DIR NODE_MODULES      prints "ok - " / "not ok - " lines, exit 1 on failure
 import fs from 'node:fs';
 import path from 'node:path';
@@ -19,6 +23,10 @@ const { MeshoptDecoder } = await import(pathToFileURL(
     path.join(nodeModules, 'three/examples/jsm/libs/meshopt_decoder.module.js')).href);
 await MeshoptDecoder.ready;
 const draco = await draco3d.createDecoderModule({});
+const spzjs = await import(pathToFileURL(path.join(nodeModules, 'spz-js/dist/index.js')).href);
+const nianticPath = path.join(nodeModules, '@adobe/spz/dist/spz.js');
+const niantic = fs.existsSync(nianticPath) ? await (await import(pathToFileURL(nianticPath).href)).default({ print: () => {} }) : null;  // it logs every header it reads
+if (!niantic) console.log('# @adobe/spz absent: the reference SPZ decoder\'s checks are skipped');
 
 let fails = 0;
 const ok = (cond, what) => {
@@ -181,6 +189,157 @@ const expErr = (dec, ref, k, bits, scale = 1) => { let worst = 0;
         worst = Math.max(worst, e - (m * 2 ** (1 - bits) + 1e-6 * (1 + m))); }
     return worst; };   // <= 0 when every vector is inside its bound
 
+// ---- skins ----
+// The joint nodes against the bind transforms, and D = W_j * IBM_j (the position dequantisation),
+// one uniform transform for every joint; returns D.
+function skinD(tag, g, json, W) {
+    let D = null;
+    const skin = json.skins[json.nodes[0].skin];
+    const ibm = readAccessor(g, skin.inverseBindMatrices);
+    let bindErr = 0, dErr = 0;
+    skin.joints.forEach((node, j) => {
+        bindErr = Math.max(bindErr, maxAbs(W[node], Array.from(bind.subarray(j * 16, j * 16 + 16))));
+        const I = [...Array(16)].map((_, e) => ibm[j * 16 + (e % 4) * 4 + Math.floor(e / 4)]);  // column-major
+        const Dj = mul(W[node], I);
+        if (j === 0) D = Dj; else dErr = Math.max(dErr, maxAbs(Dj, D));
+    });
+    ok(skin.joints.length === manifest.joints && bindErr < 1e-5, `${tag}: joint nodes reproduce the bind transforms (max error ${bindErr.toExponential(2)})`);
+    ok(dErr < 1e-5 && maxAbs([D[1], D[2], D[4], D[6], D[8], D[9], D[12], D[13], D[14]], Array(9).fill(0)) < 1e-5,
+       `${tag}: W_j * IBM_j is one uniform dequantisation for all joints (spread ${dErr.toExponential(2)})`);
+    return D;
+}
+// JOINTS_0 / WEIGHTS_0 (decoded values in dec) against the inputs, and the Draco body mesh.
+function skinAttrs(tag, g, json, f, dec) {
+    const c = f.compression;
+    const J = dec.JOINTS_0, Wt = dec.WEIGHTS_0;
+    let jbad = 0, we = 0, sumErr = 0;
+    for (let i = 0; i < n; i++) {
+        let s = 0;
+        for (let k = 0; k < 4; k++) {
+            if (Wt[i * 4 + k] > 0 && J[i * 4 + k] !== joints[i * 4 + k]) jbad++;
+            we = Math.max(we, Math.abs(Wt[i * 4 + k] - weights[i * 4 + k]));
+            s += Wt[i * 4 + k];
+        }
+        sumErr = Math.max(sumErr, Math.abs(s - 1));
+    }
+    const wb = c === 'none' ? 1e-6 : 2 / 255;
+    ok(jbad === 0 && we <= wb && sumErr < 1e-5, `${tag}: JOINTS_0 equal, WEIGHTS_0 error ${we.toExponential(2)} <= ${wb.toExponential(2)}, sums 1 (${sumErr.toExponential(1)})`);
+    // the Draco body mesh: same face count, every decoded vertex on an input vertex
+    const bodyPrim = json.meshes[1].primitives[0];
+    const body = primitiveAttrs(g, bodyPrim);
+    const bp = body.attrs.POSITION;
+    const bb = range(bodyPos, 3) / (2 * (2 ** f.draco_position_bits - 1)) + 1e-6;
+    let worst = 0;
+    for (let v = 0; v < bp.length / 3; v++) {
+        let best = Infinity;
+        for (let u = 0; u < manifest.body_nv; u++)
+            best = Math.min(best, Math.max(...[0, 1, 2].map((k) => Math.abs(bp[v * 3 + k] - bodyPos[u * 3 + k]))));
+        worst = Math.max(worst, best);
+    }
+    ok(bodyPrim.mode === 4 && body.faces === manifest.body_nf && json.accessors[bodyPrim.indices].count === 3 * manifest.body_nf && worst <= bb,
+       `${tag}: Draco body mesh: ${body.faces} faces, vertices within ${bb.toExponential(2)} (${worst.toExponential(2)})`);
+}
+
+// ---- SPZ (KHR_gaussian_splatting_compression_spz_2) ----
+// cloud: a decoded GaussianCloud (positions; log scales; rotations x y z w; logit alphas; SH DC
+// colours; sh coefficient-major). flip: the cloud is in SPZ's RUB axes, the inputs in glTF's: x and
+// z negated, the quaternion (w, -x, y, -z), degree-1 SH of x and z negated. Bounds as
+// tests/export/spz_bounds.c derives them (version 2). Returns the first failure or null.
+function rotBoundV2(q) {  // 1 - |q.q'| for unit q (w x y z)
+    const d = 0.5 / 127.5, w = Math.abs(q[0]);
+    let X = 0;
+    for (let k = 1; k < 4; k++) X += 2 * Math.abs(q[k]) * d + d * d;
+    let dw = Math.sqrt(X);
+    if (w > 0 && X / w < dw) dw = X / w;
+    const e = Math.sqrt(3) * d + dw;
+    return 2 * e * e;
+}
+function spzCompare(inp, cloud, fracBits, flip) {
+    const clamp = (x, lo, hi) => (x < lo ? lo : x > hi ? hi : x);
+    if (cloud.numPoints !== n) return `count ${cloud.numPoints} vs ${n}`;
+    const K = inp.shRest ? 9 : 0;
+    if ((cloud.sh ? cloud.sh.length : 0) !== K * n) return `${cloud.sh.length / n} SH values per point vs ${K}`;
+    const sx = flip ? [-1, 1, -1] : [1, 1, 1], sh1 = flip ? [1, -1, -1] : [1, 1, 1];  // SH_1: y, z, x
+    const bPos = 2 ** -(fracBits + 1), bRgb = C0 / (2 * 38.25) + 1e-6;
+    const rgbLo = 0.5 - C0 * 127.5 / 38.25, rgbHi = 0.5 + C0 * 127.5 / 38.25;
+    const worst = { pos: 0, rgb: 0, lnScale: 0, opacity: 0, rotDeg: 0, sh: 0 };
+    for (let i = 0; i < n; i++) {
+        for (let k = 0; k < 3; k++) {
+            const p = sx[k] * inp.pos[3 * i + k], d = Math.abs(cloud.positions[3 * i + k] - p);
+            worst.pos = Math.max(worst.pos, d);
+            if (d > bPos + Math.abs(p) * 2 ** -23) return `Gaussian ${i} position ${k}: ${cloud.positions[3 * i + k]} vs ${p}`;
+            const c = clamp(inp.rgb[3 * i + k], rgbLo, rgbHi), r = 0.5 + C0 * cloud.colors[3 * i + k];
+            worst.rgb = Math.max(worst.rgb, Math.abs(r - c));
+            if (Math.abs(r - c) > bRgb) return `Gaussian ${i} rgb ${k}: ${r} vs ${c}`;
+            const ls = clamp(Math.log(inp.scale[3 * i + k]), -10, 255 / 16 - 10), dl = Math.abs(cloud.scales[3 * i + k] - ls);
+            worst.lnScale = Math.max(worst.lnScale, dl);
+            if (dl > 1 / 32 + 1e-6) return `Gaussian ${i} log scale ${k}: ${cloud.scales[3 * i + k]} vs ${ls}`;
+        }
+        const o = 1 / (1 + Math.exp(-cloud.alphas[i])), dop = Math.abs(o - inp.opacity[i]);
+        worst.opacity = Math.max(worst.opacity, dop);
+        if (dop > 1 / 510 + 1e-6) return `Gaussian ${i} opacity ${o} vs ${inp.opacity[i]}`;
+        const r = cloud.rotations, q0 = inp.rot.subarray(4 * i, 4 * i + 4), nq = Math.hypot(...q0);
+        const q = [q0[0] / nq, sx[0] * q0[1] / nq, q0[2] / nq, sx[2] * q0[3] / nq];
+        const dq = [r[4 * i + 3], r[4 * i], r[4 * i + 1], r[4 * i + 2]];
+        const dot = Math.min(1, Math.abs(dq[0] * q[0] + dq[1] * q[1] + dq[2] * q[2] + dq[3] * q[3]) / Math.hypot(...dq));
+        worst.rotDeg = Math.max(worst.rotDeg, 2 * Math.acos(dot) * 180 / Math.PI);
+        if (1 - dot > rotBoundV2(q) + 1e-6) return `Gaussian ${i} rotation: 1 - |q.q'| = ${1 - dot}`;
+        for (let k = 0; k < K / 3; k++)
+            for (let ch = 0; ch < 3; ch++) {
+                const x = clamp(sh1[k] * inp.shRest[i * K + ch * 3 + k], -1, 127 / 128);
+                const d = Math.abs(cloud.sh[i * K + k * 3 + ch] - x);
+                worst.sh = Math.max(worst.sh, d);
+                if (d > 4.5 / 128 + 1e-6) return `Gaussian ${i} SH ${k}/${ch}: ${cloud.sh[i * K + k * 3 + ch]} vs ${x}`;
+            }
+    }
+    console.log('#   max errors ' + Object.entries(worst).map(([k, v]) => `${k} ${v.toPrecision(3)}`).join(', '));
+    return null;
+}
+async function checkSpz(tag, g, prim, ext, inp) {
+    const se = ext.extensions && ext.extensions.KHR_gaussian_splatting_compression_spz_2;
+    if (!ok(se && Number.isInteger(se.bufferView), `${tag}: KHR_gaussian_splatting.extensions.KHR_gaussian_splatting_compression_spz_2.bufferView`)) return;
+    ok(g.json.extensionsUsed.includes('KHR_gaussian_splatting_compression_spz_2') && g.json.extensionsRequired.includes('KHR_gaussian_splatting_compression_spz_2'),
+       `${tag}: KHR_gaussian_splatting_compression_spz_2 used and required`);
+    const names = ['POSITION', 'KHR_gaussian_splatting:ROTATION', 'KHR_gaussian_splatting:SCALE', 'KHR_gaussian_splatting:OPACITY',
+                   'KHR_gaussian_splatting:SH_DEGREE_0_COEF_0', 'COLOR_0'];
+    if (inp.shRest) names.push(...[0, 1, 2].map((k) => `KHR_gaussian_splatting:SH_DEGREE_1_COEF_${k}`));
+    const types = { POSITION: 'VEC3', 'KHR_gaussian_splatting:ROTATION': 'VEC4', 'KHR_gaussian_splatting:OPACITY': 'SCALAR', COLOR_0: 'VEC4' };
+    const bad = names.filter((a) => { const acc = g.json.accessors[prim.attributes[a]];
+        return !acc || acc.bufferView !== undefined || acc.count !== n || acc.componentType !== 5126 || acc.type !== (types[a] || 'VEC3'); });
+    ok(bad.length === 0, `${tag}: accessors without data, float, count ${n}, for every SPZ attribute${bad.length ? ' (not: ' + bad.join(', ') + ')' : ''}`);
+    const v = g.json.bufferViews[se.bufferView];
+    const bytes = new Uint8Array(g.bin.subarray(v.byteOffset || 0, (v.byteOffset || 0) + v.byteLength));
+    const raw = await spzjs.decompressGzipped(bytes);
+    const dv = new DataView(raw.buffer, raw.byteOffset);
+    ok(dv.getUint32(0, true) === 0x5053474e && dv.getUint32(4, true) === 2 && dv.getUint32(8, true) === n,
+       `${tag}: the bufferView holds a gzipped SPZ, version 2, ${n} points`);
+    const fracBits = raw[13];
+    let cloud = null;
+    try { cloud = await spzjs.loadSpz(bytes); } catch (e) { ok(false, `${tag}: spz-js loads the SPZ (${e.message})`); }
+    if (cloud) {
+        const why = spzCompare(inp, cloud, fracBits, true);
+        ok(why === null, `${tag}: spz-js decodes it (RUB) to the inputs with x, z negated, within the SPZ bounds${why ? ': ' + why : ''}`);
+        // POSITION min / max: those of the decoded positions, in glTF axes
+        const pa = g.json.accessors[prim.attributes.POSITION];
+        let mm = 0;
+        for (let k = 0; k < 3; k++) {
+            const s = k === 1 ? 1 : -1;
+            let lo = Infinity, hi = -Infinity;
+            for (let i = 0; i < n; i++) { const p = s * cloud.positions[3 * i + k]; lo = Math.min(lo, p); hi = Math.max(hi, p); }
+            mm = Math.max(mm, Math.abs(lo - pa.min[k]), Math.abs(hi - pa.max[k]));
+        }
+        ok(mm <= 1e-6, `${tag}: POSITION min / max are the decoded bounds (off by ${mm.toExponential(1)})`);
+    }
+    if (niantic) {
+        let c = null;
+        try { c = niantic.loadSpzFromBuffer(bytes, { to: niantic.CoordinateSystem.LUF }); } catch (e) { ok(false, `${tag}: the reference decoder loads it (${e})`); }
+        if (c) {
+            const why = spzCompare(inp, c, fracBits, false);
+            ok(why === null, `${tag}: Niantic's reference decoder, asked for LUF, gives the inputs within the SPZ bounds${why ? ': ' + why : ''}`);
+        }
+    }
+}
+
 for (const f of manifest.files) {
     const tag = f.file;
     const buf = fs.readFileSync(path.join(dir, f.file));
@@ -198,6 +357,15 @@ for (const f of manifest.files) {
        `${tag}: POINTS primitive with KHR_gaussian_splatting {kernel: ellipse, colorSpace}`);
     const inp = inputs[f.variant];
     const exp = expected(inp);
+    if (f.compression === 'spz') {
+        await checkSpz(tag, g, prim, ext, inp);
+        if (f.variant === 'skinned') {  // float positions: D must be the identity
+            const D = skinD(tag, g, json, worldMatrices(json));
+            ok(maxAbs(D, [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]) < 1e-5, `${tag}: W_j * IBM_j is the identity (SPZ positions are floats)`);
+            skinAttrs(tag, g, json, f, { JOINTS_0: readAccessor(g, prim.attributes.JOINTS_0), WEIGHTS_0: readAccessor(g, prim.attributes.WEIGHTS_0) });
+        }
+        continue;
+    }
     let dec;
     try { dec = primitiveAttrs(g, prim).attrs; } catch (e) { ok(false, `${tag}: decodes (${e.message})`); continue; }
     ok(json.accessors[prim.attributes.POSITION].count === n, `${tag}: ${n} Gaussians`);
@@ -205,20 +373,7 @@ for (const f of manifest.files) {
     // the dequantisation D: node TRS (plain) or W_j * IBM_j, the same for every joint (skinned)
     const W = worldMatrices(json);
     let D = W[0];
-    if (f.variant === 'skinned') {
-        const skin = json.skins[json.nodes[0].skin];
-        const ibm = readAccessor(g, skin.inverseBindMatrices);
-        let bindErr = 0, dErr = 0;
-        skin.joints.forEach((node, j) => {
-            bindErr = Math.max(bindErr, maxAbs(W[node], Array.from(bind.subarray(j * 16, j * 16 + 16))));
-            const I = [...Array(16)].map((_, e) => ibm[j * 16 + (e % 4) * 4 + Math.floor(e / 4)]);  // column-major
-            const Dj = mul(W[node], I);
-            if (j === 0) D = Dj; else dErr = Math.max(dErr, maxAbs(Dj, D));
-        });
-        ok(skin.joints.length === manifest.joints && bindErr < 1e-5, `${tag}: joint nodes reproduce the bind transforms (max error ${bindErr.toExponential(2)})`);
-        ok(dErr < 1e-5 && maxAbs([D[1], D[2], D[4], D[6], D[8], D[9], D[12], D[13], D[14]], Array(9).fill(0)) < 1e-5,
-           `${tag}: W_j * IBM_j is one uniform dequantisation for all joints (spread ${dErr.toExponential(2)})`);
-    }
+    if (f.variant === 'skinned') D = skinD(tag, g, json, W);
     const S = D[0];
     const world = new Float64Array(n * 3);
     for (let i = 0; i < n; i++) for (let k = 0; k < 3; k++) world[i * 3 + k] = D[k * 4 + 3] + S * dec.POSITION[i * 3 + k];
@@ -274,35 +429,7 @@ for (const f of manifest.files) {
     const ce = maxAbs(dec.COLOR_0, exp.col);
     ok(ce <= colB, `${tag}: COLOR_0 = (clamp(rgb), opacity), error ${ce.toExponential(2)} <= ${colB.toExponential(2)}`);
 
-    if (f.variant === 'skinned') {
-        const J = dec.JOINTS_0, Wt = dec.WEIGHTS_0;
-        let jbad = 0, we = 0, sumErr = 0;
-        for (let i = 0; i < n; i++) {
-            let s = 0;
-            for (let k = 0; k < 4; k++) {
-                if (Wt[i * 4 + k] > 0 && J[i * 4 + k] !== joints[i * 4 + k]) jbad++;
-                we = Math.max(we, Math.abs(Wt[i * 4 + k] - weights[i * 4 + k]));
-                s += Wt[i * 4 + k];
-            }
-            sumErr = Math.max(sumErr, Math.abs(s - 1));
-        }
-        const wb = c === 'none' ? 1e-6 : 2 / 255;
-        ok(jbad === 0 && we <= wb && sumErr < 1e-5, `${tag}: JOINTS_0 equal, WEIGHTS_0 error ${we.toExponential(2)} <= ${wb.toExponential(2)}, sums 1 (${sumErr.toExponential(1)})`);
-        // the Draco body mesh: same face count, every decoded vertex on an input vertex
-        const bodyPrim = json.meshes[1].primitives[0];
-        const body = primitiveAttrs(g, bodyPrim);
-        const bp = body.attrs.POSITION;
-        const bb = range(bodyPos, 3) / (2 * (2 ** f.draco_position_bits - 1)) + 1e-6;
-        let worst = 0;
-        for (let v = 0; v < bp.length / 3; v++) {
-            let best = Infinity;
-            for (let u = 0; u < manifest.body_nv; u++)
-                best = Math.min(best, Math.max(...[0, 1, 2].map((k) => Math.abs(bp[v * 3 + k] - bodyPos[u * 3 + k]))));
-            worst = Math.max(worst, best);
-        }
-        ok(bodyPrim.mode === 4 && body.faces === manifest.body_nf && json.accessors[bodyPrim.indices].count === 3 * manifest.body_nf && worst <= bb,
-           `${tag}: Draco body mesh: ${body.faces} faces, vertices within ${bb.toExponential(2)} (${worst.toExponential(2)})`);
-    }
+    if (f.variant === 'skinned') skinAttrs(tag, g, json, f, dec);
 }
 console.log(`# ${manifest.files.length} files checked`);
 process.exit(fails ? 1 : 0);

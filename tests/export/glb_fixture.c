@@ -1,7 +1,8 @@
 /* glb_fixture.c — writes the .glb files that test_glb.sh hands to third-party code (the Khronos
- * validator, three.js's meshopt decoder, npm draco3d): random Gaussians (seeded), every
- * compression, plain and skinned (a small joint chain, top-4 weights, a Draco body mesh), plus
- * the inputs as raw float32 arrays and a manifest the checker reads.
+ * validator, three.js's meshopt decoder, npm draco3d, npm spz-js and Niantic's SPZ library):
+ * random Gaussians (seeded), every compression, plain and skinned (a small joint chain, top-4
+ * weights, a Draco body mesh), plus the inputs as raw float32 arrays and a manifest the checker
+ * reads.
  *   glb_fixture OUTDIR [N]       files + OUTDIR/manifest.json
  *   glb_fixture --sizes N [coherent]  prints "glb_<compression>_bytes_per_gaussian: X B" lines
  *                                (random Gaussians, or ordered ones on a cylinder)
@@ -145,7 +146,7 @@ static e3g_gaussians *coherent_gaussians(int64_t n)
 static int sizes(int64_t n, int coherent)
 {
     e3g_gaussians *g = coherent ? coherent_gaussians(n) : random_gaussians(n, 0, 1);
-    for (int c = 0; c < 4; c++) {
+    for (int c = 0; c <= E3G_GLB_SPZ; c++) {
         for (int fb = 1; fb >= 0; fb--) {
             e3g_glb_options o;
             e3g_glb_options_default(&o);
@@ -204,7 +205,7 @@ int main(int argc, char **argv)
     int w = snprintf(manifest, sizeof manifest, "{\"n\":%lld,\"joints\":%d,\"body_nv\":40,"
                      "\"body_nf\":38,\"files\":[", (long long)n, NJ);
     int first = 1;
-    for (int c = 0; c < 4; c++)
+    for (int c = 0; c <= E3G_GLB_SPZ; c++)
         for (int variant = 0; variant < 3; variant++) {
             e3g_glb_options o;
             e3g_glb_options_default(&o);

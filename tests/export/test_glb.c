@@ -3,7 +3,8 @@
  * back by hand (x,y,z,w quaternion order, SH dc = (rgb - 0.5) / C0, clamped COLOR_0), cov3-only
  * sets converted to scale + rotation that rebuild the covariance, top-4 weights against a brute
  * force, determinism, and bad input: every kind gives an error naming what is wrong and leaves no
- * file. The decoded values of every compression are checked by test_glb.sh (third-party code). */
+ * file; spz: the SPZ stream in its bufferView decodes (our decoder) to the input within the SPZ
+ * bounds. The decoded values of every compression are checked by test_glb.sh (third-party code). */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -11,6 +12,8 @@
 #include <cmocka.h>
 
 #include "glb.h"
+#include "spz.h"
+#include "spz_bounds.h"
 #include "testassert.h"
 #include "testutil.h"
 
@@ -151,9 +154,10 @@ static void test_container(void **state)
         {E3G_GLB_NONE, {NULL}},
         {E3G_GLB_QUANTIZED, {"KHR_mesh_quantization", NULL}},
         {E3G_GLB_MESHOPT, {"KHR_mesh_quantization", "EXT_meshopt_compression", NULL}},
-        {E3G_GLB_DRACO, {"KHR_draco_mesh_compression", NULL}}};
-    size_t sizes[4];
-    for (int t = 0; t < 4; t++) {
+        {E3G_GLB_DRACO, {"KHR_draco_mesh_compression", NULL}},
+        {E3G_GLB_SPZ, {"KHR_gaussian_splatting_compression_spz_2", NULL}}};
+    size_t sizes[5];
+    for (int t = 0; t < 5; t++) {
         e3g_glb_options o;
         e3g_glb_options_default(&o);
         o.compression = cases[t].c;
@@ -197,8 +201,9 @@ static void test_container(void **state)
         json_decref(f.json);
         free(buf);
     }
-    /* none > quantized > meshopt and draco, as the layouts promise */
-    assert_true(sizes[0] > sizes[1] && sizes[1] > sizes[2] && sizes[1] > sizes[3]);
+    /* none > quantized > meshopt, draco and spz, as the layouts promise */
+    assert_true(sizes[0] > sizes[1] && sizes[1] > sizes[2] && sizes[1] > sizes[3] &&
+                sizes[1] > sizes[4]);
     e3g_gaussians_free(g);
 }
 
@@ -249,6 +254,140 @@ static void test_float_values(void **state)
     assert_float_equal(json_number_value(json_array_get(json_object_get(acc, "max"), 2)), 2.5, 0);
     json_decref(f.json);
     free(buf);
+    e3g_gaussians_free(g);
+}
+
+/* spz: the stream the extension points to is an SPZ (version 2) that our decoder, undoing the
+ * glTF axis change, reads back to the input within the bounds of spz_bounds.c; the attributes are
+ * data-less float accessors with count n; no node transform. Also with SH degree 1, and a set
+ * given only as covariances (converted to scale + rotation first). */
+static void check_spz(const e3g_gaussians *g, const e3g_gaussians *ref)
+{
+    e3g_glb_options o;
+    e3g_glb_options_default(&o);
+    o.compression = E3G_GLB_SPZ;
+    void *buf;
+    size_t n;
+    e3g_err err;
+    assert_int_equal(e3g_glb_serialize(g, &o, &buf, &n, &err), 0);
+    glb f;
+    parse_glb(buf, n, &f);
+    json_t *prim = json_array_get(json_object_get(json_array_get(json_object_get(f.json,
+                                  "meshes"), 0), "primitives"), 0);
+    json_t *se = json_object_get(json_object_get(json_object_get(json_object_get(
+        prim, "extensions"), "KHR_gaussian_splatting"), "extensions"),
+        "KHR_gaussian_splatting_compression_spz_2");
+    assert_non_null(se);
+    json_t *view = json_array_get(json_object_get(f.json, "bufferViews"),
+                                  (size_t)json_integer_value(json_object_get(se, "bufferView")));
+    const size_t off = (size_t)json_integer_value(json_object_get(view, "byteOffset"));
+    const size_t len = (size_t)json_integer_value(json_object_get(view, "byteLength"));
+    assert_true(off + len <= f.nbin);
+    e3g_gaussians *dec = NULL;
+    e3g_spz_info info;
+    assert_int_equal(e3g_spz_decode_opts(f.bin + off, len, "glb", 1, &dec, &info, &err), 0);
+    assert_int_equal(info.version, 2);
+    spz_errors e;
+    spz_compare(ref, dec, 2, info.fractional_bits, &e);
+    if (e.failures) fprintf(stderr, "spz in glb: %s\n", e.first);
+    assert_int_equal(e.failures, 0);
+    /* every attribute: no bufferView, float, count n; POSITION min / max = decoded bounds */
+    const char *key;
+    json_t *ai;
+    int nattr = 0;
+    json_object_foreach(json_object_get(prim, "attributes"), key, ai) {
+        json_t *acc = json_array_get(json_object_get(f.json, "accessors"),
+                                     (size_t)json_integer_value(ai));
+        assert_null(json_object_get(acc, "bufferView"));
+        assert_int_equal(json_integer_value(json_object_get(acc, "componentType")), 5126);
+        assert_int_equal(json_integer_value(json_object_get(acc, "count")), g->n);
+        if (strcmp(key, "POSITION") == 0)
+            for (int k = 0; k < 3; k++) {
+                float lo = INFINITY, hi = -INFINITY;
+                for (int64_t i = 0; i < dec->n; i++) {
+                    lo = fminf(lo, dec->pos[i * 3 + k]);
+                    hi = fmaxf(hi, dec->pos[i * 3 + k]);
+                }
+                assert_float_equal(json_number_value(json_array_get(json_object_get(acc, "min"),
+                                                                    (size_t)k)), lo, 0);
+                assert_float_equal(json_number_value(json_array_get(json_object_get(acc, "max"),
+                                                                    (size_t)k)), hi, 0);
+            }
+        nattr++;
+    }
+    assert_int_equal(nattr, 6 + g->sh_rest_count / 3);
+    json_t *node = json_array_get(json_object_get(f.json, "nodes"), 0);
+    assert_null(json_object_get(node, "scale"));
+    assert_null(json_object_get(node, "translation"));
+    e3g_gaussians_free(dec);
+    json_decref(f.json);
+    free(buf);
+}
+
+static void test_spz(void **state)
+{
+    (void)state;
+    e3g_gaussians *g = random_set(500, 11);
+    for (int64_t i = 0; i < g->n; i++) {  /* the reference: unit quaternions (glb normalises) */
+        const double nq = t_qnorm(g->rot + i * 4);
+        for (int k = 0; k < 4; k++) g->rot[i * 4 + k] = (float)(g->rot[i * 4 + k] / nq);
+    }
+    check_spz(g, g);
+    g->sh_rest_count = 9;
+    g->sh_rest = e3g_malloc((size_t)g->n * 9 * sizeof(float));
+    t_rng r;
+    t_rng_seed(&r, 12);
+    for (int64_t i = 0; i < g->n * 9; i++) g->sh_rest[i] = (float)t_urange(&r, -0.4, 0.4);
+    check_spz(g, g);
+    /* covariances only: converted to scale + rotation, which SPZ stores */
+    e3g_gaussians *c = e3g_gaussians_alloc(g->n);
+    memcpy(c->pos, g->pos, (size_t)g->n * 12);
+    memcpy(c->opacity, g->opacity, (size_t)g->n * 4);
+    memcpy(c->rgb, g->rgb, (size_t)g->n * 12);
+    e3g_gaussians_alloc_cov3(c);
+    for (int64_t i = 0; i < g->n; i++) {
+        float R[9];
+        e3g_quat_to_matrix(g->rot + i * 4, R);
+        const float *s = g->scale + i * 3;
+        const int idx[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
+        for (int e = 0; e < 6; e++) {
+            double v = 0;
+            for (int k = 0; k < 3; k++)
+                v += (double)R[idx[e][0] * 3 + k] * R[idx[e][1] * 3 + k] * s[k] * s[k];
+            c->cov3[i * 6 + e] = (float)v;
+        }
+    }
+    free(c->scale);
+    free(c->rot);
+    c->scale = c->rot = NULL;
+    /* the reference: the scale + rotation the writer derives, read from the float layout */
+    e3g_glb_options o;
+    e3g_glb_options_default(&o);
+    o.compression = E3G_GLB_NONE;
+    void *buf;
+    size_t n;
+    e3g_err err;
+    assert_int_equal(e3g_glb_serialize(c, &o, &buf, &n, &err), 0);
+    glb f;
+    parse_glb(buf, n, &f);
+    e3g_gaussians *ref = e3g_gaussians_alloc(g->n);
+    memcpy(ref->pos, g->pos, (size_t)g->n * 12);
+    memcpy(ref->opacity, g->opacity, (size_t)g->n * 4);
+    memcpy(ref->rgb, g->rgb, (size_t)g->n * 12);
+    int64_t cnt;
+    int nc;
+    memcpy(ref->scale, float_attr(&f, "KHR_gaussian_splatting:SCALE", &cnt, &nc),
+           (size_t)g->n * 12);
+    const float *q = float_attr(&f, "KHR_gaussian_splatting:ROTATION", &cnt, &nc);
+    for (int64_t i = 0; i < g->n; i++) {
+        ref->rot[i * 4] = q[i * 4 + 3];
+        memcpy(ref->rot + i * 4 + 1, q + i * 4, 3 * sizeof(float));
+    }
+    check_spz(c, ref);
+    json_decref(f.json);
+    free(buf);
+    e3g_gaussians_free(ref);
+    e3g_gaussians_free(c);
     e3g_gaussians_free(g);
 }
 
@@ -436,9 +575,6 @@ static void test_bad_options_and_paths(void **state)
     e3g_gaussians *g = random_set(20, 6);
     e3g_glb_options o;
     e3g_glb_options_default(&o);
-    o.compression = E3G_GLB_SPZ;
-    expect_fail(g, &o, "'spz'", "not implemented yet");
-    e3g_glb_options_default(&o);
     o.rotation_bits = 3;
     expect_fail(g, &o, "rotation 3", "out of range");
     e3g_glb_options_default(&o);
@@ -511,6 +647,7 @@ int main(void)
         cmocka_unit_test(test_container),
         cmocka_unit_test(test_float_values),
         cmocka_unit_test(test_cov3_only),
+        cmocka_unit_test(test_spz),
         cmocka_unit_test(test_deterministic),
         cmocka_unit_test(test_top4),
         cmocka_unit_test(test_bad_gaussians),
