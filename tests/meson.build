@@ -181,8 +181,15 @@ test('spz_interop', find_program('export/test_spz_interop.sh'), suite : 'stage',
 
 # A real engine loads what we write: Babylon.js and three.js in headless Chromium
 # (tests/export/engine); engine_scene writes the scene and our rasterizer's renders (test code only).
+# With the .glb writer (glb_dep not a disabler) it also writes the .glb exports.
+engine_scene_deps = [spz_dep, splat_dep, camera_dep, image_dep]
+engine_scene_args = []
+if not is_disabler(glb_dep)
+  engine_scene_deps += glb_dep
+  engine_scene_args += '-DE3G_HAVE_GLB'
+endif
 engine_scene_exe = executable('engine_scene', 'export/engine/engine_scene.c',
-                              dependencies : [spz_dep, splat_dep, camera_dep, image_dep],
+                              dependencies : engine_scene_deps, c_args : engine_scene_args,
                               build_by_default : false)
 test('engine_load', find_program('export/engine/test_engine.sh'), suite : 'stage', env : test_env,
      timeout : 120, is_parallel : false, depends : [engine_scene_exe])

@@ -1,16 +1,23 @@
 /* engine_scene.c — test-only helper of test_engine.sh (never installed):
  *   engine_scene make DIR  writes a small recognisable Gaussian scene (a ring of 720 Gaussians
  *       coloured by angle around a sphere of 300 and a flat white bar, 1,060 in all) as
- *       DIR/scene.ply (Inria PLY) and DIR/scene.spz (our SPZ), a camera as DIR/camera.json
+ *       DIR/scene.ply (Inria PLY), DIR/scene.spz (our SPZ) and, when built with the .glb writer,
+ *       DIR/scene_meshopt.glb, scene_quantized.glb, scene_draco.glb, a camera as DIR/camera.json
  *       (core/camera's JSON: 256 x 192, off-centre principal point, looking at the scene from
  *       above right), and our rasterizer's renders of that camera over the background
- *       0.15 0.15 0.2: DIR/ref_ply.png (the Gaussians as written) and DIR/ref_spz.png (as our
- *       decoder reads the SPZ back, so an engine's SPZ image is compared with the same values);
- *   engine_scene compare A.png B.png MIN_PSNR MAX_MEAN  prints the PSNR (dB), the mean absolute
- *       difference (0..1 units, over RGB) and the share of pixels off by more than 0.1 in a
- *       channel, and exits 1 when PSNR < MIN_PSNR or the mean > MAX_MEAN (or the sizes differ).
+ *       0.15 0.15 0.2: DIR/ref_ply.png (the Gaussians as written), DIR/ref_spz.png (as our
+ *       decoder reads the SPZ back, so an engine's SPZ image is compared with the same values)
+ *       and DIR/ref_bg.png (the background alone: what an engine that draws nothing shows);
+ *   engine_scene compare A.png B.png MIN_PSNR MAX_MEAN [A B MIN MAX ...]  prints, per pair, the
+ *       PSNR (dB), the mean absolute difference (0..1 units, over RGB), the share of pixels off
+ *       by more than 0.1 in a channel and "within" or "OUTSIDE" the tolerance, and exits 1 when
+ *       any pair has PSNR < MIN_PSNR or mean > MAX_MEAN (or sizes differ). Several pairs in one
+ *       run: the program's start (its image libraries) costs ~1 s here.
  * The scene is fixed (seeded), so its renders are the same on every run. */
 #include "camera_json.h"
+#ifdef E3G_HAVE_GLB
+#include "glb.h"
+#endif
 #include "gaussians_ply.h"
 #include "image.h"
 #include "spz.h"
@@ -108,10 +115,28 @@ static int cmd_make(const char *dir)
     snprintf(p, sizeof p, "%s/scene.spz", dir);
     STEP(e3g_spz_save(p, g, &err));
     STEP(e3g_spz_load(p, &d, &err));
+#ifdef E3G_HAVE_GLB
+    /* the .glb exports an engine can load: meshopt (default), quantized, draco */
+    const e3g_glb_compression comps[3] = {E3G_GLB_MESHOPT, E3G_GLB_QUANTIZED, E3G_GLB_DRACO};
+    for (int c = 0; c < 3; c++) {
+        e3g_glb_options o;
+        e3g_glb_options_default(&o);
+        o.compression = comps[c];
+        snprintf(p, sizeof p, "%s/scene_%s.glb", dir, e3g_glb_compression_name(comps[c]));
+        STEP(e3g_glb_save(p, g, &o, &err));
+    }
+#endif
     snprintf(p, sizeof p, "%s/ref_ply.png", dir);
     STEP(render(&cam, g, p, &err));
     snprintf(p, sizeof p, "%s/ref_spz.png", dir);
     STEP(render(&cam, d, p, &err));
+    /* the background alone: what an engine that draws nothing shows */
+    const size_t np = (size_t)cam.width * (size_t)cam.height;
+    float *bg = e3g_malloc(np * 3 * sizeof(float));
+    for (size_t i = 0; i < np * 3; i++) bg[i] = background[i % 3];
+    snprintf(p, sizeof p, "%s/ref_bg.png", dir);
+    STEP(e3g_image_write(p, bg, cam.width, cam.height, 3, &err));
+    free(bg);
 #undef STEP
     if (rc)
         fprintf(stderr, "engine_scene: %s\n", err.msg);
@@ -151,9 +176,10 @@ static int cmd_compare(const char *a, const char *b, double min_psnr, double max
         }
         double mse = se / (3.0 * np), mean = sa / (3.0 * np);
         double psnr = mse > 0 ? 10 * log10(1.0 / mse) : INFINITY;
-        printf("compare %s %s: PSNR %.2f dB, mean |diff| %.4f, pixels off by > 0.1: %.2f%%\n", a,
-               b, psnr, mean, 100.0 * off / np);
         rc = psnr < min_psnr || mean > max_mean;
+        printf("compare %s %s: PSNR %.2f dB, mean |diff| %.4f, pixels off by > 0.1: %.2f%% (%s "
+               "%g dB / %g)\n", a, b, psnr, mean, 100.0 * off / np, rc ? "OUTSIDE" : "within",
+               min_psnr, max_mean);
     }
     free(pa);
     free(pb);
@@ -164,8 +190,12 @@ int main(int argc, char **argv)
 {
     if (argc == 3 && strcmp(argv[1], "make") == 0)
         return cmd_make(argv[2]);
-    if (argc == 6 && strcmp(argv[1], "compare") == 0)
-        return cmd_compare(argv[2], argv[3], atof(argv[4]), atof(argv[5]));
-    fprintf(stderr, "usage: engine_scene make DIR | compare A.png B.png MIN_PSNR MAX_MEAN\n");
+    if (argc >= 6 && (argc - 2) % 4 == 0 && strcmp(argv[1], "compare") == 0) {
+        int rc = 0;
+        for (int i = 2; i < argc; i += 4)
+            rc |= cmd_compare(argv[i], argv[i + 1], atof(argv[i + 2]), atof(argv[i + 3]));
+        return rc;
+    }
+    fprintf(stderr, "usage: engine_scene make DIR | compare A.png B.png MIN_PSNR MAX_MEAN [A B MIN MAX ...]\n");
     return 1;
 }
