@@ -157,7 +157,7 @@ page.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
 try {
     await page.setViewport({ width: 1024, height: 768, deviceScaleFactor: 1 });
     await page.goto(`${origin}/page.html`, { waitUntil: 'load' });
-    await page.waitForFunction('window.pageReady === true', { timeout: 20000 });
+    await page.waitForFunction('window.pageReady === true', { timeout: 60000 }); // ~15 s at load 12 on 2 cores
     tlog('page ready');
     for (const job of jobs) {
         const entry = { engine: job.engine, file: job.file, ok: false };
