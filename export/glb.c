@@ -419,10 +419,15 @@ static int add_stream(doc *d, int mesh, const char *name, const void *data, int6
 
 typedef struct quant {
     int on;             /* positions are integers with a dequantisation transform */
-    double T[3], S;     /* world = T + S * (q / 65535) */
+    double T[3], S;     /* world = T + S * (q / 65535), q the stored unsigned short */
     int bits;
 } quant;
 
+/* Positions on a b-bit grid over [T, T + E] (E: the largest bbox extent or Gaussian scale),
+ * stored right-aligned, q in 0..2^b - 1, as unsigned short normalised: q / 65535 is what a reader
+ * gets, so the node's scale S = E * 65535 / (2^b - 1) carries the difference. The high bytes of
+ * small integers are constant, which is what meshopt's byte-delta codec needs (the top b bits of
+ * 16, as before, left a noisy low byte that cost ~4 B per Gaussian whatever b). b = 16: S = E. */
 static void quant_setup(const splats *s, int bits, quant *q)
 {
     double lo[3] = {HUGE_VAL, HUGE_VAL, HUGE_VAL}, hi[3] = {-HUGE_VAL, -HUGE_VAL, -HUGE_VAL};
@@ -439,23 +444,19 @@ static void quant_setup(const splats *s, int bits, quant *q)
         q->T[k] = (float)lo[k];
         ext = hi[k] - q->T[k] > ext ? hi[k] - q->T[k] : ext;
     }
-    double S = ext > smax ? ext : smax;
-    if (!(S > 0)) S = 1;
-    /* b-bit grid stored in the top bits of a 16-bit value: q16 = qb << (16 - b); choose S so that
-     * T + S * q16 / 65535 = T + S_b * qb / (2^b - 1) with S_b the grid's extent */
+    double E = ext > smax ? ext : smax;
+    if (!(E > 0)) E = 1;
     q->bits = bits;
-    q->S = (float)(S * 65535.0 / ((double)((1 << bits) - 1) * (double)(1 << (16 - bits))));
+    q->S = (float)(E * 65535.0 / (double)((1 << bits) - 1));
     q->on = 1;
 }
 
 static uint16_t quant_pos(const quant *q, double v, int k)
 {
-    const int shift = 16 - q->bits;
-    const double u = (v - q->T[k]) / q->S * 65535.0 / (double)(1 << shift);
-    long qb = lround(u);
+    long qb = lround((v - q->T[k]) / q->S * 65535.0);
     const long maxb = (1L << q->bits) - 1;
     qb = qb < 0 ? 0 : qb > maxb ? maxb : qb;
-    return (uint16_t)(qb << shift);
+    return (uint16_t)qb;
 }
 
 static int16_t snorm16(double v)
@@ -568,7 +569,7 @@ static void splat_quantized(doc *d, const splats *s, const e3g_glb_options *o, c
 {
     const int64_t n = s->n;
     const double inv_s = 1.0 / q->S;
-    /* POSITION: unsigned short normalised, stride 8 */
+    /* POSITION: unsigned short normalised, stride 8, values 0..2^bits - 1 (quant_setup) */
     uint16_t *p16 = e3g_calloc((size_t)n * 4, sizeof(uint16_t));
     uint16_t lo[3] = {65535, 65535, 65535}, hi[3] = {0, 0, 0};
     for (int64_t i = 0; i < n; i++)

@@ -380,8 +380,17 @@ for (const f of manifest.files) {
 
     const c = f.compression;
     const b = c === 'meshopt' ? f.position_bits : 16;
+    // quantized / meshopt: a b-bit grid over E = max(largest bbox extent, largest Gaussian scale),
+    // stored right-aligned (unsigned short normalised, 0..2^b - 1, the widest axis reaching the top)
+    const E = Math.max(range(inp.pos, 3), inp.scale.reduce((m, v) => Math.max(m, v), 0));
     const posBound = c === 'none' ? 1e-6 : c === 'draco' ? range(inp.pos, 3) / (2 * (2 ** f.draco_position_bits - 1)) + 1e-6
-                   : S * 2 ** (16 - b) / (2 * 65535) + 2e-6;
+                   : E / (2 * (2 ** b - 1)) + 2e-6;
+    if (c === 'quantized' || c === 'meshopt') {
+        const pacc = json.accessors[prim.attributes.POSITION];
+        const qmax = Math.round(dec.POSITION.reduce((m, v) => Math.max(m, v), 0) * 65535);
+        ok(pacc.componentType === 5123 && pacc.normalized === true, `${tag}: POSITION unsigned short normalised`);
+        ok(Math.max(...pacc.max) === 2 ** b - 1 && qmax === 2 ** b - 1, `${tag}: POSITION integers reach 2^${b} - 1 and no further (max ${Math.max(...pacc.max)}, data ${qmax})`);
+    }
     const pe = maxAbs(world, inp.pos);
     ok(pe <= posBound, `${tag}: POSITION error ${pe.toExponential(2)} <= ${posBound.toExponential(2)}`);
 

@@ -215,7 +215,7 @@ int main(int argc, char **argv)
             int pb = 16, rb = 10, sb = 8, hb = 8, dpb = 16, dgb = 10;
             if (variant == 1) {
                 o.skin = &sk;
-                o.position_bits = pb = 14;
+                o.position_bits = pb = 11;
                 o.rotation_bits = rb = 9;
                 o.scale_bits = sb = 7;
                 o.sh_bits = hb = 7;

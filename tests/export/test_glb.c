@@ -18,6 +18,7 @@
 #include "testutil.h"
 
 #include <jansson.h>
+#include <meshoptimizer.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -531,6 +532,99 @@ static void expect_fail(const e3g_gaussians *g, const e3g_glb_options *o, const 
     assert_int_equal(t_count_entries(g_dir), 0);  /* neither the file nor a temporary */
 }
 
+/* meshopt POSITION at b bits: unsigned short normalised holding right-aligned integers 0..2^b - 1
+ * (the accessor's max reaches 2^b - 1 on the widest axis), the node scale carrying the grid, so
+ * world = T + S q / 65535 is within E / (2 (2^b - 1)) of the input (E: largest bbox extent, here
+ * above every Gaussian scale), and the compressed view shrinks with b on an ordered set: the
+ * property the layout exists for (the top b bits of 16, the old layout, gave ~the same size at
+ * every b). Decoded with meshoptimizer's own decoder. */
+static void test_meshopt_positions(void **state)
+{
+    (void)state;
+    const int64_t n = 4000;
+    e3g_gaussians *g = random_set(n, 21);
+    double lo[3] = {HUGE_VAL, HUGE_VAL, HUGE_VAL}, hi[3] = {-HUGE_VAL, -HUGE_VAL, -HUGE_VAL};
+    for (int64_t i = 0; i < n; i++) {  /* a helix, in order: neighbours are close */
+        const double t = 12.0 * (double)i / (double)n;
+        const double p[3] = {0.4 * cos(t), 1.7 * (double)i / (double)n - 0.2, 0.3 * sin(t)};
+        for (int k = 0; k < 3; k++) {
+            g->pos[i * 3 + k] = (float)p[k];
+            lo[k] = fmin(lo[k], g->pos[i * 3 + k]);
+            hi[k] = fmax(hi[k], g->pos[i * 3 + k]);
+        }
+    }
+    const double E = fmax(hi[0] - lo[0], fmax(hi[1] - lo[1], hi[2] - lo[2]));
+    const int bits[] = {16, 12, 10, 8};
+    size_t prev_len = 0, len16 = 0;
+    for (size_t c = 0; c < E3G_ARRAY_LEN(bits); c++) {
+        const int b = bits[c];
+        e3g_glb_options o;
+        e3g_glb_options_default(&o);
+        o.position_bits = b;
+        void *buf;
+        size_t nb;
+        e3g_err err;
+        assert_int_equal(e3g_glb_serialize(g, &o, &buf, &nb, &err), 0);
+        glb f;
+        parse_glb(buf, nb, &f);
+        json_t *prim = json_array_get(json_object_get(json_array_get(json_object_get(f.json,
+                                      "meshes"), 0), "primitives"), 0);
+        json_t *acc = json_array_get(json_object_get(f.json, "accessors"), (size_t)
+                                     json_integer_value(json_object_get(json_object_get(prim,
+                                     "attributes"), "POSITION")));
+        assert_int_equal(json_integer_value(json_object_get(acc, "componentType")), 5123);
+        assert_true(json_is_true(json_object_get(acc, "normalized")));
+        double amax = 0;
+        for (int k = 0; k < 3; k++)
+            amax = fmax(amax, json_number_value(json_array_get(json_object_get(acc, "max"),
+                                                               (size_t)k)));
+        assert_true(amax == (double)((1 << b) - 1));
+        json_t *mo = json_object_get(json_object_get(json_array_get(json_object_get(f.json,
+                                     "bufferViews"), (size_t)json_integer_value(json_object_get(
+                                     acc, "bufferView"))), "extensions"), "EXT_meshopt_compression");
+        assert_non_null(mo);
+        const size_t off = (size_t)json_integer_value(json_object_get(mo, "byteOffset"));
+        const size_t len = (size_t)json_integer_value(json_object_get(mo, "byteLength"));
+        assert_int_equal(json_integer_value(json_object_get(mo, "byteStride")), 8);
+        assert_true(off + len <= f.nbin);
+        uint16_t *q = malloc((size_t)n * 8);
+        assert_int_equal(meshopt_decodeVertexBuffer(q, (size_t)n, 8, f.bin + off, len), 0);
+        json_t *node = json_array_get(json_object_get(f.json, "nodes"), 0);
+        double T[3], S = json_number_value(json_array_get(json_object_get(node, "scale"), 0));
+        for (int k = 0; k < 3; k++)
+            T[k] = json_number_value(json_array_get(json_object_get(node, "translation"),
+                                                    (size_t)k));
+        const double bound = E / (2.0 * ((1 << b) - 1)) + 1e-6;
+        double worst = 0;
+        int top = 0;
+        for (int64_t i = 0; i < n; i++)
+            for (int k = 0; k < 3; k++) {
+                const uint16_t v = q[i * 4 + k];
+                assert_true(v < (1 << b));
+                top = top > v ? top : v;
+                worst = fmax(worst, fabs(T[k] + S * v / 65535.0 - g->pos[i * 3 + k]));
+            }
+        assert_int_equal(top, (1 << b) - 1);
+        if (worst > bound)
+            fail_msg("%d bits: position error %.3g > %.3g", b, worst, bound);
+        /* fewer bits, a smaller stream, and 10 bits under 40 % of 16 (the old layout, the top
+         * b bits of 16, gave 71 % on this helix: its low byte stayed noisy) */
+        if (prev_len && !(len < prev_len))
+            fail_msg("%d bits: POSITION stream %zu B, not below %d bits' %zu B", b, len,
+                     bits[c - 1], prev_len);
+        if (b == 16) len16 = len;
+        if (b == 10 && !(len <= 0.4 * (double)len16))
+            fail_msg("10 bits: POSITION stream %zu B, above 40 %% of 16 bits' %zu B", len, len16);
+        print_message("meshopt POSITION %2d bits: %.2f B per Gaussian, error %.3g <= %.3g\n", b,
+                      (double)len / (double)n, worst, bound);
+        prev_len = len;
+        free(q);
+        json_decref(f.json);
+        free(buf);
+    }
+    e3g_gaussians_free(g);
+}
+
 static void test_bad_gaussians(void **state)
 {
     (void)state;
@@ -650,6 +744,7 @@ int main(void)
         cmocka_unit_test(test_spz),
         cmocka_unit_test(test_deterministic),
         cmocka_unit_test(test_top4),
+        cmocka_unit_test(test_meshopt_positions),
         cmocka_unit_test(test_bad_gaussians),
         cmocka_unit_test(test_bad_options_and_paths),
         cmocka_unit_test(test_bad_skin),
