@@ -26,8 +26,12 @@
  *              - 1)), the largest rebuilt from them; the test holds the unit quaternion to 3x that
  *              + 2/32767), SCALE and SH by the EXPONENTIAL filter (exponent shared by the
  *              three components of a vector) at scale_bits / sh_bits mantissa bits: error <=
- *              max_component * 2^(1 - bits). POSITION keeps position_bits of its 16 (the low bits
- *              are zeroed): error <= S * 2^(15 - position_bits) / 65535 (S/131070 at 16 bits).
+ *              max_component * 2^(1 - bits). POSITION: a position_bits grid over the positions'
+ *              extent E (the largest bbox extent or Gaussian scale), stored right-aligned (values
+ *              0..2^b - 1, still unsigned short normalised, so the high byte is constant for the
+ *              codec below 9 bits and nearly so above) with the node scale S = E 65535 / (2^b - 1)
+ *              carrying the grid: error <= E / (2 (2^b - 1)) = S/131070 (at 16 bits S = E, the
+ *              quantized layout's). SCALE is in units of this S.
  *              The uncompressed layout sits in a fallback buffer without data, as the extension
  *              requires; EXT_meshopt_compression and KHR_mesh_quantization are required.
  *   draco      one Draco point cloud (sequential encoding: Gaussian order kept) through
@@ -98,7 +102,7 @@ typedef struct e3g_glb_options {
     e3g_glb_compression compression;
     int draco_position_bits;   /* 0 = 16 */
     int draco_generic_bits;    /* 0 = 10 */
-    int position_bits;         /* meshopt: bits kept of POSITION's 16, 0 = 16 (range 8..16) */
+    int position_bits;         /* meshopt: bits of the POSITION grid, 0 = 16 (range 8..16) */
     int rotation_bits;         /* meshopt QUATERNION filter bits, 0 = 10 (range 4..16) */
     int scale_bits;            /* meshopt EXPONENTIAL filter mantissa bits for SCALE, 0 = 8 */
     int sh_bits;               /* ... for the SH coefficients, 0 = 8 (range 1..24) */
