@@ -122,6 +122,8 @@ static int cmd_make(const char *dir)
         e3g_glb_options o;
         e3g_glb_options_default(&o);
         o.compression = comps[c];
+        if (comps[c] == E3G_GLB_MESHOPT) /* e3g-export's [export] defaults (right-aligned grid) */
+            o.position_bits = 10, o.rotation_bits = 6, o.scale_bits = 5, o.sh_bits = 5;
         snprintf(p, sizeof p, "%s/scene_%s.glb", dir, e3g_glb_compression_name(comps[c]));
         STEP(e3g_glb_save(p, g, &o, &err));
     }
