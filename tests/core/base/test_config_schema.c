@@ -120,20 +120,28 @@ static const mirror mirrors[] = {
     {"train/e3g-sample", "--count", "sample", "count", "--model /nonexistent.npz --dense /nonexistent.npz --volume /nonexistent.npz --anchors /nonexistent.npz --train /nonexistent --views /nonexistent --out /nonexistent/s"},
 };
 
-/* Runs PROG ARGS OPT VALUE; the exit status, and stderr into err. */
-static int run(const mirror *m, const char *value, char *err, size_t cap)
+/* Runs PROG ARGS OPTS (option-value pairs, quoted); the exit status, and stderr into err. */
+static int run_opts(const char *prog, const char *args, const char *opts, char *err, size_t cap)
 {
     const char *root = getenv("E3G_BUILD_ROOT");
     assert_non_null(root);
-    char cmd[2048];
-    snprintf(cmd, sizeof cmd, "E3G_THREADS=1 '%s/%s' %s %s '%s' 2>&1 >/dev/null", root, m->prog,
-             m->args, m->opt, value);
+    char cmd[4096];
+    snprintf(cmd, sizeof cmd, "E3G_THREADS=1 '%s/%s' %s %s 2>&1 >/dev/null", root, prog, args,
+             opts);
     FILE *p = popen(cmd, "r");
     assert_non_null(p);
     size_t n = fread(err, 1, cap - 1, p);
     err[n] = '\0';
     int st = pclose(p);
     return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+/* Runs PROG ARGS OPT VALUE. */
+static int run(const mirror *m, const char *value, char *err, size_t cap)
+{
+    char opt[512];
+    snprintf(opt, sizeof opt, "%s '%s'", m->opt, value);
+    return run_opts(m->prog, m->args, opt, err, cap);
 }
 
 static void fmt(const e3g_cfg_key *k, double x, char *buf, size_t cap)
@@ -144,19 +152,24 @@ static void fmt(const e3g_cfg_key *k, double x, char *buf, size_t cap)
         snprintf(buf, cap, "%.15g", x);
 }
 
+/* Values just outside the schema's range are refused, one run each (a program stops at the first
+ * bad value); the bounds themselves are accepted, all options of one program in one run (one run
+ * at the lower bounds, one at the upper: a refused value names its option). */
 static void test_programs_use_schema_ranges(void **state)
 {
     (void)state;
     char err[8192], lo[64], hi[64], below[64], above[64], want[256];
-    for (size_t i = 0; i < sizeof mirrors / sizeof *mirrors; i++) {
+    char ok[2][2048];
+    size_t nmirrors = sizeof mirrors / sizeof *mirrors;
+    for (size_t i = 0; i < nmirrors; i++) {
         const mirror *m = &mirrors[i];
         const e3g_cfg_key *k = e3g_schema_key(m->section, m->key);
         int is_int = k->type == E3G_CFG_INT;
         double step = is_int ? 1.0 : 1e-3;
-        fmt(k, k->min, lo, sizeof lo);
-        fmt(k, k->max, hi, sizeof hi);
         fmt(k, k->min - step, below, sizeof below);
         fmt(k, k->max + step, above, sizeof above);
+        fmt(k, k->min, lo, sizeof lo);
+        fmt(k, k->max, hi, sizeof hi);
         const char *vals[2] = {below, above};
         for (int j = 0; j < 2; j++) {
             int rc = run(m, vals[j], err, sizeof err);
@@ -166,12 +179,34 @@ static void test_programs_use_schema_ranges(void **state)
                 fail_msg("%s %s %s: exit %d, expected 2 with \"%s\"; stderr:\n%s", m->prog,
                          m->opt, vals[j], rc, want, err);
         }
-        const char *ok[2] = {lo, hi};
-        for (int j = 0; j < 2; j++) {
-            int rc = run(m, ok[j], err, sizeof err);
+    }
+    for (size_t i = 0; i < nmirrors; i++) {
+        const mirror *m = &mirrors[i];
+        int first = 1;
+        for (size_t j = 0; j < i; j++)
+            first = first && strcmp(mirrors[j].prog, m->prog) != 0;
+        if (!first)
+            continue;
+        size_t len[2] = {0, 0};
+        ok[0][0] = ok[1][0] = '\0';
+        for (size_t j = i; j < nmirrors; j++) {
+            const mirror *o = &mirrors[j];
+            if (strcmp(o->prog, m->prog) != 0)
+                continue;
+            assert_string_equal(o->args, m->args);
+            const e3g_cfg_key *k = e3g_schema_key(o->section, o->key);
+            fmt(k, k->min, lo, sizeof lo);
+            fmt(k, k->max, hi, sizeof hi);
+            const char *bound[2] = {lo, hi};
+            for (int b = 0; b < 2; b++)
+                len[b] += (size_t)snprintf(ok[b] + len[b], sizeof ok[b] - len[b], " %s '%s'",
+                                           o->opt, bound[b]);
+        }
+        for (int b = 0; b < 2; b++) {
+            int rc = run_opts(m->prog, m->args, ok[b], err, sizeof err);
             if (rc == 2 || strstr(err, "expected an integer") || strstr(err, "expected a number"))
-                fail_msg("%s %s %s (in the schema's range) was refused: exit %d; stderr:\n%s",
-                         m->prog, m->opt, ok[j], rc, err);
+                fail_msg("%s%s (in the schema's range) was refused: exit %d; stderr:\n%s",
+                         m->prog, ok[b], rc, err);
         }
     }
 }
