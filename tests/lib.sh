@@ -75,14 +75,66 @@ INI
     cat >> "$1"
 }
 
+# The tiny data sets are kept between tests in a cache under the build dir (tests run one at a
+# time; each still makes its data where the cache is absent): an entry is found by a content hash
+# of the config the stage programs ran on, their binaries, this file and the work folder's name,
+# so it cannot serve data that those would not make again. E3G_TEST_CACHE=0: no cache.
+T_CACHE="$E3G_BUILD_ROOT/tests/cache"
+
+# t_upstream CFG OUT: OUT is CFG cut to the sections that the data set's stage programs read
+# ([pipeline] and body to views: pipeline/graph.c; the programs read no other), so that the
+# data set (and its cache key) depends on nothing else.
+t_upstream() {
+    awk '/^[ \t]*\[/ { keep = $0 ~ /^[ \t]*\[(pipeline|body|subdiv|bake|scans|views)\]/ }
+         keep' "$1" >"$2"
+}
+
+# t_cached KEY W PATH... -- COMMAND...: W's PATHs (relative to W) copied from the cache entry
+# KEY when it is there; else COMMAND makes them and a complete copy becomes the entry (written
+# to a temporary folder, then renamed; the 8 entries used last are kept). KEY must hash every
+# input of COMMAND (t_key).
+t_cached() {
+    _tc_entry="$T_CACHE/$1" _tc_w=$2
+    shift 2
+    _tc_paths=
+    while [ "$1" != -- ]; do _tc_paths="$_tc_paths $1"; shift; done
+    shift
+    if [ "${E3G_TEST_CACHE:-1}" != 0 ] && [ -f "$_tc_entry/.complete" ]; then
+        mkdir -p "$_tc_w" && _tc_dest=$(cd "$_tc_w" && pwd) &&
+            (cd "$_tc_entry" && cp -R $_tc_paths "$_tc_dest/") &&
+            touch "$_tc_entry/.complete" &&
+            echo "# from the test cache: $_tc_entry" >>prep.log && return 0
+    fi
+    "$@" || return 1
+    [ "${E3G_TEST_CACHE:-1}" != 0 ] || return 0
+    mkdir -p "$T_CACHE" && _tc_new=$(mktemp -d "$T_CACHE/.new.XXXXXX") || return 0
+    if (cd "$_tc_w" && cp -R $_tc_paths "$_tc_new/") && touch "$_tc_new/.complete" &&
+        mv -T "$_tc_new" "$_tc_entry" 2>/dev/null; then :; else rm -rf "$_tc_new"; fi
+    for _tc_old in $(ls -1t "$T_CACHE"/*/.complete 2>/dev/null | tail -n +9); do
+        rm -rf "${_tc_old%/.complete}"
+    done
+    return 0
+}
+
+# t_key TEXT FILE...: a content hash of TEXT, the files and this file (tests/lib.sh).
+t_key() { _tk=$1; shift; { echo "$_tk"; cat "$SRC/tests/lib.sh" "$@"; } | sha256sum | cut -c1-40; }
+
 # t_dataset CFG W: the stage programs body, subdiv, bake, scans and views run on CFG into the
-# work folder W, as the driver would (log in prep.log). TRAIN_INPUTS then holds e3g-train's
-# input options for that data set.
+# work folder W, as the driver would (log in prep.log), or W's data set comes from the cache.
+# They run on W.ini, CFG cut by t_upstream. TRAIN_INPUTS then holds e3g-train's input options
+# for that data set (with CFG).
 t_dataset() {
     b="$E3G_BUILD_ROOT"
     TRAIN_INPUTS="--config $1 --model $2/body/model.npz --dense $2/subdiv/dense.npz \
 --volume $2/bake/skin_volume.npz --anchors $2/bake/anchors.npz --views $2/views"
-    "$b/body/e3g-body" --config "$1" --out "$2/body/model.npz" >prep.log 2>&1 &&
+    t_upstream "$1" "$2.ini" || return 1
+    : >prep.log
+    _td_key=dataset-$(t_key "work folder $2" "$2.ini" "$b/body/e3g-body" "$b/subdiv/e3g-subdiv" \
+        "$b/bake/e3g-bake" "$b/dataset/e3g-scans" "$b/dataset/e3g-views") || return 1
+    t_cached "$_td_key" "$2" body subdiv bake scans views -- t_dataset_make "$2.ini" "$2"
+}
+t_dataset_make() {
+    "$b/body/e3g-body" --config "$1" --out "$2/body/model.npz" >>prep.log 2>&1 &&
     "$b/subdiv/e3g-subdiv" --config "$1" --model "$2/body/model.npz" \
         --out "$2/subdiv/dense.npz" >>prep.log 2>&1 &&
     "$b/bake/e3g-bake" --config "$1" --dense "$2/subdiv/dense.npz" --out-dir "$2/bake" \
@@ -90,6 +142,22 @@ t_dataset() {
     "$b/dataset/e3g-scans" --config "$1" --model "$2/body/model.npz" --out-dir "$2/scans" \
         >>prep.log 2>&1 &&
     "$b/dataset/e3g-views" --config "$1" --scans "$2/scans" --out "$2/views" >>prep.log 2>&1
+}
+
+# t_heldout W SEED: after t_dataset CFG W, held-out subjects: e3g-scans with --seed SEED into
+# W/scans_heldout and e3g-views into W/views_heldout, run on W.ini (log in prep.log), or from
+# the cache.
+t_heldout() {
+    b="$E3G_BUILD_ROOT"
+    _td_key=heldout-$(t_key "work folder $1, seed $2" "$1.ini" "$1/body/model.npz" \
+        "$b/dataset/e3g-scans" "$b/dataset/e3g-views") || return 1
+    t_cached "$_td_key" "$1" scans_heldout views_heldout -- t_heldout_make "$1.ini" "$1" "$2"
+}
+t_heldout_make() {
+    "$b/dataset/e3g-scans" --config "$1" --model "$2/body/model.npz" --out-dir "$2/scans_heldout" \
+        --seed "$3" >>prep.log 2>&1 &&
+    "$b/dataset/e3g-views" --config "$1" --scans "$2/scans_heldout" --out "$2/views_heldout" \
+        >>prep.log 2>&1
 }
 
 # The last lines: a count and the exit status.

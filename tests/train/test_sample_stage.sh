@@ -21,11 +21,7 @@ sheet_views = 3
 measure_views = 3
 INI
 W=w
-t_dataset tiny.ini $W
-"$B/dataset/e3g-scans" --config tiny.ini --model $W/body/model.npz --out-dir $W/scans_heldout \
-    --seed 1000 >>prep.log 2>&1 &&
-    "$B/dataset/e3g-views" --config tiny.ini --scans $W/scans_heldout --out $W/views_heldout \
-    >>prep.log 2>&1
+t_dataset tiny.ini $W && t_heldout $W 1000
 check "the tiny data set and its held-out subjects are made" \
     test -f $W/views/s0001/cameras.json -a -f $W/views_heldout/s0001/cameras.json || show prep.log
 MODEL_INPUTS="--model $W/body/model.npz --dense $W/subdiv/dense.npz \

@@ -17,7 +17,7 @@ fi
 # Open MPI refuses root unless told (containers, CI).
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 export E3G_THREADS=1
-t_tiny_config tiny.ini 3 1 32 <<'INI'
+t_tiny_config tiny.ini 3 0 32 <<'INI'
 batch = 2
 iterations = 6
 eval_every = 3

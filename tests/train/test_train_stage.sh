@@ -123,21 +123,23 @@ done
 check "metrics.csv identical but for the timing column" \
     sh -c "cut -d, -f1-10 a/metrics.csv > a.m; cut -d, -f1-10 b/metrics.csv > b.m; cmp -s a.m b.m"
 
-E3G_THREADS=1 train c --iterations 4 >c.log 2>&1
-E3G_THREADS=2 train d --iterations 4 >d.log 2>&1
+E3G_THREADS=1 train c --iterations 2 >c.log 2>&1
+E3G_THREADS=2 train d --iterations 2 >d.log 2>&1
 for f in checkpoint.npz codes.npz model.npz fit/s0000.npz; do
     check "1 and 2 threads: $f byte-identical" cmp -s c/$f d/$f
 done
 
-# SIGTERM: a checkpoint, exit 130, and a resume from it.
+# SIGTERM: a checkpoint, exit 130, and a resume from it. A checkpoint every iteration (not in
+# the fingerprint): the first one says the run is in its loop, with the handler in place.
+sed 's/^checkpoint_every = 10/checkpoint_every = 1/' tiny.ini > term.ini
 # shellcheck disable=SC2086
-"$TRAIN" $TRAIN_INPUTS --out e --iterations 1000 >e.log 2>&1 &   # not through train(): $! is it
+"$TRAIN" $TRAIN_INPUTS --config term.ini --out e --iterations 1000 >e.log 2>&1 &   # $! is it
 pid=$!
-i=0; while [ ! -f e/checkpoint.npz ] && [ $i -lt 600 ]; do sleep 0.5; i=$((i + 1)); done
+i=0; while [ ! -f e/checkpoint.npz ] && [ $i -lt 3000 ]; do sleep 0.1; i=$((i + 1)); done
 kill -TERM $pid; wait $pid; rc=$?
 check "SIGTERM: exit 130" test $rc -eq 130 || show e.log
 check "SIGTERM: it says it wrote the checkpoint" grep -q "writing the checkpoint" e.log
-train e --iterations 12 >e2.log 2>&1
+train e --config term.ini --iterations 4 >e2.log 2>&1
 check "after SIGTERM: the rerun resumes and finishes" \
     sh -c "test $? -eq 0 && grep -q 'resuming from e/checkpoint.npz' e2.log" || show e2.log
 
@@ -151,13 +153,13 @@ check "another configuration: the message names the checkpoint and the key" \
 check "another configuration: the checkpoint is untouched" cmp -s a/checkpoint.npz saved.npz
 # What the driver passes for a train/ it kept: --restart-stale starts over on a checkpoint of
 # another configuration and resumes one of this configuration; --restart always starts over.
-train c --config other.ini --iterations 2 --restart-stale >rs.log 2>&1
-check "--restart-stale, another configuration: it warns, starts over and runs 2 iterations" \
+train c --config other.ini --iterations 1 --restart-stale >rs.log 2>&1
+check "--restart-stale, another configuration: it warns, starts over and runs 1 iteration" \
     sh -c "test $? -eq 0 && grep -q 'starting over (--restart-stale)' rs.log &&
-           test \$(wc -l < c/metrics.csv) -eq 3" || show rs.log
-train d --iterations 6 --restart-stale >rd.log 2>&1
-check "--restart-stale, the same configuration: it resumes at iteration 4" \
-    sh -c "test $? -eq 0 && grep -q 'resuming from d/checkpoint.npz at iteration 4' rd.log" ||
+           test \$(wc -l < c/metrics.csv) -eq 2" || show rs.log
+train d --iterations 3 --restart-stale >rd.log 2>&1
+check "--restart-stale, the same configuration: it resumes at iteration 2" \
+    sh -c "test $? -eq 0 && grep -q 'resuming from d/checkpoint.npz at iteration 2' rd.log" ||
     show rd.log
 train d --iterations 1 --restart >rr.log 2>&1
 check "--restart: it starts over on a checkpoint of this configuration" \
