@@ -11,9 +11,15 @@ t_begin driver
 
 # The real stage programs, and a stand-in e3g-train (fake_stage.sh: writes train/, no real
 # work): this tests the driver, not training (test_driver_stages.sh covers the train stage).
+# Each real program sits behind a wrapper that answers --version with the line the program gave
+# once here: e3gen asks every stage's program on every call (scans and views twice), and a start
+# of a program linking OpenImageIO costs about 0.5 s of CPU.
 mkdir bin
 for p in body/e3g-body subdiv/e3g-subdiv bake/e3g-bake dataset/e3g-scans dataset/e3g-views; do
-    ln -s "$E3G_BUILD_ROOT/$p" bin/
+    v=$("$E3G_BUILD_ROOT/$p" --version) || { fail "$p --version"; exit 1; }
+    printf '#!/bin/sh\n[ "$*" = --version ] && { echo '"'%s'"'; exit 0; }\nexec '"'%s'"' "$@"\n' \
+        "$v" "$E3G_BUILD_ROOT/$p" >bin/"${p#*/}"
+    chmod +x bin/"${p#*/}"
 done
 ln -s "$SRC/tests/pipeline/fake_stage.sh" bin/e3g-train
 ln -s "$SRC/tests/pipeline/fake_stage.sh" bin/e3g-sample
