@@ -129,13 +129,15 @@ for f in checkpoint.npz codes.npz model.npz fit/s0000.npz; do
     check "1 and 2 threads: $f byte-identical" cmp -s c/$f d/$f
 done
 
-# SIGTERM: a checkpoint, exit 130, and a resume from it. A checkpoint every iteration (not in
-# the fingerprint): the first one says the run is in its loop, with the handler in place.
-sed 's/^checkpoint_every = 10/checkpoint_every = 1/' tiny.ini > term.ini
+# SIGTERM: a checkpoint, exit 130, and a resume from it. The run evaluates every iteration: the
+# first evaluation's log line says it is in its loop (the handler in place), long before its
+# first checkpoint, so the only checkpoint to resume from is the one SIGTERM made it write.
+sed 's/^eval_every = 10/eval_every = 1/' tiny.ini > term.ini
 # shellcheck disable=SC2086
 "$TRAIN" $TRAIN_INPUTS --config term.ini --out e --iterations 1000 >e.log 2>&1 &   # $! is it
 pid=$!
-i=0; while [ ! -f e/checkpoint.npz ] && [ $i -lt 3000 ]; do sleep 0.1; i=$((i + 1)); done
+i=0; while ! grep -q '^e3g-train: iteration 1: loss' e.log && [ $i -lt 3000 ]; do
+    sleep 0.1; i=$((i + 1)); done
 kill -TERM $pid; wait $pid; rc=$?
 check "SIGTERM: exit 130" test $rc -eq 130 || show e.log
 check "SIGTERM: it says it wrote the checkpoint" grep -q "writing the checkpoint" e.log
