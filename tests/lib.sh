@@ -9,6 +9,12 @@ E3GEN="${E3G_BUILD_ROOT:?}/pipeline/e3gen"
 SRC="${E3G_SOURCE_ROOT:?}"
 PY="${E3G_PYTHON:-/usr/bin/python3}"
 
+# t_no_perturb: the stage programs this test runs get no MALLOC_PERTURB_ (meson test sets one:
+# glibc then fills every block on malloc and on free). Their big per-iteration buffers made
+# that most of the CPU time of the train, sample, edit and MPI tests (measured: sample_stage 86 s
+# with it, 30 s without). The unit tests (and their ASan + UBSan pass) keep it.
+t_no_perturb() { unset MALLOC_PERTURB_; }
+
 # t_begin NAME: makes and enters $T (removed at exit).
 t_begin() {
     T=$(mktemp -d "/tmp/e3g-$1.XXXXXX") || exit 1

@@ -13,6 +13,7 @@
 # not counted).
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin edit
+t_no_perturb
 B="${E3G_BUILD_ROOT:?}"
 EDIT="$B/edit/e3g-edit"
 t_tiny_config tiny.ini 2 0 16 <<'INI'

@@ -8,6 +8,7 @@
 
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin driver
+t_no_perturb
 
 # The real stage programs, and a stand-in e3g-train (fake_stage.sh: writes train/, no real
 # work): this tests the driver, not training (test_driver_stages.sh covers the train stage).

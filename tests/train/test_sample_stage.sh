@@ -9,6 +9,7 @@
 # inception file) exit non-zero with a message naming the file and key, and write nothing.
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin sample
+t_no_perturb
 B="${E3G_BUILD_ROOT:?}"
 t_tiny_config tiny.ini 2 0 16 <<'INI'
 eval_every = 0

@@ -6,6 +6,7 @@
 # where mpirun is missing or e3g-train was built without MPI.
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin train-mpi
+t_no_perturb
 B="${E3G_BUILD_ROOT:?}"
 TRAIN="$B/train/e3g-train"
 if ! command -v mpirun >/dev/null 2>&1; then

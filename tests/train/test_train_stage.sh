@@ -8,6 +8,7 @@
 # --restart replaces any.
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin train
+t_no_perturb
 B="${E3G_BUILD_ROOT:?}"
 t_tiny_config tiny.ini 2 0 32 <<'INI'
 batch = 2
