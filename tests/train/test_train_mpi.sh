@@ -6,6 +6,7 @@
 # where mpirun is missing or e3g-train was built without MPI.
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin train-mpi
+t_no_perturb
 B="${E3G_BUILD_ROOT:?}"
 TRAIN="$B/train/e3g-train"
 if ! command -v mpirun >/dev/null 2>&1; then
@@ -17,7 +18,7 @@ fi
 # Open MPI refuses root unless told (containers, CI).
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 export E3G_THREADS=1
-t_tiny_config tiny.ini 3 1 32 <<'INI'
+t_tiny_config tiny.ini 3 0 32 <<'INI'
 batch = 2
 iterations = 6
 eval_every = 3
