@@ -13,6 +13,7 @@
 # exit non-zero, a message naming the file and key, nothing written.
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin export_stage
+t_no_perturb
 B="${E3G_BUILD_ROOT:?}"
 export E3G_MAKE_AVATAR="$B/tests/export_make_avatar"
 

@@ -10,6 +10,7 @@
 #                           moves them.
 . "${E3G_SOURCE_ROOT:?}/tests/lib.sh"
 t_begin prior_knobs
+t_no_perturb
 B="${E3G_BUILD_ROOT:?}"
 t_tiny_config tiny.ini 2 0 8 <<'INI'
 eval_every = 0
