@@ -1,8 +1,12 @@
 /* ops_winograd.c — the 3x3, stride-1, pad-1 convolution through Winograd F(4x4, 3x3) (Lavin &
  * Gray 2015, points 0, +-1, +-2, infinity): each 4x4 output tile comes from a 6x6 input patch
  * with 36 multiplications per (input, output) channel pair instead of 144, the sums over input
- * channels being 36 OpenBLAS sgemm calls of (Cout x Cin) x (Cin x tiles). Called by conv2d
- * (ops_conv.c) for that shape; every other shape stays on im2col.
+ * channels being 36 products of (Cout x Cin) x (Cin x tiles) per image by our own register-
+ * blocked kernels (gemm.c). The transforms write their tiles straight into the panel layout those
+ * kernels read (nn_gemm.h: panels of 16 tiles x every channel, per image and transformed
+ * element), and the kernel transform writes the packed A, so nothing is packed or copied between
+ * the transforms and the products. Called by conv2d (ops_conv.c) for that shape; every other
+ * shape stays on im2col.
  *   forward        Y = A^T [ (G w G^T) (.) (B^T d B) ] A, summed over input channels
  *   input grad     the same convolution of dy with the flipped, transposed kernel (writes are
  *                  per tile, so no two work items touch the same dx element)
@@ -16,9 +20,9 @@
  * too; its rounding is still within ~1e-6 relative of im2col for these channel counts.
  * Rounding differs from im2col in the low bits (transform constants up to 8 and 1/24):
  * tests/train/nn/test_nn_fast.c compares the two paths, test_nn.c checks finite differences. */
+#include "nn_gemm.h"
 #include "nn_impl.h"
 
-#include <cblas.h>
 #include <stdint.h>
 #include <string.h>
 #if defined(__SSE__)
@@ -44,9 +48,12 @@ typedef struct {
     int tw, th;          /* tiles per row, tile rows */
     int rb, nb;          /* tile rows per band, bands per image */
     int Timg;            /* tiles per image */
-    size_t Tall;         /* tiles of the batch */
-    float *V, *D, *M;    /* transformed data: 36 x channels x Tall (op scratch 0, 1) */
-    const float *U;      /* transformed kernel: 36 x rows x cols */
+    int tblk;            /* panels of NB tiles per image (the last one padded with zeros) */
+    size_t Tpad;         /* tblk * NB */
+    /* transformed data in panel layout (nn_gemm.h), op scratch 0 and 1: element e of tile t of
+     * image n, channel ch at X[e * N * Tpad * C + n * Tpad * C + panel_at(C, t, ch)] */
+    float *V, *D, *M;
+    const float *U;      /* transformed kernel: 36 packed A's (nn_gemm.h) of rows x cols */
     /* one application: src (n, cs, h, wd) -> dst (n, cd, h, wd) with U 36 x cd x cs */
     const float *src;
     float *dst;
@@ -119,8 +126,22 @@ static inline void gt6(const float *e, int s, float *w, int ws)
 
 /* Tiles (or kernel pairs) are handled in runs of NB: the 36 transformed values of a run go to
  * 36 rows of NB contiguous floats, so a store touches whole cache lines instead of 36 lines a
- * plane apart (planes of a power-of-two size would all fall in one cache set). */
-#define NB 16
+ * plane apart (planes of a power-of-two size would all fall in one cache set). NB is the width
+ * of the products' panels, so a run of a tile row is (part of) one panel row. */
+#define NB NN_GEMM_NR
+
+/* Offset of (tile t, channel ch) in one image's panels of C channels. */
+static inline size_t panel_at(int C, int t, int ch)
+{
+    return (size_t)(t / NB) * C * NB + (size_t)ch * NB + (size_t)(t % NB);
+}
+
+/* Op scratch aligned to 64 bytes, so every panel row is one cache line. */
+static float *scratch64(e3g_nn_graph *g, int slot, size_t floats)
+{
+    float *p = nn_op_scratch(g, slot, floats + 16);
+    return (float *)(((uintptr_t)p + 63) & ~(uintptr_t)63);
+}
 
 /* Lanes [n, NB) of rows[0..count) set to 0 (a short run's unused lanes, computed, never
  * stored). */
@@ -164,14 +185,43 @@ static inline void stream_fence(void)
 #endif
 }
 
+/* Runs of transformed tiles into panels: buf[e][q] is tile t0 + q of channel ch, for q < nt,
+ * stored at X + e * plane + panel_at(C, t0 + q, ch), split where the run crosses a panel. */
+static inline void store_tiles(float *X, size_t plane, int C, int ch, int t0, float (*buf)[NB],
+                               int nt)
+{
+    for (int q = 0; q < nt;) {
+        int t = t0 + q, lane = t % NB, len = nt - q < NB - lane ? nt - q : NB - lane;
+        float *dst = X + panel_at(C, t, ch);
+        for (int e = 0; e < WT; e++)
+            stream_run(dst + e * plane, buf[e] + q, len);
+        q += len;
+    }
+}
+
+/* The lanes of the last panel past the image's T tiles set to 0: the weight gradient sums over
+ * every lane, and unset scratch could hold anything (NaN times 0 is not 0). */
+static void pad_tiles(float *X, size_t plane, int C, int T)
+{
+    if (T % NB == 0)
+        return;
+    for (int e = 0; e < WT; e++)
+        for (int ch = 0; ch < C; ch++) {
+            float *p = X + e * plane + panel_at(C, T, ch);
+            for (int q = T % NB; q < NB; q++)
+                p[q - T % NB] = 0.0f;
+        }
+}
+
 /* ------------------------------------------------------------------ kernel transform */
 
-/* U[e][r][c] = G k G^T for the kernel k of (row r, column c): k = w[r][c] (forward), or
- * w[c][r] flipped in both axes (the input gradient's kernel). */
+/* U[e] (a packed A of rows x cols, nn_gemm.h) = G k G^T for the kernel k of (row r, column c):
+ * k = w[r][c] (forward), or w[c][r] flipped in both axes (the input gradient's kernel). */
 typedef struct {
     const float *w;
     float *U;
     int rows, cols, flip;
+    size_t plane;        /* floats of one packed U[e] */
 } kt_ctx;
 
 NN_SIMD_CLONES
@@ -179,8 +229,8 @@ static void kernel_transform(void *vk, int64_t r0, int64_t r1, int64_t ci)
 {
     (void)ci;
     kt_ctx *k = vk;
-    size_t plane = (size_t)k->rows * k->cols;
-    for (int64_t r = r0; r < r1; r++)
+    for (int64_t r = r0; r < r1; r++) {
+        float *row = k->U + (size_t)(r / NN_GEMM_MR) * k->cols * NN_GEMM_MR + r % NN_GEMM_MR;
         for (int c0 = 0; c0 < k->cols; c0 += NB) {
             int nc = k->cols - c0 < NB ? k->cols - c0 : NB;
             float g[9][NB], t[18][NB], u[WT][NB];
@@ -199,21 +249,32 @@ static void kernel_transform(void *vk, int64_t r0, int64_t r1, int64_t ci)
                 for (int q = 0; q < NB; q++)
                     g3(&t[3 * i][q], NB, &u[6 * i][q], NB);
             for (int e = 0; e < WT; e++)
-                copy_run(k->U + e * plane + (size_t)r * k->cols + c0, u[e], nc);
+                for (int q = 0; q < nc; q++)
+                    row[e * k->plane + (size_t)(c0 + q) * NN_GEMM_MR] = u[e][q];
         }
+    }
 }
 
-/* Into op scratch slot 2: 36 x the kernel's size would otherwise stay in the arena all step. */
+/* Into op scratch slot 2: 36 x the kernel's size would otherwise stay in the arena all step.
+ * The packed rows past `rows` are zeroed here, the rest written by the transform. */
 static float *transform_kernel(e3g_nn_graph *g, const float *w, int rows, int cols, int flip)
 {
-    kt_ctx k = {w, nn_op_scratch(g, 2, (size_t)WT * rows * cols), rows, cols, flip};
+    size_t plane = nn_gemm_packed_floats(rows, cols);
+    kt_ctx k = {w, scratch64(g, 2, WT * plane), rows, cols, flip, plane};
+    if (rows % NN_GEMM_MR)
+        for (int e = 0; e < WT; e++) {
+            float *last = k.U + e * plane + (size_t)(rows / NN_GEMM_MR) * cols * NN_GEMM_MR;
+            for (int c = 0; c < cols; c++)
+                for (int r = rows % NN_GEMM_MR; r < NN_GEMM_MR; r++)
+                    last[(size_t)c * NN_GEMM_MR + r] = 0.0f;
+        }
     e3g_parallel_for(rows, 8, kernel_transform, &k);
     return k.U;
 }
 
 /* ------------------------------------------------------------------ data transforms */
 
-/* The band's tiles: t = (ty - ty0) * tw + tx for tile rows [ty0, ty0 + T / tw). */
+/* The band's tiles: t = ty * tw + tx (image order) for tile rows [ty0, ty0 + T / tw). */
 typedef struct {
     int h, wd, tw, ty0, T;
 } tiles;
@@ -242,14 +303,12 @@ static inline void rows_bt(const float *p, int h, int wd, int ty, int Wp, float 
         bt6(in + x, Wp, r + x, Wp);
 }
 
-/* V[e][ch][col + t] (rows of ld floats) = (B^T d B)_e for the 6x6 input patches of the tiles:
- * per tile row, the y transform of whole rows (rows_bt), then the x transform per tile, in
- * runs of NB tiles staged in buf. */
+/* V (one image's panels of C channels, element e a plane further each) = (B^T d B)_e for the
+ * 6x6 input patches of the band's tiles: per tile row, the y transform of whole rows
+ * (rows_bt), then the x transform per tile, in runs of NB tiles staged in buf. */
 NN_SIMD_CLONES
-static void input_transform(const float *src, int C, const tiles *tl, float *V, size_t ld,
-                            size_t col)
+static void input_transform(const float *src, int C, const tiles *tl, float *V, size_t plane)
 {
-    size_t plane = (size_t)C * ld;
     int tw = tl->tw, Wp = 4 * tw + 2, nrows = tl->T / tw;
     float *in = nn_workspace(2, (size_t)12 * Wp), *r = in + (size_t)6 * Wp;
     for (int ch = 0; ch < C; ch++) {
@@ -264,22 +323,18 @@ static void input_transform(const float *src, int C, const tiles *tl, float *V, 
                     for (int k = 0; k < 6; k++)
                         bt6(rq + (size_t)k * Wp, 1, &buf[6 * k][q], NB);
                 }
-                size_t at = (size_t)ch * ld + col + (size_t)(ty - tl->ty0) * tw + tx0;
-                for (int e = 0; e < WT; e++)
-                    stream_run(V + e * plane + at, buf[e], nt);
+                store_tiles(V, plane, C, ch, ty * tw + tx0, buf, nt);
             }
         }
     }
     stream_fence();
 }
 
-/* D[e][ch][col + t] = (A dY A^T)_e for the 4x4 output-gradient tiles: the y transform of whole
- * rows, then the x transform per tile. */
+/* D (one image's panels) = (A dY A^T)_e for the 4x4 output-gradient tiles: the y transform of
+ * whole rows, then the x transform per tile. */
 NN_SIMD_CLONES
-static void grad_transform(const float *dy, int C, const tiles *tl, float *D, size_t ld,
-                           size_t col)
+static void grad_transform(const float *dy, int C, const tiles *tl, float *D, size_t plane)
 {
-    size_t plane = (size_t)C * ld;
     int tw = tl->tw, Wp = 4 * tw, nrows = tl->T / tw;
     float *in = nn_workspace(2, (size_t)10 * Wp), *r = in + (size_t)4 * Wp;
     for (int ch = 0; ch < C; ch++) {
@@ -305,30 +360,29 @@ static void grad_transform(const float *dy, int C, const tiles *tl, float *D, si
                     for (int k = 0; k < 6; k++)
                         a4(rq + (size_t)k * Wp, 1, &buf[6 * k][q], NB);
                 }
-                size_t at = (size_t)ch * ld + col + (size_t)(ty - tl->ty0) * tw + tx0;
-                for (int e = 0; e < WT; e++)
-                    stream_run(D + e * plane + at, buf[e], nt);
+                store_tiles(D, plane, C, ch, ty * tw + tx0, buf, nt);
             }
         }
     }
     stream_fence();
 }
 
-/* dst tiles (+)= A^T M A (+ bias) for M[e][ch][col + t], cropped to the plane. */
+/* dst tiles (+)= A^T M A (+ bias) for the band's tiles of M (one image's panels), cropped to
+ * the plane; runs of tiles end at panel ends, so each reads one panel row per element. */
 NN_SIMD_CLONES
-static void output_transform(const float *M, int C, const tiles *tl, size_t ld, size_t col,
+static void output_transform(const float *M, int C, const tiles *tl, size_t plane,
                              const float *bias, int accumulate, float *dst)
 {
-    size_t plane = (size_t)C * ld;
-    int h = tl->h, wd = tl->wd;
+    int h = tl->h, wd = tl->wd, b0 = tl->ty0 * tl->tw, b1 = b0 + tl->T;
     for (int ch = 0; ch < C; ch++) {
         float *p = dst + (size_t)ch * h * wd, bo = bias ? bias[ch] : 0.0f;
-        for (int t0 = 0; t0 < tl->T; t0 += NB) {
-            int nt = tl->T - t0 < NB ? tl->T - t0 : NB;
+        for (int t0 = b0; t0 < b1;) {
+            int nt = b1 - t0 < NB - t0 % NB ? b1 - t0 : NB - t0 % NB;
             float m[WT][NB], t[24][NB], o[16][NB];
             zero_lanes(m, WT, nt);
+            const float *src = M + panel_at(C, t0, ch);
             for (int e = 0; e < WT; e++)
-                copy_run(m[e], M + e * plane + (size_t)ch * ld + col + t0, nt);
+                copy_run(m[e], src + e * plane, nt);
             for (int j = 0; j < 6; j++)           /* t (4 x 6) = A^T m */
                 for (int q = 0; q < NB; q++)
                     at6(&m[j][q], 6 * NB, &t[j][q], 6 * NB);
@@ -336,7 +390,7 @@ static void output_transform(const float *M, int C, const tiles *tl, size_t ld, 
                 for (int q = 0; q < NB; q++)
                     at6(&t[6 * i][q], NB, &o[4 * i][q], NB);
             for (int q = 0; q < nt; q++) {
-                int ty = tl->ty0 + (t0 + q) / tl->tw, tx = (t0 + q) % tl->tw;
+                int ty = (t0 + q) / tl->tw, tx = (t0 + q) % tl->tw;
                 int ny = h - 4 * ty < 4 ? h - 4 * ty : 4, nx = wd - 4 * tx < 4 ? wd - 4 * tx : 4;
                 for (int i = 0; i < ny; i++) {
                     float *r = p + (size_t)(4 * ty + i) * wd + 4 * tx;
@@ -348,33 +402,43 @@ static void output_transform(const float *M, int C, const tiles *tl, size_t ld, 
                             r[j] = o[4 * i + j][q] + bo;
                 }
             }
+            t0 += nt;
         }
     }
 }
 
 /* ------------------------------------------------------------------ work items
  * Three phases, each a parallel loop of items fixed by the shapes: the data transforms per
- * (image, band of tile rows) into one buffer for the whole batch (tile t of image n in column
- * n * Timg + t), the products per (image, transformed element e), and the output transform per
- * (image, band). */
+ * (image, band of tile rows) into one buffer for the whole batch (image n's panels at
+ * n * Tpad * C in each element's plane), the products per (image, transformed element e), and
+ * the output transform per (image, band). */
 
-static tiles band_tiles(const wino_ctx *c, int64_t it, int *n, size_t *col)
+/* Band `it`'s tiles; *n its image, *last whether it holds the image's last tile row. */
+static tiles band_tiles(const wino_ctx *c, int64_t it, int *n, int *last)
 {
     *n = (int)(it / c->nb);
     int ty0 = (int)(it % c->nb) * c->rb, ty1 = ty0 + c->rb < c->th ? ty0 + c->rb : c->th;
-    *col = (size_t)*n * c->Timg + (size_t)ty0 * c->tw;
+    *last = ty1 == c->th;
     return (tiles){c->h, c->wd, c->tw, ty0, (ty1 - ty0) * c->tw};
 }
+
+/* Floats of one element's plane of a panel buffer of C channels; image n's panels start at
+ * img_at(c, C, n) in it. */
+static size_t panel_plane(const wino_ctx *c, int C) { return (size_t)c->y->n * c->Tpad * C; }
+static size_t img_at(const wino_ctx *c, int C, int n) { return (size_t)n * c->Tpad * C; }
 
 static void input_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
     (void)ci;
     const wino_ctx *c = vc;
-    size_t hw = (size_t)c->h * c->wd, col;
+    size_t hw = (size_t)c->h * c->wd, plane = panel_plane(c, c->cs);
     for (int64_t it = i0; it < i1; it++) {
-        int n;
-        tiles tl = band_tiles(c, it, &n, &col);
-        input_transform(c->src + n * c->cs * hw, c->cs, &tl, c->V, c->Tall, col);
+        int n, last;
+        tiles tl = band_tiles(c, it, &n, &last);
+        float *V = c->V + img_at(c, c->cs, n);
+        input_transform(c->src + n * c->cs * hw, c->cs, &tl, V, plane);
+        if (last)
+            pad_tiles(V, plane, c->cs, c->Timg);
     }
 }
 
@@ -382,11 +446,14 @@ static void grad_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
     (void)ci;
     const wino_ctx *c = vc;
-    size_t hw = (size_t)c->h * c->wd, col;
+    size_t hw = (size_t)c->h * c->wd, plane = panel_plane(c, c->cout);
     for (int64_t it = i0; it < i1; it++) {
-        int n;
-        tiles tl = band_tiles(c, it, &n, &col);
-        grad_transform(c->dy + n * c->cout * hw, c->cout, &tl, c->D, c->Tall, col);
+        int n, last;
+        tiles tl = band_tiles(c, it, &n, &last);
+        float *D = c->D + img_at(c, c->cout, n);
+        grad_transform(c->dy + n * c->cout * hw, c->cout, &tl, D, plane);
+        if (last)
+            pad_tiles(D, plane, c->cout, c->Timg);
     }
 }
 
@@ -394,43 +461,45 @@ static void output_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
     (void)ci;
     const wino_ctx *c = vc;
-    size_t hw = (size_t)c->h * c->wd, col;
+    size_t hw = (size_t)c->h * c->wd;
     for (int64_t it = i0; it < i1; it++) {
-        int n;
-        tiles tl = band_tiles(c, it, &n, &col);
-        output_transform(c->M, c->cd, &tl, c->Tall, col, c->bias, c->accumulate,
-                         c->dst + n * c->cd * hw);
+        int n, last;
+        tiles tl = band_tiles(c, it, &n, &last);
+        output_transform(c->M + img_at(c, c->cd, n), c->cd, &tl, panel_plane(c, c->cd),
+                         c->bias, c->accumulate, c->dst + n * c->cd * hw);
     }
 }
 
 /* M[e] (cd x Timg) = U[e] (cd x cs) V[e] (cs x Timg) over image n's tiles. One product per
- * image, not one over the batch: sgemm's result for a column may depend on how many columns
- * it has (its edge kernels), and an image must get the same bits in any batch (the sampler
+ * image, not one over the batch, so an image gets the same bits in any batch (the sampler
  * runs items one at a time or together). */
 static void product_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
     (void)ci;
     const wino_ctx *c = vc;
+    size_t uplane = nn_gemm_packed_floats(c->cd, c->cs);
     for (int64_t it = i0; it < i1; it++) {
-        size_t n = (size_t)(it / WT), e = (size_t)(it % WT), col = n * c->Timg;
-        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, c->cd, c->Timg, c->cs, 1.0f,
-                    c->U + e * c->cd * c->cs, c->cs, c->V + e * c->cs * c->Tall + col,
-                    (int)c->Tall, 0.0f, c->M + e * c->cd * c->Tall + col, (int)c->Tall);
+        int n = (int)(it / WT);
+        size_t e = (size_t)(it % WT);
+        nn_gemm_panels(c->cd, c->cs, c->tblk, c->U + e * uplane,
+                       c->V + e * panel_plane(c, c->cs) + img_at(c, c->cs, n),
+                       c->M + e * panel_plane(c, c->cd) + img_at(c, c->cd, n));
     }
 }
 
-/* dU[n][e] (cout x cin) = D[e] V[e]^T over image n's tiles. */
+/* dU[n][e] (cout x cin) = D[e] V[e]^T over image n's tiles (padded lanes are 0 in both). */
 static void dweight_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
     (void)ci;
     const wino_ctx *c = vc;
     size_t pairs = (size_t)c->cout * c->cin;
     for (int64_t it = i0; it < i1; it++) {
-        size_t n = (size_t)(it / WT), e = (size_t)(it % WT), col = n * c->Timg;
-        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, c->cout, c->cin, c->Timg, 1.0f,
-                    c->D + e * c->cout * c->Tall + col, (int)c->Tall,
-                    c->V + e * c->cin * c->Tall + col, (int)c->Tall, 0.0f,
-                    c->dU_part + (n * WT + e) * pairs, c->cin);
+        int n = (int)(it / WT);
+        size_t e = (size_t)(it % WT);
+        nn_gemm_dot(c->cout, c->cin, c->tblk,
+                    c->D + e * panel_plane(c, c->cout) + img_at(c, c->cout, n),
+                    c->V + e * panel_plane(c, c->cin) + img_at(c, c->cin, n),
+                    c->dU_part + ((size_t)n * WT + e) * pairs, c->cin);
     }
 }
 
@@ -438,8 +507,8 @@ static void dweight_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 static void apply(e3g_nn_graph *g, wino_ctx *c)
 {
     int64_t items = (int64_t)c->y->n * c->nb;
-    c->V = nn_op_scratch(g, 0, (size_t)WT * c->cs * c->Tall);
-    c->M = nn_op_scratch(g, 1, (size_t)WT * c->cd * c->Tall);
+    c->V = scratch64(g, 0, WT * panel_plane(c, c->cs));
+    c->M = scratch64(g, 1, WT * panel_plane(c, c->cd));
     e3g_parallel_for(items, 1, input_item, c);
     e3g_parallel_for((int64_t)c->y->n * WT, 1, product_item, c);
     e3g_parallel_for(items, 1, output_item, c);
@@ -525,8 +594,8 @@ static void wino_backward(e3g_nn_graph *g, nn_node *nd)
     float *dx = nn_grad_fresh(g, c.x, &fresh);   /* the output transform writes every pixel */
     if (nn_grad(g, c.w)) {
         c.src = c.x->v, c.cs = c.cin;
-        c.V = nn_op_scratch(g, 0, (size_t)WT * c.cin * c.Tall);
-        c.D = nn_op_scratch(g, 1, (size_t)WT * c.cout * c.Tall);
+        c.V = scratch64(g, 0, WT * panel_plane(&c, c.cin));
+        c.D = scratch64(g, 1, WT * panel_plane(&c, c.cout));
         e3g_parallel_for(items, 1, input_item, &c);
         e3g_parallel_for(items, 1, grad_item, &c);
         c.dU_part = nn_op_scratch(g, 3, (size_t)c.y->n * WT * c.cout * c.cin);
@@ -572,7 +641,8 @@ e3g_nn_tensor *nn_conv3x3_winograd(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_ten
         c.rb = c.th;
     c.nb = (c.th + c.rb - 1) / c.rb;
     c.Timg = c.tw * c.th;
-    c.Tall = (size_t)x->n * c.Timg;
+    c.tblk = (c.Timg + NB - 1) / NB;
+    c.Tpad = (size_t)c.tblk * NB;
     c.y = nn_out(g, x->n, c.cout, x->h, x->w, x, w, b);
     if (!c.y)
         return NULL;
