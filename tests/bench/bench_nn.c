@@ -3,8 +3,10 @@
  * figure), and one UNet training step (forward + MSE + backward + Adam) with peak memory for the
  * `small`, `paper` and default configurations (default: the prior of configs/default.ini).
  * Prints `name: value unit` lines.
- * E3G_BENCH_REPS overrides the repetitions; E3G_BENCH_PARTS picks parts (a comma list of conv,
- * small, default, paper; all by default). The paper step is timed twice after one untimed step
+ * The `gemm` part times the Winograd products' own kernels (nn_gemm.h, one thread) against a
+ * one-thread cblas_sgemm of the same shape on plain row-major operands.
+ * E3G_BENCH_REPS overrides the repetitions; E3G_BENCH_PARTS picks parts (a comma list of gemm,
+ * conv, small, default, paper; all by default). The paper step is timed twice after one untimed step
  * (the first timed step also pays for touching the arena it planned).
  * Right after our small and paper steps, the PyTorch twin of the same UNet and step
  * (tests/bench/torch_unet.py, found through $E3G_TORCH_UNET, $E3G_SOURCE_ROOT or this file's
@@ -12,6 +14,7 @@
  * beside ours with the speed-up, or one `skipped` line where python3 or torch is absent. */
 #include "log.h"
 #include "nn.h"
+#include "nn_gemm.h"
 #include "nn_optim.h"
 #include "nn_unet.h"
 #include "threads.h"
@@ -73,6 +76,44 @@ static double sgemm_gflops(int M, int N, int K, int r)
     openblas_set_num_threads(1);
     free(A), free(B), free(C);
     return 2.0 * M * N * K / best * 1e-9;
+}
+
+/* One Winograd product shape, ours against OpenBLAS on one thread, best of r (x 20 calls):
+ * M x (tiles) x K as the forward (panels) and as the weight gradient (dot, M x K over tiles). */
+static void bench_gemm(int M, int tiles, int K, int r)
+{
+    int nblk = (tiles + NN_GEMM_NR - 1) / NN_GEMM_NR, T = nblk * NN_GEMM_NR;
+    size_t na = nn_gemm_packed_floats(M, K), nb = nblk * nn_gemm_panel_floats(K);
+    size_t nc = nblk * nn_gemm_panel_floats(M);
+    float *A = calloc(na, 4), *B = malloc(nb * 4), *C = malloc(nc * 4);
+    float *D = malloc(nc * 4), *W = malloc((size_t)M * K * 4);
+    fill(A, (int64_t)na, 1), fill(B, (int64_t)nb, 2), fill(D, (int64_t)nc, 3);
+    double best[4] = {1e30, 1e30, 1e30, 1e30};
+    for (int i = 0; i <= r; i++)
+        for (int which = 0; which < 4; which++) {
+            double t = e3g_now();
+            for (int rep = 0; rep < 20; rep++)
+                switch (which) {
+                case 0: nn_gemm_panels(M, K, nblk, A, B, C); break;
+                case 1:
+                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, M, T, K, 1.0f, A, K, B,
+                                T, 0.0f, C, T);
+                    break;
+                case 2: nn_gemm_dot(M, K, nblk, D, B, W, K); break;
+                default:
+                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, M, K, T, 1.0f, D, T, B,
+                                T, 0.0f, W, K);
+                }
+            t = (e3g_now() - t) / 20;
+            if (i > 0 && t < best[which])
+                best[which] = t;
+        }
+    double f = 2.0 * M * K * T * 1e-9;
+    printf("gemm_%dx%dx%d_ours: %.1f GFLOP/s\n", M, tiles, K, f / best[0]);
+    printf("gemm_%dx%dx%d_sgemm: %.1f GFLOP/s\n", M, tiles, K, f / best[1]);
+    printf("gemm_%dx%dx%d_dot_ours: %.1f GFLOP/s\n", M, tiles, K, f / best[2]);
+    printf("gemm_%dx%dx%d_dot_sgemm: %.1f GFLOP/s\n", M, tiles, K, f / best[3]);
+    free(A), free(B), free(C), free(D), free(W);
 }
 
 static void bench_conv(const char *name, int N, int cin, int cout, int k, int S, int r)
@@ -281,6 +322,17 @@ int main(void)
 {
     int r = reps(3);
     printf("threads: %d count\n", e3g_threads_get());
+    if (want("gemm")) {   /* (Cout, tiles per image, Cin) of the small and paper UNets */
+        openblas_set_num_threads(1);
+        printf("gemm_kernels: %s\n", nn_gemm_uses_avx2() ? "avx2+fma" : "portable");
+        bench_gemm(64, 256, 64, r);
+        bench_gemm(64, 256, 128, r);
+        bench_gemm(128, 64, 256, r);
+        bench_gemm(128, 16, 256, r);
+        bench_gemm(64, 4096, 64, r);
+        bench_gemm(512, 16, 512, r);
+        fflush(stdout);
+    }
     /* Decoders on a 128^2 UV plane, batch 4; UNet convs at 64^2 (small config), batch 4. */
     if (want("conv")) {
         bench_conv("dec_g_16to64_128", 4, 16, 64, 3, 128, r);

@@ -21,6 +21,7 @@
 #define NR NN_GEMM_NR
 #define KC 256 /* K chunk: a 6 x KC slice of A is 6 KiB, a KC x 16 panel of B 16 KiB (L1) */
 #define MC 16  /* row groups per chunk of A: 96 x KC floats = 96 KiB (L2) */
+#define JB 32  /* panels per chunk of the dot kernel: 4 + 3 rows of 32 panels = 28 KiB (L1) */
 
 static int force_portable;
 
@@ -60,7 +61,7 @@ static void panel_tile_c(int kc, const float *a, const float *b, float *c, int r
 
 static void dot_c(int M, int N, int nblk, const float *A, const float *B, float *C, int ldc)
 {
-    size_t sa = (size_t)M * NR, sb = (size_t)N * NR;
+    size_t sa = nn_gemm_panel_floats(M), sb = nn_gemm_panel_floats(N);
     for (int m = 0; m < M; m++)
         for (int n = 0; n < N; n++) {
             float s = 0.0f;
@@ -170,22 +171,29 @@ static void dot_tile_avx2(int nblk, const float *a0, const float *a1, const floa
     out[3][0] = hsum8(c30), out[3][1] = hsum8(c31), out[3][2] = hsum8(c32);
 }
 
+/* In chunks of JB panels (the 4 rows of A stay in L1 across the columns), each chunk's sums
+ * added to the previous chunks' in chunk order. */
 static void dot_avx2(int M, int N, int nblk, const float *A, const float *B, float *C, int ldc)
 {
-    size_t sa = (size_t)M * NR, sb = (size_t)N * NR;
-    for (int m0 = 0; m0 < M; m0 += 4) {
-        const float *a[4];
-        for (int i = 0; i < 4; i++)
-            a[i] = A + (size_t)(m0 + i < M ? m0 + i : M - 1) * NR;
-        for (int n0 = 0; n0 < N; n0 += 3) {
-            const float *b[3];
-            for (int j = 0; j < 3; j++)
-                b[j] = B + (size_t)(n0 + j < N ? n0 + j : N - 1) * NR;
-            float out[4][3];
-            dot_tile_avx2(nblk, a[0], a[1], a[2], a[3], sa, b[0], b[1], b[2], sb, out);
-            for (int i = 0; i < 4 && m0 + i < M; i++)
-                for (int j = 0; j < 3 && n0 + j < N; j++)
-                    C[(size_t)(m0 + i) * ldc + n0 + j] = out[i][j];
+    size_t sa = nn_gemm_panel_floats(M), sb = nn_gemm_panel_floats(N);
+    for (int j0 = 0; j0 < nblk; j0 += JB) {
+        int jn = nblk - j0 < JB ? nblk - j0 : JB;
+        for (int m0 = 0; m0 < M; m0 += 4) {
+            const float *a[4];
+            for (int i = 0; i < 4; i++)
+                a[i] = A + j0 * sa + (size_t)(m0 + i < M ? m0 + i : M - 1) * NR;
+            for (int n0 = 0; n0 < N; n0 += 3) {
+                const float *b[3];
+                for (int j = 0; j < 3; j++)
+                    b[j] = B + j0 * sb + (size_t)(n0 + j < N ? n0 + j : N - 1) * NR;
+                float out[4][3];
+                dot_tile_avx2(jn, a[0], a[1], a[2], a[3], sa, b[0], b[1], b[2], sb, out);
+                for (int i = 0; i < 4 && m0 + i < M; i++)
+                    for (int j = 0; j < 3 && n0 + j < N; j++) {
+                        float *c = C + (size_t)(m0 + i) * ldc + n0 + j;
+                        *c = j0 ? *c + out[i][j] : out[i][j];
+                    }
+            }
         }
     }
 }
@@ -204,10 +212,10 @@ void nn_gemm_panels(int M, int K, int nblk, const float *A, const float *B, floa
         for (int g0 = 0; g0 < groups; g0 += MC) {
             int g1 = g0 + MC < groups ? g0 + MC : groups;
             for (int j = 0; j < nblk; j++) {
-                const float *b = B + (size_t)j * K * NR + (size_t)k0 * NR;
+                const float *b = B + j * nn_gemm_panel_floats(K) + (size_t)k0 * NR;
                 for (int gi = g0; gi < g1; gi++) {
                     const float *a = A + (size_t)gi * K * MR + (size_t)k0 * MR;
-                    float *c = C + (size_t)j * M * NR + (size_t)gi * MR * NR;
+                    float *c = C + j * nn_gemm_panel_floats(M) + (size_t)gi * MR * NR;
                     int rows = M - gi * MR < MR ? M - gi * MR : MR;
 #if NN_GEMM_X86
                     if (avx2) {

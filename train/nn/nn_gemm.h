@@ -1,8 +1,11 @@
 /* nn_gemm.h — the single-precision products of the Winograd convolution (ops_winograd.c) on
  * operands already in the layouts the micro-kernels read, so nothing is packed at call time:
  *   panel layout    a matrix of `rows` x (nblk * NN_GEMM_NR) stored as nblk panels of rows x NR,
- *                   element (r, j) at p[(j / NR) * rows * NR + r * NR + j % NR] (the transforms
- *                   write their tiles this way: one panel = NR tiles of every channel)
+ *                   element (r, j) at p[(j / NR) * nn_gemm_panel_floats(rows) + r * NR + j % NR]
+ *                   (the transforms write their tiles this way: one panel = NR tiles of every
+ *                   channel; panels are one row longer than they need, so that the same row of
+ *                   successive panels does not fall in one L1 cache set when rows * 64 bytes is
+ *                   a multiple of 4 KiB)
  *   packed A        an M x K matrix in groups of MR rows, element (m, k) at
  *                   a[(m / MR) * K * MR + k * MR + m % MR], rows M..round_up(M, MR) zero
  * Single-threaded calls; the caller splits work by shape. The order of every sum is fixed by the
@@ -17,6 +20,9 @@
 
 #define NN_GEMM_MR 6
 #define NN_GEMM_NR 16
+
+/* Floats from one panel of `rows` rows to the next. */
+static inline size_t nn_gemm_panel_floats(int rows) { return (size_t)(rows + 1) * NN_GEMM_NR; }
 
 /* Floats of a packed A of M x K (rows rounded up to MR). */
 size_t nn_gemm_packed_floats(int M, int K);

@@ -49,9 +49,8 @@ typedef struct {
     int rb, nb;          /* tile rows per band, bands per image */
     int Timg;            /* tiles per image */
     int tblk;            /* panels of NB tiles per image (the last one padded with zeros) */
-    size_t Tpad;         /* tblk * NB */
     /* transformed data in panel layout (nn_gemm.h), op scratch 0 and 1: element e of tile t of
-     * image n, channel ch at X[e * N * Tpad * C + n * Tpad * C + panel_at(C, t, ch)] */
+     * image n, channel ch at X[e * panel_plane(C) + img_at(C, n) + panel_at(C, t, ch)] */
     float *V, *D, *M;
     const float *U;      /* transformed kernel: 36 packed A's (nn_gemm.h) of rows x cols */
     /* one application: src (n, cs, h, wd) -> dst (n, cd, h, wd) with U 36 x cd x cs */
@@ -133,7 +132,7 @@ static inline void gt6(const float *e, int s, float *w, int ws)
 /* Offset of (tile t, channel ch) in one image's panels of C channels. */
 static inline size_t panel_at(int C, int t, int ch)
 {
-    return (size_t)(t / NB) * C * NB + (size_t)ch * NB + (size_t)(t % NB);
+    return (t / NB) * nn_gemm_panel_floats(C) + (size_t)ch * NB + (size_t)(t % NB);
 }
 
 /* Op scratch aligned to 64 bytes, so every panel row is one cache line. */
@@ -409,8 +408,8 @@ static void output_transform(const float *M, int C, const tiles *tl, size_t plan
 
 /* ------------------------------------------------------------------ work items
  * Three phases, each a parallel loop of items fixed by the shapes: the data transforms per
- * (image, band of tile rows) into one buffer for the whole batch (image n's panels at
- * n * Tpad * C in each element's plane), the products per (image, transformed element e), and
+ * (image, band of tile rows) into one buffer for the whole batch (image n's panels after
+ * those of images 0..n-1 in each element's plane), the products per (image, transformed element e), and
  * the output transform per (image, band). */
 
 /* Band `it`'s tiles; *n its image, *last whether it holds the image's last tile row. */
@@ -424,8 +423,11 @@ static tiles band_tiles(const wino_ctx *c, int64_t it, int *n, int *last)
 
 /* Floats of one element's plane of a panel buffer of C channels; image n's panels start at
  * img_at(c, C, n) in it. */
-static size_t panel_plane(const wino_ctx *c, int C) { return (size_t)c->y->n * c->Tpad * C; }
-static size_t img_at(const wino_ctx *c, int C, int n) { return (size_t)n * c->Tpad * C; }
+static size_t img_at(const wino_ctx *c, int C, int n)
+{
+    return (size_t)n * c->tblk * nn_gemm_panel_floats(C);
+}
+static size_t panel_plane(const wino_ctx *c, int C) { return img_at(c, C, c->y->n); }
 
 static void input_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
@@ -642,7 +644,6 @@ e3g_nn_tensor *nn_conv3x3_winograd(e3g_nn_graph *g, e3g_nn_tensor *x, e3g_nn_ten
     c.nb = (c.th + c.rb - 1) / c.rb;
     c.Timg = c.tw * c.th;
     c.tblk = (c.Timg + NB - 1) / NB;
-    c.Tpad = (size_t)c.tblk * NB;
     c.y = nn_out(g, x->n, c.cout, x->h, x->w, x, w, b);
     if (!c.y)
         return NULL;
