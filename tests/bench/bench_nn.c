@@ -87,6 +87,7 @@ static void bench_gemm(int M, int tiles, int K, int r)
     size_t nc = nblk * nn_gemm_panel_floats(M);
     float *A = calloc(na, 4), *B = malloc(nb * 4), *C = malloc(nc * 4);
     float *D = malloc(nc * 4), *W = malloc((size_t)M * K * 4);
+    float *S = malloc(nn_gemm_dot_scratch_floats(K) * 4);
     fill(A, (int64_t)na, 1), fill(B, (int64_t)nb, 2), fill(D, (int64_t)nc, 3);
     double best[4] = {1e30, 1e30, 1e30, 1e30};
     for (int i = 0; i <= r; i++)
@@ -99,7 +100,7 @@ static void bench_gemm(int M, int tiles, int K, int r)
                     cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, M, T, K, 1.0f, A, K, B,
                                 T, 0.0f, C, T);
                     break;
-                case 2: nn_gemm_dot(M, K, nblk, D, B, W, K); break;
+                case 2: nn_gemm_dot(M, K, nblk, D, B, W, K, S); break;
                 default:
                     cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, M, K, T, 1.0f, D, T, B,
                                 T, 0.0f, W, K);
@@ -113,7 +114,7 @@ static void bench_gemm(int M, int tiles, int K, int r)
     printf("gemm_%dx%dx%d_sgemm: %.1f GFLOP/s\n", M, tiles, K, f / best[1]);
     printf("gemm_%dx%dx%d_dot_ours: %.1f GFLOP/s\n", M, tiles, K, f / best[2]);
     printf("gemm_%dx%dx%d_dot_sgemm: %.1f GFLOP/s\n", M, tiles, K, f / best[3]);
-    free(A), free(B), free(C), free(D), free(W);
+    free(A), free(B), free(C), free(D), free(W), free(S);
 }
 
 static void bench_conv(const char *name, int N, int cin, int cout, int k, int S, int r)

@@ -1,10 +1,13 @@
 /* gemm.c — the register-blocked products of nn_gemm.h: a 6 x 16 outer-product micro-kernel
- * (12 AVX2 accumulators, one broadcast of A and two loads of B per step of K) over B panels that
- * the Winograd transforms wrote in place, and a 4 x 3 dot-product kernel along the tile lanes for
- * the weight gradient (both operands in panel layout, so neither is transposed). K is blocked in
- * chunks of KC and rows in groups of MC so a chunk of A stays in L2 while a panel of B sits in
- * L1; each C tile is loaded into the accumulators before the next chunk, so the sum's order (and
- * so the bits) does not depend on the blocking. Compiled for AVX2+FMA by function attributes
+ * (12 AVX2 accumulators, six broadcasts of A and two loads of B per step of K) over B panels
+ * that the Winograd transforms wrote in place. K is blocked in chunks of KC and rows in groups of
+ * MC so a chunk of A stays in L2 while a panel of B sits in L1; each C tile is loaded into the
+ * accumulators before the next chunk, so the sum's order (and so the bits) does not depend on
+ * the blocking. The weight gradient (a sum over tiles, which both operands hold along their
+ * panel lanes) runs the same 6 x 16 outer products, broadcasting A from its panel rows and
+ * reading B from chunks of its panels transposed (8 x 8 in registers) into 16 KiB of the
+ * caller's scratch; a dot product along the lanes instead needs a horizontal sum per C element,
+ * which costs more than the products at 16 to 64 tiles per image. Compiled for AVX2+FMA by function attributes
  * (never AVX-512) with a portable C path for other CPUs; chosen per call from the CPU's flags.
  * Does not thread, transpose or scale: ops_winograd.c owns the splits. */
 #include "nn_gemm.h"
@@ -21,7 +24,7 @@
 #define NR NN_GEMM_NR
 #define KC 256 /* K chunk: a 6 x KC slice of A is 6 KiB, a KC x 16 panel of B 16 KiB (L1) */
 #define MC 16  /* row groups per chunk of A: 96 x KC floats = 96 KiB (L2) */
-#define JB 32  /* panels per chunk of the dot kernel: 4 + 3 rows of 32 panels = 28 KiB (L1) */
+#define JB 32  /* most panels per chunk of the weight gradient's transposed B */
 
 static int force_portable;
 
@@ -126,75 +129,128 @@ static void panel_tile_avx2(int kc, const float *a, const float *b, float *c, in
 }
 #undef ROW_STEP
 
-/* Lanes 0..7 summed in a fixed tree. */
+/* Bt (rows k = 16 j + l of jn panels, ldb floats each) = the panels of B transposed: Bt[k][n] =
+ * B[panel j][n][l], columns N..ldb zero. 8 x 8 blocks through registers. */
 AVX2_FMA
-static inline float hsum8(__m256 v)
+static void transpose_panels(int N, int jn, const float *B, size_t sb, float *Bt, int ldb)
 {
-    __m128 s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-    s = _mm_add_ps(s, _mm_movehl_ps(s, s));
-    s = _mm_add_ss(s, _mm_shuffle_ps(s, s, 1));
-    return _mm_cvtss_f32(s);
-}
-
-/* out[i][j] = sum over blocks and lanes of a_i * b_j; a_i, b_j: rows of panel 0, the next
- * panel sa (sb) floats on. Rows past the matrix's edge point at a real row; the caller ignores
- * their sums. */
-AVX2_FMA
-static void dot_tile_avx2(int nblk, const float *a0, const float *a1, const float *a2,
-                          const float *a3, size_t sa, const float *p0, const float *p1,
-                          const float *p2, size_t sb, float out[4][3])
-{
-    __m256 c00 = _mm256_setzero_ps(), c01 = c00, c02 = c00, c10 = c00, c11 = c00, c12 = c00;
-    __m256 c20 = c00, c21 = c00, c22 = c00, c30 = c00, c31 = c00, c32 = c00;
-    for (int j = 0; j < nblk; j++) {
-        size_t oa = j * sa, ob = j * sb;
-        for (int h = 0; h < NR; h += 8) {
-            __m256 b0 = _mm256_loadu_ps(p0 + ob + h), b1 = _mm256_loadu_ps(p1 + ob + h);
-            __m256 b2 = _mm256_loadu_ps(p2 + ob + h);
-            __m256 v = _mm256_loadu_ps(a0 + oa + h);
-            c00 = _mm256_fmadd_ps(v, b0, c00), c01 = _mm256_fmadd_ps(v, b1, c01);
-            c02 = _mm256_fmadd_ps(v, b2, c02);
-            v = _mm256_loadu_ps(a1 + oa + h);
-            c10 = _mm256_fmadd_ps(v, b0, c10), c11 = _mm256_fmadd_ps(v, b1, c11);
-            c12 = _mm256_fmadd_ps(v, b2, c12);
-            v = _mm256_loadu_ps(a2 + oa + h);
-            c20 = _mm256_fmadd_ps(v, b0, c20), c21 = _mm256_fmadd_ps(v, b1, c21);
-            c22 = _mm256_fmadd_ps(v, b2, c22);
-            v = _mm256_loadu_ps(a3 + oa + h);
-            c30 = _mm256_fmadd_ps(v, b0, c30), c31 = _mm256_fmadd_ps(v, b1, c31);
-            c32 = _mm256_fmadd_ps(v, b2, c32);
+    for (int j = 0; j < jn; j++) {
+        const float *P = B + j * sb;
+        float *T = Bt + (size_t)j * NR * ldb;
+        int n0 = 0;
+        for (; n0 + 8 <= N; n0 += 8)
+            for (int l0 = 0; l0 < NR; l0 += 8) {
+                __m256 r0 = _mm256_loadu_ps(P + (n0 + 0) * NR + l0);
+                __m256 r1 = _mm256_loadu_ps(P + (n0 + 1) * NR + l0);
+                __m256 r2 = _mm256_loadu_ps(P + (n0 + 2) * NR + l0);
+                __m256 r3 = _mm256_loadu_ps(P + (n0 + 3) * NR + l0);
+                __m256 r4 = _mm256_loadu_ps(P + (n0 + 4) * NR + l0);
+                __m256 r5 = _mm256_loadu_ps(P + (n0 + 5) * NR + l0);
+                __m256 r6 = _mm256_loadu_ps(P + (n0 + 6) * NR + l0);
+                __m256 r7 = _mm256_loadu_ps(P + (n0 + 7) * NR + l0);
+                __m256 t0 = _mm256_unpacklo_ps(r0, r1), t1 = _mm256_unpackhi_ps(r0, r1);
+                __m256 t2 = _mm256_unpacklo_ps(r2, r3), t3 = _mm256_unpackhi_ps(r2, r3);
+                __m256 t4 = _mm256_unpacklo_ps(r4, r5), t5 = _mm256_unpackhi_ps(r4, r5);
+                __m256 t6 = _mm256_unpacklo_ps(r6, r7), t7 = _mm256_unpackhi_ps(r6, r7);
+                __m256 u0 = _mm256_shuffle_ps(t0, t2, 0x44), u1 = _mm256_shuffle_ps(t0, t2, 0xEE);
+                __m256 u2 = _mm256_shuffle_ps(t1, t3, 0x44), u3 = _mm256_shuffle_ps(t1, t3, 0xEE);
+                __m256 u4 = _mm256_shuffle_ps(t4, t6, 0x44), u5 = _mm256_shuffle_ps(t4, t6, 0xEE);
+                __m256 u6 = _mm256_shuffle_ps(t5, t7, 0x44), u7 = _mm256_shuffle_ps(t5, t7, 0xEE);
+                float *o = T + (size_t)l0 * ldb + n0;
+                _mm256_storeu_ps(o + 0 * (size_t)ldb, _mm256_permute2f128_ps(u0, u4, 0x20));
+                _mm256_storeu_ps(o + 1 * (size_t)ldb, _mm256_permute2f128_ps(u1, u5, 0x20));
+                _mm256_storeu_ps(o + 2 * (size_t)ldb, _mm256_permute2f128_ps(u2, u6, 0x20));
+                _mm256_storeu_ps(o + 3 * (size_t)ldb, _mm256_permute2f128_ps(u3, u7, 0x20));
+                _mm256_storeu_ps(o + 4 * (size_t)ldb, _mm256_permute2f128_ps(u0, u4, 0x31));
+                _mm256_storeu_ps(o + 5 * (size_t)ldb, _mm256_permute2f128_ps(u1, u5, 0x31));
+                _mm256_storeu_ps(o + 6 * (size_t)ldb, _mm256_permute2f128_ps(u2, u6, 0x31));
+                _mm256_storeu_ps(o + 7 * (size_t)ldb, _mm256_permute2f128_ps(u3, u7, 0x31));
+            }
+        for (int l = 0; l < NR; l++) {
+            for (int n = n0; n < N; n++)
+                T[(size_t)l * ldb + n] = P[n * NR + l];
+            for (int n = N; n < ldb; n++)
+                T[(size_t)l * ldb + n] = 0.0f;
         }
     }
-    out[0][0] = hsum8(c00), out[0][1] = hsum8(c01), out[0][2] = hsum8(c02);
-    out[1][0] = hsum8(c10), out[1][1] = hsum8(c11), out[1][2] = hsum8(c12);
-    out[2][0] = hsum8(c20), out[2][1] = hsum8(c21), out[2][2] = hsum8(c22);
-    out[3][0] = hsum8(c30), out[3][1] = hsum8(c31), out[3][2] = hsum8(c32);
 }
 
-/* In chunks of JB panels (the 4 rows of A stay in L1 across the columns), each chunk's sums
- * added to the previous chunks' in chunk order. */
-static void dot_avx2(int M, int N, int nblk, const float *A, const float *B, float *C, int ldc)
+#define OUTER_STEP(i, c0, c1)                                                                     \
+    do {                                                                                          \
+        __m256 ai = _mm256_broadcast_ss(a + ra[i] + l);                                           \
+        c0 = _mm256_fmadd_ps(ai, b0, c0);                                                         \
+        c1 = _mm256_fmadd_ps(ai, b1, c1);                                                         \
+    } while (0)
+
+/* c (rows x cols of a 6 x 16 tile, row stride ldc) (+)= sum over jn panels and their lanes l of
+ * A[row i][16 j + l] * Bt[16 j + l][0..16): A in panel layout (row i of panel j at
+ * a + j * sa + i * NR), Bt rows of ldb floats. */
+AVX2_FMA
+static void outer_tile_avx2(int jn, const float *a, size_t sa, const float *bt, int ldb, float *c,
+                            int ldc, int rows, int cols, int load)
+{
+    float edge[MR * NR];
+    float *t = c;
+    int ldt = ldc;
+    if (rows < MR || cols < NR) {   /* a partial tile: through a full-size copy */
+        memset(edge, 0, sizeof edge);
+        for (int i = 0; load && i < rows; i++)
+            memcpy(edge + i * NR, c + (size_t)i * ldc, (size_t)cols * sizeof(float));
+        t = edge, ldt = NR;
+    }
+    size_t ra[MR];
+    for (int i = 0; i < MR; i++)
+        ra[i] = (size_t)(i < rows ? i : 0) * NR;
+    __m256 c00, c01, c10, c11, c20, c21, c30, c31, c40, c41, c50, c51;
+    if (load) {
+        c00 = _mm256_loadu_ps(t), c01 = _mm256_loadu_ps(t + 8);
+        c10 = _mm256_loadu_ps(t + ldt), c11 = _mm256_loadu_ps(t + ldt + 8);
+        c20 = _mm256_loadu_ps(t + 2 * ldt), c21 = _mm256_loadu_ps(t + 2 * ldt + 8);
+        c30 = _mm256_loadu_ps(t + 3 * ldt), c31 = _mm256_loadu_ps(t + 3 * ldt + 8);
+        c40 = _mm256_loadu_ps(t + 4 * ldt), c41 = _mm256_loadu_ps(t + 4 * ldt + 8);
+        c50 = _mm256_loadu_ps(t + 5 * ldt), c51 = _mm256_loadu_ps(t + 5 * ldt + 8);
+    } else {
+        c00 = c01 = c10 = c11 = c20 = c21 = _mm256_setzero_ps();
+        c30 = c31 = c40 = c41 = c50 = c51 = _mm256_setzero_ps();
+    }
+    for (int j = 0; j < jn; j++, a += sa)
+        for (int l = 0; l < NR; l++, bt += ldb) {
+            __m256 b0 = _mm256_loadu_ps(bt), b1 = _mm256_loadu_ps(bt + 8);
+            OUTER_STEP(0, c00, c01);
+            OUTER_STEP(1, c10, c11);
+            OUTER_STEP(2, c20, c21);
+            OUTER_STEP(3, c30, c31);
+            OUTER_STEP(4, c40, c41);
+            OUTER_STEP(5, c50, c51);
+        }
+    _mm256_storeu_ps(t, c00), _mm256_storeu_ps(t + 8, c01);
+    _mm256_storeu_ps(t + ldt, c10), _mm256_storeu_ps(t + ldt + 8, c11);
+    _mm256_storeu_ps(t + 2 * ldt, c20), _mm256_storeu_ps(t + 2 * ldt + 8, c21);
+    _mm256_storeu_ps(t + 3 * ldt, c30), _mm256_storeu_ps(t + 3 * ldt + 8, c31);
+    _mm256_storeu_ps(t + 4 * ldt, c40), _mm256_storeu_ps(t + 4 * ldt + 8, c41);
+    _mm256_storeu_ps(t + 5 * ldt, c50), _mm256_storeu_ps(t + 5 * ldt + 8, c51);
+    if (t != c)
+        for (int i = 0; i < rows; i++)
+            memcpy(c + (size_t)i * ldc, edge + i * NR, (size_t)cols * sizeof(float));
+}
+#undef OUTER_STEP
+
+/* The weight gradient as outer products: chunks of panels of B transposed into bt (tile rows of
+ * N rounded up to 16), then 6 x 16 tiles of C over the chunk, each chunk loading C where the
+ * last one left it. */
+static void dot_outer_avx2(int M, int N, int nblk, const float *A, const float *B, float *C,
+                           int ldc, float *bt)
 {
     size_t sa = nn_gemm_panel_floats(M), sb = nn_gemm_panel_floats(N);
-    for (int j0 = 0; j0 < nblk; j0 += JB) {
-        int jn = nblk - j0 < JB ? nblk - j0 : JB;
-        for (int m0 = 0; m0 < M; m0 += 4) {
-            const float *a[4];
-            for (int i = 0; i < 4; i++)
-                a[i] = A + j0 * sa + (size_t)(m0 + i < M ? m0 + i : M - 1) * NR;
-            for (int n0 = 0; n0 < N; n0 += 3) {
-                const float *b[3];
-                for (int j = 0; j < 3; j++)
-                    b[j] = B + j0 * sb + (size_t)(n0 + j < N ? n0 + j : N - 1) * NR;
-                float out[4][3];
-                dot_tile_avx2(jn, a[0], a[1], a[2], a[3], sa, b[0], b[1], b[2], sb, out);
-                for (int i = 0; i < 4 && m0 + i < M; i++)
-                    for (int j = 0; j < 3 && n0 + j < N; j++) {
-                        float *c = C + (size_t)(m0 + i) * ldc + n0 + j;
-                        *c = j0 ? *c + out[i][j] : out[i][j];
-                    }
-            }
-        }
+    int ldb = (N + NR - 1) / NR * NR, jb = nn_gemm_dot_chunk(N);
+    for (int j0 = 0; j0 < nblk; j0 += jb) {
+        int jn = nblk - j0 < jb ? nblk - j0 : jb;
+        transpose_panels(N, jn, B + j0 * sb, sb, bt, ldb);
+        for (int m0 = 0; m0 < M; m0 += MR)
+            for (int n0 = 0; n0 < N; n0 += NR)
+                outer_tile_avx2(jn, A + j0 * sa + (size_t)m0 * NR, sa, bt + n0, ldb,
+                                C + (size_t)m0 * ldc + n0, ldc, M - m0 < MR ? M - m0 : MR,
+                                N - n0 < NR ? N - n0 : NR, j0 > 0);
     }
 }
 #endif
@@ -230,13 +286,26 @@ void nn_gemm_panels(int M, int K, int nblk, const float *A, const float *B, floa
     }
 }
 
-void nn_gemm_dot(int M, int N, int nblk, const float *A, const float *B, float *C, int ldc)
+int nn_gemm_dot_chunk(int N)
+{
+    int ldb = (N + NR - 1) / NR * NR, jb = 4096 / ldb; /* 16 x jb x ldb floats: 16 KiB */
+    return jb < 1 ? 1 : jb > JB ? JB : jb;
+}
+
+size_t nn_gemm_dot_scratch_floats(int N)
+{
+    return (size_t)nn_gemm_dot_chunk(N) * NR * ((N + NR - 1) / NR * NR);
+}
+
+void nn_gemm_dot(int M, int N, int nblk, const float *A, const float *B, float *C, int ldc,
+                 float *scratch)
 {
 #if NN_GEMM_X86
     if (nn_gemm_uses_avx2()) {
-        dot_avx2(M, N, nblk, A, B, C, ldc);
+        dot_outer_avx2(M, N, nblk, A, B, C, ldc, scratch);
         return;
     }
 #endif
+    (void)scratch;
     dot_c(M, N, nblk, A, B, C, ldc);
 }

@@ -31,8 +31,13 @@ size_t nn_gemm_packed_floats(int M, int K);
 void nn_gemm_panels(int M, int K, int nblk, const float *A, const float *B, float *C);
 
 /* C (row-major M x N, row stride ldc) = A B^T over nblk*NR columns, A in panel layout
- * (M x nblk*NR), B in panel layout (N x nblk*NR): the weight gradient's sum over tiles. */
-void nn_gemm_dot(int M, int N, int nblk, const float *A, const float *B, float *C, int ldc);
+ * (M x nblk*NR), B in panel layout (N x nblk*NR): the weight gradient's sum over tiles.
+ * scratch: nn_gemm_dot_scratch_floats(N) floats of the caller's (per thread). */
+void nn_gemm_dot(int M, int N, int nblk, const float *A, const float *B, float *C, int ldc,
+                 float *scratch);
+size_t nn_gemm_dot_scratch_floats(int N);
+/* Panels summed per pass of nn_gemm_dot (its sums are chunked; part of the order). */
+int nn_gemm_dot_chunk(int N);
 
 /* Test-only: 1 takes the portable path even where AVX2+FMA is present (0: the default). */
 void nn_gemm_force_portable_for_tests(int on);

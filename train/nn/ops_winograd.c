@@ -501,7 +501,8 @@ static void dweight_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
         nn_gemm_dot(c->cout, c->cin, c->tblk,
                     c->D + e * panel_plane(c, c->cout) + img_at(c, c->cout, n),
                     c->V + e * panel_plane(c, c->cin) + img_at(c, c->cin, n),
-                    c->dU_part + ((size_t)n * WT + e) * pairs, c->cin);
+                    c->dU_part + ((size_t)n * WT + e) * pairs, c->cin,
+                    nn_workspace(3, nn_gemm_dot_scratch_floats(c->cin)));
     }
 }
 
