@@ -57,6 +57,8 @@ typedef struct {
     const float *src;
     float *dst;
     int cs, cd, accumulate;
+    int gr, ng;          /* fused application: tile rows per group, groups per image */
+    int parts, prow;     /* output-channel parts per group and rows per part (apply) */
     const float *bias;
     float *dU_part;      /* weight grad: images x 36 x cout x cin (op scratch 3) */
     const float *dy;
@@ -185,15 +187,19 @@ static inline void stream_fence(void)
 }
 
 /* Runs of transformed tiles into panels: buf[e][q] is tile t0 + q of channel ch, for q < nt,
- * stored at X + e * plane + panel_at(C, t0 + q, ch), split where the run crosses a panel. */
+ * stored at X + e * plane + panel_at(C, t0 + q, ch), split where the run crosses a panel;
+ * streamed (stream_run) when X is only read after the whole batch is transformed. */
 static inline void store_tiles(float *X, size_t plane, int C, int ch, int t0, float (*buf)[NB],
-                               int nt)
+                               int nt, int stream)
 {
     for (int q = 0; q < nt;) {
         int t = t0 + q, lane = t % NB, len = nt - q < NB - lane ? nt - q : NB - lane;
         float *dst = X + panel_at(C, t, ch);
         for (int e = 0; e < WT; e++)
-            stream_run(dst + e * plane, buf[e] + q, len);
+            if (stream)
+                stream_run(dst + e * plane, buf[e] + q, len);
+            else
+                copy_run(dst + e * plane, buf[e] + q, len);
         q += len;
     }
 }
@@ -273,9 +279,10 @@ static float *transform_kernel(e3g_nn_graph *g, const float *w, int rows, int co
 
 /* ------------------------------------------------------------------ data transforms */
 
-/* The band's tiles: t = ty * tw + tx (image order) for tile rows [ty0, ty0 + T / tw). */
+/* The band's tiles: t = ty * tw + tx (image order) for tile rows [ty0, ty0 + T / tw), stored
+ * as tile t - tb of the panels they go to (tb 0: panels of the whole image). */
 typedef struct {
-    int h, wd, tw, ty0, T;
+    int h, wd, tw, ty0, T, tb;
 } tiles;
 
 /* Rows 4 ty - 1 + i (i < 6; zero outside the plane) of plane p, each padded with zero columns
@@ -306,7 +313,8 @@ static inline void rows_bt(const float *p, int h, int wd, int ty, int Wp, float 
  * 6x6 input patches of the band's tiles: per tile row, the y transform of whole rows
  * (rows_bt), then the x transform per tile, in runs of NB tiles staged in buf. */
 NN_SIMD_CLONES
-static void input_transform(const float *src, int C, const tiles *tl, float *V, size_t plane)
+static void input_transform(const float *src, int C, const tiles *tl, float *V, size_t plane,
+                            int stream)
 {
     int tw = tl->tw, Wp = 4 * tw + 2, nrows = tl->T / tw;
     float *in = nn_workspace(2, (size_t)12 * Wp), *r = in + (size_t)6 * Wp;
@@ -322,11 +330,12 @@ static void input_transform(const float *src, int C, const tiles *tl, float *V, 
                     for (int k = 0; k < 6; k++)
                         bt6(rq + (size_t)k * Wp, 1, &buf[6 * k][q], NB);
                 }
-                store_tiles(V, plane, C, ch, ty * tw + tx0, buf, nt);
+                store_tiles(V, plane, C, ch, ty * tw + tx0 - tl->tb, buf, nt, stream);
             }
         }
     }
-    stream_fence();
+    if (stream)
+        stream_fence();
 }
 
 /* D (one image's panels) = (A dY A^T)_e for the 4x4 output-gradient tiles: the y transform of
@@ -359,7 +368,7 @@ static void grad_transform(const float *dy, int C, const tiles *tl, float *D, si
                     for (int k = 0; k < 6; k++)
                         a4(rq + (size_t)k * Wp, 1, &buf[6 * k][q], NB);
                 }
-                store_tiles(D, plane, C, ch, ty * tw + tx0, buf, nt);
+                store_tiles(D, plane, C, ch, ty * tw + tx0, buf, nt, 1);
             }
         }
     }
@@ -379,7 +388,7 @@ static void output_transform(const float *M, int C, const tiles *tl, size_t plan
             int nt = b1 - t0 < NB - t0 % NB ? b1 - t0 : NB - t0 % NB;
             float m[WT][NB], t[24][NB], o[16][NB];
             zero_lanes(m, WT, nt);
-            const float *src = M + panel_at(C, t0, ch);
+            const float *src = M + panel_at(C, t0 - tl->tb, ch);
             for (int e = 0; e < WT; e++)
                 copy_run(m[e], src + e * plane, nt);
             for (int j = 0; j < 6; j++)           /* t (4 x 6) = A^T m */
@@ -418,7 +427,7 @@ static tiles band_tiles(const wino_ctx *c, int64_t it, int *n, int *last)
     *n = (int)(it / c->nb);
     int ty0 = (int)(it % c->nb) * c->rb, ty1 = ty0 + c->rb < c->th ? ty0 + c->rb : c->th;
     *last = ty1 == c->th;
-    return (tiles){c->h, c->wd, c->tw, ty0, (ty1 - ty0) * c->tw};
+    return (tiles){c->h, c->wd, c->tw, ty0, (ty1 - ty0) * c->tw, 0};
 }
 
 /* Floats of one element's plane of a panel buffer of C channels; image n's panels start at
@@ -438,7 +447,7 @@ static void input_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
         int n, last;
         tiles tl = band_tiles(c, it, &n, &last);
         float *V = c->V + img_at(c, c->cs, n);
-        input_transform(c->src + n * c->cs * hw, c->cs, &tl, V, plane);
+        input_transform(c->src + n * c->cs * hw, c->cs, &tl, V, plane, 1);
         if (last)
             pad_tiles(V, plane, c->cs, c->Timg);
     }
@@ -459,36 +468,6 @@ static void grad_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
     }
 }
 
-static void output_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
-{
-    (void)ci;
-    const wino_ctx *c = vc;
-    size_t hw = (size_t)c->h * c->wd;
-    for (int64_t it = i0; it < i1; it++) {
-        int n, last;
-        tiles tl = band_tiles(c, it, &n, &last);
-        output_transform(c->M + img_at(c, c->cd, n), c->cd, &tl, panel_plane(c, c->cd),
-                         c->bias, c->accumulate, c->dst + n * c->cd * hw);
-    }
-}
-
-/* M[e] (cd x Timg) = U[e] (cd x cs) V[e] (cs x Timg) over image n's tiles. One product per
- * image, not one over the batch, so an image gets the same bits in any batch (the sampler
- * runs items one at a time or together). */
-static void product_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
-{
-    (void)ci;
-    const wino_ctx *c = vc;
-    size_t uplane = nn_gemm_packed_floats(c->cd, c->cs);
-    for (int64_t it = i0; it < i1; it++) {
-        int n = (int)(it / WT);
-        size_t e = (size_t)(it % WT);
-        nn_gemm_panels(c->cd, c->cs, c->tblk, c->U + e * uplane,
-                       c->V + e * panel_plane(c, c->cs) + img_at(c, c->cs, n),
-                       c->M + e * panel_plane(c, c->cd) + img_at(c, c->cd, n));
-    }
-}
-
 /* dU[n][e] (cout x cin) = D[e] V[e]^T over image n's tiles (padded lanes are 0 in both). */
 static void dweight_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
@@ -506,15 +485,70 @@ static void dweight_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
     }
 }
 
-/* One application src -> dst (the forward, or the input gradient). */
+/* Per-thread workspace aligned to 64 bytes (panel rows on cache lines). */
+static float *workspace64(int slot, size_t floats)
+{
+    float *p = nn_workspace(slot, floats + 16);
+    return (float *)(((uintptr_t)p + 63) & ~(uintptr_t)63);
+}
+
+/* One application src -> dst (the forward, or the input gradient), fused per work item
+ * (image, group of tile rows, part of the output channels): the group's input transform into
+ * per-thread panels (cache-resident, never a batch-sized buffer), then per chunk of MCH output
+ * channels the 36 products into per-thread panels and their output transform (+ bias) straight
+ * into dst. Neither the transformed input nor the products go through memory; the transformed
+ * kernel (op scratch) is read once per item. Each output value is the same sum, in the same
+ * order, whatever the items, so neither the split nor the batch changes a bit. */
+#define MCH 48  /* output channels per chunk: 36 x 48 x 16 tiles of products = 110 KiB */
+
+static void apply_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
+{
+    (void)ci;
+    const wino_ctx *c = vc;
+    size_t hw = (size_t)c->h * c->wd, uplane = nn_gemm_packed_floats(c->cd, c->cs);
+    for (int64_t it = i0; it < i1; it++) {
+        int part = (int)(it % c->parts), grp = (int)(it / c->parts % c->ng);
+        int n = (int)(it / c->parts / c->ng);
+        int ty0 = grp * c->gr, ty1 = ty0 + c->gr < c->th ? ty0 + c->gr : c->th;
+        tiles tl = {c->h, c->wd, c->tw, ty0, (ty1 - ty0) * c->tw, ty0 * c->tw};
+        int gblk = (tl.T + NB - 1) / NB;
+        size_t vplane = gblk * nn_gemm_panel_floats(c->cs);
+        float *V = workspace64(0, WT * vplane);
+        input_transform(c->src + n * c->cs * hw, c->cs, &tl, V, vplane, 0);
+        pad_tiles(V, vplane, c->cs, tl.T);
+        int m1 = (part + 1) * c->prow < c->cd ? (part + 1) * c->prow : c->cd;
+        for (int m0 = part * c->prow; m0 < m1; m0 += MCH) {
+            int rows = m1 - m0 < MCH ? m1 - m0 : MCH;
+            size_t mplane = gblk * nn_gemm_panel_floats(rows);
+            float *M = workspace64(1, WT * mplane);
+            for (int e = 0; e < WT; e++)
+                nn_gemm_panels(rows, c->cs, gblk, c->U + e * uplane + (size_t)m0 * c->cs,
+                               V + e * vplane, M + e * mplane);
+            output_transform(M, rows, &tl, mplane, c->bias ? c->bias + m0 : NULL, c->accumulate,
+                             c->dst + ((size_t)n * c->cd + m0) * hw);
+        }
+    }
+}
+
 static void apply(e3g_nn_graph *g, wino_ctx *c)
 {
-    int64_t items = (int64_t)c->y->n * c->nb;
-    c->V = scratch64(g, 0, WT * panel_plane(c, c->cs));
-    c->M = scratch64(g, 1, WT * panel_plane(c, c->cd));
-    e3g_parallel_for(items, 1, input_item, c);
-    e3g_parallel_for((int64_t)c->y->n * WT, 1, product_item, c);
-    e3g_parallel_for(items, 1, output_item, c);
+    (void)g;
+    /* Groups: the fewest whole tile rows that fill whole panels (16 / gcd(tw, 16) rows), or the
+     * whole image. Parts: split the output channels (multiples of MCH) where there are fewer
+     * than 8 groups in the batch, so small images still give every thread work. */
+    int r = 1;
+    while (r < c->th && (r * c->tw) % NB != 0)
+        r++;
+    c->gr = r;
+    c->ng = (c->th + r - 1) / r;
+    int64_t groups = (int64_t)c->y->n * c->ng;
+    int parts = groups >= 8 ? 1 : (int)((8 + groups - 1) / groups);
+    int most = (c->cd + MCH - 1) / MCH;
+    parts = parts < most ? parts : most;
+    c->prow = (c->cd + parts - 1) / parts;
+    c->prow = (c->prow + MCH - 1) / MCH * MCH;
+    c->parts = (c->cd + c->prow - 1) / c->prow;
+    e3g_parallel_for(groups * c->parts, 1, apply_item, c);
 }
 
 /* Per image: dw = G^T dU G (float), kept in double for the combination over images. */
