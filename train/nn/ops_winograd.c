@@ -153,15 +153,17 @@ static inline void zero_lanes(float (*rows)[NB], int count, int n)
             rows[e][q] = 0.0f;
 }
 
-/* n <= NB floats. A full run is a fixed-size copy, which compiles to vector moves (a copy of
- * variable length becomes `rep movs`, slow to start and slower still when unaligned). */
+/* n <= NB floats, in vector moves of 4 written out: GCC turns a memcpy or a copy loop into
+ * `rep movs`, slow to start for 16 to 64 bytes (runs are that short at 32x32 and below). */
 static inline void copy_run(float *restrict dst, const float *restrict src, int n)
 {
-    if (n == NB)
-        __builtin_memcpy(dst, src, NB * sizeof(float));
-    else
-        for (int q = 0; q < n; q++)
-            dst[q] = src[q];
+    int q = 0;
+#if defined(__SSE__)
+    for (; q + 4 <= n; q += 4)
+        _mm_storeu_ps(dst + q, _mm_loadu_ps(src + q));
+#endif
+    for (; q < n; q++)
+        dst[q] = src[q];
 }
 
 /* copy_run for the transformed data, which the products read only after every transform of the
