@@ -4,7 +4,9 @@
  * alone or in a batch; the fused GroupNorm +
  * scale-shift + SiLU against group_norm, mul, add and silu in turn (values and all gradients);
  * the blocked (flash) attention against the plain one (values, gradients, thread count, and
- * arena memory linear in the tokens). The finite-difference
+ * arena memory linear in the tokens); the Winograd products' own GEMM kernels (nn_gemm.h, both
+ * the AVX2+FMA and the portable path) against a triple loop in double at odd shapes. The
+ * finite-difference
  * checks of every op, fast paths included, are in test_nn.c. Shapes are small for ASan runs. */
 #include <stdarg.h>
 #include <stddef.h>
@@ -18,6 +20,7 @@
 #include <string.h>
 
 #include "nn.h"
+#include "nn_gemm.h"
 #include "nn_impl.h"
 #include "threads.h"
 
@@ -316,6 +319,127 @@ static void test_expf(void **state)
     assert_true(nn_expf(1000.0f) < INFINITY);
 }
 
+
+/* ------------------------------------------------------------------ GEMM kernels vs double */
+
+/* A plain row-major M x K matrix as the packed A of nn_gemm.h (padding rows 0). */
+static float *pack_a(const float *a, int M, int K)
+{
+    float *p = calloc(nn_gemm_packed_floats(M, K), sizeof *p);
+    for (int m = 0; m < M; m++)
+        for (int k = 0; k < K; k++)
+            p[(size_t)(m / NN_GEMM_MR) * K * NN_GEMM_MR + (size_t)k * NN_GEMM_MR +
+              m % NN_GEMM_MR] = a[(size_t)m * K + k];
+    return p;
+}
+
+/* Element (r, j) of a rows x (nblk * NR) panel-layout matrix. */
+static size_t panel_index(int rows, int r, int j)
+{
+    return (size_t)(j / NN_GEMM_NR) * nn_gemm_panel_floats(rows) + (size_t)r * NN_GEMM_NR +
+           (size_t)(j % NN_GEMM_NR);
+}
+
+/* rows x (nblk * NR) random values in panel layout, the gap after each panel set to NaN (a
+ * kernel that reads it poisons its result). */
+static float *random_panels(int rows, int nblk)
+{
+    size_t n = nblk * nn_gemm_panel_floats(rows);
+    float *p = malloc(n * sizeof *p);
+    for (size_t i = 0; i < n; i++)
+        p[i] = NAN;
+    for (int r = 0; r < rows; r++)
+        for (int j = 0; j < nblk * NN_GEMM_NR; j++)
+            p[panel_index(rows, r, j)] = frand();
+    return p;
+}
+
+/* |got - want| within 16 float ulps (2^-24 each) of sum |terms|: far above the rounding of a
+ * float sum of these random terms, far below one missing or repeated term (~ sum / K). */
+static void expect_close(double got, double want, double absum, const char *what, int i, int j)
+{
+    if (!(fabs(got - want) <= 16.0 * 5.96e-8 * absum))
+        fail_msg("%s (%d, %d): %.9g, expected %.9g (sum of |terms| %.3g)", what, i, j, got, want,
+                 absum);
+}
+
+static void gemm_panels_case(int M, int K, int nblk)
+{
+    int N = nblk * NN_GEMM_NR;
+    float *a = malloc((size_t)M * K * sizeof *a);
+    for (int i = 0; i < M * K; i++)
+        a[i] = frand();
+    float *A = pack_a(a, M, K), *B = random_panels(K, nblk);
+    size_t nc = nblk * nn_gemm_panel_floats(M);
+    float *C = malloc(nc * sizeof *C), *C1 = malloc(nn_gemm_panel_floats(M) * sizeof *C1);
+    nn_gemm_panels(M, K, nblk, A, B, C);
+    for (int m = 0; m < M; m++)
+        for (int j = 0; j < N; j++) {
+            double want = 0.0, absum = 0.0;
+            for (int k = 0; k < K; k++) {
+                double t = (double)a[(size_t)m * K + k] * B[panel_index(K, k, j)];
+                want += t, absum += fabs(t);
+            }
+            expect_close(C[panel_index(M, m, j)], want, absum, "nn_gemm_panels", m, j);
+        }
+    /* each panel alone gives the same bits as in the batch (an image alone or in a batch) */
+    for (int jb = 0; jb < nblk; jb++) {
+        nn_gemm_panels(M, K, 1, A, B + jb * nn_gemm_panel_floats(K), C1);
+        for (int m = 0; m < M; m++)
+            assert_memory_equal(C1 + (size_t)m * NN_GEMM_NR,
+                                C + jb * nn_gemm_panel_floats(M) + (size_t)m * NN_GEMM_NR,
+                                NN_GEMM_NR * sizeof(float));
+    }
+    free(a), free(A), free(B), free(C), free(C1);
+}
+
+static void gemm_dot_case(int M, int N, int nblk)
+{
+    float *A = random_panels(M, nblk), *B = random_panels(N, nblk);
+    int ldc = N + 3;
+    float *C = malloc((size_t)M * ldc * sizeof *C);
+    float *S = malloc(nn_gemm_dot_scratch_floats(N) * sizeof *S);
+    for (int i = 0; i < M * ldc; i++)
+        C[i] = -7.0f;   /* the gap between rows stays as it was */
+    nn_gemm_dot(M, N, nblk, A, B, C, ldc, S);
+    for (int m = 0; m < M; m++) {
+        for (int n = 0; n < N; n++) {
+            double want = 0.0, absum = 0.0;
+            for (int j = 0; j < nblk * NN_GEMM_NR; j++) {
+                double t = (double)A[panel_index(M, m, j)] * B[panel_index(N, n, j)];
+                want += t, absum += fabs(t);
+            }
+            expect_close(C[(size_t)m * ldc + n], want, absum, "nn_gemm_dot", m, n);
+        }
+        for (int n = N; n < ldc; n++)
+            assert_float_equal(C[(size_t)m * ldc + n], -7.0f, 0.0f);
+    }
+    free(A), free(B), free(C), free(S);
+}
+
+static void gemm_cases(void)
+{
+    /* rows around MR (6) and the row-group chunk (96), K past its chunk (256), 1..3 panels */
+    static const int pm[][3] = {{1, 1, 1}, {5, 3, 2}, {6, 17, 1}, {7, 16, 3}, {13, 64, 2},
+                                {64, 257, 1}, {101, 300, 2}};
+    for (size_t i = 0; i < sizeof pm / sizeof pm[0]; i++)
+        gemm_panels_case(pm[i][0], pm[i][1], pm[i][2]);
+    /* M, N around 6 and 16, panels past a transpose chunk (4096 / N rounded up to 16) */
+    static const int dm[][3] = {{1, 1, 1}, {5, 7, 2}, {6, 16, 3}, {7, 17, 1}, {13, 33, 4},
+                                {64, 64, 70}, {19, 300, 3}};
+    for (size_t i = 0; i < sizeof dm / sizeof dm[0]; i++)
+        gemm_dot_case(dm[i][0], dm[i][1], dm[i][2]);
+}
+
+static void test_gemm_vs_double(void **state)
+{
+    (void)state;
+    gemm_cases();                                /* the path this machine takes */
+    nn_gemm_force_portable_for_tests(1);
+    gemm_cases();                                /* the portable one */
+    nn_gemm_force_portable_for_tests(0);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -324,6 +448,7 @@ int main(void)
         cmocka_unit_test(test_group_norm_act_vs_composed),
         cmocka_unit_test(test_attention_blocked_vs_plain),
         cmocka_unit_test(test_expf),
+        cmocka_unit_test(test_gemm_vs_double),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
