@@ -100,7 +100,7 @@ static void bench_gemm(int M, int tiles, int K, int r)
                     cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, M, T, K, 1.0f, A, K, B,
                                 T, 0.0f, C, T);
                     break;
-                case 2: nn_gemm_dot(M, K, nblk, D, B, W, K, S); break;
+                case 2: nn_gemm_dot(M, K, nblk, D, B, W, K, NN_GEMM_NR, S); break;
                 default:
                     cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, M, K, T, 1.0f, D, T, B,
                                 T, 0.0f, W, K);

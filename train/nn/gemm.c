@@ -62,7 +62,8 @@ static void panel_tile_c(int kc, const float *a, const float *b, float *c, int r
         memcpy(c + i * NR, acc[i], sizeof acc[i]);
 }
 
-static void dot_c(int M, int N, int nblk, const float *A, const float *B, float *C, int ldc)
+static void dot_c(int M, int N, int nblk, const float *A, const float *B, float *C, int ldc,
+                  int ldg)
 {
     size_t sa = nn_gemm_panel_floats(M), sb = nn_gemm_panel_floats(N);
     for (int m = 0; m < M; m++)
@@ -71,7 +72,7 @@ static void dot_c(int M, int N, int nblk, const float *A, const float *B, float 
             for (int j = 0; j < nblk; j++)
                 for (int l = 0; l < NR; l++)
                     s += A[j * sa + (size_t)m * NR + l] * B[j * sb + (size_t)n * NR + l];
-            C[(size_t)m * ldc + n] = s;
+            C[(size_t)m * ldc + (size_t)(n / NR) * ldg + n % NR] = s;
         }
 }
 
@@ -239,7 +240,7 @@ static void outer_tile_avx2(int jn, const float *a, size_t sa, const float *bt, 
  * N rounded up to 16), then 6 x 16 tiles of C over the chunk, each chunk loading C where the
  * last one left it. */
 static void dot_outer_avx2(int M, int N, int nblk, const float *A, const float *B, float *C,
-                           int ldc, float *bt)
+                           int ldc, int ldg, float *bt)
 {
     size_t sa = nn_gemm_panel_floats(M), sb = nn_gemm_panel_floats(N);
     int ldb = (N + NR - 1) / NR * NR, jb = nn_gemm_dot_chunk(N);
@@ -249,7 +250,8 @@ static void dot_outer_avx2(int M, int N, int nblk, const float *A, const float *
         for (int m0 = 0; m0 < M; m0 += MR)
             for (int n0 = 0; n0 < N; n0 += NR)
                 outer_tile_avx2(jn, A + j0 * sa + (size_t)m0 * NR, sa, bt + n0, ldb,
-                                C + (size_t)m0 * ldc + n0, ldc, M - m0 < MR ? M - m0 : MR,
+                                C + (size_t)m0 * ldc + (size_t)(n0 / NR) * ldg, ldc,
+                                M - m0 < MR ? M - m0 : MR,
                                 N - n0 < NR ? N - n0 : NR, j0 > 0);
     }
 }
@@ -298,14 +300,14 @@ size_t nn_gemm_dot_scratch_floats(int N)
 }
 
 void nn_gemm_dot(int M, int N, int nblk, const float *A, const float *B, float *C, int ldc,
-                 float *scratch)
+                 int ldg, float *scratch)
 {
 #if NN_GEMM_X86
     if (nn_gemm_uses_avx2()) {
-        dot_outer_avx2(M, N, nblk, A, B, C, ldc, scratch);
+        dot_outer_avx2(M, N, nblk, A, B, C, ldc, ldg, scratch);
         return;
     }
 #endif
     (void)scratch;
-    dot_c(M, N, nblk, A, B, C, ldc);
+    dot_c(M, N, nblk, A, B, C, ldc, ldg);
 }

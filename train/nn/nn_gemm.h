@@ -30,11 +30,12 @@ size_t nn_gemm_packed_floats(int M, int K);
 /* C (panel layout, M x nblk*NR) = A (packed, M x K) * B (panel layout, K x nblk*NR). */
 void nn_gemm_panels(int M, int K, int nblk, const float *A, const float *B, float *C);
 
-/* C (row-major M x N, row stride ldc) = A B^T over nblk*NR columns, A in panel layout
- * (M x nblk*NR), B in panel layout (N x nblk*NR): the weight gradient's sum over tiles.
- * scratch: nn_gemm_dot_scratch_floats(N) floats of the caller's (per thread). */
+/* C (M x N) = A B^T over nblk*NR columns, A in panel layout (M x nblk*NR), B in panel
+ * layout (N x nblk*NR): the weight gradient's sum over tiles. C's element (m, n) is at
+ * C[m * ldc + (n / NR) * ldg + n % NR] (row-major: ldg = NR). scratch:
+ * nn_gemm_dot_scratch_floats(N) floats of the caller's (per thread). */
 void nn_gemm_dot(int M, int N, int nblk, const float *A, const float *B, float *C, int ldc,
-                 float *scratch);
+                 int ldg, float *scratch);
 size_t nn_gemm_dot_scratch_floats(int N);
 /* Panels summed per pass of nn_gemm_dot (its sums are chunked; part of the order). */
 int nn_gemm_dot_chunk(int N);

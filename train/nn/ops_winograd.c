@@ -60,7 +60,9 @@ typedef struct {
     int gr, ng;          /* fused application: tile rows per group, groups per image */
     int parts, prow;     /* output-channel parts per group and rows per part (apply) */
     const float *bias;
-    float *dU_part;      /* weight grad: images x 36 x cout x cin (op scratch 3) */
+    /* weight grad per image (op scratch 3): pairs (o, i) in groups of NB inputs, the 36
+     * elements of a group together: dU[n][o][i / NB][e][i % NB] (dw_at) */
+    float *dU_part;
     const float *dy;
 } wino_ctx;
 
@@ -470,19 +472,24 @@ static void grad_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
     }
 }
 
-/* dU[n][e] (cout x cin) = D[e] V[e]^T over image n's tiles (padded lanes are 0 in both). */
+/* Groups of NB input channels per output channel, and the floats of one image's dU. */
+static int dw_groups(const wino_ctx *c) { return (c->cin + NB - 1) / NB; }
+static size_t dw_image(const wino_ctx *c) { return (size_t)c->cout * dw_groups(c) * WT * NB; }
+
+/* dU[n][e] (cout x cin) = D[e] V[e]^T over image n's tiles (padded lanes are 0 in both),
+ * written with rows dw_groups * 36 * NB floats apart and column groups 36 * NB apart, so the
+ * 36 elements of a group of pairs end up side by side for dweight_image. */
 static void dweight_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
 {
     (void)ci;
     const wino_ctx *c = vc;
-    size_t pairs = (size_t)c->cout * c->cin;
     for (int64_t it = i0; it < i1; it++) {
         int n = (int)(it / WT);
         size_t e = (size_t)(it % WT);
         nn_gemm_dot(c->cout, c->cin, c->tblk,
                     c->D + e * panel_plane(c, c->cout) + img_at(c, c->cout, n),
                     c->V + e * panel_plane(c, c->cin) + img_at(c, c->cin, n),
-                    c->dU_part + ((size_t)n * WT + e) * pairs, c->cin,
+                    c->dU_part + n * dw_image(c) + e * NB, dw_groups(c) * WT * NB, WT * NB,
                     nn_workspace(3, nn_gemm_dot_scratch_floats(c->cin)));
     }
 }
@@ -562,21 +569,22 @@ typedef struct {
 } wred_ctx;
 
 NN_SIMD_CLONES
-static void dweight_image(void *vr, int64_t p0, int64_t p1, int64_t ci)
+static void dweight_image(void *vr, int64_t g0, int64_t g1, int64_t ci)
 {
     (void)ci;
     wred_ctx *r = vr;
     const wino_ctx *c = r->c;
     int64_t pairs = (int64_t)c->cout * c->cin;
-    size_t part = (size_t)WT * pairs;
+    int ng = dw_groups(c);
     for (int n = 0; n < c->y->n; n++)
-        for (int64_t q0 = p0; q0 < p1; q0 += NB) {
-            int nq = p1 - q0 < NB ? (int)(p1 - q0) : NB;
+        for (int64_t grp = g0; grp < g1; grp++) {   /* pairs (o, i0 .. i0 + nq) */
+            int64_t o = grp / ng, i0 = grp % ng * NB, q0 = o * c->cin + i0;
+            int nq = c->cin - i0 < NB ? (int)(c->cin - i0) : NB;
             float acc[WT][NB];
-            const float *src = c->dU_part + (size_t)n * part + q0;
+            const float *src = c->dU_part + n * dw_image(c) + grp * WT * NB;
             for (int k = 0; k < WT; k++)
                 for (int q = 0; q < NB; q++)
-                    acc[k][q] = q < nq ? src[(size_t)k * pairs + q] : 0.0f;
+                    acc[k][q] = q < nq ? src[k * NB + q] : 0.0f;
             float t[18][NB], w[9][NB];
             for (int j = 0; j < 6; j++)                /* t (3 x 6) = G^T e */
                 for (int q = 0; q < NB; q++)
@@ -637,11 +645,11 @@ static void wino_backward(e3g_nn_graph *g, nn_node *nd)
         c.D = scratch64(g, 1, WT * panel_plane(&c, c.cout));
         e3g_parallel_for(items, 1, input_item, &c);
         e3g_parallel_for(items, 1, grad_item, &c);
-        c.dU_part = nn_op_scratch(g, 3, (size_t)c.y->n * WT * c.cout * c.cin);
+        c.dU_part = scratch64(g, 3, c.y->n * dw_image(&c));
         e3g_parallel_for((int64_t)c.y->n * WT, 1, dweight_item, &c);
         int64_t L = (int64_t)c.cout * c.cin * 9;
         wred_ctx r = {&c, nn_alloc_raw(g, (size_t)c.y->n * L * sizeof(double)), NULL, 0};
-        e3g_parallel_for((int64_t)c.cout * c.cin, 256, dweight_image, &r);
+        e3g_parallel_for((int64_t)c.cout * dw_groups(&c), 16, dweight_image, &r);
         if (!(r.rows = nn_items_gather(g, r.img_part, c.y->n, L, &r.total)))
             return; /* the error is in the graph */
         e3g_parallel_for(L, 4096, dweight_reduce, &r);

@@ -401,7 +401,7 @@ static void gemm_dot_case(int M, int N, int nblk)
     float *S = malloc(nn_gemm_dot_scratch_floats(N) * sizeof *S);
     for (int i = 0; i < M * ldc; i++)
         C[i] = -7.0f;   /* the gap between rows stays as it was */
-    nn_gemm_dot(M, N, nblk, A, B, C, ldc, S);
+    nn_gemm_dot(M, N, nblk, A, B, C, ldc, NN_GEMM_NR, S);
     for (int m = 0; m < M; m++) {
         for (int n = 0; n < N; n++) {
             double want = 0.0, absum = 0.0;
