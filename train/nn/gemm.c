@@ -5,7 +5,7 @@
  * accumulators before the next chunk, so the sum's order (and so the bits) does not depend on
  * the blocking. The weight gradient (a sum over tiles, which both operands hold along their
  * panel lanes) runs the same 6 x 16 outer products, broadcasting A from its panel rows and
- * reading B from chunks of its panels transposed (8 x 8 in registers) into 16 KiB of the
+ * reading B from chunks of its panels transposed (8 x 8 in registers) into 32 KiB of the
  * caller's scratch; a dot product along the lanes instead needs a horizontal sum per C element,
  * which costs more than the products at 16 to 64 tiles per image. Compiled for AVX2+FMA by function attributes
  * (never AVX-512) with a portable C path for other CPUs; chosen per call from the CPU's flags.
@@ -290,7 +290,7 @@ void nn_gemm_panels(int M, int K, int nblk, const float *A, const float *B, floa
 
 int nn_gemm_dot_chunk(int N)
 {
-    int ldb = (N + NR - 1) / NR * NR, jb = 4096 / ldb; /* 16 x jb x ldb floats: 16 KiB */
+    int ldb = (N + NR - 1) / NR * NR, jb = 512 / ldb; /* 16 x jb x ldb floats: 32 KiB */
     return jb < 1 ? 1 : jb > JB ? JB : jb;
 }
 

@@ -424,7 +424,7 @@ static void gemm_cases(void)
                                 {64, 257, 1}, {101, 300, 2}};
     for (size_t i = 0; i < sizeof pm / sizeof pm[0]; i++)
         gemm_panels_case(pm[i][0], pm[i][1], pm[i][2]);
-    /* M, N around 6 and 16, panels past a transpose chunk (4096 / N rounded up to 16) */
+    /* M, N around 6 and 16, more panels than a transpose chunk (512 / (N rounded up to 16)) */
     static const int dm[][3] = {{1, 1, 1}, {5, 7, 2}, {6, 16, 3}, {7, 17, 1}, {13, 33, 4},
                                 {64, 64, 70}, {19, 300, 3}};
     for (size_t i = 0; i < sizeof dm / sizeof dm[0]; i++)
