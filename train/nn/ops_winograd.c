@@ -526,8 +526,11 @@ static void apply_item(void *vc, int64_t i0, int64_t i1, int64_t ci)
         input_transform(c->src + n * c->cs * hw, c->cs, &tl, V, vplane, 0);
         pad_tiles(V, vplane, c->cs, tl.T);
         int m1 = (part + 1) * c->prow < c->cd ? (part + 1) * c->prow : c->cd;
-        for (int m0 = part * c->prow; m0 < m1; m0 += MCH) {
-            int rows = m1 - m0 < MCH ? m1 - m0 : MCH;
+        /* MCH / panels output channels per chunk: its products stay ~110 KiB (L2) */
+        int mch = MCH / gblk / NN_GEMM_MR * NN_GEMM_MR;
+        mch = mch < 2 * NN_GEMM_MR ? 2 * NN_GEMM_MR : mch;
+        for (int m0 = part * c->prow; m0 < m1; m0 += mch) {
+            int rows = m1 - m0 < mch ? m1 - m0 : mch;
             size_t mplane = gblk * nn_gemm_panel_floats(rows);
             float *M = workspace64(1, WT * mplane);
             for (int e = 0; e < WT; e++)
