@@ -11,10 +11,13 @@
  *   input grad     the same convolution of dy with the flipped, transposed kernel (writes are
  *                  per tile, so no two work items touch the same dx element)
  *   weight grad    dw = G^T [ sum over tiles (A dY A^T) (.) (B^T d B) ] G
- * Work items are fixed by the shapes only (transforms per image and band of tile rows, products
- * per image and transformed element, so an image gets the same bits in any batch); the weight
- * gradient has one partial per image, combined in image
- * order as ops_conv.c does (so neither the thread count nor a data-parallel split changes it).
+ * The forward and the input gradient are fused per item (image, group of tile rows, part of
+ * the output channels: apply), through per-thread panels; the weight gradient transforms whole
+ * images into op scratch, then one product per (image, element). Work items are fixed by the
+ * shapes only, and each output is the same sum in the same order whatever the split, so an
+ * image gets the same bits in any batch and for any thread count; the weight gradient has one
+ * partial per image, combined in image order as ops_conv.c does (so neither the thread count
+ * nor a data-parallel split changes it).
  * Why F(4,3) and not F(2,3): 4x fewer multiplications instead of 2.25x, and a transformed tile
  * of 36 values per 16 outputs (2.25x the data) instead of 16 per 4 (4x), so less memory traffic
  * too; its rounding is still within ~1e-6 relative of im2col for these channel counts.
