@@ -506,12 +506,9 @@ static void sh_attr_name(int k, char *name, size_t cap)
     snprintf(name, cap, "KHR_gaussian_splatting:SH_DEGREE_%d_COEF_%d", l, m);
 }
 
-/* none: float accessors. */
-static void splat_float(doc *d, const splats *s, const e3g_glb_options *o)
+/* POSITION's min / max (glTF requires them) from n float positions. */
+static void position_bounds(e3g_gltf_accessor *A, const float *pos, int64_t n)
 {
-    const int64_t n = s->n;
-    const int pa = add_stream(d, 0, "POSITION", s->pos, n, 12, E3G_GLTF_FLOAT, 0, "VEC3", NULL);
-    e3g_gltf_accessor *A = &d->acc[pa];
     A->nminmax = 3;
     for (int k = 0; k < 3; k++) {
         A->min[k] = HUGE_VAL;
@@ -519,10 +516,18 @@ static void splat_float(doc *d, const splats *s, const e3g_glb_options *o)
     }
     for (int64_t i = 0; i < n; i++)
         for (int k = 0; k < 3; k++) {
-            const double v = s->pos[i * 3 + k];
+            const double v = pos[i * 3 + k];
             A->min[k] = v < A->min[k] ? v : A->min[k];
             A->max[k] = v > A->max[k] ? v : A->max[k];
         }
+}
+
+/* none: float accessors. */
+static void splat_float(doc *d, const splats *s, const e3g_glb_options *o)
+{
+    const int64_t n = s->n;
+    const int pa = add_stream(d, 0, "POSITION", s->pos, n, 12, E3G_GLTF_FLOAT, 0, "VEC3", NULL);
+    position_bounds(&d->acc[pa], s->pos, n);
     add_stream(d, 0, "KHR_gaussian_splatting:ROTATION", s->quat, n, 16, E3G_GLTF_FLOAT, 0, "VEC4",
                NULL);
     add_stream(d, 0, "KHR_gaussian_splatting:SCALE", s->scale, n, 12, E3G_GLTF_FLOAT, 0, "VEC3",
@@ -778,18 +783,7 @@ static int splat_spz(doc *d, const e3g_gaussians *g, const splats *s, const e3g_
     free(blob);
     const int pa = doc_accessor(d, -1, E3G_GLTF_FLOAT, 0, n, "VEC3");
     doc_attr(d, 0, "POSITION", pa);
-    e3g_gltf_accessor *A = &d->acc[pa];
-    A->nminmax = 3;
-    for (int k = 0; k < 3; k++) {
-        A->min[k] = HUGE_VAL;
-        A->max[k] = -HUGE_VAL;
-    }
-    for (int64_t i = 0; i < n; i++)
-        for (int k = 0; k < 3; k++) {
-            const double p = dec->pos[i * 3 + k];
-            A->min[k] = p < A->min[k] ? p : A->min[k];
-            A->max[k] = p > A->max[k] ? p : A->max[k];
-        }
+    position_bounds(&d->acc[pa], dec->pos, n);
     e3g_gaussians_free(dec);
     doc_attr(d, 0, "KHR_gaussian_splatting:ROTATION",
              doc_accessor(d, -1, E3G_GLTF_FLOAT, 0, n, "VEC4"));
