@@ -1044,11 +1044,11 @@ static int code_step(e3g_fit *f, int group, int final, int update_stats, e3g_err
         int64_t o = (int64_t)b * numel;
         float *gr = raw->g + (o - (int64_t)b0 * numel);
         /* the stale diffusion gradient joins every code step (reference §6), weighted by
-         * prior_code_weight (1 in the reference; 0 adds nothing, not even zeros' rounding) */
+         * prior_code_weight (1 in the reference, where w * g == g exactly; 0 adds nothing) */
         if (f->unet && c->prior_code_weight != 0.0f) {
             float w = c->prior_code_weight;
             for (int64_t j = 0; j < numel; j++)
-                gr[j] += w == 1.0f ? f->prior[o + j] : w * f->prior[o + j];
+                gr[j] += w * f->prior[o + j];
         }
         e3g_nn_adam_update(f->codes + o, gr, f->m + o, f->v + o, numel, f->steps[b], clr, 0.9f,
                            0.999f, 1e-8f);
